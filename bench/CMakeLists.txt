@@ -1,0 +1,5 @@
+foreach(dir backend frontend simulation simulation_rgbd)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
+    add_subdirectory(${dir})
+  endif()
+endforeach()

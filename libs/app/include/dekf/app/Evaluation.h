@@ -1,0 +1,72 @@
+#pragma once
+/// \file Evaluation.h
+/// Accuracy, consistency and change-detection metrics of a run against ground truth
+/// (method.md section 8).
+
+#include <dekf/core/Config.h>
+#include <dekf/core/GroundTruth.h>
+#include <dekf/core/Stages.h>
+
+#include <set>
+#include <vector>
+
+namespace dekf::app
+{
+/// What the evaluator keeps of each processed step.
+struct StepRecord
+{
+    double t = 0;
+    size_t index = 0;
+    bool sensed = true;
+    std::vector<core::LandmarkId> observed;  ///< IDs carried by the observations
+    core::ObservationModel model = core::ObservationModel::RangeBearing2D;
+    core::SensorFieldOfView fov;
+    mrpt::poses::CPose3D T_robot_sensor;
+    core::RobotEstimate robot;  ///< estimate after the step
+};
+
+struct EvaluationParams
+{
+    /// Outgoing recall counts a moved landmark when its old place was in the true view for at
+    /// least this many consecutive steps before the landmark was seen again.
+    int outgoing_min_visible_steps = 5;
+    /// Margins inside the sensor limits for that ground-truth visibility.
+    double visible_range_margin_m = 1.0;
+    double visible_angle_margin_deg = 2.0;
+    /// Maximum time difference when matching estimate and ground-truth poses.
+    double max_time_difference_s = 1e-3;
+
+    void load(const core::Config& cfg, const std::string& section);
+};
+
+struct DetectionCounts
+{
+    size_t correct = 0, wrong = 0, expected = 0, found = 0;
+    double precision() const;  ///< NaN without detections
+    double recall() const;  ///< NaN without expected detections
+};
+
+struct Evaluation
+{
+    size_t matched_steps = 0;
+    double robot_error_mean_m = 0;  ///< unaligned, mean over steps
+    double robot_error_max_m = 0;
+    double ate_rmse_m = 0;
+    double rpe_trans_m = 0;
+    double nees_mean = 0;  ///< robot pose NEES (3 dof), mean over steps with invertible P
+    size_t nees_steps = 0;
+    double landmark_error_mean_m = 0;  ///< estimated static landmarks vs truth at the end
+    size_t landmarks_evaluated = 0;
+    double landmark_error_unmoved_mean_m = 0;  ///< static landmarks that never moved
+    size_t moved_landmarks = 0;
+    DetectionCounts ingoing, outgoing;
+    std::vector<double> robot_error_per_step;  ///< NaN where unmatched
+    std::vector<double> nees_per_step;  ///< NaN where P not invertible or unmatched
+};
+
+Evaluation evaluate(
+    const std::vector<StepRecord>& steps, const std::vector<core::LandmarkEstimate>& landmarks,
+    const std::vector<core::StateEvent>& events, const core::GroundTruth& gt,
+    const EvaluationParams& p);
+
+}  // namespace dekf::app

@@ -1,0 +1,508 @@
+#include <dekf/app/ExperimentApp.h>
+#include <dekf/app/SlamApp.h>
+#include <dekf/backend/DynamicEkfBackend.h>
+#include <dekf/core/CommandLine.h>
+#include <dekf/core/Gnuplot.h>
+#include <dekf/core/Json.h>
+#include <dekf/core/Progress.h>
+#include <dekf/frontend/RangeBearingFrontend.h>
+#include <dekf/simulation/LandmarkSimulator.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <set>
+#include <mutex>
+#include <sstream>
+#include <thread>
+
+namespace dekf::app
+{
+void ExperimentParams::load(const core::Config& cfg, const std::string& s)
+{
+    DEKF_LOAD(cfg, s, *this, seeds);
+    DEKF_LOAD(cfg, s, *this, first_seed);
+    moved_counts = cfg.getDoubleList(s, "moved_counts", moved_counts);
+    policies = cfg.getList(s, "policies", policies);
+    DEKF_LOAD(cfg, s, *this, threads);
+    DEKF_LOAD(cfg, s, *this, plot_moved_count);
+    DEKF_LOAD(cfg, s, *this, landmark_error_every_steps);
+    if (seeds < 1) cfg.fail(s, "seeds", "violates seeds >= 1");
+    if (first_seed < 0) cfg.fail(s, "first_seed", "violates first_seed >= 0");
+    if (moved_counts.empty()) cfg.fail(s, "moved_counts", "needs at least one value");
+    for (double k : moved_counts)
+        if (k < 0 || k != std::floor(k)) cfg.fail(s, "moved_counts", "values must be integers >= 0");
+    if (policies.empty()) cfg.fail(s, "policies", "needs at least one policy");
+    for (const auto& p : policies)
+        if (p != "dynamic" && p != "as_new" && p != "ignore" && p != "naive")
+            cfg.fail(s, "policies", "'" + p + "' is not one of: dynamic, as_new, ignore, naive");
+    if (threads < 1 || threads > 64) cfg.fail(s, "threads", "violates 1 <= threads <= 64");
+    if (landmark_error_every_steps < 1)
+        cfg.fail(s, "landmark_error_every_steps", "violates landmark_error_every_steps >= 1");
+}
+
+namespace
+{
+std::string fmt(double v, int prec = 3)
+{
+    if (!std::isfinite(v)) return "n/a";
+    char b[64];
+    std::snprintf(b, sizeof(b), "%.*f", prec, v);
+    return b;
+}
+
+double meanLandmarkError(
+    const std::vector<core::LandmarkEstimate>& lms, const core::GroundTruth& gt, double t)
+{
+    double s = 0;
+    size_t n = 0;
+    for (const auto& l : lms)
+    {
+        if (l.cls != core::LandmarkClass::Static || !l.located) continue;
+        const auto it = gt.landmarks.find(l.id);
+        if (it == gt.landmarks.end()) continue;
+        s += (l.p_world - it->second.at(t)).norm();
+        ++n;
+    }
+    return n ? s / n : std::nan("");
+}
+
+struct Job
+{
+    int seed, moved;
+};
+}  // namespace
+
+std::vector<ExperimentRow> ExperimentApp::run(
+    const std::string& config_path, const std::string& out_dir,
+    const std::vector<std::string>& overrides, bool quiet)
+{
+    const core::Config cfg = core::Config::fromFile(config_path, overrides);
+    ExperimentParams ep;
+    ep.load(cfg, "experiment");
+    cfg.getChoice("simulation", "mode", "landmarks2d", {"landmarks2d"});
+    cfg.getInt("simulation", "seed", 1);  // per-run seeds come from [experiment]
+    sim::LandmarkSimParams sp;
+    sp.load(cfg);
+    frontend::RangeBearingParams fp;
+    fp.load(cfg, "frontend");
+    backend::BackendParams bp;
+    bp.load(cfg, "backend");
+    EvaluationParams evp;
+    evp.load(cfg, "evaluation");
+    // The pipeline is fixed here (range_bearing + ekf, no map products).
+    cfg.markSectionUsed("pipeline");
+    cfg.markSectionUsed("mapping");
+    cfg.checkAllUsed();
+    ensureWritableDir(out_dir);
+    core::writeFileAtomic(out_dir + "/config_effective.ini", cfg.effective());
+
+    std::vector<Job> jobs;
+    for (int s = 0; s < ep.seeds; ++s)
+        for (double k : ep.moved_counts) jobs.push_back({ep.first_seed + s, static_cast<int>(k)});
+    const size_t P = ep.policies.size();
+    std::vector<ExperimentRow> rows(jobs.size() * P);
+    std::atomic<size_t> next{0}, done{0};
+    std::mutex err_m;
+    std::string first_error;
+    core::Progress progress("dekf-experiment", rows.size(), "runs");
+
+    auto worker = [&]() {
+        while (true)
+        {
+            const size_t j = next++;
+            if (j >= jobs.size()) return;
+            try
+            {
+                sim::LandmarkSimParams spj = sp;
+                spj.moved_count = jobs[j].moved;
+                const auto simres =
+                    sim::simulateLandmarks(spj, static_cast<uint64_t>(jobs[j].seed));
+                frontend::RangeBearingConverter conv(fp);
+                std::vector<core::Step> steps;
+                core::Step st;
+                for (size_t r = 0; r < simres.records.size(); ++r)
+                    if (conv.push(simres.records[r], "simulation record " + std::to_string(r), st))
+                        steps.push_back(st);
+                for (size_t pi = 0; pi < P; ++pi)
+                {
+                    backend::BackendParams bpp = bp;
+                    bpp.policy = ep.policies[pi];
+                    backend::DynamicEkfBackend be;
+                    be.setParams(bpp);
+                    ExperimentRow& row = rows[j * P + pi];
+                    row.seed = jobs[j].seed;
+                    row.moved = jobs[j].moved;
+                    row.policy = bpp.policy;
+                    const bool series = jobs[j].moved == ep.plot_moved_count;
+                    std::vector<StepRecord> recs;
+                    std::vector<core::StateEvent> events;
+                    recs.reserve(steps.size());
+                    const auto t0 = std::chrono::steady_clock::now();
+                    for (const auto& s : steps)
+                    {
+                        be.process(s);
+                        StepRecord rec;
+                        rec.t = core::toSeconds(s.stamp);
+                        rec.index = s.index;
+                        rec.sensed = s.sensed;
+                        rec.model = s.model;
+                        rec.fov = s.fov;
+                        rec.T_robot_sensor = s.T_robot_sensor;
+                        for (const auto& o : s.observations) rec.observed.push_back(o.id);
+                        rec.robot = be.robot();
+                        if (series)
+                        {
+                            row.t.push_back(rec.t);
+                            row.robot_std_m.push_back(
+                                std::sqrt(rec.robot.P(0, 0) + rec.robot.P(1, 1)));
+                            if (s.index % static_cast<size_t>(ep.landmark_error_every_steps) == 0)
+                                row.landmark_error_t.emplace_back(
+                                    rec.t, meanLandmarkError(be.landmarks(), simres.truth, rec.t));
+                        }
+                        recs.push_back(std::move(rec));
+                        for (auto& e : be.takeEvents()) events.push_back(e);
+                    }
+                    row.runtime_s =
+                        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+                    row.frames = steps.size();
+                    const auto lms = be.landmarks();
+                    row.ev = evaluate(recs, lms, events, simres.truth, evp);
+                    if (!series) row.ev.robot_error_per_step.clear();
+                    row.ev.nees_per_step.clear();
+                    const auto st2 = be.stats();
+                    row.static_landmarks = st2.static_landmarks;
+                    row.dynamic_landmarks = st2.dynamic_landmarks;
+                    ++done;
+                }
+            }
+            catch (const std::exception& e)
+            {
+                std::lock_guard<std::mutex> lk(err_m);
+                if (first_error.empty())
+                    first_error = "seed " + std::to_string(jobs[j].seed) + ", K = " +
+                                  std::to_string(jobs[j].moved) + ": " + errorText(e);
+                next = jobs.size();
+                return;
+            }
+        }
+    };
+    const auto wall0 = std::chrono::steady_clock::now();
+    std::vector<std::thread> pool;
+    for (int i = 0; i < ep.threads; ++i) pool.emplace_back(worker);
+    while (done < rows.size())
+    {
+        {
+            std::lock_guard<std::mutex> lk(err_m);
+            if (!first_error.empty()) break;
+        }
+        progress.update(done);
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
+        bool alive = false;
+        for (auto& th : pool) alive = alive || th.joinable();
+        if (!alive) break;
+        if (next >= jobs.size() && done >= rows.size()) break;
+    }
+    for (auto& th : pool) th.join();
+    progress.update(done);
+    progress.finish();
+    if (!first_error.empty()) throw std::runtime_error(first_error);
+    const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+
+    // results.csv
+    std::ostringstream csv;
+    csv << "seed,moved,policy,frames,runtime_s,robot_error_mean_m,robot_error_max_m,"
+           "landmark_error_mean_m,landmark_error_unmoved_mean_m,ate_rmse_m,nees_mean,"
+           "ingoing_correct,ingoing_wrong,ingoing_expected,ingoing_found,outgoing_correct,"
+           "outgoing_wrong,outgoing_expected,outgoing_found,static_landmarks,dynamic_landmarks\n";
+    for (const auto& r : rows)
+    {
+        char b[512];
+        std::snprintf(
+            b, sizeof(b),
+            "%d,%d,%s,%zu,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%zu,%zu,%zu,%zu,%zu,%zu,%zu,%zu,%zu,%zu\n",
+            r.seed, r.moved, r.policy.c_str(), r.frames, r.runtime_s, r.ev.robot_error_mean_m,
+            r.ev.robot_error_max_m, r.ev.landmark_error_mean_m, r.ev.landmark_error_unmoved_mean_m,
+            r.ev.ate_rmse_m, r.ev.nees_mean, r.ev.ingoing.correct, r.ev.ingoing.wrong,
+            r.ev.ingoing.expected, r.ev.ingoing.found, r.ev.outgoing.correct, r.ev.outgoing.wrong,
+            r.ev.outgoing.expected, r.ev.outgoing.found, r.static_landmarks, r.dynamic_landmarks);
+        csv << b;
+    }
+    core::writeFileAtomic(out_dir + "/results.csv", csv.str());
+
+    // Aggregates.
+    auto select = [&](int k, const std::string& pol, auto f) {
+        std::vector<double> v;
+        for (const auto& r : rows)
+            if (r.moved == k && r.policy == pol) v.push_back(f(r));
+        return core::sampleStats(v);
+    };
+    std::ostringstream md;
+    md << "# dekf-experiment report\n\n"
+       << "Monte Carlo study of the paper's 2D simulation (method.md section 6): " << ep.seeds
+       << " seeds (" << ep.first_seed << ".." << ep.first_seed + ep.seeds - 1 << "), K moved landmarks in {";
+    for (size_t i = 0; i < ep.moved_counts.size(); ++i)
+        md << (i ? ", " : "") << static_cast<int>(ep.moved_counts[i]);
+    md << "}, policies {";
+    for (size_t i = 0; i < P; ++i) md << (i ? ", " : "") << ep.policies[i];
+    md << "}.\n\n" << rows.size() << " runs in " << fmt(wall, 1) << " s wall time on "
+       << ep.threads << " threads (config: `" << config_path << "`).\n\n"
+       << "Errors are means over seeds with 95 % confidence half-widths (Student t). Robot error: "
+          "mean over steps of the unaligned distance between estimated and true position. "
+          "Landmark error: estimated static landmarks against their true position at the end "
+          "(each policy's own static set); unmoved: only landmarks that never moved.\n\n";
+    md << "| K | policy | robot error [m] | landmark error [m] | unmoved landmark error [m] | ATE [m] | NEES |\n"
+       << "|---|---|---|---|---|---|---|\n";
+    for (double kd : ep.moved_counts)
+    {
+        const int k = static_cast<int>(kd);
+        for (const auto& pol : ep.policies)
+        {
+            const auto re = select(k, pol, [](const ExperimentRow& r) { return r.ev.robot_error_mean_m; });
+            const auto le = select(k, pol, [](const ExperimentRow& r) { return r.ev.landmark_error_mean_m; });
+            const auto ue = select(k, pol, [](const ExperimentRow& r) { return r.ev.landmark_error_unmoved_mean_m; });
+            const auto at = select(k, pol, [](const ExperimentRow& r) { return r.ev.ate_rmse_m; });
+            const auto ne = select(k, pol, [](const ExperimentRow& r) { return r.ev.nees_mean; });
+            md << "| " << k << " | " << pol << " | " << fmt(re.mean) << " ± " << fmt(re.ci95) << " | "
+               << fmt(le.mean) << " ± " << fmt(le.ci95) << " | " << fmt(ue.mean) << " ± " << fmt(ue.ci95)
+               << " | " << fmt(at.mean) << " ± " << fmt(at.ci95) << " | " << fmt(ne.mean, 2) << " |\n";
+        }
+    }
+    // Paper comparison at the plot K.
+    const int K = ep.plot_moved_count;
+    const bool has_dyn = std::find(ep.policies.begin(), ep.policies.end(), "dynamic") != ep.policies.end();
+    if (has_dyn)
+    {
+        md << "\n## The paper's comparison, K = " << K << "\n\n"
+           << "Reduction of the mean error by `dynamic` against each other policy: "
+              "1 - mean(dynamic) / mean(other), with a 95 % interval from the per-seed paired "
+              "differences. The paper reports 7.85 % (robot) and 27.85 % (landmarks) for K = 4.\n\n"
+           << "| against | robot error reduction | landmark error reduction | unmoved landmark error reduction |\n|---|---|---|---|\n";
+        for (const auto& pol : ep.policies)
+        {
+            if (pol == "dynamic") continue;
+            auto reduction = [&](auto f) {
+                std::vector<double> diff, other;
+                for (int s = 0; s < ep.seeds; ++s)
+                {
+                    const ExperimentRow *a = nullptr, *b = nullptr;
+                    for (const auto& r : rows)
+                        if (r.seed == ep.first_seed + s && r.moved == K)
+                        {
+                            if (r.policy == "dynamic") a = &r;
+                            if (r.policy == pol) b = &r;
+                        }
+                    if (!a || !b) continue;
+                    diff.push_back(f(*b) - f(*a));
+                    other.push_back(f(*b));
+                }
+                const auto d = core::sampleStats(diff);
+                const auto o = core::sampleStats(other);
+                if (o.n == 0 || o.mean == 0) return std::string("n/a");
+                return fmt(100.0 * d.mean / o.mean, 1) + " % ± " + fmt(100.0 * d.ci95 / o.mean, 1) + " %";
+            };
+            md << "| " << pol << " | "
+               << reduction([](const ExperimentRow& r) { return r.ev.robot_error_mean_m; }) << " | "
+               << reduction([](const ExperimentRow& r) { return r.ev.landmark_error_mean_m; }) << " | "
+               << reduction([](const ExperimentRow& r) { return r.ev.landmark_error_unmoved_mean_m; })
+               << " |\n";
+        }
+    }
+    // Detection quality.
+    md << "\n## Change detection (runs with K > 0)\n\n| policy | ingoing precision | ingoing recall | outgoing precision | outgoing recall |\n|---|---|---|---|---|\n";
+    for (const auto& pol : ep.policies)
+    {
+        if (pol == "naive") continue;
+        DetectionCounts in, out;
+        for (const auto& r : rows)
+            if (r.policy == pol && r.moved > 0)
+            {
+                in.correct += r.ev.ingoing.correct;
+                in.wrong += r.ev.ingoing.wrong;
+                in.expected += r.ev.ingoing.expected;
+                in.found += r.ev.ingoing.found;
+                out.correct += r.ev.outgoing.correct;
+                out.wrong += r.ev.outgoing.wrong;
+                out.expected += r.ev.outgoing.expected;
+                out.found += r.ev.outgoing.found;
+            }
+        md << "| " << pol << " | " << fmt(in.precision()) << " (" << in.correct << "/" << in.correct + in.wrong
+           << ") | " << fmt(in.recall()) << " (" << in.found << "/" << in.expected << ") | "
+           << fmt(out.precision()) << " (" << out.correct << "/" << out.correct + out.wrong << ") | "
+           << fmt(out.recall()) << " (" << out.found << "/" << out.expected << ") |\n";
+    }
+    // False alarms on the static world.
+    {
+        size_t fa = 0, runs = 0;
+        for (const auto& r : rows)
+            if (r.moved == 0 && r.policy != "naive")
+            {
+                fa += r.ev.ingoing.wrong + r.ev.outgoing.wrong;
+                ++runs;
+            }
+        md << "\nFalse detections in static worlds (K = 0, all policies but naive): " << fa << " in "
+           << runs << " runs.\n";
+    }
+
+    // Plots.
+    const std::string pd = out_dir;
+    std::vector<std::string> plots;
+    {
+        // Time series averaged over seeds, by step index.
+        std::map<std::string, std::vector<std::vector<double>>> err, sd;
+        std::map<std::string, std::map<double, std::vector<double>>> lerr;
+        std::vector<double> tgrid;
+        for (const auto& r : rows)
+        {
+            if (r.moved != K) continue;
+            auto& e = err[r.policy];
+            auto& s = sd[r.policy];
+            if (e.size() < r.t.size()) e.resize(r.t.size());
+            if (s.size() < r.t.size()) s.resize(r.t.size());
+            if (tgrid.size() < r.t.size()) tgrid = r.t;
+            for (size_t i = 0; i < r.t.size(); ++i)
+            {
+                if (i < r.ev.robot_error_per_step.size() && std::isfinite(r.ev.robot_error_per_step[i]))
+                    e[i].push_back(r.ev.robot_error_per_step[i]);
+                s[i].push_back(r.robot_std_m[i]);
+            }
+            for (const auto& [t, v] : r.landmark_error_t)
+                if (std::isfinite(v)) lerr[r.policy][t].push_back(v);
+        }
+        const double tstart = tgrid.empty() ? 0.0 : tgrid.front();
+        auto writeSeries = [&](const std::string& name, const std::map<std::string, std::vector<std::vector<double>>>& m) {
+            std::ofstream f(pd + "/" + name + ".dat");
+            f << "# t";
+            for (const auto& pol : ep.policies) f << " " << pol;
+            f << "\n";
+            for (size_t i = 0; i < tgrid.size(); i += 5)
+            {
+                f << tgrid[i] - tstart;
+                for (const auto& pol : ep.policies)
+                {
+                    const auto it = m.find(pol);
+                    double v = std::nan("");
+                    if (it != m.end() && i < it->second.size() && !it->second[i].empty())
+                        v = core::sampleStats(it->second[i]).mean;
+                    f << " " << (std::isfinite(v) ? std::to_string(v) : "NaN");
+                }
+                f << "\n";
+            }
+        };
+        writeSeries("robot_error_time", err);
+        writeSeries("robot_std_time", sd);
+        {
+            std::ofstream f(pd + "/landmark_error_time.dat");
+            f << "# t";
+            for (const auto& pol : ep.policies) f << " " << pol;
+            f << "\n";
+            std::set<double> ts;
+            for (const auto& [pol, m] : lerr)
+                for (const auto& [t, v] : m) ts.insert(t);
+            for (double t : ts)
+            {
+                f << t - tstart;
+                for (const auto& pol : ep.policies)
+                {
+                    double v = std::nan("");
+                    auto it = lerr.find(pol);
+                    if (it != lerr.end() && it->second.count(t)) v = core::sampleStats(it->second.at(t)).mean;
+                    f << " " << (std::isfinite(v) ? std::to_string(v) : "NaN");
+                }
+                f << "\n";
+            }
+        }
+        {
+            std::ofstream f(pd + "/errors_vs_k.dat");
+            f << "# K";
+            for (const auto& pol : ep.policies) f << " " << pol << "_robot " << pol << "_robot_ci " << pol << "_lm " << pol << "_lm_ci";
+            f << "\n";
+            for (double kd : ep.moved_counts)
+            {
+                const int k = static_cast<int>(kd);
+                f << k;
+                for (const auto& pol : ep.policies)
+                {
+                    const auto re = select(k, pol, [](const ExperimentRow& r) { return r.ev.robot_error_mean_m; });
+                    const auto le = select(k, pol, [](const ExperimentRow& r) { return r.ev.landmark_error_mean_m; });
+                    f << " " << re.mean << " " << re.ci95 << " " << le.mean << " " << le.ci95;
+                }
+                f << "\n";
+            }
+        }
+        const bool have_k = std::any_of(
+            ep.moved_counts.begin(), ep.moved_counts.end(), [&](double k) { return static_cast<int>(k) == K; });
+        if (!have_k)
+            md << "\nNo time-series figures: plot_moved_count = " << K << " is not among moved_counts.\n";
+        if (core::gnuplotAvailable() && have_k)
+        {
+            auto series = [&](const std::string& name, const std::string& title, const std::string& ylabel) {
+                std::ostringstream gp;
+                gp << "set terminal pngcairo size 1000,600\nset output '" << pd << "/" << name << ".png'\n"
+                   << "set title '" << title << "'\nset xlabel 'time [s]'\nset ylabel '" << ylabel << "'\nset grid\nset key top left\n"
+                   << "set datafile missing 'NaN'\nplot ";
+                for (size_t i = 0; i < P; ++i)
+                    gp << (i ? ", " : "") << "'" << pd << "/" << name << ".dat' using 1:" << i + 2
+                       << " with lines lw 2 title '" << ep.policies[i] << "'";
+                gp << "\n";
+                core::runGnuplot(gp.str(), pd + "/" + name + ".gp");
+                plots.push_back(name + ".png");
+            };
+            const std::string kk = " (K = " + std::to_string(K) + ", mean over seeds)";
+            series("robot_error_time", "robot location error" + kk, "error [m]");
+            series("robot_std_time", "robot position standard deviation" + kk, "sqrt(var x + var y) [m]");
+            series("landmark_error_time", "static landmark error" + kk, "mean error [m]");
+        }
+        if (core::gnuplotAvailable())
+        {
+            std::ostringstream gp;
+            gp << "set terminal pngcairo size 1200,500\nset output '" << pd << "/errors_vs_k.png'\n"
+               << "set multiplot layout 1,2\nset grid\nset xlabel 'number of moved landmarks K'\nset key top left\n"
+               << "set title 'robot error'\nset ylabel 'mean error [m]'\nplot ";
+            for (size_t i = 0; i < P; ++i)
+                gp << (i ? ", " : "") << "'" << pd << "/errors_vs_k.dat' using ($1+" << (0.08 * i) << "):" << 2 + 4 * i
+                   << ":" << 3 + 4 * i << " with yerrorlines lw 2 title '" << ep.policies[i] << "'";
+            gp << "\nset title 'static landmark error'\nplot ";
+            for (size_t i = 0; i < P; ++i)
+                gp << (i ? ", " : "") << "'" << pd << "/errors_vs_k.dat' using ($1+" << (0.08 * i) << "):" << 4 + 4 * i
+                   << ":" << 5 + 4 * i << " with yerrorlines lw 2 title '" << ep.policies[i] << "'";
+            gp << "\nunset multiplot\n";
+            core::runGnuplot(gp.str(), pd + "/errors_vs_k.gp");
+            plots.push_back("errors_vs_k.png");
+        }
+    }
+    md << "\n## Figures\n\n";
+    if (plots.empty()) md << "gnuplot was not found: no figures (the .dat files hold the data).\n";
+    for (const auto& p : plots) md << "![" << p << "](" << p << ")\n\n";
+    core::writeFileAtomic(out_dir + "/report.md", md.str());
+    if (!quiet)
+        std::printf("dekf-experiment: %zu runs in %.1f s; %s/results.csv, %s/report.md\n", rows.size(),
+                    wall, out_dir.c_str(), out_dir.c_str());
+    return rows;
+}
+
+int ExperimentApp::main(int argc, const char* const* argv)
+{
+    try
+    {
+        core::CommandLine cl("dekf-experiment", "Monte Carlo study over seeds, policies and moved landmarks.");
+        cl.addOption("config", "FILE.ini", "study configuration", true);
+        cl.addOption("out", "DIR", "output folder (created)", true);
+        cl.addOption("set", "section.key=value", "override an INI key", false, true);
+        cl.addFlag("quiet", "print nothing but errors");
+        if (!cl.parse(argc, argv)) return 0;
+        run(cl.get("config"), cl.get("out"), cl.getAll("set"), cl.has("quiet"));
+        return 0;
+    }
+    catch (const std::exception& e)
+    {
+        std::cerr << "dekf-experiment: error: " << errorText(e) << "\n";
+        return 1;
+    }
+}
+}  // namespace dekf::app

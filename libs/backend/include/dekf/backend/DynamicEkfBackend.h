@@ -1,0 +1,167 @@
+#pragma once
+/// \file DynamicEkfBackend.h
+/// Dynamic EKF SLAM (method.md sections 2 and 3): the main EKF over the robot and the static
+/// landmarks, landmark state analysis (new / existing / ingoing / outgoing) and one individual
+/// EKF per dynamic landmark. The paper's baselines are policies of the same code path.
+///
+/// Approximations (also in docs/backend.md):
+///  - An individual filter's robot part is overwritten each step with the main filter's robot
+///    mean and covariance, and its robot-landmark cross covariance is reset to zero. Its update
+///    therefore only refines the landmark; the robot part of that update is discarded, so a
+///    dynamic landmark never informs the robot pose or the static map.
+///  - Removing a landmark from the main filter (when it turns dynamic) is marginalisation:
+///    what its earlier observations told about the robot and the other landmarks is kept.
+///  - The state analysis needs `evidence_steps` consecutive steps of the same evidence (a gate
+///    failure for ingoing, an expected but missing observation for outgoing) before it acts.
+///  - EKF SLAM is overconfident after long drift (Bailey et al. 2006): at a loop closure every
+///    old landmark fails its individual gate. The relative-consistency core (pairwise landmark
+///    distances, independent of the robot pose) keeps that from being read as landmarks moving.
+
+#include <dekf/backend/EkfSlam.h>
+#include <dekf/backend/Visibility.h>
+#include <dekf/core/Stages.h>
+
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace dekf::backend
+{
+/// What happens to a landmark found to have moved.
+enum class Policy
+{
+    Dynamic,  ///< case 3: individual EKF per dynamic landmark (the proposed method)
+    AsNew,  ///< case 1: the moved landmark is re-added to the main filter as a new landmark
+    Ignore,  ///< case 2: dynamic landmarks are dropped
+    Naive  ///< plain EKF SLAM: no gate on known IDs, no change detection
+};
+const char* toString(Policy p);
+Policy policyFromString(const std::string& s);
+
+/// Data association for observations without landmark IDs.
+enum class Association
+{
+    NearestNeighbour,
+    Jcbb
+};
+
+struct BackendParams
+{
+    /// dynamic | as_new | ignore | naive
+    std::string policy = "dynamic";
+    /// Association for observations without IDs: nn | jcbb (IDs, when present, are used).
+    std::string association = "jcbb";
+    /// Probability of the chi-square innovation gate (position test of a known landmark).
+    double gate_probability = 0.999;
+    /// Chi-square probability under which an unassociated observation is a new landmark.
+    double new_landmark_probability = 0.9999;
+    /// Consecutive steps of evidence before a landmark changes class.
+    int evidence_steps = 3;
+    /// Tell a drifted robot from a moved landmark by the landmarks' mutual consistency: the
+    /// largest set of observations whose pairwise distances agree with the map (a test that does
+    /// not depend on the robot pose) updates the filter; the others are evidence of a move.
+    /// Without such a set, a gate failure counts only when another landmark confirms the pose,
+    /// and misses (outgoing) count only at steps with an accepted observation.
+    bool relative_consistency = true;
+    /// With relative_consistency: a miss counts only when an observation updated the main
+    /// filter at most this many steps ago (0: at the same step), so that a pose that drifted
+    /// without landmark support does not declare landmarks outgoing.
+    int pose_confirmation_steps = 50;
+    /// Steps without observation after which a dynamic landmark's filter is retired (0: never).
+    int dynamic_retire_steps = 0;
+    /// Robot prior.
+    double initial_x_m = 0, initial_y_m = 0, initial_theta_deg = 0;
+    double initial_std_xy_m = 0, initial_std_theta_deg = 0;
+    /// Expected-set visibility margins.
+    VisibilityParams visibility;
+
+    void load(const core::Config& cfg, const std::string& section);
+};
+
+class DynamicEkfBackend : public core::Backend
+{
+   public:
+    DynamicEkfBackend();
+
+    void configure(const core::Config& cfg, const std::string& section) override;
+    void setParams(const BackendParams& p);
+    const BackendParams& params() const { return params_; }
+
+    void process(const core::Step& step) override;
+    core::RobotEstimate robot() const override;
+    std::vector<core::LandmarkEstimate> landmarks() const override;
+    std::vector<core::StateEvent> takeEvents() override;
+    core::BackendStats stats() const override;
+    std::string policy() const override { return toString(policy_); }
+
+    const EkfSlam& mainFilter() const { return main_; }
+
+   private:
+    /// Everything known about one landmark (by the observation's landmark ID).
+    struct Record
+    {
+        core::LandmarkId id = core::kNoId;
+        EkfSlam::Key key = -1;  ///< key in the main filter, -1 when not in it
+        core::LandmarkClass cls = core::LandmarkClass::Static;
+        core::LandmarkState state = core::LandmarkState::New;
+        int mismatch = 0;  ///< consecutive steps observed outside the gate
+        int miss = 0;  ///< consecutive steps expected but not observed
+        size_t n_obs = 0;
+        size_t last_seen = 0;
+        bool ignored = false;  ///< policy ignore: no longer used
+        bool lost = false;  ///< outgoing and not found again yet (no position)
+        /// Individual filter (policy dynamic): state (robot | landmark) and covariance.
+        bool has_filter = false;
+        Eigen::VectorXd xf;
+        Eigen::MatrixXd Pf;
+        Eigen::VectorXd last_p;  ///< last known position
+        Eigen::MatrixXd last_P;
+        Eigen::MatrixXd last_R;  ///< last observation noise (for the expected-set test)
+    };
+
+    /// An observation of a landmark of the main filter, with its prediction.
+    struct StaticObs
+    {
+        core::LandmarkId id;
+        size_t obs;
+        EkfSlam::Prediction pred;
+        Eigen::VectorXd nu;
+    };
+    /// Indices (into `obs`) of the largest set of pairwise-consistent observations.
+    std::vector<size_t> consistentCore(const core::Step& step, const std::vector<StaticObs>& obs) const;
+
+    void initialise(const core::Step& step);
+    void predict(const core::Motion& m);
+    std::vector<core::LandmarkId> associateWithoutIds(const core::Step& step);
+    void setState(Record& r, core::LandmarkState s, const core::Step& step);
+    void declareIngoing(Record& r, const core::LandmarkObservation& z, const core::Step& step);
+    void declareOutgoing(Record& r, const core::Step& step);
+    void addToMain(Record& r, const core::LandmarkObservation& z, const core::Step& step);
+    void removeFromMain(Record& r);
+    void initIndividual(Record& r, const core::LandmarkObservation& z, const core::Step& step);
+    void syncIndividual(Record& r) const;
+    /// Individual-filter prediction of the observation: z_hat, H = [H_x H_l], S.
+    void predictIndividual(
+        const Record& r, const core::Step& step, const Eigen::MatrixXd& R, Eigen::VectorXd& z_hat,
+        Eigen::MatrixXd& H, Eigen::MatrixXd& S) const;
+    void updateIndividual(Record& r, const core::LandmarkObservation& z, const core::Step& step);
+
+    BackendParams params_;
+    Policy policy_ = Policy::Dynamic;
+    Association association_ = Association::Jcbb;
+    double gate2_[4] = {0, 0, 0, 0};  ///< chi-square gate by dimension
+    EkfSlam main_;
+    bool initialised_ = false;
+    core::ObservationModel model_ = core::ObservationModel::RangeBearing2D;
+    int dim_ = 2;
+    std::map<core::LandmarkId, Record> records_;
+    EkfSlam::Key next_key_ = 0;
+    core::LandmarkId next_internal_id_ = 1000000000;
+    std::vector<core::StateEvent> events_;
+    size_t last_confirmed_step_ = 0;
+    bool has_confirmed_ = false;
+    core::BackendStats stats_;
+};
+
+}  // namespace dekf::backend

@@ -1,0 +1,106 @@
+#pragma once
+/// \file EkfSlam.h
+/// The main EKF over the robot pose and the landmarks it holds (method.md section 2, first
+/// factor). The state layout is written once here:
+///
+///     x = [ x_robot (kPoseDim) | l_0 (dim) | l_1 (dim) | ... ]
+///
+/// Landmarks are addressed by a caller-chosen Key; landmarkOffset(slot) gives their rows.
+/// Covariance updates are symmetrised after each step and checked for negative diagonals.
+
+#include <dekf/backend/Models.h>
+#include <dekf/core/Types.h>
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <stdexcept>
+#include <unordered_map>
+#include <vector>
+
+namespace dekf::backend
+{
+class NumericalError : public std::runtime_error
+{
+   public:
+    using std::runtime_error::runtime_error;
+};
+
+class EkfSlam
+{
+   public:
+    using Key = int64_t;
+
+    explicit EkfSlam(int landmark_dim = 2);
+
+    /// Clears the map and sets the robot prior.
+    void reset(const Vec3& x0, const Mat3& P0);
+
+    int landmarkDim() const { return dim_; }
+    size_t numLandmarks() const { return keys_.size(); }
+    Eigen::Index landmarkOffset(size_t slot) const
+    {
+        return kPoseDim + static_cast<Eigen::Index>(slot) * dim_;
+    }
+    Eigen::Index stateSize() const { return x_.size(); }
+
+    /// Prediction with an odometry increment u and its covariance Q_u (robot frame).
+    void predictIncrement(const Vec3& u, const Mat3& Q_u);
+    /// Prediction with wheel travel (eq. 8) and its covariance Q_w over (ds_r, ds_l).
+    void predictWheels(double ds_r, double ds_l, double wheel_base_m, const Mat2& Q_w);
+
+    bool has(Key k) const { return slot_.count(k) > 0; }
+    size_t slotOf(Key k) const;
+    const std::vector<Key>& keys() const { return keys_; }
+
+    /// Adds a landmark through the inverse observation model, with its full cross covariance.
+    void addLandmark(
+        Key k, core::ObservationModel model, const Eigen::VectorXd& z, const Eigen::MatrixXd& R,
+        const mrpt::poses::CPose3D& T_robot_sensor);
+    /// Removes a landmark by marginalisation (its rows and columns are deleted).
+    void removeLandmark(Key k);
+
+    /// Predicted observation of landmark k with Jacobians and innovation covariance S.
+    struct Prediction
+    {
+        Key key = 0;
+        Eigen::VectorXd z_hat;
+        Eigen::MatrixXd H_x;  ///< d x kPoseDim
+        Eigen::MatrixXd H_l;  ///< d x dim
+        Eigen::MatrixXd S;  ///< d x d, H P H^T + R
+    };
+    Prediction predict(
+        Key k, core::ObservationModel model, const mrpt::poses::CPose3D& T_robot_sensor,
+        const Eigen::MatrixXd& R) const;
+
+    /// One accepted observation for the joint update.
+    struct Measurement
+    {
+        Prediction pred;
+        Eigen::VectorXd nu;  ///< innovation z - z_hat
+        Eigen::MatrixXd R;
+    };
+    /// Joint EKF update with all measurements of a step.
+    void update(const std::vector<Measurement>& ms);
+
+    Vec3 robotMean() const { return x_.head<kPoseDim>(); }
+    Mat3 robotCov() const { return P_.topLeftCorner<kPoseDim, kPoseDim>(); }
+    Eigen::VectorXd landmarkMean(Key k) const;
+    Eigen::MatrixXd landmarkCov(Key k) const;
+    const Eigen::VectorXd& x() const { return x_; }
+    const Eigen::MatrixXd& P() const { return P_; }
+
+    /// Throws NumericalError naming the index and value on a non-finite state or a negative
+    /// covariance diagonal.
+    void checkHealth(const char* where) const;
+
+   private:
+    void predictRobot(const Vec3& x_new, const Mat3& F_x, const Mat3& Q);
+
+    int dim_;
+    Eigen::VectorXd x_;
+    Eigen::MatrixXd P_;
+    std::vector<Key> keys_;
+    std::unordered_map<Key, size_t> slot_;
+};
+
+}  // namespace dekf::backend

@@ -1,0 +1,28 @@
+#pragma once
+/// \file Progress.h
+/// A one-line terminal progress report (done/total, rate, time left). Silent when stderr is not
+/// a terminal or when the CI environment variable is set.
+
+#include <chrono>
+#include <string>
+
+namespace dekf::core
+{
+class Progress
+{
+   public:
+    /// `total` = 0 when unknown.
+    Progress(std::string what, size_t total, std::string unit = "frames");
+    ~Progress();
+    void update(size_t done);
+    void finish();
+    static bool enabledByEnvironment();
+
+   private:
+    std::string what_, unit_;
+    size_t total_;
+    bool enabled_;
+    bool finished_ = false;
+    std::chrono::steady_clock::time_point start_, last_;
+};
+}  // namespace dekf::core

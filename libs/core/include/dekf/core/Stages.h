@@ -1,0 +1,125 @@
+#pragma once
+/// \file Stages.h
+/// The pipeline stage interfaces and their registries. Stage implementations live in
+/// libs/frontend, libs/backend, libs/mapping or external plugins; they depend on this file only.
+
+#include <dekf/core/Config.h>
+#include <dekf/core/Registry.h>
+#include <dekf/core/Types.h>
+#include <mrpt/system/COutputLogger.h>
+
+#include <Eigen/Core>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace dekf::core
+{
+/// Reads a recorded log and turns it into Steps.
+class Frontend : public mrpt::system::COutputLogger
+{
+   public:
+    Frontend() : mrpt::system::COutputLogger("frontend") {}
+    ~Frontend() override = default;
+    /// Reads the parameters of `section`; throws ConfigError.
+    virtual void configure(const Config& cfg, const std::string& section) = 0;
+    /// Opens the input; throws with the path on failure.
+    virtual void open(const std::string& path) = 0;
+    /// Produces the next step; false at the end of the input. Throws naming file and record.
+    virtual bool next(Step& step) = 0;
+};
+
+/// Class of a landmark: part of the main filter, or tracked by its own filter.
+enum class LandmarkClass
+{
+    Static,
+    Dynamic
+};
+
+/// Landmark state of method.md section 3.
+enum class LandmarkState
+{
+    New,
+    Existing,
+    Ingoing,
+    Outgoing
+};
+
+const char* toString(LandmarkClass c);
+const char* toString(LandmarkState s);
+
+struct LandmarkEstimate
+{
+    LandmarkId id = kNoId;  ///< observation ID, or an internal one (>= 1e9) without IDs
+    Eigen::Vector3d p_world = Eigen::Vector3d::Zero();  ///< z = 0 for planar landmarks
+    Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+    LandmarkClass cls = LandmarkClass::Static;
+    LandmarkState state = LandmarkState::New;
+    bool located = true;  ///< false for an outgoing landmark whose new place is unknown
+    size_t observations = 0;
+};
+
+/// A change of landmark state, for events.csv and the detection metrics.
+struct StateEvent
+{
+    mrpt::Clock::time_point stamp{};
+    size_t step = 0;
+    LandmarkId id = kNoId;
+    LandmarkState from = LandmarkState::New;
+    LandmarkState to = LandmarkState::New;
+};
+
+/// Planar robot pose estimate.
+struct RobotEstimate
+{
+    Eigen::Vector3d x = Eigen::Vector3d::Zero();  ///< (x_m, y_m, theta_rad)
+    Eigen::Matrix3d P = Eigen::Matrix3d::Zero();
+};
+
+/// Sizes and timing of the estimator, printed in the summary (method.md section 2).
+struct BackendStats
+{
+    size_t static_landmarks = 0;
+    size_t dynamic_landmarks = 0;
+    size_t main_covariance_side = 0;  ///< N(l_s) Dim(l) + Dim(x)
+    size_t individual_covariance_side = 0;  ///< Dim(l) + Dim(x), one per dynamic landmark
+    size_t traditional_covariance_side = 0;  ///< N(l_s + l_d) Dim(l) + Dim(x)
+    size_t observations_used = 0;
+    size_t observations_gated = 0;
+};
+
+/// The estimator.
+class Backend : public mrpt::system::COutputLogger
+{
+   public:
+    Backend() : mrpt::system::COutputLogger("backend") {}
+    ~Backend() override = default;
+    virtual void configure(const Config& cfg, const std::string& section) = 0;
+    virtual void process(const Step& step) = 0;
+    virtual RobotEstimate robot() const = 0;
+    virtual std::vector<LandmarkEstimate> landmarks() const = 0;
+    /// Events since the last call.
+    virtual std::vector<StateEvent> takeEvents() = 0;
+    virtual BackendStats stats() const = 0;
+    /// Short name of the landmark policy in use (summary.json "policy").
+    virtual std::string policy() const = 0;
+};
+
+/// Builds map products from the steps and the backend estimate, and writes them.
+class Mapping : public mrpt::system::COutputLogger
+{
+   public:
+    Mapping() : mrpt::system::COutputLogger("mapping") {}
+    ~Mapping() override = default;
+    virtual void configure(const Config& cfg, const std::string& section) = 0;
+    virtual void update(const Step& step, const Backend& backend) = 0;
+    /// Writes the products into `out_dir`; returns the names of the files written.
+    virtual std::vector<std::string> write(const std::string& out_dir) = 0;
+};
+
+Registry<Frontend>& frontendRegistry();
+Registry<Backend>& backendRegistry();
+Registry<Mapping>& mappingRegistry();
+
+}  // namespace dekf::core

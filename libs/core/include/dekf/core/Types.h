@@ -1,0 +1,85 @@
+#pragma once
+/// \file Types.h
+/// Data passed between the pipeline stages: one Step per processed sensor frame.
+
+#include <mrpt/core/Clock.h>
+#include <mrpt/poses/CPose3D.h>
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <limits>
+#include <string>
+#include <vector>
+
+namespace dekf::core
+{
+/// Landmark identifier as carried by the observation; kNoId when the sensor gives none.
+using LandmarkId = int64_t;
+constexpr LandmarkId kNoId = -1;
+
+/// Odometry between two consecutive steps, in the robot frame of the earlier step.
+struct Motion
+{
+    enum class Kind
+    {
+        PoseIncrement,  ///< (dx, dy, dtheta) with covariance (CActionRobotMovement2D, odometry)
+        WheelTravel  ///< travelled distance of each wheel (method.md eq. 8)
+    };
+    Kind kind = Kind::PoseIncrement;
+    /// PoseIncrement: (dx_m, dy_m, dtheta_rad) in the frame of the earlier pose.
+    Eigen::Vector3d delta = Eigen::Vector3d::Zero();
+    /// PoseIncrement: covariance of `delta` (3x3). Zero means "not given by the source".
+    Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+    bool has_cov = false;
+    /// WheelTravel: left and right wheel travel in metres, their covariance and the wheel base.
+    double ds_left_m = 0;
+    double ds_right_m = 0;
+    Eigen::Matrix2d wheel_cov = Eigen::Matrix2d::Zero();  ///< over (ds_right, ds_left)
+    double wheel_base_m = 0;
+};
+
+/// How a landmark observation is parameterised.
+enum class ObservationModel
+{
+    RangeBearing2D,  ///< z = (range_m, bearing_rad) in the sensor frame, planar landmarks
+    Point3D  ///< z = (x, y, z) of the landmark in the sensor frame, metres
+};
+
+/// One measured landmark.
+struct LandmarkObservation
+{
+    LandmarkId id = kNoId;
+    Eigen::VectorXd z;  ///< 2 or 3 components, see ObservationModel
+    Eigen::MatrixXd R;  ///< covariance of z
+    std::vector<float> descriptor;  ///< appearance descriptor (visual frontends), may be empty
+};
+
+/// Where the sensor sees: used for the expected set Z^e_t (method.md section 3).
+struct SensorFieldOfView
+{
+    double min_range_m = 0.0;
+    double max_range_m = std::numeric_limits<double>::infinity();
+    double fov_h_rad = 2 * M_PI;  ///< full horizontal aperture
+    double fov_v_rad = M_PI;  ///< full vertical aperture (Point3D only)
+};
+
+/// One processed frame: the odometry since the previous frame and what the sensor saw.
+struct Step
+{
+    size_t index = 0;  ///< 0-based step number
+    mrpt::Clock::time_point stamp{};
+    std::string source;  ///< "file.rawlog record 12" for messages
+    std::vector<Motion> motions;  ///< odometry since the previous step, in order
+    ObservationModel model = ObservationModel::RangeBearing2D;
+    mrpt::poses::CPose3D T_robot_sensor;  ///< sensor pose on the robot
+    SensorFieldOfView fov;
+    bool fov_from_source = false;  ///< true when the rawlog declared the sensor limits
+    /// False for a step that carries odometry only (no sensor reading, so no expected set).
+    bool sensed = true;
+    std::vector<LandmarkObservation> observations;
+};
+
+/// Seconds since the epoch of a time point (for TUM files and reports).
+inline double toSeconds(mrpt::Clock::time_point t) { return mrpt::Clock::toDouble(t); }
+
+}  // namespace dekf::core

@@ -1,0 +1,113 @@
+#include <dekf/core/Json.h>
+
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+
+namespace dekf::core
+{
+std::string jsonEscape(const std::string& s)
+{
+    std::string o = "\"";
+    for (char c : s)
+    {
+        switch (c)
+        {
+            case '"': o += "\\\""; break;
+            case '\\': o += "\\\\"; break;
+            case '\n': o += "\\n"; break;
+            case '\t': o += "\\t"; break;
+            default:
+                if (static_cast<unsigned char>(c) < 0x20)
+                {
+                    char b[8];
+                    std::snprintf(b, sizeof(b), "\\u%04x", c);
+                    o += b;
+                }
+                else
+                    o += c;
+        }
+    }
+    return o + "\"";
+}
+
+JsonObject& JsonObject::set(const std::string& key, double v)
+{
+    if (!std::isfinite(v)) return setNull(key);
+    char b[40];
+    std::snprintf(b, sizeof(b), "%.10g", v);
+    items_.emplace_back(key, b);
+    order_.emplace_back(key, 0);
+    return *this;
+}
+JsonObject& JsonObject::set(const std::string& key, int64_t v)
+{
+    items_.emplace_back(key, std::to_string(v));
+    order_.emplace_back(key, 0);
+    return *this;
+}
+JsonObject& JsonObject::set(const std::string& key, bool v)
+{
+    items_.emplace_back(key, v ? "true" : "false");
+    order_.emplace_back(key, 0);
+    return *this;
+}
+JsonObject& JsonObject::set(const std::string& key, const std::string& v)
+{
+    items_.emplace_back(key, jsonEscape(v));
+    order_.emplace_back(key, 0);
+    return *this;
+}
+JsonObject& JsonObject::set(const std::string& key, const JsonObject& v)
+{
+    children_.emplace_back(key, v);
+    order_.emplace_back(key, 1);
+    return *this;
+}
+JsonObject& JsonObject::setNull(const std::string& key)
+{
+    items_.emplace_back(key, "null");
+    order_.emplace_back(key, 0);
+    return *this;
+}
+
+std::string JsonObject::dump(int indent, int level) const
+{
+    const std::string pad(static_cast<size_t>(indent * (level + 1)), ' ');
+    const std::string pad_end(static_cast<size_t>(indent * level), ' ');
+    std::ostringstream o;
+    o << "{\n";
+    size_t si = 0, ci = 0;
+    for (size_t k = 0; k < order_.size(); ++k)
+    {
+        o << pad << jsonEscape(order_[k].first) << ": ";
+        if (order_[k].second == 0)
+            o << items_[si++].second;
+        else
+            o << children_[ci++].second.dump(indent, level + 1);
+        o << (k + 1 < order_.size() ? ",\n" : "\n");
+    }
+    o << pad_end << "}";
+    return o.str();
+}
+
+void writeFileAtomic(const std::string& path, const std::string& text)
+{
+    const std::string tmp = path + ".tmp";
+    {
+        std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
+        if (!f) throw std::runtime_error("cannot write '" + path + "'");
+        f << text;
+        f.flush();
+        if (!f) throw std::runtime_error("error writing '" + path + "'");
+    }
+    if (std::rename(tmp.c_str(), path.c_str()) != 0)
+    {
+        std::remove(tmp.c_str());
+        throw std::runtime_error("cannot write '" + path + "' (rename failed)");
+    }
+}
+
+}  // namespace dekf::core

@@ -1,0 +1,40 @@
+#include <dekf/core/Stages.h>
+
+namespace dekf::core
+{
+const char* toString(LandmarkClass c) { return c == LandmarkClass::Static ? "static" : "dynamic"; }
+
+const char* toString(LandmarkState s)
+{
+    switch (s)
+    {
+        case LandmarkState::New: return "new";
+        case LandmarkState::Existing: return "existing";
+        case LandmarkState::Ingoing: return "ingoing";
+        case LandmarkState::Outgoing: return "outgoing";
+    }
+    return "?";
+}
+
+Registry<Frontend>& frontendRegistry()
+{
+    // Never destroyed: plugins unregister from their static destructors, which may run
+    // after this translation unit's statics when the plugin is dlclose'd at exit.
+    static auto* r = new Registry<Frontend>("frontend");
+    return *r;
+}
+Registry<Backend>& backendRegistry()
+{
+    // Never destroyed: plugins unregister from their static destructors, which may run
+    // after this translation unit's statics when the plugin is dlclose'd at exit.
+    static auto* r = new Registry<Backend>("backend");
+    return *r;
+}
+Registry<Mapping>& mappingRegistry()
+{
+    // Never destroyed: plugins unregister from their static destructors, which may run
+    // after this translation unit's statics when the plugin is dlclose'd at exit.
+    static auto* r = new Registry<Mapping>("mapping");
+    return *r;
+}
+}  // namespace dekf::core

@@ -1,0 +1,176 @@
+#include <dekf/core/Trajectory.h>
+
+#include <Eigen/Geometry>
+#include <boost/math/distributions/chi_squared.hpp>
+#include <boost/math/distributions/students_t.hpp>
+#include <cmath>
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+
+namespace dekf::core
+{
+double StampedPose::yaw() const
+{
+    const Eigen::Matrix3d R = q.toRotationMatrix();
+    return std::atan2(R(1, 0), R(0, 0));
+}
+
+StampedPose planarPose(double t, double x, double y, double theta)
+{
+    StampedPose s;
+    s.t = t;
+    s.p = Eigen::Vector3d(x, y, 0);
+    s.q = Eigen::Quaterniond(Eigen::AngleAxisd(theta, Eigen::Vector3d::UnitZ()));
+    return s;
+}
+
+Trajectory readTum(const std::string& path)
+{
+    std::ifstream f(path);
+    if (!f) throw std::runtime_error("cannot read trajectory '" + path + "'");
+    Trajectory out;
+    std::string line;
+    size_t n = 0;
+    while (std::getline(f, line))
+    {
+        ++n;
+        if (line.empty() || line[0] == '#') continue;
+        std::istringstream in(line);
+        double v[8];
+        for (double& x : v)
+            if (!(in >> x))
+                throw std::runtime_error(
+                    path + ":" + std::to_string(n) + ": expected 8 numbers (TUM format)");
+        for (double x : v)
+            if (!std::isfinite(x))
+                throw std::runtime_error(path + ":" + std::to_string(n) + ": non-finite value");
+        StampedPose s;
+        s.t = v[0];
+        s.p = Eigen::Vector3d(v[1], v[2], v[3]);
+        s.q = Eigen::Quaterniond(v[7], v[4], v[5], v[6]);
+        if (std::abs(s.q.norm() - 1.0) > 1e-3)
+            throw std::runtime_error(path + ":" + std::to_string(n) + ": quaternion not unit");
+        s.q.normalize();
+        out.push_back(s);
+    }
+    return out;
+}
+
+std::string formatTumLine(const StampedPose& p)
+{
+    char b[256];
+    std::snprintf(
+        b, sizeof(b), "%.9f %.6f %.6f %.6f %.9f %.9f %.9f %.9f", p.t, p.p.x(), p.p.y(), p.p.z(),
+        p.q.x(), p.q.y(), p.q.z(), p.q.w());
+    return b;
+}
+
+void writeTum(const std::string& path, const Trajectory& traj)
+{
+    std::ofstream f(path);
+    if (!f) throw std::runtime_error("cannot write trajectory '" + path + "'");
+    f << "# timestamp tx ty tz qx qy qz qw\n";
+    for (const auto& p : traj) f << formatTumLine(p) << "\n";
+    if (!f) throw std::runtime_error("error writing trajectory '" + path + "'");
+}
+
+std::vector<std::pair<size_t, size_t>> associateByTime(
+    const Trajectory& est, const Trajectory& ref, double max_dt_s)
+{
+    std::vector<std::pair<size_t, size_t>> pairs;
+    size_t j = 0;
+    for (size_t i = 0; i < est.size(); ++i)
+    {
+        while (j + 1 < ref.size() &&
+               std::abs(ref[j + 1].t - est[i].t) <= std::abs(ref[j].t - est[i].t))
+            ++j;
+        if (!ref.empty() && std::abs(ref[j].t - est[i].t) <= max_dt_s) pairs.emplace_back(i, j);
+    }
+    return pairs;
+}
+
+RigidAlignment alignRigid(
+    const std::vector<Eigen::Vector3d>& est, const std::vector<Eigen::Vector3d>& ref)
+{
+    RigidAlignment a;
+    if (est.size() < 3) return a;
+    Eigen::Matrix3Xd A(3, est.size()), B(3, ref.size());
+    for (size_t i = 0; i < est.size(); ++i)
+    {
+        A.col(static_cast<Eigen::Index>(i)) = est[i];
+        B.col(static_cast<Eigen::Index>(i)) = ref[i];
+    }
+    const Eigen::Matrix4d T = Eigen::umeyama(A, B, false);
+    a.R = T.topLeftCorner<3, 3>();
+    a.t = T.topRightCorner<3, 1>();
+    return a;
+}
+
+TrajectoryErrors evaluateTrajectory(
+    const Trajectory& est, const Trajectory& ref, double max_dt_s, size_t rpe_delta)
+{
+    TrajectoryErrors e;
+    const auto pairs = associateByTime(est, ref, max_dt_s);
+    e.matched = pairs.size();
+    if (pairs.empty()) return e;
+    std::vector<Eigen::Vector3d> a, b;
+    for (const auto& [i, j] : pairs)
+    {
+        a.push_back(est[i].p);
+        b.push_back(ref[j].p);
+    }
+    const RigidAlignment al = alignRigid(a, b);
+    double ate = 0, un = 0, un2 = 0;
+    for (size_t k = 0; k < a.size(); ++k)
+    {
+        ate += (al.R * a[k] + al.t - b[k]).squaredNorm();
+        const double d = (a[k] - b[k]).norm();
+        un += d;
+        un2 += d * d;
+    }
+    e.ate_rmse_m = std::sqrt(ate / a.size());
+    e.unaligned_mean_m = un / a.size();
+    e.unaligned_rmse_m = std::sqrt(un2 / a.size());
+    double rpe = 0;
+    size_t nr = 0;
+    for (size_t k = 0; k + rpe_delta < pairs.size(); ++k)
+    {
+        const auto& e0 = est[pairs[k].first];
+        const auto& e1 = est[pairs[k + rpe_delta].first];
+        const auto& r0 = ref[pairs[k].second];
+        const auto& r1 = ref[pairs[k + rpe_delta].second];
+        const Eigen::Vector3d de = e0.q.conjugate() * (e1.p - e0.p);
+        const Eigen::Vector3d dr = r0.q.conjugate() * (r1.p - r0.p);
+        rpe += (de - dr).squaredNorm();
+        ++nr;
+    }
+    e.rpe_trans_m = nr ? std::sqrt(rpe / nr) : 0.0;
+    return e;
+}
+
+SampleStats sampleStats(const std::vector<double>& v)
+{
+    SampleStats s;
+    s.n = v.size();
+    if (v.empty()) return s;
+    double sum = 0;
+    for (double x : v) sum += x;
+    s.mean = sum / v.size();
+    if (v.size() < 2) return s;
+    double ss = 0;
+    for (double x : v) ss += (x - s.mean) * (x - s.mean);
+    s.stddev = std::sqrt(ss / (v.size() - 1));
+    const boost::math::students_t t(static_cast<double>(v.size() - 1));
+    s.ci95 = boost::math::quantile(boost::math::complement(t, 0.025)) * s.stddev /
+             std::sqrt(static_cast<double>(v.size()));
+    return s;
+}
+
+double chi2Quantile(double p, double dof)
+{
+    const boost::math::chi_squared d(dof);
+    return boost::math::quantile(d, p);
+}
+
+}  // namespace dekf::core

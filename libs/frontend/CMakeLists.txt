@@ -1,0 +1,11 @@
+# Frontend stage: rawlog ingestion (range-bearing landmarks; RGB-D in features.cmake).
+dekf_add_library(dekf_frontend
+  SOURCES
+    src/RawlogReader.cpp
+    src/RangeBearingFrontend.cpp
+  DEPS
+    dekf_core mrpt::obs mrpt::io mrpt::serialization
+)
+
+# Visual features (SURF and OpenCV detectors, depth processing): see features.cmake.
+include(${CMAKE_CURRENT_SOURCE_DIR}/features.cmake OPTIONAL)

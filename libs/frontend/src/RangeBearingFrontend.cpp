@@ -1,0 +1,280 @@
+#include <dekf/frontend/RangeBearingFrontend.h>
+#include <mrpt/obs/CActionCollection.h>
+#include <mrpt/obs/CActionRobotMovement2D.h>
+#include <mrpt/obs/CObservationOdometry.h>
+#include <mrpt/obs/CSensoryFrame.h>
+#include <mrpt/poses/CPosePDFGaussian.h>
+
+#include <Eigen/LU>
+#include <cmath>
+
+namespace dekf::frontend
+{
+using mrpt::obs::CObservationBearingRange;
+
+void RangeBearingParams::load(const core::Config& cfg, const std::string& s)
+{
+    noise = cfg.getChoice(s, "noise", noise, {"source", "params"});
+    DEKF_LOAD(cfg, s, *this, range_std_m);
+    DEKF_LOAD(cfg, s, *this, bearing_std_deg);
+    fov = cfg.getChoice(s, "fov", fov, {"source", "params"});
+    DEKF_LOAD(cfg, s, *this, min_range_m);
+    DEKF_LOAD(cfg, s, *this, max_range_m);
+    DEKF_LOAD(cfg, s, *this, fov_deg);
+    odometry = cfg.getChoice(s, "odometry", odometry, {"auto", "pose", "encoders"});
+    odometry_noise = cfg.getChoice(s, "odometry_noise", odometry_noise, {"auto", "source", "params"});
+    DEKF_LOAD(cfg, s, *this, odo_std_xy_m);
+    DEKF_LOAD(cfg, s, *this, odo_std_phi_deg);
+    DEKF_LOAD(cfg, s, *this, odo_std_xy_rel);
+    DEKF_LOAD(cfg, s, *this, odo_std_phi_deg_per_m);
+    DEKF_LOAD(cfg, s, *this, ticks_per_m);
+    DEKF_LOAD(cfg, s, *this, wheel_base_m);
+    DEKF_LOAD(cfg, s, *this, wheel_std_per_sqrt_m);
+    core::checkPositive(cfg, s, "range_std_m", range_std_m);
+    core::checkPositive(cfg, s, "bearing_std_deg", bearing_std_deg);
+    core::checkNonNegative(cfg, s, "min_range_m", min_range_m);
+    if (!(max_range_m > min_range_m)) cfg.fail(s, "max_range_m", "violates max_range_m > min_range_m");
+    core::checkRange(cfg, s, "fov_deg", fov_deg, 1e-3, 360.0);
+    core::checkNonNegative(cfg, s, "odo_std_xy_m", odo_std_xy_m);
+    core::checkNonNegative(cfg, s, "odo_std_phi_deg", odo_std_phi_deg);
+    core::checkNonNegative(cfg, s, "odo_std_xy_rel", odo_std_xy_rel);
+    core::checkNonNegative(cfg, s, "odo_std_phi_deg_per_m", odo_std_phi_deg_per_m);
+    core::checkPositive(cfg, s, "ticks_per_m", ticks_per_m);
+    core::checkPositive(cfg, s, "wheel_base_m", wheel_base_m);
+    core::checkNonNegative(cfg, s, "wheel_std_per_sqrt_m", wheel_std_per_sqrt_m);
+}
+
+RangeBearingConverter::RangeBearingConverter(RangeBearingParams p) : p_(std::move(p)) {}
+
+namespace
+{
+bool finite3(const Eigen::Matrix3d& m) { return m.allFinite(); }
+
+[[noreturn]] void bad(const std::string& where, const std::string& what)
+{
+    throw RawlogError(where + ": " + what);
+}
+}  // namespace
+
+void RangeBearingConverter::addIncrement(
+    const mrpt::poses::CPose2D& inc, const std::optional<Eigen::Matrix3d>& cov,
+    const std::string& where)
+{
+    core::Motion m;
+    m.kind = core::Motion::Kind::PoseIncrement;
+    m.delta = Eigen::Vector3d(inc.x(), inc.y(), inc.phi());
+    if (!m.delta.allFinite()) bad(where, "odometry increment is not finite");
+    const bool use_source =
+        p_.odometry_noise == "source" || (p_.odometry_noise == "auto" && cov.has_value());
+    if (use_source)
+    {
+        if (!cov)
+            bad(where, "odometry has no covariance but [frontend] odometry_noise = source");
+        if (!finite3(*cov) || (*cov)(0, 0) < 0 || (*cov)(1, 1) < 0 || (*cov)(2, 2) < 0)
+            bad(where, "odometry covariance is not finite or has a negative variance");
+        m.cov = *cov;
+    }
+    else
+    {
+        const double d = std::hypot(m.delta[0], m.delta[1]);
+        const double sxy = p_.odo_std_xy_m + p_.odo_std_xy_rel * d;
+        const double sphi = (p_.odo_std_phi_deg + p_.odo_std_phi_deg_per_m * d) * M_PI / 180.0;
+        m.cov = Eigen::Vector3d(sxy * sxy, sxy * sxy, sphi * sphi).asDiagonal();
+    }
+    m.has_cov = true;
+    pending_.push_back(m);
+}
+
+void RangeBearingConverter::addWheels(double ticks_left, double ticks_right, const std::string& where)
+{
+    core::Motion m;
+    m.kind = core::Motion::Kind::WheelTravel;
+    m.ds_left_m = ticks_left / p_.ticks_per_m;
+    m.ds_right_m = ticks_right / p_.ticks_per_m;
+    if (!std::isfinite(m.ds_left_m) || !std::isfinite(m.ds_right_m))
+        bad(where, "encoder travel is not finite");
+    const double k2 = p_.wheel_std_per_sqrt_m * p_.wheel_std_per_sqrt_m;
+    const double floor = 1e-12;
+    m.wheel_cov << k2 * std::abs(m.ds_right_m) + floor, 0, 0, k2 * std::abs(m.ds_left_m) + floor;
+    m.wheel_base_m = p_.wheel_base_m;
+    pending_.push_back(m);
+}
+
+void RangeBearingConverter::makeStep(
+    const CObservationBearingRange& o, const std::string& where, core::Step& step)
+{
+    step = core::Step{};
+    step.index = steps_++;
+    step.stamp = o.timestamp;
+    step.source = where;
+    step.motions.swap(pending_);
+    step.model = core::ObservationModel::RangeBearing2D;
+    step.T_robot_sensor = o.sensorLocationOnRobot;
+    if (p_.fov == "source")
+    {
+        step.fov.min_range_m = o.minSensorDistance;
+        step.fov.max_range_m = o.maxSensorDistance > 0 ? o.maxSensorDistance
+                                                       : std::numeric_limits<double>::infinity();
+        step.fov.fov_h_rad = o.fieldOfView_yaw;
+        step.fov_from_source = true;
+        if (!std::isfinite(o.minSensorDistance) || !std::isfinite(o.fieldOfView_yaw) ||
+            o.fieldOfView_yaw <= 0)
+            bad(where, "sensor limits (minSensorDistance, fieldOfView_yaw) not valid");
+    }
+    else
+    {
+        step.fov.min_range_m = p_.min_range_m;
+        step.fov.max_range_m = p_.max_range_m;
+        step.fov.fov_h_rad = p_.fov_deg * M_PI / 180.0;
+    }
+    const bool params_noise = p_.noise == "params";
+    for (size_t k = 0; k < o.sensedData.size(); ++k)
+    {
+        const auto& m = o.sensedData[k];
+        const std::string item = where + " measurement " + std::to_string(k);
+        if (!std::isfinite(m.range) || !std::isfinite(m.yaw) || m.range < 0)
+            bad(item, "range/yaw not finite or negative range");
+        core::LandmarkObservation lo;
+        lo.id = m.landmarkID < 0 ? core::kNoId : static_cast<core::LandmarkId>(m.landmarkID);
+        lo.z = Eigen::Vector2d(m.range, m.yaw);
+        Eigen::Matrix2d R;
+        if (params_noise)
+        {
+            const double sb = p_.bearing_std_deg * M_PI / 180.0;
+            R << p_.range_std_m * p_.range_std_m, 0, 0, sb * sb;
+        }
+        else if (o.validCovariances)
+        {
+            R << m.covariance(0, 0), m.covariance(0, 1), m.covariance(1, 0), m.covariance(1, 1);
+        }
+        else
+        {
+            R << double(o.sensor_std_range) * o.sensor_std_range, 0, 0,
+                double(o.sensor_std_yaw) * o.sensor_std_yaw;
+        }
+        if (!R.allFinite() || !(R(0, 0) > 0) || !(R(1, 1) > 0) ||
+            R.determinant() <= 0)
+            bad(item,
+                "observation noise is not positive (sensor_std_range / sensor_std_yaw or "
+                "covariance); set [frontend] noise = params to supply it");
+        lo.R = R;
+        step.observations.push_back(std::move(lo));
+    }
+}
+
+bool RangeBearingConverter::push(
+    const mrpt::serialization::CSerializable::Ptr& obj, const std::string& where,
+    core::Step& step)
+{
+    using namespace mrpt::obs;
+    if (auto acts = std::dynamic_pointer_cast<CActionCollection>(obj))
+    {
+        for (size_t i = 0; i < acts->size(); ++i)
+        {
+            auto a = acts->get(i);
+            auto mv = std::dynamic_pointer_cast<CActionRobotMovement2D>(a);
+            if (!mv) continue;  // other actions (3D movements) carry nothing for a planar robot
+            const bool enc = mv->hasEncodersInfo &&
+                             (p_.odometry == "encoders" || p_.odometry == "auto");
+            if (p_.odometry == "encoders" && !mv->hasEncodersInfo)
+                bad(where, "[frontend] odometry = encoders but the action has no encoder ticks");
+            if (enc)
+            {
+                addWheels(mv->encoderLeftTicks, mv->encoderRightTicks, where);
+                continue;
+            }
+            if (!mv->poseChange) bad(where, "CActionRobotMovement2D without poseChange");
+            mrpt::poses::CPose2D mean;
+            mrpt::math::CMatrixDouble33 C;
+            mv->poseChange->getCovarianceAndMean(C, mean);
+            Eigen::Matrix3d cov;
+            for (int r = 0; r < 3; ++r)
+                for (int c = 0; c < 3; ++c) cov(r, c) = C(r, c);
+            addIncrement(mean, cov, where);
+        }
+        return false;
+    }
+    if (auto sf = std::dynamic_pointer_cast<CSensoryFrame>(obj))
+    {
+        auto br = sf->getObservationByClass<CObservationBearingRange>();
+        if (!br)
+        {
+            ignored_ += sf->size();
+            return false;
+        }
+        makeStep(*br, where, step);
+        return true;
+    }
+    if (auto odo = std::dynamic_pointer_cast<CObservationOdometry>(obj))
+    {
+        const bool enc =
+            odo->hasEncodersInfo && (p_.odometry == "encoders" || p_.odometry == "auto");
+        if (p_.odometry == "encoders" && !odo->hasEncodersInfo)
+            bad(where, "[frontend] odometry = encoders but CObservationOdometry has no ticks");
+        if (!std::isfinite(odo->odometry.x()) || !std::isfinite(odo->odometry.y()) ||
+            !std::isfinite(odo->odometry.phi()))
+            bad(where, "odometry pose is not finite");
+        if (enc)
+        {
+            const std::pair<int32_t, int32_t> t{odo->encoderLeftTicks, odo->encoderRightTicks};
+            if (last_ticks_)
+                addWheels(
+                    static_cast<double>(t.first - last_ticks_->first),
+                    static_cast<double>(t.second - last_ticks_->second), where);
+            last_ticks_ = t;
+        }
+        else
+        {
+            if (last_odo_pose_) addIncrement(odo->odometry - *last_odo_pose_, std::nullopt, where);
+        }
+        last_odo_pose_ = odo->odometry;
+        return false;
+    }
+    if (auto br = std::dynamic_pointer_cast<CObservationBearingRange>(obj))
+    {
+        makeStep(*br, where, step);
+        return true;
+    }
+    if (std::dynamic_pointer_cast<CObservation>(obj))
+    {
+        ++ignored_;  // other sensors: not used by this frontend
+        return false;
+    }
+    bad(where,
+        std::string("unexpected object of class ") + obj->GetRuntimeClass()->className +
+            " (a rawlog holds actions, sensory frames or observations)");
+}
+
+void RangeBearingFrontend::configure(const core::Config& cfg, const std::string& section)
+{
+    params_.load(cfg, section);
+}
+
+void RangeBearingFrontend::open(const std::string& path)
+{
+    reader_ = std::make_unique<RawlogReader>(path);
+    conv_ = std::make_unique<RangeBearingConverter>(params_);
+}
+
+bool RangeBearingFrontend::next(core::Step& step)
+{
+    if (!reader_) throw std::logic_error("RangeBearingFrontend::next before open");
+    while (auto obj = reader_->next())
+        if (conv_->push(obj, reader_->where(), step)) return true;
+    if (conv_->steps() == 0)
+        throw RawlogError(
+            reader_->path() + ": no CObservationBearingRange found (" +
+            std::to_string(reader_->record() + 1) + " records read)");
+    return false;
+}
+
+double RangeBearingFrontend::fractionRead() { return reader_ ? reader_->fractionRead() : 0.0; }
+
+namespace
+{
+const core::Registrar<core::Frontend> kRegister(
+    core::frontendRegistry(), "range_bearing",
+    [] { return std::make_unique<RangeBearingFrontend>(); });
+}
+
+}  // namespace dekf::frontend

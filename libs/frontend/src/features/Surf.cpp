@@ -1,0 +1,730 @@
+/// \file Surf.cpp
+/// SURF from Bay et al. (ECCV 2006, CVIU 2008). See Surf.h for the conventions.
+
+#include "dekf/frontend/features/Surf.h"
+
+#include <dekf/core/Config.h>
+
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdint>
+#include <mutex>
+#include <numeric>
+#include <stdexcept>
+
+namespace dekf::frontend
+{
+namespace
+{
+constexpr float kPi = 3.14159265358979323846f;
+/// Relative weight of Dxy in the determinant (0.9^2, Bay et al. 2008 eq. 4).
+constexpr float kDxyWeight = 0.81f;
+/// Maximum sub-sample offset accepted by the quadratic interpolation (Brown and Lowe 2002).
+constexpr float kMaxOffset = 0.5f;
+/// Orientation: samples within radius 6 s at step s, Gaussian sigma 2 s, window pi/3.
+constexpr int kOriRadius = 6;
+constexpr float kOriSigma = 2.0f;
+/// Descriptor: 20 s square, 4x4 sub-regions of 5x5 samples, Gaussian sigma 3.3 s.
+constexpr int kDescSamples = 20;
+constexpr int kSubSamples = 5;
+constexpr float kDescSigma = 3.3f;
+
+/// Sum of rows [y0, y1) and columns [x0, x1) of the image behind integral `I` (stride S).
+inline int32_t boxSum(const uint32_t* I, int S, int y0, int x0, int y1, int x1)
+{
+    return static_cast<int32_t>(I[y1 * S + x1] - I[y0 * S + x1] - I[y1 * S + x0] + I[y0 * S + x0]);
+}
+
+/// Integral image with its size, shared by the stages of one call.
+struct Integral
+{
+    cv::Mat mat;  ///< (h+1) x (w+1) CV_32S holding uint32 values
+    int w = 0, h = 0;
+    const uint32_t* data() const { return reinterpret_cast<const uint32_t*>(mat.ptr<int32_t>(0)); }
+    int stride() const { return static_cast<int>(mat.step1()); }
+};
+
+Integral makeIntegral(const cv::Mat& image)
+{
+    Integral in;
+    const cv::Mat grey = surf_detail::toGrey8(image);
+    in.mat = surf_detail::integralU32(grey);
+    in.w = grey.cols;
+    in.h = grey.rows;
+    return in;
+}
+
+/// Haar responses of side `side` (even) centred at pixel (x, y); false if it leaves the image.
+inline bool haar(const Integral& in, int x, int y, int side, float& rx, float& ry)
+{
+    const int h = side / 2;
+    const int x0 = x - h, x1 = x + h, y0 = y - h, y1 = y + h;
+    if (x0 < 0 || y0 < 0 || x1 > in.w || y1 > in.h) return false;
+    const uint32_t* I = in.data();
+    const int S = in.stride();
+    rx = static_cast<float>(boxSum(I, S, y0, x, y1, x1) - boxSum(I, S, y0, x0, y1, x));
+    ry = static_cast<float>(boxSum(I, S, y, x0, y1, x1) - boxSum(I, S, y0, x0, y, x1));
+    return true;
+}
+
+/// One Fast-Hessian response map on the sampling grid of an octave.
+struct ResponseLayer
+{
+    int size = 0;  ///< filter side L
+    cv::Mat det;   ///< CV_32F, rows x cols of the octave grid; 0 where the filter does not fit
+};
+
+/// Integral-image offsets of the 32 box corners of Dxx, Dyy and Dxy around a centre pixel.
+struct BoxOffsets
+{
+    int xa, xb, xc, xd, xma, xmb, xmc, xmd;  // Dxx: whole, middle lobe
+    int ya, yb, yc, yd, yma, ymb, ymc, ymd;  // Dyy
+    int tla, tlb, tlc, tld, tra, trb, trc, trd, bla, blb, blc, bld, bra, brb, brc, brd;  // Dxy
+};
+
+/// Determinant of the Hessian for grid columns [k0, k1) of one row; kUnit: step is 1.
+template <int kUnit>
+void responseRow(const uint32_t* row, int k0, int k1, float* out, float inv_area,
+                 const BoxOffsets& offsets, int step = 1)
+{
+    const BoxOffsets o = offsets;  // local copy: no reloads inside the loop
+    for (int k = k0; k < k1; ++k)
+    {
+        const uint32_t* p = row + (kUnit ? k : k * step);
+        const auto dxx = static_cast<int32_t>(p[o.xa] - p[o.xb] - p[o.xc] + p[o.xd]) -
+                         3 * static_cast<int32_t>(p[o.xma] - p[o.xmb] - p[o.xmc] + p[o.xmd]);
+        const auto dyy = static_cast<int32_t>(p[o.ya] - p[o.yb] - p[o.yc] + p[o.yd]) -
+                         3 * static_cast<int32_t>(p[o.yma] - p[o.ymb] - p[o.ymc] + p[o.ymd]);
+        const auto dxy = static_cast<int32_t>(p[o.tla] - p[o.tlb] - p[o.tlc] + p[o.tld]) +
+                         static_cast<int32_t>(p[o.bra] - p[o.brb] - p[o.brc] + p[o.brd]) -
+                         static_cast<int32_t>(p[o.tra] - p[o.trb] - p[o.trc] + p[o.trd]) -
+                         static_cast<int32_t>(p[o.bla] - p[o.blb] - p[o.blc] + p[o.bld]);
+        const float fxx = static_cast<float>(dxx) * inv_area;
+        const float fyy = static_cast<float>(dyy) * inv_area;
+        const float fxy = static_cast<float>(dxy) * inv_area;
+        out[k] = fxx * fyy - kDxyWeight * fxy * fxy;
+    }
+}
+
+/// Fills `layer.det` for the grid rows [r0, r1) of an octave with sampling step `step`.
+void computeResponseRows(const Integral& in, int step, ResponseLayer& layer, int r0, int r1)
+{
+    const int L = layer.size;
+    const int l = L / 3;
+    const int r = (L - 1) / 2;
+    const int S = in.stride();
+    const uint32_t* I = in.data();
+    const float inv_area = 1.0f / static_cast<float>(L * L);
+    const int cols = layer.det.cols;
+    // Grid columns whose filter fits: r <= k*step <= w-1-r.
+    const int k0 = (r + step - 1) / step;
+    const int k1 = (in.w - 1 - r) >= 0 ? (in.w - 1 - r) / step + 1 : 0;  // exclusive
+    // Offsets (relative to the integral index of the centre pixel) of the box corners.
+    auto off = [S](int dy, int dx) { return dy * S + dx; };
+    // Dxx: whole (rows [-(l-1), l), cols [-r, r+1)) minus 3 x middle (cols [-(l-1)/2, (l-1)/2+1)).
+    const int hy0 = -(l - 1), hy1 = l, mx0 = -(l - 1) / 2, mx1 = (l - 1) / 2 + 1;
+    const int xa = off(hy1, r + 1), xb = off(hy0, r + 1), xc = off(hy1, -r), xd = off(hy0, -r);
+    const int xma = off(hy1, mx1), xmb = off(hy0, mx1), xmc = off(hy1, mx0), xmd = off(hy0, mx0);
+    // Dyy: the transpose.
+    const int ya = off(r + 1, hy1), yb = off(-r, hy1), yc = off(r + 1, hy0), yd = off(-r, hy0);
+    const int yma = off(mx1, hy1), ymb = off(mx0, hy1), ymc = off(mx1, hy0), ymd = off(mx0, hy0);
+    // Dxy: four l x l boxes around the centre pixel, one pixel gap.
+    // top-left rows [-l, 0) cols [-l, 0); top-right cols [1, l+1); bottom rows [1, l+1).
+    const int t0 = -l, t1 = 0, b0 = 1, b1 = l + 1;
+    const int tla = off(t1, t1), tlb = off(t0, t1), tlc = off(t1, t0), tld = off(t0, t0);
+    const int tra = off(t1, b1), trb = off(t0, b1), trc = off(t1, b0), trd = off(t0, b0);
+    const int bla = off(b1, t1), blb = off(b0, t1), blc = off(b1, t0), bld = off(b0, t0);
+    const int bra = off(b1, b1), brb = off(b0, b1), brc = off(b1, b0), brd = off(b0, b0);
+    const BoxOffsets offs{xa,  xb,  xc,  xd,  xma, xmb, xmc, xmd, ya,  yb,  yc,
+                          yd,  yma, ymb, ymc, ymd, tla, tlb, tlc, tld, tra, trb,
+                          trc, trd, bla, blb, blc, bld, bra, brb, brc, brd};
+
+    for (int j = r0; j < r1; ++j)
+    {
+        float* out = layer.det.ptr<float>(j);
+        const int y = j * step;
+        if (y < r || y > in.h - 1 - r || k1 <= k0)
+        {
+            std::fill(out, out + cols, 0.0f);
+            continue;
+        }
+        std::fill(out, out + std::min(k0, cols), 0.0f);
+        if (k1 < cols) std::fill(out + k1, out + cols, 0.0f);
+        const uint32_t* row = I + y * S;
+        // Unit steps get their own loop so that the compiler vectorises it.
+        if (step == 1)
+            responseRow<1>(row, k0, k1, out, inv_area, offs);
+        else
+            responseRow<0>(row, k0, k1, out, inv_area, offs, step);
+    }
+}
+
+/// Laplacian (Dxx + Dyy) sign at pixel (x, y) for filter side L; +1 for a dark blob.
+int laplacianSign(const Integral& in, int x, int y, int L)
+{
+    const int l = L / 3, r = (L - 1) / 2;
+    const uint32_t* I = in.data();
+    const int S = in.stride();
+    x = std::clamp(x, r, in.w - 1 - r);
+    y = std::clamp(y, r, in.h - 1 - r);
+    const int dxx = boxSum(I, S, y - (l - 1), x - r, y + l, x + r + 1) -
+                    3 * boxSum(I, S, y - (l - 1), x - (l - 1) / 2, y + l, x + (l - 1) / 2 + 1);
+    const int dyy = boxSum(I, S, y - r, x - (l - 1), y + r + 1, x + l) -
+                    3 * boxSum(I, S, y - (l - 1) / 2, x - (l - 1), y + (l - 1) / 2 + 1, x + l);
+    return dxx + dyy >= 0 ? 1 : -1;
+}
+
+/// Solves the 3x3 system A x = b by Cramer's rule; false if singular.
+bool solve3(const float A[3][3], const float b[3], float x[3])
+{
+    const float det = A[0][0] * (A[1][1] * A[2][2] - A[1][2] * A[2][1]) -
+                      A[0][1] * (A[1][0] * A[2][2] - A[1][2] * A[2][0]) +
+                      A[0][2] * (A[1][0] * A[2][1] - A[1][1] * A[2][0]);
+    if (!(std::abs(det) > 1e-20f)) return false;
+    for (int c = 0; c < 3; ++c)
+    {
+        float M[3][3];
+        for (int i = 0; i < 3; ++i)
+            for (int j = 0; j < 3; ++j) M[i][j] = (j == c) ? b[i] : A[i][j];
+        x[c] = (M[0][0] * (M[1][1] * M[2][2] - M[1][2] * M[2][1]) -
+                M[0][1] * (M[1][0] * M[2][2] - M[1][2] * M[2][0]) +
+                M[0][2] * (M[1][0] * M[2][1] - M[1][1] * M[2][0])) /
+               det;
+    }
+    return true;
+}
+
+/// Sub-sample offset (x, y, layer) of the maximum of a 3x3x3 neighbourhood [layer][row][col]
+/// by a quadratic fit (Brown and Lowe 2002); false if singular or beyond half a sample.
+bool quadraticOffset(const float nb[3][3][3], float off[3])
+{
+    const float v = nb[1][1][1];
+    const float g[3] = {0.5f * (nb[1][1][2] - nb[1][1][0]), 0.5f * (nb[1][2][1] - nb[1][0][1]),
+                        0.5f * (nb[2][1][1] - nb[0][1][1])};
+    const float dxx = nb[1][1][2] + nb[1][1][0] - 2 * v;
+    const float dyy = nb[1][2][1] + nb[1][0][1] - 2 * v;
+    const float dss = nb[2][1][1] + nb[0][1][1] - 2 * v;
+    const float dxy = 0.25f * (nb[1][2][2] - nb[1][2][0] - nb[1][0][2] + nb[1][0][0]);
+    const float dxs = 0.25f * (nb[2][1][2] - nb[2][1][0] - nb[0][1][2] + nb[0][1][0]);
+    const float dys = 0.25f * (nb[2][2][1] - nb[2][0][1] - nb[0][2][1] + nb[0][0][1]);
+    const float A[3][3] = {{dxx, dxy, dxs}, {dxy, dyy, dys}, {dxs, dys, dss}};
+    const float b[3] = {-g[0], -g[1], -g[2]};
+    if (!solve3(A, b, off)) return false;
+    return std::abs(off[0]) <= kMaxOffset && std::abs(off[1]) <= kMaxOffset &&
+           std::abs(off[2]) <= kMaxOffset;
+}
+
+/// Total order on keypoints (best response first) so that the output never depends on threads.
+bool betterKeypoint(const cv::KeyPoint& a, const cv::KeyPoint& b)
+{
+    if (a.response != b.response) return a.response > b.response;
+    if (a.pt.y != b.pt.y) return a.pt.y < b.pt.y;
+    if (a.pt.x != b.pt.x) return a.pt.x < b.pt.x;
+    if (a.size != b.size) return a.size < b.size;
+    return a.octave < b.octave;
+}
+
+/// Fast-Hessian detection: response maps, 3x3x3 NMS and interpolation.
+std::vector<cv::KeyPoint> fastHessian(const Integral& in, const SurfParams& p)
+{
+    std::vector<cv::KeyPoint> all;
+    std::mutex all_mutex;
+    const float threshold = static_cast<float>(p.hessian_threshold);
+    for (int o = 0; o < p.octaves; ++o)
+    {
+        const int step = p.initial_step << std::max(0, o - p.first_subsampled_octave + 1);
+        const int nl = p.layers + 2;
+        if (surf_detail::filterSize(o, 0) > std::min(in.w, in.h)) break;
+        const int rows = (in.h - 1) / step + 1, cols = (in.w - 1) / step + 1;
+        std::vector<ResponseLayer> layers(static_cast<size_t>(nl));
+        for (int i = 0; i < nl; ++i)
+        {
+            layers[i].size = surf_detail::filterSize(o, i);
+            layers[i].det.create(rows, cols, CV_32F);
+        }
+        // All (layer, row block) jobs in one parallel loop.
+        constexpr int kBlock = 16;
+        const int blocks = (rows + kBlock - 1) / kBlock;
+        cv::parallel_for_(cv::Range(0, nl * blocks),
+                          [&](const cv::Range& range)
+                          {
+                              for (int t = range.start; t < range.end; ++t)
+                              {
+                                  const int i = t / blocks, b = t % blocks;
+                                  computeResponseRows(in, step, layers[i], b * kBlock,
+                                                      std::min(rows, (b + 1) * kBlock));
+                              }
+                          });
+
+        const int dL = 6 << o;  // filter side increment between layers of this octave
+        for (int i = 1; i <= p.layers; ++i)
+        {
+            // The largest filter (layer i+1) must fit at the neighbours of the sample.
+            const int r = (layers[i + 1].size - 1) / 2;
+            const int k0 = (r + step - 1) / step + 1;
+            const int k1 = (in.w - 1 - r) / step - 1;  // inclusive
+            const int j0 = (r + step - 1) / step + 1;
+            const int j1 = (in.h - 1 - r) / step - 1;
+            if (k1 < k0 || j1 < j0) continue;
+            const cv::Mat& lo = layers[i - 1].det;
+            const cv::Mat& mid = layers[i].det;
+            const cv::Mat& hi = layers[i + 1].det;
+            cv::parallel_for_(
+                cv::Range(j0, j1 + 1),
+                [&](const cv::Range& range)
+                {
+                    std::vector<cv::KeyPoint> found;
+                    for (int j = range.start; j < range.end; ++j)
+                    {
+                        const float* m0 = mid.ptr<float>(j - 1);
+                        const float* m1 = mid.ptr<float>(j);
+                        const float* m2 = mid.ptr<float>(j + 1);
+                        for (int k = k0; k <= k1; ++k)
+                        {
+                            const float v = m1[k];
+                            if (v <= threshold) continue;
+                            if (!(v > m1[k - 1] && v > m1[k + 1] && v > m0[k - 1] && v > m0[k] &&
+                                  v > m0[k + 1] && v > m2[k - 1] && v > m2[k] && v > m2[k + 1]))
+                                continue;
+                            bool is_max = true;
+                            for (const cv::Mat* adj : {&lo, &hi})
+                            {
+                                for (int dj = -1; dj <= 1 && is_max; ++dj)
+                                {
+                                    const float* a = adj->ptr<float>(j + dj);
+                                    if (!(v > a[k - 1] && v > a[k] && v > a[k + 1])) is_max = false;
+                                }
+                            }
+                            if (!is_max) continue;
+                            // 3x3x3 neighbourhood [layer][row][col] on the octave grid.
+                            float nb[3][3][3];
+                            const cv::Mat* maps[3] = {&lo, &mid, &hi};
+                            for (int ls = 0; ls < 3; ++ls)
+                                for (int dj = 0; dj < 3; ++dj)
+                                {
+                                    const float* row = maps[ls]->ptr<float>(j + dj - 1);
+                                    for (int dk = 0; dk < 3; ++dk) nb[ls][dj][dk] = row[k + dk - 1];
+                                }
+                            const int px = k * step, py = j * step;
+                            float off[3];
+                            if (!quadraticOffset(nb, off)) continue;
+                            off[0] *= static_cast<float>(step);
+                            off[1] *= static_cast<float>(step);
+                            cv::KeyPoint kp;
+                            kp.pt.x = static_cast<float>(px) + off[0];
+                            kp.pt.y = static_cast<float>(py) + off[1];
+                            kp.size = static_cast<float>(layers[i].size) +
+                                      off[2] * static_cast<float>(dL);
+                            kp.angle = 0.0f;
+                            kp.response = nb[1][1][1];
+                            kp.octave = o;
+                            kp.class_id = laplacianSign(in, px, py, layers[i].size);
+                            found.push_back(kp);
+                        }
+                    }
+                    std::lock_guard<std::mutex> lk(all_mutex);
+                    all.insert(all.end(), found.begin(), found.end());
+                });
+        }
+    }
+    std::sort(all.begin(), all.end(), betterKeypoint);
+    return all;
+}
+
+/// Gaussian weights of the orientation samples (sigma 2 s), indexed [j + 6][i + 6].
+struct OrientationWeights
+{
+    float w[2 * kOriRadius + 1][2 * kOriRadius + 1];
+    OrientationWeights()
+    {
+        for (int j = -kOriRadius; j <= kOriRadius; ++j)
+            for (int i = -kOriRadius; i <= kOriRadius; ++i)
+                w[j + kOriRadius][i + kOriRadius] =
+                    std::exp(-static_cast<float>(i * i + j * j) / (2.0f * kOriSigma * kOriSigma));
+    }
+};
+
+/// Gaussian weights of the 20 x 20 descriptor samples (sigma 3.3 s).
+struct DescriptorWeights
+{
+    float w[kDescSamples][kDescSamples];
+    DescriptorWeights()
+    {
+        for (int b = 0; b < kDescSamples; ++b)
+            for (int a = 0; a < kDescSamples; ++a)
+            {
+                const float u = static_cast<float>(a) - 9.5f, v = static_cast<float>(b) - 9.5f;
+                w[b][a] = std::exp(-(u * u + v * v) / (2.0f * kDescSigma * kDescSigma));
+            }
+    }
+};
+
+/// Dominant orientation in radians [0, 2 pi), image coordinates (Bay et al. 2008 sec. 4.1).
+/// The Haar responses are summed into 1-degree bins; the pi/3 window slides bin by bin.
+float orientation(const Integral& in, const cv::KeyPoint& kp)
+{
+    static const OrientationWeights kOriWeights;
+    constexpr int kBins = 360;
+    constexpr int kWindowBins = 60;  // pi/3
+    const float s = 1.2f * kp.size / 9.0f;
+    const int side = std::max(2, 2 * static_cast<int>(std::lround(2.0f * s)));
+    std::array<float, kBins> bx{}, by{};
+    bool any = false;
+    for (int j = -kOriRadius; j <= kOriRadius; ++j)
+    {
+        for (int i = -kOriRadius; i <= kOriRadius; ++i)
+        {
+            if (i * i + j * j >= kOriRadius * kOriRadius) continue;
+            const int x = static_cast<int>(std::lround(kp.pt.x + static_cast<float>(i) * s));
+            const int y = static_cast<int>(std::lround(kp.pt.y + static_cast<float>(j) * s));
+            float rx = 0, ry = 0;
+            if (!haar(in, x, y, side, rx, ry)) continue;
+            if (rx == 0.0f && ry == 0.0f) continue;
+            const float w = kOriWeights.w[j + kOriRadius][i + kOriRadius];
+            const int bin = std::min(kBins - 1, static_cast<int>(cv::fastAtan2(ry, rx)));
+            bx[static_cast<size_t>(bin)] += w * rx;
+            by[static_cast<size_t>(bin)] += w * ry;
+            any = true;
+        }
+    }
+    if (!any) return 0.0f;
+    float sx = 0.0f, sy = 0.0f;
+    for (int b = 0; b < kWindowBins; ++b)
+    {
+        sx += bx[static_cast<size_t>(b)];
+        sy += by[static_cast<size_t>(b)];
+    }
+    float best = sx * sx + sy * sy, best_x = sx, best_y = sy;
+    for (int start = 1; start < kBins; ++start)
+    {
+        const auto out = static_cast<size_t>(start - 1);
+        const auto in_bin = static_cast<size_t>((start + kWindowBins - 1) % kBins);
+        sx += bx[in_bin] - bx[out];
+        sy += by[in_bin] - by[out];
+        const float m = sx * sx + sy * sy;
+        if (m > best)
+        {
+            best = m;
+            best_x = sx;
+            best_y = sy;
+        }
+    }
+    float a = std::atan2(best_y, best_x);
+    if (a < 0) a += 2 * kPi;
+    return a;
+}
+
+/// Descriptor of one keypoint (Bay et al. 2008 sec. 4.2); `out` has 64 or 128 floats.
+void describe(const Integral& in, const cv::KeyPoint& kp, bool upright, bool extended, float* out)
+{
+    const float s = 1.2f * kp.size / 9.0f;
+    const int side = std::max(2, 2 * static_cast<int>(std::lround(s)));
+    float co = 1.0f, si = 0.0f;
+    if (!upright)
+    {
+        const float a = kp.angle * kPi / 180.0f;
+        co = std::cos(a);
+        si = std::sin(a);
+    }
+    static const DescriptorWeights kWeights;
+    const int dim = extended ? 128 : 64;
+    std::fill(out, out + dim, 0.0f);
+    for (int b = 0; b < kDescSamples; ++b)
+    {
+        const float v = static_cast<float>(b) - 9.5f;  // in units of s, keypoint frame
+        for (int a = 0; a < kDescSamples; ++a)
+        {
+            const float u = static_cast<float>(a) - 9.5f;
+            const float px = kp.pt.x + s * (u * co - v * si);
+            const float py = kp.pt.y + s * (u * si + v * co);
+            float rx = 0, ry = 0;
+            if (!haar(in, static_cast<int>(std::lround(px)), static_cast<int>(std::lround(py)),
+                      side, rx, ry))
+                continue;
+            const float w = kWeights.w[b][a];
+            const float du = w * (rx * co + ry * si);
+            const float dv = w * (-rx * si + ry * co);
+            float* d = out + ((b / kSubSamples) * 4 + a / kSubSamples) * (extended ? 8 : 4);
+            if (!extended)
+            {
+                d[0] += du;
+                d[1] += dv;
+                d[2] += std::abs(du);
+                d[3] += std::abs(dv);
+            }
+            else
+            {
+                // Sums of du split by the sign of dv, sums of dv split by the sign of du.
+                if (dv >= 0)
+                {
+                    d[0] += du;
+                    d[1] += std::abs(du);
+                }
+                else
+                {
+                    d[2] += du;
+                    d[3] += std::abs(du);
+                }
+                if (du >= 0)
+                {
+                    d[4] += dv;
+                    d[5] += std::abs(dv);
+                }
+                else
+                {
+                    d[6] += dv;
+                    d[7] += std::abs(dv);
+                }
+            }
+        }
+    }
+    float norm2 = 0.0f;
+    for (int i = 0; i < dim; ++i) norm2 += out[i] * out[i];
+    if (norm2 > 0.0f)
+    {
+        const float inv = 1.0f / std::sqrt(norm2);
+        for (int i = 0; i < dim; ++i) out[i] *= inv;
+    }
+}
+
+void assignOrientations(const Integral& in, std::vector<cv::KeyPoint>& kps, bool only_missing)
+{
+    cv::parallel_for_(cv::Range(0, static_cast<int>(kps.size())),
+                      [&](const cv::Range& r)
+                      {
+                          for (int i = r.start; i < r.end; ++i)
+                          {
+                              if (only_missing && kps[i].angle >= 0) continue;
+                              kps[i].angle = orientation(in, kps[i]) * 180.0f / kPi;
+                              if (kps[i].angle >= 360.0f) kps[i].angle -= 360.0f;
+                          }
+                      });
+}
+
+void describeAll(const Integral& in, std::vector<cv::KeyPoint>& kps, const SurfParams& p,
+                 cv::OutputArray d)
+{
+    if (!p.upright) assignOrientations(in, kps, true);
+    const int dim = p.extended ? 128 : 64;
+    d.create(static_cast<int>(kps.size()), dim, CV_32F);
+    if (kps.empty()) return;
+    cv::Mat desc = d.getMat();
+    cv::parallel_for_(cv::Range(0, static_cast<int>(kps.size())),
+                      [&](const cv::Range& r)
+                      {
+                          for (int i = r.start; i < r.end; ++i)
+                              describe(in, kps[i], p.upright, p.extended, desc.ptr<float>(i));
+                      });
+}
+
+std::vector<cv::KeyPoint> detectKeypoints(const Integral& in, const SurfParams& p,
+                                          const cv::Mat& mask)
+{
+    std::vector<cv::KeyPoint> kps = fastHessian(in, p);
+    if (!mask.empty())
+    {
+        if (mask.type() != CV_8UC1 || mask.cols != in.w || mask.rows != in.h)
+            CV_Error(cv::Error::StsBadArg,
+                     "dekf::frontend::Surf: the mask must be 8UC1, image size");
+        cv::KeyPointsFilter::runByPixelsMask(kps, mask);
+    }
+    if (p.max_keypoints > 0)
+        surf_detail::retainBestSpread(kps, p.max_keypoints, cv::Size(in.w, in.h), p.spread_grid);
+    if (!p.upright) assignOrientations(in, kps, false);
+    return kps;
+}
+}  // namespace
+
+namespace surf_detail
+{
+int filterSize(int octave, int layer)
+{
+    return 3 * ((2 << octave) * (layer + 1) + 1);
+}
+
+cv::Mat toGrey8(const cv::Mat& image)
+{
+    if (image.empty()) return cv::Mat(0, 0, CV_8UC1);
+    const int cn = image.channels();
+    if (cn != 1 && cn != 3 && cn != 4)
+        CV_Error(
+            cv::Error::StsUnsupportedFormat,
+            "dekf::frontend::Surf: images must have 1, 3 or 4 channels, got " + std::to_string(cn));
+    cv::Mat grey;
+    if (cn == 3)
+        cv::cvtColor(image, grey, cv::COLOR_BGR2GRAY);
+    else if (cn == 4)
+        cv::cvtColor(image, grey, cv::COLOR_BGRA2GRAY);
+    else
+        grey = image;
+    cv::Mat out;
+    switch (grey.depth())
+    {
+        case CV_8U:
+            out = grey.isContinuous() ? grey : grey.clone();
+            break;
+        case CV_16U:
+            grey.convertTo(out, CV_8U, 1.0 / 257.0);
+            break;
+        case CV_32F:
+            grey.convertTo(out, CV_8U, 255.0);
+            break;
+        default:
+            CV_Error(cv::Error::StsUnsupportedFormat,
+                     "dekf::frontend::Surf: unsupported image depth " +
+                         cv::typeToString(image.type()) + " (use 8U, 16U or 32F in 0..1)");
+    }
+    return out;
+}
+
+cv::Mat integralU32(const cv::Mat& grey8)
+{
+    CV_Assert(grey8.type() == CV_8UC1);
+    cv::Mat sum(grey8.rows + 1, grey8.cols + 1, CV_32S);
+    auto* I = reinterpret_cast<uint32_t*>(sum.ptr<int32_t>(0));
+    const int S = static_cast<int>(sum.step1());
+    std::fill(I, I + S, 0u);
+    for (int y = 0; y < grey8.rows; ++y)
+    {
+        const uint8_t* src = grey8.ptr<uint8_t>(y);
+        uint32_t* prev = I + y * S;
+        uint32_t* cur = I + (y + 1) * S;
+        cur[0] = 0;
+        uint32_t row = 0;
+        for (int x = 0; x < grey8.cols; ++x)
+        {
+            row += src[x];
+            cur[x + 1] = prev[x + 1] + row;  // wraps modulo 2^32 on huge images, by design
+        }
+    }
+    return sum;
+}
+
+void retainBestSpread(std::vector<cv::KeyPoint>& kps, int n, cv::Size size, int grid)
+{
+    if (n <= 0 || static_cast<int>(kps.size()) <= n) return;
+    std::sort(kps.begin(), kps.end(), betterKeypoint);
+    grid = std::max(1, grid);
+    const size_t cells = static_cast<size_t>(grid) * static_cast<size_t>(grid);
+    const size_t quota = (static_cast<size_t>(n) + cells - 1) / cells;
+    std::vector<size_t> count(cells, 0);
+    std::vector<char> taken(kps.size(), 0);
+    std::vector<cv::KeyPoint> out;
+    out.reserve(static_cast<size_t>(n));
+    const float cw = static_cast<float>(std::max(1, size.width)) / static_cast<float>(grid);
+    const float ch = static_cast<float>(std::max(1, size.height)) / static_cast<float>(grid);
+    for (size_t i = 0; i < kps.size() && out.size() < static_cast<size_t>(n); ++i)
+    {
+        const int cx = std::clamp(static_cast<int>(kps[i].pt.x / cw), 0, grid - 1);
+        const int cy = std::clamp(static_cast<int>(kps[i].pt.y / ch), 0, grid - 1);
+        size_t& c = count[static_cast<size_t>(cy * grid + cx)];
+        if (c < quota)
+        {
+            ++c;
+            taken[i] = 1;
+            out.push_back(kps[i]);
+        }
+    }
+    for (size_t i = 0; i < kps.size() && out.size() < static_cast<size_t>(n); ++i)
+        if (!taken[i]) out.push_back(kps[i]);
+    std::sort(out.begin(), out.end(), betterKeypoint);
+    kps.swap(out);
+}
+}  // namespace surf_detail
+
+// ---------------------------------------------------------------------------------------------
+
+SurfParams SurfParams::load(const core::Config& cfg, const std::string& section)
+{
+    SurfParams p;
+    DEKF_LOAD(cfg, section, p, hessian_threshold);
+    DEKF_LOAD(cfg, section, p, octaves);
+    DEKF_LOAD(cfg, section, p, layers);
+    DEKF_LOAD(cfg, section, p, extended);
+    DEKF_LOAD(cfg, section, p, upright);
+    DEKF_LOAD(cfg, section, p, max_keypoints);
+    DEKF_LOAD(cfg, section, p, spread_grid);
+    DEKF_LOAD(cfg, section, p, initial_step);
+    DEKF_LOAD(cfg, section, p, first_subsampled_octave);
+    p.validate(cfg, section);
+    return p;
+}
+
+void SurfParams::validate(const core::Config& cfg, const std::string& section) const
+{
+    core::checkNonNegative(cfg, section, "hessian_threshold", hessian_threshold);
+    core::checkRange(cfg, section, "octaves", octaves, 1, 8);
+    core::checkRange(cfg, section, "layers", layers, 1, 8);
+    core::checkNonNegative(cfg, section, "max_keypoints", max_keypoints);
+    core::checkRange(cfg, section, "spread_grid", spread_grid, 1, 64);
+    core::checkRange(cfg, section, "initial_step", initial_step, 1, 2);
+    core::checkRange(cfg, section, "first_subsampled_octave", first_subsampled_octave, 1, 8);
+}
+
+void SurfParams::validate() const
+{
+    auto bad = [](const std::string& key, double v, const std::string& rule) {
+        throw std::invalid_argument("surf." + key + " = " + cv::format("%g", v) + " violates " +
+                                    rule);
+    };
+    if (!(hessian_threshold >= 0)) bad("hessian_threshold", hessian_threshold, ">= 0");
+    if (octaves < 1 || octaves > 8) bad("octaves", octaves, "1 <= octaves <= 8");
+    if (layers < 1 || layers > 8) bad("layers", layers, "1 <= layers <= 8");
+    if (max_keypoints < 0) bad("max_keypoints", max_keypoints, ">= 0");
+    if (spread_grid < 1 || spread_grid > 64)
+        bad("spread_grid", spread_grid, "1 <= spread_grid <= 64");
+    if (initial_step < 1 || initial_step > 2)
+        bad("initial_step", initial_step, "1 <= initial_step <= 2");
+    if (first_subsampled_octave < 1 || first_subsampled_octave > 8)
+        bad("first_subsampled_octave", first_subsampled_octave,
+            "1 <= first_subsampled_octave <= 8");
+}
+
+Surf::Surf(const SurfParams& params) : params_(params)
+{
+    params_.validate();
+}
+
+cv::Ptr<Surf> Surf::create(const SurfParams& params)
+{
+    return cv::makePtr<Surf>(params);
+}
+
+void Surf::detect(cv::InputArray image, std::vector<cv::KeyPoint>& keypoints, cv::InputArray mask)
+{
+    keypoints.clear();
+    const Integral in = makeIntegral(image.getMat());
+    if (in.w == 0 || in.h == 0) return;
+    keypoints = detectKeypoints(in, params_, mask.getMat());
+}
+
+void Surf::compute(cv::InputArray image, std::vector<cv::KeyPoint>& keypoints,
+                   cv::OutputArray descriptors)
+{
+    detectAndCompute(image, cv::noArray(), keypoints, descriptors, true);
+}
+
+void Surf::detectAndCompute(cv::InputArray image, cv::InputArray mask,
+                            std::vector<cv::KeyPoint>& keypoints, cv::OutputArray descriptors,
+                            bool useProvidedKeypoints)
+{
+    const Integral in = makeIntegral(image.getMat());
+    if (!useProvidedKeypoints)
+    {
+        keypoints.clear();
+        if (in.w > 0 && in.h > 0) keypoints = detectKeypoints(in, params_, mask.getMat());
+    }
+    if (!descriptors.needed()) return;
+    if (in.w == 0 || in.h == 0)
+    {
+        descriptors.create(static_cast<int>(keypoints.size()), descriptorSize(), CV_32F);
+        if (!keypoints.empty()) descriptors.getMat().setTo(0);
+        return;
+    }
+    describeAll(in, keypoints, params_, descriptors);
+}
+
+}  // namespace dekf::frontend

@@ -1,0 +1,5 @@
+foreach(dir core backend frontend simulation simulation_rgbd mapping apps)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
+    add_subdirectory(${dir})
+  endif()
+endforeach()

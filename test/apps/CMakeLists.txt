@@ -1,0 +1,7 @@
+add_library(dekf_test_plugin SHARED test_plugin.cpp)
+target_link_libraries(dekf_test_plugin PRIVATE dekf_core)
+dekf_set_warnings(dekf_test_plugin)
+
+dekf_add_test(test_apps SOURCES test_apps.cpp DEPS dekf_core mrpt::obs mrpt::io mrpt::serialization LABEL integration)
+# The CLI tests run the apps and load the plugin.
+add_dependencies(test_apps dekf-slam dekf-simulate dekf-experiment dekf_test_plugin)

@@ -1,0 +1,428 @@
+// Issue 2: the apps' command lines, configuration checks, bad input and MRPT interoperability.
+#include <dekf/core/Config.h>
+#include <dekf/core/GroundTruth.h>
+#include <dekf/core/Trajectory.h>
+#include <gtest/gtest.h>
+#include <mrpt/io/CFileGZOutputStream.h>
+#include <mrpt/obs/CActionCollection.h>
+#include <mrpt/obs/CActionRobotMovement2D.h>
+#include <mrpt/obs/CObservationBearingRange.h>
+#include <mrpt/obs/CSensoryFrame.h>
+#include <mrpt/serialization/CArchive.h>
+#include <sys/wait.h>
+
+#include <cmath>
+#include <functional>
+#include <limits>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+namespace fs = std::filesystem;
+using namespace dekf;
+
+namespace
+{
+const std::string kBin = DEKF_BIN_DIR;
+const std::string kSrc = DEKF_SOURCE_DIR;
+const std::string kOut = std::string(DEKF_BIN_DIR) + "/../test_out/apps";
+
+struct Result
+{
+    int code = -1;
+    std::string out;  // stdout and stderr
+};
+
+Result sh(const std::string& cmd)
+{
+    Result r;
+    FILE* p = popen((cmd + " 2>&1 < /dev/null").c_str(), "r");
+    char buf[4096];
+    size_t n;
+    while ((n = fread(buf, 1, sizeof(buf), p)) > 0) r.out.append(buf, n);
+    const int st = pclose(p);
+    r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+    return r;
+}
+
+std::string readFile(const std::string& path)
+{
+    std::ifstream f(path, std::ios::binary);
+    return std::string((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+}
+
+std::string dir(const std::string& name)
+{
+    const std::string d = kOut + "/" + name;
+    fs::remove_all(d);
+    fs::create_directories(d);
+    return d;
+}
+
+/// A short paper-world rawlog (one loop, K = 0) for the CLI tests.
+std::string smallRawlog()
+{
+    static std::string path;
+    if (!path.empty()) return path;
+    const std::string d = dir("small");
+    path = d + "/small.rawlog";
+    const auto r = sh(kBin + "/dekf-simulate --config " + kSrc + "/config/paper.ini --out " + path +
+                      " --set vehicle.loops=1 --set moves.moved_count=0 --quiet");
+    EXPECT_EQ(r.code, 0) << r.out;
+    return path;
+}
+}  // namespace
+
+TEST(DekfSlam, WritesTheDocumentedOutputs)
+{
+    const std::string out = dir("slam_outputs");
+    const auto r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " +
+                      smallRawlog() + " --out " + out + " --quiet");
+    ASSERT_EQ(r.code, 0) << r.out;
+    for (const char* f : {"trajectory.tum", "landmarks.csv", "events.csv", "summary.json", "config_effective.ini"})
+        EXPECT_TRUE(fs::exists(out + "/" + f)) << f;
+    const auto traj = core::readTum(out + "/trajectory.tum");
+    const auto gt = core::readTum(core::stripExtension(smallRawlog()) + ".gt.tum");
+    EXPECT_EQ(traj.size(), gt.size());
+    const std::string lm = readFile(out + "/landmarks.csv");
+    EXPECT_EQ(lm.rfind("id,x,y,z,class,state\n", 0), 0u);
+    const std::string js = readFile(out + "/summary.json");
+    for (const char* k : {"\"frames\"", "\"policy\"", "\"runtime_s\"", "\"robot_error_mean_m\"",
+                          "\"landmark_error_mean_m\"", "\"ate_rmse_m\"", "\"nees_mean\"",
+                          "\"ingoing_correct\"", "\"outgoing_wrong\"", "\"main_covariance_side\""})
+        EXPECT_NE(js.find(k), std::string::npos) << k;
+}
+
+TEST(DekfSlam, SetOverridesAnyKey)
+{
+    const std::string out = dir("slam_set");
+    const auto r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " +
+                      smallRawlog() + " --out " + out + " --quiet --set backend.policy=naive");
+    ASSERT_EQ(r.code, 0) << r.out;
+    EXPECT_NE(readFile(out + "/summary.json").find("\"policy\": \"naive\""), std::string::npos);
+    EXPECT_NE(readFile(out + "/config_effective.ini").find("policy = naive"), std::string::npos);
+}
+
+TEST(DekfSlam, SameInputSameOutput)
+{
+    const std::string a = dir("det_a"), b = dir("det_b");
+    for (const auto& o : {a, b})
+        ASSERT_EQ(sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + smallRawlog() +
+                     " --out " + o + " --quiet").code, 0);
+    for (const char* f : {"trajectory.tum", "landmarks.csv", "events.csv"})
+        EXPECT_EQ(readFile(a + "/" + f), readFile(b + "/" + f)) << f;
+}
+
+TEST(DekfSimulate, SameSeedSameBytesOtherSeedOtherBytes)
+{
+    const std::string d = dir("sim_det");
+    const std::string cfg = kSrc + "/config/paper.ini";
+    for (const char* n : {"a", "b"})
+        ASSERT_EQ(sh(kBin + "/dekf-simulate --config " + cfg + " --out " + d + "/" + n + ".rawlog --seed 5 --set vehicle.loops=1 --set moves.moved_count=0 --quiet").code, 0);
+    ASSERT_EQ(sh(kBin + "/dekf-simulate --config " + cfg + " --out " + d + "/c.rawlog --seed 6 --set vehicle.loops=1 --set moves.moved_count=0 --quiet").code, 0);
+    EXPECT_EQ(readFile(d + "/a.rawlog"), readFile(d + "/b.rawlog"));
+    EXPECT_EQ(readFile(d + "/a.gt.tum"), readFile(d + "/b.gt.tum"));
+    EXPECT_NE(readFile(d + "/a.rawlog"), readFile(d + "/c.rawlog"));
+}
+
+TEST(DekfSimulate, MovesAreOutOfViewAndGroundTruthIsConsistent)
+{
+    const std::string d = dir("sim_moves");
+    ASSERT_EQ(sh(kBin + "/dekf-simulate --config " + kSrc + "/config/paper.ini --out " + d + "/m.rawlog --seed 3 --quiet").code, 0);
+    const auto gt = core::GroundTruth::loadBeside(d + "/m.rawlog");
+    ASSERT_TRUE(gt);
+    ASSERT_EQ(gt->moves.size(), 4u);
+    for (const auto& m : gt->moves)
+    {
+        // The robot at the move time is farther than max range (30 m) from both places.
+        const auto pairs = core::associateByTime({core::planarPose(m.t, 0, 0, 0)}, gt->robot, 0.2);
+        ASSERT_EQ(pairs.size(), 1u);
+        const auto& p = gt->robot[pairs[0].second].p;
+        EXPECT_GT((m.from - p).norm(), 30.0);
+        EXPECT_GT((m.to - p).norm(), 30.0);
+        EXPECT_LT((gt->landmarks.at(m.id).at(m.t + 1) - m.to).norm(), 1e-6);
+        EXPECT_LT((gt->landmarks.at(m.id).at(m.t - 1) - m.from).norm(), 1e-6);
+    }
+}
+
+TEST(DekfSimulate, WebmapEmbeddedInConfigEqualsSharedFile)
+{
+    const std::string shared = std::string(DEKF_SHARED_DATA_DIR) + "/webmap/webmap.txt";
+    if (!fs::exists(shared)) GTEST_SKIP() << "shared data absent: " << shared;
+    const auto cfg = core::Config::fromFile(kSrc + "/config/paper.ini");
+    const auto lm = cfg.getDoubleList("world", "landmarks", {});
+    const auto wp = cfg.getDoubleList("world", "waypoints", {});
+    std::ifstream f(shared);
+    std::vector<double> flm, fwp, *cur = nullptr;
+    for (std::string line; std::getline(f, line);)
+    {
+        std::istringstream in(line);
+        std::string a;
+        if (!(in >> a) || a[0] == '#') continue;
+        if (a == "lm") { cur = &flm; continue; }
+        if (a == "wp") { cur = &fwp; continue; }
+        cur->push_back(std::stod(a));
+        double y;
+        in >> y;
+        cur->push_back(y);
+    }
+    EXPECT_EQ(lm, flm);
+    EXPECT_EQ(wp, fwp);
+}
+
+TEST(Config, EveryShippedIniLoads)
+{
+    // Every INI in config/ is accepted by the apps that read it (unknown keys would fail).
+    int n = 0;
+    for (const auto& e : fs::recursive_directory_iterator(kSrc + "/config"))
+    {
+        if (e.path().extension() != ".ini") continue;
+        ++n;
+        const std::string p = e.path().string();
+        const auto cfg = core::Config::fromFile(p);
+        const std::string mode = cfg.hasKey("simulation", "mode") ? cfg.getString("simulation", "mode", "") : "";
+        if (cfg.hasSection("pipeline") && cfg.getString("pipeline", "frontend", "range_bearing") == "range_bearing")
+        {
+            const std::string out = dir("ini_" + e.path().stem().string());
+            const auto r = sh(kBin + "/dekf-slam --config " + p + " --rawlog " + smallRawlog() + " --out " + out + " --quiet");
+            EXPECT_EQ(r.code, 0) << p << ": " << r.out;
+        }
+        if (mode == "landmarks2d")
+        {
+            const std::string out = dir("ini_sim_" + e.path().stem().string());
+            const auto r = sh(kBin + "/dekf-simulate --config " + p + " --out " + out + "/x.rawlog --set vehicle.loops=2 --quiet");
+            EXPECT_EQ(r.code, 0) << p << ": " << r.out;
+        }
+    }
+    EXPECT_GE(n, 2);
+}
+
+struct BadConfigCase
+{
+    std::string name, ini_patch, expect;
+};
+
+class DekfSlamBadConfig : public ::testing::TestWithParam<BadConfigCase>
+{
+};
+
+TEST_P(DekfSlamBadConfig, FailsNamingFileSectionKeyAndValue)
+{
+    const auto& c = GetParam();
+    const std::string d = dir("badcfg_" + c.name);
+    const std::string ini = d + "/bad.ini";
+    {
+        std::ofstream f(ini);
+        f << readFile(kSrc + "/config/range_bearing_2d.ini") << "\n" << c.ini_patch << "\n";
+    }
+    const auto r = sh(kBin + "/dekf-slam --config " + ini + " --rawlog " + smallRawlog() + " --out " + d + "/out");
+    EXPECT_NE(r.code, 0) << r.out;
+    EXPECT_NE(r.out.find(c.expect), std::string::npos) << r.out;
+    EXPECT_EQ(r.out.find("terminate called"), std::string::npos) << r.out;
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    Cases, DekfSlamBadConfig,
+    ::testing::Values(
+        BadConfigCase{"unknown_key", "[backend]\ngate_prob = 0.9", "unknown key [backend] gate_prob = '0.9'"},
+        BadConfigCase{"unknown_section", "[bakend]\npolicy = naive", "unknown section [bakend]"},
+        BadConfigCase{"bad_number", "[backend]\ngate_probability = high", "[backend] gate_probability = 'high': not a number"},
+        BadConfigCase{"out_of_range", "[backend]\ngate_probability = 1.5", "[backend] gate_probability = '1.5': violates"},
+        BadConfigCase{"bad_choice", "[backend]\npolicy = smart", "[backend] policy = 'smart': not one of: dynamic, as_new, ignore, naive"},
+        BadConfigCase{"bad_bool", "[backend]\nrelative_consistency = maybe", "relative_consistency = 'maybe': not a boolean"},
+        BadConfigCase{"unknown_backend", "[pipeline]\nbackend = ukf", "unknown backend implementation 'ukf' (registered: ekf"},
+        BadConfigCase{"missing_plugin", "[pipeline]\nplugins = /nonexistent/libfoo.so", "cannot load plugin library '/nonexistent/libfoo.so'"},
+        BadConfigCase{"syntax", "[backend\npolicy = naive", "malformed section header"}),
+    [](const auto& info) { return info.param.name; });
+
+TEST(DekfSlam, BadCommandLineAndUnwritableOutput)
+{
+    auto r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini");
+    EXPECT_NE(r.code, 0);
+    EXPECT_NE(r.out.find("missing required option --rawlog"), std::string::npos) << r.out;
+    r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + smallRawlog() + " --out /proc/dekf_cannot_write --quiet");
+    EXPECT_NE(r.code, 0);
+    EXPECT_NE(r.out.find("/proc/dekf_cannot_write"), std::string::npos) << r.out;
+    r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog /nonexistent.rawlog --out " + dir("nofile") + " --quiet");
+    EXPECT_NE(r.code, 0);
+    EXPECT_NE(r.out.find("/nonexistent.rawlog"), std::string::npos) << r.out;
+    r = sh(kBin + "/dekf-slam --bogus");
+    EXPECT_NE(r.code, 0);
+    EXPECT_NE(r.out.find("unknown option '--bogus'"), std::string::npos) << r.out;
+    r = sh(kBin + "/dekf-slam --help");
+    EXPECT_EQ(r.code, 0);
+    EXPECT_NE(r.out.find("Usage: dekf-slam"), std::string::npos);
+}
+
+TEST(DekfSlam, TruncatedRawlogFailsNamingTheRecordAndKeepsOutputsValid)
+{
+    const std::string d = dir("truncated");
+    // Uncompressed copy (MRPT reads plain and gz rawlogs), cut in the middle of a record.
+    const std::string plain = d + "/plain.rawlog";
+    ASSERT_EQ(std::system(("gzip -dc < " + smallRawlog() + " > " + plain).c_str()), 0);
+    const std::string bytes = readFile(plain);
+    ASSERT_GT(bytes.size(), 10000u);
+    {
+        std::ofstream f(d + "/cut.rawlog", std::ios::binary);
+        f.write(bytes.data(), static_cast<std::streamsize>(bytes.size() / 2 + 7));
+    }
+    const std::string out = d + "/out";
+    fs::create_directories(out);
+    {
+        std::ofstream f(out + "/summary.json");
+        f << "{\"previous\": true}\n";
+    }
+    const auto r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + d + "/cut.rawlog --out " + out + " --quiet");
+    EXPECT_NE(r.code, 0);
+    EXPECT_NE(r.out.find("cut.rawlog record "), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("truncated"), std::string::npos) << r.out;
+    EXPECT_EQ(readFile(out + "/summary.json"), "{\"previous\": true}\n");  // untouched
+    // The plain (uncut) copy runs.
+    EXPECT_EQ(sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + plain + " --out " + d + "/ok --quiet").code, 0);
+}
+
+TEST(DekfSlam, GarbageAndWrongObjectTypes)
+{
+    const std::string d = dir("garbage");
+    {
+        std::ofstream f(d + "/garbage.rawlog", std::ios::binary);
+        for (int i = 0; i < 5000; ++i) f.put(static_cast<char>((i * 7919) % 251));
+    }
+    auto r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + d + "/garbage.rawlog --out " + d + "/o1 --quiet");
+    EXPECT_NE(r.code, 0);
+    EXPECT_NE(r.out.find("garbage.rawlog record 0"), std::string::npos) << r.out;
+    // A rawlog with no range-bearing observation at all: the real RGB-D file.
+    const std::string rgbd = std::string(DEKF_SHARED_DATA_DIR) + "/mrpt/tests_rgbd.rawlog";
+    if (fs::exists(rgbd))
+    {
+        r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + rgbd + " --out " + d + "/o2 --quiet");
+        EXPECT_NE(r.code, 0);
+        EXPECT_NE(r.out.find("no CObservationBearingRange"), std::string::npos) << r.out;
+    }
+}
+
+TEST(DekfSlam, ExternalPluginIsLoadedFromTheListAndUnloadedCleanly)
+{
+    const std::string d = dir("plugin");
+    const std::string ini = d + "/plugin.ini";
+    {
+        std::ofstream f(ini);
+        f << "[pipeline]\nfrontend = range_bearing\nbackend = test_constant\nmapping = none\nplugins = "
+          << DEKF_LIB_DIR << "/libdekf_test_plugin.so\n[backend]\nx_m = 4.5\n";
+    }
+    const auto r = sh(kBin + "/dekf-slam --config " + ini + " --rawlog " + smallRawlog() + " --out " + d + "/out --quiet");
+    ASSERT_EQ(r.code, 0) << r.out;  // also: no crash at exit after dlclose
+    const auto traj = core::readTum(d + "/out/trajectory.tum");
+    ASSERT_FALSE(traj.empty());
+    EXPECT_DOUBLE_EQ(traj.back().p.x(), 4.5);
+}
+
+TEST(MrptInterop, RunsSimulLandmarksRawlogWithItsGroundTruth)
+{
+    if (sh("command -v simul-landmarks").code != 0) GTEST_SKIP() << "simul-landmarks (mrpt-apps) not installed";
+    const std::string d = dir("simul_landmarks");
+    {
+        std::ofstream f(d + "/sim.ini");
+        f << "[Params]\nrandom_seed = 1234\noutFile = sl.rawlog\noutDir = " << d
+          << "\nnSteps = 300\ncircularPath = false\nsquarePathLength = 40\nsensorDetectsIDs = true\n"
+             "odometryNoiseXY_std = 0.005\nodometryNoisePhi_std_deg = 0.1\nmaxSensorDistance = 6\n"
+             "fieldOfView_deg = 180\nstdRange = 0.02\nstdYaw_deg = 0.5\nstdPitch_deg = 0.5\n"
+             "[RANDOMSET_1]\nnLandmarks = 60\nmin_x = -4\nmax_x = 12\nmin_y = -4\nmax_y = 12\nmin_z = 0\nmax_z = 0\n";
+    }
+    ASSERT_EQ(sh("cd " + d + " && simul-landmarks sim.ini").code, 0);
+    const auto r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/range_bearing_2d.ini --rawlog " + d + "/sl.rawlog --out " + d + "/out --quiet");
+    ASSERT_EQ(r.code, 0) << r.out;
+    const std::string js = readFile(d + "/out/summary.json");
+    auto num = [&](const std::string& key) {
+        const auto p = js.find("\"" + key + "\": ");
+        EXPECT_NE(p, std::string::npos) << key;
+        return std::stod(js.substr(p + key.size() + 4));
+    };
+    EXPECT_EQ(num("frames"), 300);
+    EXPECT_LT(num("robot_error_mean_m"), 0.15);
+    EXPECT_LT(num("landmark_error_mean_m"), 0.15);
+    EXPECT_GT(num("landmarks_evaluated"), 20);
+    EXPECT_EQ(num("ingoing_wrong") + num("outgoing_wrong"), 0);
+}
+
+namespace
+{
+/// Writes a rawlog of `n` action/sensory-frame pairs; `spoil` may corrupt step k.
+void writeRawlog(const std::string& path, int n,
+                 const std::function<void(int, mrpt::obs::CActionRobotMovement2D&, mrpt::obs::CObservationBearingRange&)>& spoil,
+                 const mrpt::serialization::CSerializable* extra = nullptr)
+{
+    mrpt::io::CFileGZOutputStream f(path);
+    auto ar = mrpt::serialization::archiveFrom(f);
+    for (int k = 0; k < n; ++k)
+    {
+        mrpt::obs::CActionRobotMovement2D mv;
+        mrpt::obs::CActionRobotMovement2D::TMotionModelOptions opts;
+        opts.modelSelection = mrpt::obs::CActionRobotMovement2D::mmGaussian;
+        mv.computeFromOdometry(mrpt::poses::CPose2D(0.1, 0, 0.01), opts);
+        auto obs = mrpt::obs::CObservationBearingRange::Create();
+        obs->maxSensorDistance = 10;
+        obs->sensor_std_range = 0.05f;
+        obs->sensor_std_yaw = 0.01f;
+        mrpt::obs::CObservationBearingRange::TMeasurement m;
+        m.range = 3.0f;
+        m.yaw = 0.2f;
+        m.pitch = 0;
+        m.landmarkID = 1;
+        obs->sensedData.push_back(m);
+        spoil(k, mv, *obs);
+        mrpt::obs::CActionCollection acts;
+        acts.insert(mv);
+        mrpt::obs::CSensoryFrame sf;
+        sf.insert(obs);
+        ar << acts << sf;
+        if (extra && k == n / 2) ar << *extra;
+    }
+}
+}  // namespace
+
+TEST(DekfSlam, NanAndWrongObjectsInRawlogFailNamingTheRecord)
+{
+    const std::string d = dir("nan");
+    const std::string cfg = kSrc + "/config/range_bearing_2d.ini";
+    auto run = [&](const std::string& rawlog) {
+        return sh(kBin + "/dekf-slam --config " + cfg + " --rawlog " + rawlog + " --out " + d + "/out --quiet");
+    };
+    writeRawlog(d + "/ok.rawlog", 10, [](int, auto&, auto&) {});
+    EXPECT_EQ(run(d + "/ok.rawlog").code, 0);
+
+    writeRawlog(d + "/nan_range.rawlog", 10, [](int k, auto&, auto& o) {
+        if (k == 6) o.sensedData[0].range = std::numeric_limits<float>::quiet_NaN();
+    });
+    auto r = run(d + "/nan_range.rawlog");
+    EXPECT_NE(r.code, 0);
+    // Records alternate action, frame: step 6's frame is record 13.
+    EXPECT_NE(r.out.find("nan_range.rawlog record 13 measurement 0: range/yaw not finite"), std::string::npos) << r.out;
+
+    writeRawlog(d + "/nan_odo.rawlog", 10, [](int k, auto& mv, auto&) {
+        if (k == 3)
+        {
+            mrpt::obs::CActionRobotMovement2D::TMotionModelOptions opts;
+            opts.modelSelection = mrpt::obs::CActionRobotMovement2D::mmGaussian;
+            mv.computeFromOdometry(mrpt::poses::CPose2D(std::nan(""), 0, 0), opts);
+        }
+    });
+    r = run(d + "/nan_odo.rawlog");
+    EXPECT_NE(r.code, 0);
+    EXPECT_NE(r.out.find("nan_odo.rawlog record 6"), std::string::npos) << r.out;
+
+    writeRawlog(d + "/zero_noise.rawlog", 10, [](int k, auto&, auto& o) {
+        if (k == 2) o.sensor_std_range = 0;
+    });
+    r = run(d + "/zero_noise.rawlog");
+    EXPECT_NE(r.code, 0);
+    EXPECT_NE(r.out.find("zero_noise.rawlog record 5 measurement 0: observation noise is not positive"), std::string::npos) << r.out;
+
+    const mrpt::poses::CPose2D stray(1, 2, 3);
+    writeRawlog(d + "/stray.rawlog", 10, [](int, auto&, auto&) {}, &stray);
+    r = run(d + "/stray.rawlog");
+    EXPECT_NE(r.code, 0);
+    EXPECT_NE(r.out.find("stray.rawlog record 12: unexpected object of class mrpt::poses::CPose2D"), std::string::npos) << r.out;
+}

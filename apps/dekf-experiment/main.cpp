@@ -1,3 +1,6 @@
 #include <dekf/app/ExperimentApp.h>
 
-int main(int argc, char** argv) { return dekf::app::ExperimentApp().main(argc, argv); }
+int main(int argc, char** argv)
+{
+    return dekf::app::ExperimentApp().main(argc, argv);
+}

@@ -1,3 +1,6 @@
 #include <dekf/app/SimulateApp.h>
 
-int main(int argc, char** argv) { return dekf::app::SimulateApp().main(argc, argv); }
+int main(int argc, char** argv)
+{
+    return dekf::app::SimulateApp().main(argc, argv);
+}

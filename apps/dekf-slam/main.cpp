@@ -1,3 +1,6 @@
 #include <dekf/app/SlamApp.h>
 
-int main(int argc, char** argv) { return dekf::app::SlamApp().main(argc, argv); }
+int main(int argc, char** argv)
+{
+    return dekf::app::SlamApp().main(argc, argv);
+}

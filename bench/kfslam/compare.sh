@@ -7,9 +7,11 @@
 # Needs: the project built (build/bin/dekf-slam or $DEKF_BUILD_DIR/bin/dekf-slam), the Debian
 # packages mrpt-apps (kf-slam, simul-landmarks) and libmrpt-dev (for the small kfslam_dump
 # helper compiled here with g++), python3. Deterministic data (fixed random_seed); the timing
-# is the minimum of REPEATS runs (default 3, env REPEATS). Prints a markdown table and writes
-# it to OUTDIR/comparison.md (default OUTDIR: <build>/kfslam_compare). See
-# docs/kfslam_comparison.md for the method.
+# is the minimum of REPEATS runs (default 3, env REPEATS); env SEEDS (default "1 2 3 4 5",
+# "" to skip) adds accuracy-only runs of each scenario with other seeds. Env SCENARIOS
+# (default "small large") picks bench/kfslam/sim_<name>.ini. Prints a markdown table and
+# writes it to OUTDIR/comparison.md (default OUTDIR: <build>/kfslam_compare). ~1.5 min.
+# See docs/kfslam_comparison.md for the method.
 set -euo pipefail
 
 HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"

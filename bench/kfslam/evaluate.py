@@ -125,6 +125,14 @@ def per_step(full, startup, steps):
     return None if full is None or startup is None else 1e3 * (full - startup) / steps
 
 
+def fmt_wall(t):
+    """'per-step (full s / 2-step s)'; a per-step value below 0 means: lost in start-up noise."""
+    if t["wall_ms"] is None:
+        return "n/a"
+    v = f"{t['wall_ms']:.3f}" if t["wall_ms"] > 0 else "~0 (noise)"
+    return f"{v} ({t['wall_s']:.2f} s / {t['wall0_s']:.2f} s)"
+
+
 def scenario(out, s):
     d = os.path.join(out, s)
     name = open(os.path.join(d, "name.txt")).read().strip()
@@ -156,7 +164,7 @@ def scenario(out, s):
         "own_ms": summ["time_per_step_ms"],
         "own_what": "backend time / frame (summary.json time_per_step_ms)",
         "front_back_ms": 1e3 * (st.get("frontend_s", 0.0) + st.get("backend_s", 0.0)) / frames,
-        "wall_ms": per_step(wall, wall0, frames - 2),
+        "wall_ms": per_step(wall, wall0, frames - 2), "wall_s": wall, "wall0_s": wall0,
         "path_al": path_error_aligned(traj, gtp, 0), "lm_al": landmark_error_aligned(lms, gtl),
         "self_lm_err": summ.get("landmark_error_mean_m"),
         "self_path_err": summ.get("robot_error_mean_m"),
@@ -199,7 +207,7 @@ def scenario(out, s):
         "own_ms": 1e3 * to_seconds(m.group(3)) if m else float("nan"),
         "own_what": "CTimeLogger KF:complete_step mean (enable_profiler)",
         "front_back_ms": None,
-        "wall_ms": per_step(kwall, kwall0, ksteps - 1),
+        "wall_ms": per_step(kwall, kwall0, ksteps - 1), "wall_s": kwall, "wall0_s": kwall0,
         "path_al": path_error_aligned(poses, gtp, 1), "lm_al": landmark_error_aligned(klms, gtl),
         "self_lm_err": float(m_self.group(1)) if m_self else None,
         "self_path_err": None,
@@ -223,7 +231,7 @@ def main():
     res = [scenario(out, s) for s in scen]
     L = []
     L.append("| Scenario | Tool | Steps | Landmarks mapped / GT | Path error mean [m] | Path error max [m] "
-             "| Landmark error mean [m] | Time/step, own timer [ms] | Time/step, wall - start-up [ms] "
+             "| Landmark error mean [m] | Time/step, own timer [ms] | Time/step from wall [ms] (full / 2-step run) "
              "| Path error, SE(2)-aligned [m] | Landmark error, SE(2)-aligned [m] |")
     L.append("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in res:
@@ -231,11 +239,13 @@ def main():
             t = r[tool]
             L.append(f"| {r['scenario']} | {label} | {t['steps']} | {t['lm_n']} / {r['gt_landmarks']} "
                      f"| {fmt(t['path_err'])} | {fmt(t['path_max'])} | {fmt(t['lm_err'])} "
-                     f"| {fmt(t['own_ms'])} | {fmt(t['wall_ms'])} | {fmt(t['path_al'])} | {fmt(t['lm_al'])} |")
+                     f"| {fmt(t['own_ms'])} | {fmt_wall(t)} | {fmt(t['path_al'])} | {fmt(t['lm_al'])} |")
     L.append("")
     L.append("Own timer: dekf-slam = summary.json `time_per_step_ms` (backend per frame); "
              "kf-slam = CTimeLogger `KF:complete_step` mean. Wall: (min wall time of the full run "
-             "- min wall time of a 2-step run of the same world) / (steps - 1), both tools.")
+             "- min wall time of a 2-step run of the same world) / (steps - 1), both tools; it includes "
+             "rawlog reading, logging and output files, and start-up noise (~0.1-0.3 s on a busy "
+             "machine) swamps sub-0.3 ms/step differences.")
     L.append("Path error over the same ground-truth steps 1..N-1 (kf-slam never sees step 0's "
              "observation); landmark error over each tool's mapped landmarks, matched by ID. "
              "SE(2)-aligned: after the best rigid 2D fit to the ground truth (diagnostic only).")
@@ -271,18 +281,22 @@ def main():
                      f"| {fmt(b['lm_al'])} |")
         groups = {}
         for r in res + sres:
-            groups.setdefault(r["scenario"].split("-")[0], []).append(r)
+            groups.setdefault(r["scenario"].split("/")[-1].split("-")[0], []).append(r)
         L.append("")
         L.append("| Scenario (all seeds) | runs | mean path dekf / kf-slam | dekf path <= kf-slam "
-                 "| mean landmarks dekf / kf-slam | dekf landmarks <= kf-slam |")
-        L.append("|---|---|---|---|---|---|")
+                 "| mean landmarks dekf / kf-slam | dekf landmarks <= kf-slam "
+                 "| mean aligned path dekf / kf-slam | mean aligned landmarks dekf / kf-slam |")
+        L.append("|---|---|---|---|---|---|---|---|")
         for g, rs in groups.items():
             mp = [statistics.fmean(r[t]["path_err"] for r in rs) for t in ("dekf", "kfslam")]
             ml = [statistics.fmean(r[t]["lm_err"] for r in rs) for t in ("dekf", "kfslam")]
             wp = sum(r["dekf"]["path_err"] <= r["kfslam"]["path_err"] for r in rs)
             wl = sum(r["dekf"]["lm_err"] <= r["kfslam"]["lm_err"] for r in rs)
+            ap = [statistics.fmean(r[t]["path_al"] for r in rs) for t in ("dekf", "kfslam")]
+            al = [statistics.fmean(r[t]["lm_al"] for r in rs) for t in ("dekf", "kfslam")]
             L.append(f"| {g} | {len(rs)} | {fmt(mp[0])} / {fmt(mp[1])} | {wp} of {len(rs)} "
-                     f"| {fmt(ml[0])} / {fmt(ml[1])} | {wl} of {len(rs)} |")
+                     f"| {fmt(ml[0])} / {fmt(ml[1])} | {wl} of {len(rs)} "
+                     f"| {fmt(ap[0])} / {fmt(ap[1])} | {fmt(al[0])} / {fmt(al[1])} |")
     print("\n".join(L))
 
 

@@ -9,6 +9,7 @@
 #include <mrpt/system/filesystem.h>
 
 #include <cstdlib>
+#include <map>
 #include <memory>
 #include <string>
 

@@ -7,6 +7,7 @@ dekf_add_library(dekf_simulation_rgbd
     src/rgbd/RgbdCamera.cpp
     src/rgbd/DiffDriveRobot.cpp
     src/rgbd/RgbdSimulator.cpp
+    src/rgbd/RgbdGroundTruth.cpp
   DEPS
     dekf_core mrpt::obs mrpt::io mrpt::serialization mrpt::img Eigen3::Eigen
   PRIVATE_DEPS

@@ -81,7 +81,8 @@ TEST(DekfSlam, WritesTheDocumentedOutputs)
     const auto r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " +
                       smallRawlog() + " --out " + out + " --quiet");
     ASSERT_EQ(r.code, 0) << r.out;
-    for (const char* f : {"trajectory.tum", "landmarks.csv", "events.csv", "summary.json", "config_effective.ini"})
+    for (const char* f :
+         {"trajectory.tum", "landmarks.csv", "events.csv", "summary.json", "config_effective.ini"})
         EXPECT_TRUE(fs::exists(out + "/" + f)) << f;
     const auto traj = core::readTum(out + "/trajectory.tum");
     const auto gt = core::readTum(core::stripExtension(smallRawlog()) + ".gt.tum");
@@ -109,8 +110,10 @@ TEST(DekfSlam, SameInputSameOutput)
 {
     const std::string a = dir("det_a"), b = dir("det_b");
     for (const auto& o : {a, b})
-        ASSERT_EQ(sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + smallRawlog() +
-                     " --out " + o + " --quiet").code, 0);
+        ASSERT_EQ(sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " +
+                     smallRawlog() + " --out " + o + " --quiet")
+                      .code,
+                  0);
     for (const char* f : {"trajectory.tum", "landmarks.csv", "events.csv"})
         EXPECT_EQ(readFile(a + "/" + f), readFile(b + "/" + f)) << f;
 }
@@ -120,8 +123,14 @@ TEST(DekfSimulate, SameSeedSameBytesOtherSeedOtherBytes)
     const std::string d = dir("sim_det");
     const std::string cfg = kSrc + "/config/paper.ini";
     for (const char* n : {"a", "b"})
-        ASSERT_EQ(sh(kBin + "/dekf-simulate --config " + cfg + " --out " + d + "/" + n + ".rawlog --seed 5 --set vehicle.loops=1 --set moves.moved_count=0 --quiet").code, 0);
-    ASSERT_EQ(sh(kBin + "/dekf-simulate --config " + cfg + " --out " + d + "/c.rawlog --seed 6 --set vehicle.loops=1 --set moves.moved_count=0 --quiet").code, 0);
+        ASSERT_EQ(sh(kBin + "/dekf-simulate --config " + cfg + " --out " + d + "/" + n +
+                     ".rawlog --seed 5 --set vehicle.loops=1 --set moves.moved_count=0 --quiet")
+                      .code,
+                  0);
+    ASSERT_EQ(sh(kBin + "/dekf-simulate --config " + cfg + " --out " + d +
+                 "/c.rawlog --seed 6 --set vehicle.loops=1 --set moves.moved_count=0 --quiet")
+                  .code,
+              0);
     EXPECT_EQ(readFile(d + "/a.rawlog"), readFile(d + "/b.rawlog"));
     EXPECT_EQ(readFile(d + "/a.gt.tum"), readFile(d + "/b.gt.tum"));
     EXPECT_NE(readFile(d + "/a.rawlog"), readFile(d + "/c.rawlog"));
@@ -130,7 +139,10 @@ TEST(DekfSimulate, SameSeedSameBytesOtherSeedOtherBytes)
 TEST(DekfSimulate, MovesAreOutOfViewAndGroundTruthIsConsistent)
 {
     const std::string d = dir("sim_moves");
-    ASSERT_EQ(sh(kBin + "/dekf-simulate --config " + kSrc + "/config/paper.ini --out " + d + "/m.rawlog --seed 3 --quiet").code, 0);
+    ASSERT_EQ(sh(kBin + "/dekf-simulate --config " + kSrc + "/config/paper.ini --out " + d +
+                 "/m.rawlog --seed 3 --quiet")
+                  .code,
+              0);
     const auto gt = core::GroundTruth::loadBeside(d + "/m.rawlog");
     ASSERT_TRUE(gt);
     ASSERT_EQ(gt->moves.size(), 4u);
@@ -161,8 +173,16 @@ TEST(DekfSimulate, WebmapEmbeddedInConfigEqualsSharedFile)
         std::istringstream in(line);
         std::string a;
         if (!(in >> a) || a[0] == '#') continue;
-        if (a == "lm") { cur = &flm; continue; }
-        if (a == "wp") { cur = &fwp; continue; }
+        if (a == "lm")
+        {
+            cur = &flm;
+            continue;
+        }
+        if (a == "wp")
+        {
+            cur = &fwp;
+            continue;
+        }
         cur->push_back(std::stod(a));
         double y;
         in >> y;
@@ -182,17 +202,21 @@ TEST(Config, EveryShippedIniLoads)
         ++n;
         const std::string p = e.path().string();
         const auto cfg = core::Config::fromFile(p);
-        const std::string mode = cfg.hasKey("simulation", "mode") ? cfg.getString("simulation", "mode", "") : "";
-        if (cfg.hasSection("pipeline") && cfg.getString("pipeline", "frontend", "range_bearing") == "range_bearing")
+        const std::string mode =
+            cfg.hasKey("simulation", "mode") ? cfg.getString("simulation", "mode", "") : "";
+        if (cfg.hasSection("pipeline") &&
+            cfg.getString("pipeline", "frontend", "range_bearing") == "range_bearing")
         {
             const std::string out = dir("ini_" + e.path().stem().string());
-            const auto r = sh(kBin + "/dekf-slam --config " + p + " --rawlog " + smallRawlog() + " --out " + out + " --quiet");
+            const auto r = sh(kBin + "/dekf-slam --config " + p + " --rawlog " + smallRawlog() +
+                              " --out " + out + " --quiet");
             EXPECT_EQ(r.code, 0) << p << ": " << r.out;
         }
         if (mode == "landmarks2d")
         {
             const std::string out = dir("ini_sim_" + e.path().stem().string());
-            const auto r = sh(kBin + "/dekf-simulate --config " + p + " --out " + out + "/x.rawlog --set vehicle.loops=2 --quiet");
+            const auto r = sh(kBin + "/dekf-simulate --config " + p + " --out " + out +
+                              "/x.rawlog --set vehicle.loops=2 --quiet");
             EXPECT_EQ(r.code, 0) << p << ": " << r.out;
         }
     }
@@ -217,7 +241,8 @@ TEST_P(DekfSlamBadConfig, FailsNamingFileSectionKeyAndValue)
         std::ofstream f(ini);
         f << readFile(kSrc + "/config/range_bearing_2d.ini") << "\n" << c.ini_patch << "\n";
     }
-    const auto r = sh(kBin + "/dekf-slam --config " + ini + " --rawlog " + smallRawlog() + " --out " + d + "/out");
+    const auto r = sh(kBin + "/dekf-slam --config " + ini + " --rawlog " + smallRawlog() +
+                      " --out " + d + "/out");
     EXPECT_NE(r.code, 0) << r.out;
     EXPECT_NE(r.out.find(c.expect), std::string::npos) << r.out;
     EXPECT_EQ(r.out.find("terminate called"), std::string::npos) << r.out;
@@ -226,14 +251,21 @@ TEST_P(DekfSlamBadConfig, FailsNamingFileSectionKeyAndValue)
 INSTANTIATE_TEST_SUITE_P(
     Cases, DekfSlamBadConfig,
     ::testing::Values(
-        BadConfigCase{"unknown_key", "[backend]\ngate_prob = 0.9", "unknown key [backend] gate_prob = '0.9'"},
+        BadConfigCase{"unknown_key", "[backend]\ngate_prob = 0.9",
+                      "unknown key [backend] gate_prob = '0.9'"},
         BadConfigCase{"unknown_section", "[bakend]\npolicy = naive", "unknown section [bakend]"},
-        BadConfigCase{"bad_number", "[backend]\ngate_probability = high", "[backend] gate_probability = 'high': not a number"},
-        BadConfigCase{"out_of_range", "[backend]\ngate_probability = 1.5", "[backend] gate_probability = '1.5': violates"},
-        BadConfigCase{"bad_choice", "[backend]\npolicy = smart", "[backend] policy = 'smart': not one of: dynamic, as_new, ignore, naive"},
-        BadConfigCase{"bad_bool", "[backend]\nrelative_consistency = maybe", "relative_consistency = 'maybe': not a boolean"},
-        BadConfigCase{"unknown_backend", "[pipeline]\nbackend = ukf", "unknown backend implementation 'ukf' (registered: ekf"},
-        BadConfigCase{"missing_plugin", "[pipeline]\nplugins = /nonexistent/libfoo.so", "cannot load plugin library '/nonexistent/libfoo.so'"},
+        BadConfigCase{"bad_number", "[backend]\ngate_probability = high",
+                      "[backend] gate_probability = 'high': not a number"},
+        BadConfigCase{"out_of_range", "[backend]\ngate_probability = 1.5",
+                      "[backend] gate_probability = '1.5': violates"},
+        BadConfigCase{"bad_choice", "[backend]\npolicy = smart",
+                      "[backend] policy = 'smart': not one of: dynamic, as_new, ignore, naive"},
+        BadConfigCase{"bad_bool", "[backend]\nrelative_consistency = maybe",
+                      "relative_consistency = 'maybe': not a boolean"},
+        BadConfigCase{"unknown_backend", "[pipeline]\nbackend = ukf",
+                      "unknown backend implementation 'ukf' (registered: ekf"},
+        BadConfigCase{"missing_plugin", "[pipeline]\nplugins = /nonexistent/libfoo.so",
+                      "cannot load plugin library '/nonexistent/libfoo.so'"},
         BadConfigCase{"syntax", "[backend\npolicy = naive", "malformed section header"}),
     [](const auto& info) { return info.param.name; });
 
@@ -242,10 +274,12 @@ TEST(DekfSlam, BadCommandLineAndUnwritableOutput)
     auto r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini");
     EXPECT_NE(r.code, 0);
     EXPECT_NE(r.out.find("missing required option --rawlog"), std::string::npos) << r.out;
-    r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + smallRawlog() + " --out /proc/dekf_cannot_write --quiet");
+    r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + smallRawlog() +
+           " --out /proc/dekf_cannot_write --quiet");
     EXPECT_NE(r.code, 0);
     EXPECT_NE(r.out.find("/proc/dekf_cannot_write"), std::string::npos) << r.out;
-    r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog /nonexistent.rawlog --out " + dir("nofile") + " --quiet");
+    r = sh(kBin + "/dekf-slam --config " + kSrc +
+           "/config/paper.ini --rawlog /nonexistent.rawlog --out " + dir("nofile") + " --quiet");
     EXPECT_NE(r.code, 0);
     EXPECT_NE(r.out.find("/nonexistent.rawlog"), std::string::npos) << r.out;
     r = sh(kBin + "/dekf-slam --bogus");
@@ -274,13 +308,17 @@ TEST(DekfSlam, TruncatedRawlogFailsNamingTheRecordAndKeepsOutputsValid)
         std::ofstream f(out + "/summary.json");
         f << "{\"previous\": true}\n";
     }
-    const auto r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + d + "/cut.rawlog --out " + out + " --quiet");
+    const auto r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + d +
+                      "/cut.rawlog --out " + out + " --quiet");
     EXPECT_NE(r.code, 0);
     EXPECT_NE(r.out.find("cut.rawlog record "), std::string::npos) << r.out;
     EXPECT_NE(r.out.find("truncated"), std::string::npos) << r.out;
     EXPECT_EQ(readFile(out + "/summary.json"), "{\"previous\": true}\n");  // untouched
     // The plain (uncut) copy runs.
-    EXPECT_EQ(sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + plain + " --out " + d + "/ok --quiet").code, 0);
+    EXPECT_EQ(sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + plain +
+                 " --out " + d + "/ok --quiet")
+                  .code,
+              0);
 }
 
 TEST(DekfSlam, GarbageAndWrongObjectTypes)
@@ -290,14 +328,16 @@ TEST(DekfSlam, GarbageAndWrongObjectTypes)
         std::ofstream f(d + "/garbage.rawlog", std::ios::binary);
         for (int i = 0; i < 5000; ++i) f.put(static_cast<char>((i * 7919) % 251));
     }
-    auto r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + d + "/garbage.rawlog --out " + d + "/o1 --quiet");
+    auto r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + d +
+                "/garbage.rawlog --out " + d + "/o1 --quiet");
     EXPECT_NE(r.code, 0);
     EXPECT_NE(r.out.find("garbage.rawlog record 0"), std::string::npos) << r.out;
     // A rawlog with no range-bearing observation at all: the real RGB-D file.
     const std::string rgbd = std::string(DEKF_SHARED_DATA_DIR) + "/mrpt/tests_rgbd.rawlog";
     if (fs::exists(rgbd))
     {
-        r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + rgbd + " --out " + d + "/o2 --quiet");
+        r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + rgbd +
+               " --out " + d + "/o2 --quiet");
         EXPECT_NE(r.code, 0);
         EXPECT_NE(r.out.find("no CObservationBearingRange"), std::string::npos) << r.out;
     }
@@ -309,10 +349,12 @@ TEST(DekfSlam, ExternalPluginIsLoadedFromTheListAndUnloadedCleanly)
     const std::string ini = d + "/plugin.ini";
     {
         std::ofstream f(ini);
-        f << "[pipeline]\nfrontend = range_bearing\nbackend = test_constant\nmapping = none\nplugins = "
+        f << "[pipeline]\nfrontend = range_bearing\nbackend = test_constant\nmapping = "
+             "none\nplugins = "
           << DEKF_LIB_DIR << "/libdekf_test_plugin.so\n[backend]\nx_m = 4.5\n";
     }
-    const auto r = sh(kBin + "/dekf-slam --config " + ini + " --rawlog " + smallRawlog() + " --out " + d + "/out --quiet");
+    const auto r = sh(kBin + "/dekf-slam --config " + ini + " --rawlog " + smallRawlog() +
+                      " --out " + d + "/out --quiet");
     ASSERT_EQ(r.code, 0) << r.out;  // also: no crash at exit after dlclose
     const auto traj = core::readTum(d + "/out/trajectory.tum");
     ASSERT_FALSE(traj.empty());
@@ -321,21 +363,27 @@ TEST(DekfSlam, ExternalPluginIsLoadedFromTheListAndUnloadedCleanly)
 
 TEST(MrptInterop, RunsSimulLandmarksRawlogWithItsGroundTruth)
 {
-    if (sh("command -v simul-landmarks").code != 0) GTEST_SKIP() << "simul-landmarks (mrpt-apps) not installed";
+    if (sh("command -v simul-landmarks").code != 0)
+        GTEST_SKIP() << "simul-landmarks (mrpt-apps) not installed";
     const std::string d = dir("simul_landmarks");
     {
         std::ofstream f(d + "/sim.ini");
         f << "[Params]\nrandom_seed = 1234\noutFile = sl.rawlog\noutDir = " << d
-          << "\nnSteps = 300\ncircularPath = false\nsquarePathLength = 40\nsensorDetectsIDs = true\n"
+          << "\nnSteps = 300\ncircularPath = false\nsquarePathLength = 40\nsensorDetectsIDs = "
+             "true\n"
              "odometryNoiseXY_std = 0.005\nodometryNoisePhi_std_deg = 0.1\nmaxSensorDistance = 6\n"
              "fieldOfView_deg = 180\nstdRange = 0.02\nstdYaw_deg = 0.5\nstdPitch_deg = 0.5\n"
-             "[RANDOMSET_1]\nnLandmarks = 60\nmin_x = -4\nmax_x = 12\nmin_y = -4\nmax_y = 12\nmin_z = 0\nmax_z = 0\n";
+             "[RANDOMSET_1]\nnLandmarks = 60\nmin_x = -4\nmax_x = 12\nmin_y = -4\nmax_y = "
+             "12\nmin_z = 0\nmax_z = 0\n";
     }
     ASSERT_EQ(sh("cd " + d + " && simul-landmarks sim.ini").code, 0);
-    const auto r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/range_bearing_2d.ini --rawlog " + d + "/sl.rawlog --out " + d + "/out --quiet");
+    const auto r =
+        sh(kBin + "/dekf-slam --config " + kSrc + "/config/range_bearing_2d.ini --rawlog " + d +
+           "/sl.rawlog --out " + d + "/out --quiet");
     ASSERT_EQ(r.code, 0) << r.out;
     const std::string js = readFile(d + "/out/summary.json");
-    auto num = [&](const std::string& key) {
+    auto num = [&](const std::string& key)
+    {
         const auto p = js.find("\"" + key + "\": ");
         EXPECT_NE(p, std::string::npos) << key;
         return std::stod(js.substr(p + key.size() + 4));
@@ -351,7 +399,8 @@ namespace
 {
 /// Writes a rawlog of `n` action/sensory-frame pairs; `spoil` may corrupt step k.
 void writeRawlog(const std::string& path, int n,
-                 const std::function<void(int, mrpt::obs::CActionRobotMovement2D&, mrpt::obs::CObservationBearingRange&)>& spoil,
+                 const std::function<void(int, mrpt::obs::CActionRobotMovement2D&,
+                                          mrpt::obs::CObservationBearingRange&)>& spoil,
                  const mrpt::serialization::CSerializable* extra = nullptr)
 {
     mrpt::io::CFileGZOutputStream f(path);
@@ -387,42 +436,58 @@ TEST(DekfSlam, NanAndWrongObjectsInRawlogFailNamingTheRecord)
 {
     const std::string d = dir("nan");
     const std::string cfg = kSrc + "/config/range_bearing_2d.ini";
-    auto run = [&](const std::string& rawlog) {
-        return sh(kBin + "/dekf-slam --config " + cfg + " --rawlog " + rawlog + " --out " + d + "/out --quiet");
+    auto run = [&](const std::string& rawlog)
+    {
+        return sh(kBin + "/dekf-slam --config " + cfg + " --rawlog " + rawlog + " --out " + d +
+                  "/out --quiet");
     };
     writeRawlog(d + "/ok.rawlog", 10, [](int, auto&, auto&) {});
     EXPECT_EQ(run(d + "/ok.rawlog").code, 0);
 
-    writeRawlog(d + "/nan_range.rawlog", 10, [](int k, auto&, auto& o) {
-        if (k == 6) o.sensedData[0].range = std::numeric_limits<float>::quiet_NaN();
-    });
+    writeRawlog(d + "/nan_range.rawlog", 10,
+                [](int k, auto&, auto& o)
+                {
+                    if (k == 6) o.sensedData[0].range = std::numeric_limits<float>::quiet_NaN();
+                });
     auto r = run(d + "/nan_range.rawlog");
     EXPECT_NE(r.code, 0);
     // Records alternate action, frame: step 6's frame is record 13.
-    EXPECT_NE(r.out.find("nan_range.rawlog record 13 measurement 0: range/yaw not finite"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("nan_range.rawlog record 13 measurement 0: range/yaw not finite"),
+              std::string::npos)
+        << r.out;
 
-    writeRawlog(d + "/nan_odo.rawlog", 10, [](int k, auto& mv, auto&) {
-        if (k == 3)
-        {
-            mrpt::obs::CActionRobotMovement2D::TMotionModelOptions opts;
-            opts.modelSelection = mrpt::obs::CActionRobotMovement2D::mmGaussian;
-            mv.computeFromOdometry(mrpt::poses::CPose2D(std::nan(""), 0, 0), opts);
-        }
-    });
+    writeRawlog(d + "/nan_odo.rawlog", 10,
+                [](int k, auto& mv, auto&)
+                {
+                    if (k == 3)
+                    {
+                        mrpt::obs::CActionRobotMovement2D::TMotionModelOptions opts;
+                        opts.modelSelection = mrpt::obs::CActionRobotMovement2D::mmGaussian;
+                        mv.computeFromOdometry(mrpt::poses::CPose2D(std::nan(""), 0, 0), opts);
+                    }
+                });
     r = run(d + "/nan_odo.rawlog");
     EXPECT_NE(r.code, 0);
     EXPECT_NE(r.out.find("nan_odo.rawlog record 6"), std::string::npos) << r.out;
 
-    writeRawlog(d + "/zero_noise.rawlog", 10, [](int k, auto&, auto& o) {
-        if (k == 2) o.sensor_std_range = 0;
-    });
+    writeRawlog(d + "/zero_noise.rawlog", 10,
+                [](int k, auto&, auto& o)
+                {
+                    if (k == 2) o.sensor_std_range = 0;
+                });
     r = run(d + "/zero_noise.rawlog");
     EXPECT_NE(r.code, 0);
-    EXPECT_NE(r.out.find("zero_noise.rawlog record 5 measurement 0: observation noise is not positive"), std::string::npos) << r.out;
+    EXPECT_NE(
+        r.out.find("zero_noise.rawlog record 5 measurement 0: observation noise is not positive"),
+        std::string::npos)
+        << r.out;
 
     const mrpt::poses::CPose2D stray(1, 2, 3);
-    writeRawlog(d + "/stray.rawlog", 10, [](int, auto&, auto&) {}, &stray);
+    writeRawlog(
+        d + "/stray.rawlog", 10, [](int, auto&, auto&) {}, &stray);
     r = run(d + "/stray.rawlog");
     EXPECT_NE(r.code, 0);
-    EXPECT_NE(r.out.find("stray.rawlog record 12: unexpected object of class mrpt::poses::CPose2D"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("stray.rawlog record 12: unexpected object of class mrpt::poses::CPose2D"),
+              std::string::npos)
+        << r.out;
 }

@@ -28,5 +28,6 @@ class ConstantBackend : public dekf::core::Backend
 };
 
 const dekf::core::Registrar<dekf::core::Backend> kReg(
-    dekf::core::backendRegistry(), "test_constant", [] { return std::make_unique<ConstantBackend>(); });
+    dekf::core::backendRegistry(), "test_constant",
+    [] { return std::make_unique<ConstantBackend>(); });
 }  // namespace

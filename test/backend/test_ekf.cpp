@@ -86,7 +86,8 @@ TEST(EkfSlam, CovarianceStaysSymmetricPositiveDefiniteOverLongRun)
     std::normal_distribution<double> n(0, 1);
     std::vector<Vec2> lms;
     for (int i = 0; i < 30; ++i)
-        lms.emplace_back(12 * std::cos(i * 0.21) + 2 * n(rng), 12 * std::sin(i * 0.21) + 2 * n(rng));
+        lms.emplace_back(12 * std::cos(i * 0.21) + 2 * n(rng),
+                         12 * std::sin(i * 0.21) + 2 * n(rng));
     EkfSlam f(2);
     f.reset(Vec3(10, 0, M_PI / 2), Mat3::Zero());
     Vec3 truth(10, 0, M_PI / 2);
@@ -96,7 +97,8 @@ TEST(EkfSlam, CovarianceStaysSymmetricPositiveDefiniteOverLongRun)
         const double dr = 0.105, dl = 0.095;
         truth = wheelMotion(truth, dr, dl, b);
         const double sr = 0.01 * std::sqrt(dr), sl = 0.01 * std::sqrt(dl);
-        f.predictWheels(dr + sr * n(rng), dl + sl * n(rng), b, Eigen::Vector2d(sr * sr, sl * sl).asDiagonal());
+        f.predictWheels(dr + sr * n(rng), dl + sl * n(rng), b,
+                        Eigen::Vector2d(sr * sr, sl * sl).asDiagonal());
         std::vector<EkfSlam::Measurement> ms;
         for (size_t i = 0; i < lms.size(); ++i)
         {
@@ -106,10 +108,12 @@ TEST(EkfSlam, CovarianceStaysSymmetricPositiveDefiniteOverLongRun)
             const Eigen::Matrix2d R = Eigen::Vector2d(0.0025, 0.0001).asDiagonal();
             if (!f.has(static_cast<EkfSlam::Key>(i)))
             {
-                f.addLandmark(static_cast<EkfSlam::Key>(i), core::ObservationModel::RangeBearing2D, z, R, {});
+                f.addLandmark(static_cast<EkfSlam::Key>(i), core::ObservationModel::RangeBearing2D,
+                              z, R, {});
                 continue;
             }
-            auto p = f.predict(static_cast<EkfSlam::Key>(i), core::ObservationModel::RangeBearing2D, {}, R);
+            auto p = f.predict(static_cast<EkfSlam::Key>(i), core::ObservationModel::RangeBearing2D,
+                               {}, R);
             ms.push_back({p, innovation(core::ObservationModel::RangeBearing2D, z, p.z_hat), R});
         }
         f.update(ms);
@@ -130,7 +134,8 @@ TEST(EkfSlam, RejectsNonPositiveInnovationCovariance)
     const auto o = rb(5.0, 0.0);
     f.addLandmark(1, core::ObservationModel::RangeBearing2D, o.z, Eigen::Matrix2d::Zero(), {});
     auto p = f.predict(1, core::ObservationModel::RangeBearing2D, {}, Eigen::Matrix2d::Zero());
-    EXPECT_THROW(f.update({{p, Eigen::Vector2d(0.1, 0.0), Eigen::Matrix2d::Zero()}}), NumericalError);
+    EXPECT_THROW(f.update({{p, Eigen::Vector2d(0.1, 0.0), Eigen::Matrix2d::Zero()}}),
+                 NumericalError);
 }
 
 TEST(Visibility, RangeBearingLimitsAndMargins)
@@ -138,16 +143,20 @@ TEST(Visibility, RangeBearingLimitsAndMargins)
     core::SensorFieldOfView fov;
     fov.min_range_m = 1.0;
     fov.max_range_m = 30.0;
-    fov.fov_h_rad = M_PI;  // +-90 deg
-    VisibilityParams p;  // 3 sigma
+    fov.fov_h_rad = M_PI;                                                // +-90 deg
+    VisibilityParams p;                                                  // 3 sigma
     const Eigen::Matrix2d S = Eigen::Vector2d(0.01, 1e-4).asDiagonal();  // 0.1 m, 0.01 rad
     using M = core::ObservationModel;
     EXPECT_TRUE(expectedVisible(M::RangeBearing2D, Eigen::Vector2d(10, 0.0), S, fov, p));
     EXPECT_TRUE(expectedVisible(M::RangeBearing2D, Eigen::Vector2d(29.6, 1.5), S, fov, p));
-    EXPECT_FALSE(expectedVisible(M::RangeBearing2D, Eigen::Vector2d(29.8, 0.0), S, fov, p));  // 3 sigma past max
-    EXPECT_FALSE(expectedVisible(M::RangeBearing2D, Eigen::Vector2d(1.2, 0.0), S, fov, p));  // near min
-    EXPECT_FALSE(expectedVisible(M::RangeBearing2D, Eigen::Vector2d(10, 1.55), S, fov, p));  // at the edge
-    EXPECT_FALSE(expectedVisible(M::RangeBearing2D, Eigen::Vector2d(10, -2.0), S, fov, p));  // behind
+    EXPECT_FALSE(expectedVisible(M::RangeBearing2D, Eigen::Vector2d(29.8, 0.0), S, fov,
+                                 p));  // 3 sigma past max
+    EXPECT_FALSE(
+        expectedVisible(M::RangeBearing2D, Eigen::Vector2d(1.2, 0.0), S, fov, p));  // near min
+    EXPECT_FALSE(
+        expectedVisible(M::RangeBearing2D, Eigen::Vector2d(10, 1.55), S, fov, p));  // at the edge
+    EXPECT_FALSE(
+        expectedVisible(M::RangeBearing2D, Eigen::Vector2d(10, -2.0), S, fov, p));  // behind
     // A larger uncertainty shrinks the expected region.
     const Eigen::Matrix2d S2 = Eigen::Vector2d(1.0, 0.01).asDiagonal();
     EXPECT_FALSE(expectedVisible(M::RangeBearing2D, Eigen::Vector2d(28, 0.0), S2, fov, p));
@@ -175,10 +184,11 @@ TEST(Visibility, Point3DFrustumAndDepthRange)
     using M = core::ObservationModel;
     const Eigen::Matrix3d S = Eigen::Matrix3d::Identity() * 1e-4;
     EXPECT_TRUE(expectedVisible(M::Point3D, Eigen::Vector3d(0, 0, 1.5), S, fov, p));
-    EXPECT_FALSE(expectedVisible(M::Point3D, Eigen::Vector3d(0, 0, 3.0), S, fov, p));  // too far
-    EXPECT_FALSE(expectedVisible(M::Point3D, Eigen::Vector3d(0, 0, 0.3), S, fov, p));  // too near
-    EXPECT_FALSE(expectedVisible(M::Point3D, Eigen::Vector3d(0, 0, -1.5), S, fov, p));  // behind
-    EXPECT_TRUE(expectedVisible(M::Point3D, Eigen::Vector3d(0.7, 0, 1.5), S, fov, p));  // 25 deg
+    EXPECT_FALSE(expectedVisible(M::Point3D, Eigen::Vector3d(0, 0, 3.0), S, fov, p));    // too far
+    EXPECT_FALSE(expectedVisible(M::Point3D, Eigen::Vector3d(0, 0, 0.3), S, fov, p));    // too near
+    EXPECT_FALSE(expectedVisible(M::Point3D, Eigen::Vector3d(0, 0, -1.5), S, fov, p));   // behind
+    EXPECT_TRUE(expectedVisible(M::Point3D, Eigen::Vector3d(0.7, 0, 1.5), S, fov, p));   // 25 deg
     EXPECT_FALSE(expectedVisible(M::Point3D, Eigen::Vector3d(0.9, 0, 1.5), S, fov, p));  // 31 deg
-    EXPECT_FALSE(expectedVisible(M::Point3D, Eigen::Vector3d(0, 0.7, 1.5), S, fov, p));  // 25 deg up
+    EXPECT_FALSE(
+        expectedVisible(M::Point3D, Eigen::Vector3d(0, 0.7, 1.5), S, fov, p));  // 25 deg up
 }

@@ -37,7 +37,9 @@ void expectClose(const MatrixXd& analytic, const MatrixXd& numeric, const char* 
     ASSERT_EQ(analytic.cols(), numeric.cols()) << what;
     const double err = (analytic - numeric).cwiseAbs().maxCoeff();
     EXPECT_LT(err, 1e-6 * std::max(1.0, numeric.cwiseAbs().maxCoeff()))
-        << what << "\nanalytic:\n" << analytic << "\nnumeric:\n" << numeric;
+        << what << "\nanalytic:\n"
+        << analytic << "\nnumeric:\n"
+        << numeric;
 }
 
 const mrpt::poses::CPose3D kCamera(0.12, -0.05, 0.4, -90.0 * M_PI / 180, 0.0, -100.0 * M_PI / 180);
@@ -56,8 +58,14 @@ TEST_P(ModelJacobians, ComposePose)
     const Vec3 x = randomPose(), du(u(-1, 1), u(-1, 1), u(-0.5, 0.5));
     Mat3 F_x, F_u;
     composePose(x, du, &F_x, &F_u);
-    expectClose(F_x, numericJacobian([&](const VectorXd& v) -> VectorXd { return composePose(v, du); }, x, true, 2), "F_x");
-    expectClose(F_u, numericJacobian([&](const VectorXd& v) -> VectorXd { return composePose(x, v); }, du, true, 2), "F_u");
+    expectClose(F_x,
+                numericJacobian([&](const VectorXd& v) -> VectorXd { return composePose(v, du); },
+                                x, true, 2),
+                "F_x");
+    expectClose(F_u,
+                numericJacobian([&](const VectorXd& v) -> VectorXd { return composePose(x, v); },
+                                du, true, 2),
+                "F_u");
 }
 
 TEST_P(ModelJacobians, WheelMotionEq8)
@@ -67,8 +75,16 @@ TEST_P(ModelJacobians, WheelMotionEq8)
     Mat3 F_x;
     Mat32 F_w;
     wheelMotion(x, dr, dl, b, &F_x, &F_w);
-    expectClose(F_x, numericJacobian([&](const VectorXd& v) -> VectorXd { return wheelMotion(v, dr, dl, b); }, x, true, 2), "F_x");
-    expectClose(F_w, numericJacobian([&](const VectorXd& w) -> VectorXd { return wheelMotion(x, w[0], w[1], b); }, Eigen::Vector2d(dr, dl), true, 2), "F_w");
+    expectClose(
+        F_x,
+        numericJacobian([&](const VectorXd& v) -> VectorXd { return wheelMotion(v, dr, dl, b); }, x,
+                        true, 2),
+        "F_x");
+    expectClose(F_w,
+                numericJacobian([&](const VectorXd& w) -> VectorXd
+                                { return wheelMotion(x, w[0], w[1], b); },
+                                Eigen::Vector2d(dr, dl), true, 2),
+                "F_w");
 }
 
 TEST_P(ModelJacobians, RangeBearing)
@@ -78,8 +94,16 @@ TEST_P(ModelJacobians, RangeBearing)
     Mat23 H_x;
     Mat2 H_l;
     rangeBearing(x, l, s, &H_x, &H_l);
-    expectClose(H_x, numericJacobian([&](const VectorXd& v) -> VectorXd { return rangeBearing(v, l, s); }, x, true, 1), "H_x");
-    expectClose(H_l, numericJacobian([&](const VectorXd& v) -> VectorXd { return rangeBearing(x, v, s); }, l, true, 1), "H_l");
+    expectClose(
+        H_x,
+        numericJacobian([&](const VectorXd& v) -> VectorXd { return rangeBearing(v, l, s); }, x,
+                        true, 1),
+        "H_x");
+    expectClose(
+        H_l,
+        numericJacobian([&](const VectorXd& v) -> VectorXd { return rangeBearing(x, v, s); }, l,
+                        true, 1),
+        "H_l");
 }
 
 TEST_P(ModelJacobians, RangeBearingInverse)
@@ -89,8 +113,14 @@ TEST_P(ModelJacobians, RangeBearingInverse)
     Mat23 G_x;
     Mat2 G_z;
     const Vec2 l = rangeBearingInverse(x, z, s, &G_x, &G_z);
-    expectClose(G_x, numericJacobian([&](const VectorXd& v) -> VectorXd { return rangeBearingInverse(v, z, s); }, x), "G_x");
-    expectClose(G_z, numericJacobian([&](const VectorXd& v) -> VectorXd { return rangeBearingInverse(x, v, s); }, z), "G_z");
+    expectClose(G_x,
+                numericJacobian(
+                    [&](const VectorXd& v) -> VectorXd { return rangeBearingInverse(v, z, s); }, x),
+                "G_x");
+    expectClose(G_z,
+                numericJacobian(
+                    [&](const VectorXd& v) -> VectorXd { return rangeBearingInverse(x, v, s); }, z),
+                "G_z");
     // Inverse and forward models agree.
     const Vec2 z2 = rangeBearing(x, l, s);
     EXPECT_NEAR(z2[0], z[0], 1e-9);
@@ -103,8 +133,14 @@ TEST_P(ModelJacobians, PointInSensor)
     const Vec3 p(u(-10, 10), u(-10, 10), u(0, 2));
     Mat3 H_x, H_l;
     pointInSensor(x, p, kCamera, &H_x, &H_l);
-    expectClose(H_x, numericJacobian([&](const VectorXd& v) -> VectorXd { return pointInSensor(v, p, kCamera); }, x), "H_x");
-    expectClose(H_l, numericJacobian([&](const VectorXd& v) -> VectorXd { return pointInSensor(x, v, kCamera); }, p), "H_l");
+    expectClose(H_x,
+                numericJacobian(
+                    [&](const VectorXd& v) -> VectorXd { return pointInSensor(v, p, kCamera); }, x),
+                "H_x");
+    expectClose(H_l,
+                numericJacobian(
+                    [&](const VectorXd& v) -> VectorXd { return pointInSensor(x, v, kCamera); }, p),
+                "H_l");
 }
 
 TEST_P(ModelJacobians, PointInSensorInverse)
@@ -112,8 +148,16 @@ TEST_P(ModelJacobians, PointInSensorInverse)
     const Vec3 x = randomPose(), z(u(-1, 1), u(-1, 1), u(0.5, 4));
     Mat3 G_x, G_z;
     const Vec3 p = pointInSensorInverse(x, z, kCamera, &G_x, &G_z);
-    expectClose(G_x, numericJacobian([&](const VectorXd& v) -> VectorXd { return pointInSensorInverse(v, z, kCamera); }, x), "G_x");
-    expectClose(G_z, numericJacobian([&](const VectorXd& v) -> VectorXd { return pointInSensorInverse(x, v, kCamera); }, z), "G_z");
+    expectClose(
+        G_x,
+        numericJacobian(
+            [&](const VectorXd& v) -> VectorXd { return pointInSensorInverse(v, z, kCamera); }, x),
+        "G_x");
+    expectClose(
+        G_z,
+        numericJacobian(
+            [&](const VectorXd& v) -> VectorXd { return pointInSensorInverse(x, v, kCamera); }, z),
+        "G_z");
     EXPECT_LT((pointInSensor(x, p, kCamera) - z).norm(), 1e-9);
 }
 

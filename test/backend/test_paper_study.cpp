@@ -3,8 +3,8 @@
 #include <dekf/core/Trajectory.h>
 #include <gtest/gtest.h>
 
-#include <fstream>
 #include <cstdio>
+#include <fstream>
 #include <map>
 
 using namespace dekf;
@@ -18,7 +18,8 @@ std::string outDir(const std::string& name)
     return std::string(DEKF_BIN_DIR) + "/../test_out/" + name;
 }
 
-double meanOf(const std::vector<app::ExperimentRow>& rows, const std::string& pol, double (*f)(const app::ExperimentRow&))
+double meanOf(const std::vector<app::ExperimentRow>& rows, const std::string& pol,
+              double (*f)(const app::ExperimentRow&))
 {
     double s = 0;
     int n = 0;
@@ -39,12 +40,12 @@ double meanOf(const std::vector<app::ExperimentRow>& rows, const std::string& po
 TEST(PaperStudy, StaticWorldNeesInsideChiSquareBand)
 {
     app::ExperimentApp app;
-    const auto rows = app.run(
-        kPaper, outDir("nees"),
-        {"experiment.seeds=50", "experiment.moved_counts=0", "moves.moved_count=0",
-         "experiment.policies=naive,dynamic", "experiment.plot_moved_count=0",
-         "vehicle.speed_std_mps=0.1", "vehicle.steer_std_deg=1.0"},
-        true);
+    const auto rows =
+        app.run(kPaper, outDir("nees"),
+                {"experiment.seeds=50", "experiment.moved_counts=0", "moves.moved_count=0",
+                 "experiment.policies=naive,dynamic", "experiment.plot_moved_count=0",
+                 "vehicle.speed_std_mps=0.1", "vehicle.steer_std_deg=1.0"},
+                true);
     ASSERT_EQ(rows.size(), 100u);
     const size_t N = 50;
     // Band for the mean over N runs of a chi-square(3) variable.
@@ -52,7 +53,8 @@ TEST(PaperStudy, StaticWorldNeesInsideChiSquareBand)
     const double hi = core::chi2Quantile(0.975, 3.0 * N) / N;
     for (const std::string pol : {"naive", "dynamic"})
     {
-        const double nees = meanOf(rows, pol, [](const app::ExperimentRow& r) { return r.ev.nees_mean; });
+        const double nees =
+            meanOf(rows, pol, [](const app::ExperimentRow& r) { return r.ev.nees_mean; });
         EXPECT_GT(nees, lo) << pol;
         EXPECT_LT(nees, hi) << pol;
         // No false detection in a static world.
@@ -60,7 +62,8 @@ TEST(PaperStudy, StaticWorldNeesInsideChiSquareBand)
         {
             if (r.policy == pol)
             {
-                EXPECT_EQ(r.ev.ingoing.wrong + r.ev.outgoing.wrong, 0u) << pol << " seed " << r.seed;
+                EXPECT_EQ(r.ev.ingoing.wrong + r.ev.outgoing.wrong, 0u)
+                    << pol << " seed " << r.seed;
             }
         }
     }
@@ -124,8 +127,12 @@ TEST(PaperStudy, ReportAndResultsWritten)
 TEST(PaperStudy, DeterministicAcrossThreadCounts)
 {
     app::ExperimentApp app;
-    const auto a = app.run(kPaper, outDir("det1"), {"experiment.seeds=2", "experiment.threads=1", "experiment.moved_counts=4"}, true);
-    const auto b = app.run(kPaper, outDir("det2"), {"experiment.seeds=2", "experiment.threads=2", "experiment.moved_counts=4"}, true);
+    const auto a =
+        app.run(kPaper, outDir("det1"),
+                {"experiment.seeds=2", "experiment.threads=1", "experiment.moved_counts=4"}, true);
+    const auto b =
+        app.run(kPaper, outDir("det2"),
+                {"experiment.seeds=2", "experiment.threads=2", "experiment.moved_counts=4"}, true);
     ASSERT_EQ(a.size(), b.size());
     for (size_t i = 0; i < a.size(); ++i)
     {

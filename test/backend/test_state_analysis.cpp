@@ -234,7 +234,8 @@ TEST(BackendParams, ValidationNamesTheKey)
     }
     catch (const core::ConfigError& e)
     {
-        EXPECT_NE(std::string(e.what()).find("[backend] evidence_steps = '0'"), std::string::npos) << e.what();
+        EXPECT_NE(std::string(e.what()).find("[backend] evidence_steps = '0'"), std::string::npos)
+            << e.what();
     }
     const auto bad_policy = core::Config::fromText("[backend]\npolicy = smart\n", "t.ini");
     EXPECT_THROW(p.load(bad_policy, "backend"), core::ConfigError);

@@ -95,10 +95,11 @@ TEST_P(SurfRotation, RepeatableAndMatchable)
     const cv::Size size = texturedImage().size();
     const HomographyScores s = scoreTransform(rotationAboutCentre(size, GetParam()), defaults());
     EXPECT_GT(s.common1, 100);
-    // Measured (issue 3): 30 and 60 deg: 0.77 / 0.63 / 0.90; 90 deg: 0.98 / 0.86 / 1.00.
-    EXPECT_GE(s.repeatability, 0.65) << "rotation " << GetParam();
-    EXPECT_GE(s.matching_score, 0.50) << "rotation " << GetParam();
-    EXPECT_GE(s.precision, 0.80) << "rotation " << GetParam();
+    // Measured (issue 3): 30 deg: 0.79 / 0.65 / 0.94; 60 deg: 0.81 / 0.67 / 0.93;
+    // 90 deg: 1.00 / 0.88 / 1.00.
+    EXPECT_GE(s.repeatability, 0.68) << "rotation " << GetParam();
+    EXPECT_GE(s.matching_score, 0.55) << "rotation " << GetParam();
+    EXPECT_GE(s.precision, 0.83) << "rotation " << GetParam();
 }
 
 INSTANTIATE_TEST_SUITE_P(Issue3, SurfRotation, ::testing::Values(30.0, 60.0, 90.0));
@@ -112,9 +113,9 @@ TEST_P(SurfScale, RepeatableAndMatchable)
     const cv::Size size = texturedImage().size();
     const HomographyScores s = scoreTransform(zoomAboutCentre(size, GetParam()), defaults());
     EXPECT_GT(s.common1, 30);
-    // Measured (issue 3): 1.5: 0.71 / 0.62; 2: 0.72 / 0.62.
-    EXPECT_GE(s.repeatability, 0.60) << "scale " << GetParam();
-    EXPECT_GE(s.matching_score, 0.50) << "scale " << GetParam();
+    // Measured (issue 3): 1.5: 0.77 / 0.67; 2: 0.82 / 0.72.
+    EXPECT_GE(s.repeatability, 0.65) << "scale " << GetParam();
+    EXPECT_GE(s.matching_score, 0.55) << "scale " << GetParam();
 }
 
 INSTANTIATE_TEST_SUITE_P(Issue3, SurfScale, ::testing::Values(1.5, 2.0));
@@ -122,9 +123,9 @@ INSTANTIATE_TEST_SUITE_P(Issue3, SurfScale, ::testing::Values(1.5, 2.0));
 TEST(Surf, NoiseKeepsRepeatability)
 {
     const HomographyScores s = scoreTransform(cv::Matx33d::eye(), defaults(), 8.0);
-    // Measured (issue 3): 0.87 / 0.83 with sigma 8 grey levels.
-    EXPECT_GE(s.repeatability, 0.75);
-    EXPECT_GE(s.matching_score, 0.70);
+    // Measured (issue 3): 0.91 / 0.88 with sigma 8 grey levels.
+    EXPECT_GE(s.repeatability, 0.80);
+    EXPECT_GE(s.matching_score, 0.75);
 }
 
 TEST(Surf, UprightFailsRotationButNotTranslation)
@@ -136,12 +137,12 @@ TEST(Surf, UprightFailsRotationButNotTranslation)
     const HomographyScores regular = scoreTransform(rotationAboutCentre(size, 60), defaults());
     const HomographyScores shifted = scoreTransform({1, 0, 7, 0, 1, -5, 0, 0, 1}, up);
     // Detection does not depend on the orientation, the descriptor does.
-    // Measured (issue 3): upright at 60 deg: repeatability 0.76, matching score 0.003;
-    // regular 0.63; upright shifted 0.97.
-    EXPECT_GE(rotated.repeatability, 0.65);
+    // Measured (issue 3): upright at 60 deg: repeatability 0.81, matching score 0.004;
+    // regular 0.67; upright shifted 0.98.
+    EXPECT_GE(rotated.repeatability, 0.70);
     EXPECT_LT(rotated.matching_score, 0.10);
-    EXPECT_GT(regular.matching_score, rotated.matching_score + 0.40);
-    EXPECT_GE(shifted.matching_score, 0.85);
+    EXPECT_GT(regular.matching_score, rotated.matching_score + 0.45);
+    EXPECT_GE(shifted.matching_score, 0.88);
 }
 
 TEST(Surf, ExtendedDescriptorMatchesUnderRotation)
@@ -150,7 +151,7 @@ TEST(Surf, ExtendedDescriptorMatchesUnderRotation)
     p.extended = true;
     const cv::Size size = texturedImage().size();
     const HomographyScores s = scoreTransform(rotationAboutCentre(size, 30), p);
-    EXPECT_GE(s.matching_score, 0.45);  // measured 0.58 (issue 3)
+    EXPECT_GE(s.matching_score, 0.50);  // measured 0.62 (issue 3)
 }
 
 // --- keypoint conventions ----------------------------------------------------------------------
@@ -208,6 +209,41 @@ TEST(Surf, KeypointFieldsAndDescriptorsFollowOpenCV)
     SurfParams ext = p;
     ext.extended = true;
     EXPECT_EQ(run(texturedImage(), ext).desc.cols, 128);
+}
+
+TEST(Surf, OpenCvMatchersDrawingAndFiltersWorkUnchanged)
+{
+    const cv::Mat img = texturedImage();
+    const cv::Matx33d H = rotationAboutCentre(img.size(), 30);
+    const cv::Mat img2 = warp(img, H, img.size());
+    cv::Ptr<cv::Feature2D> f = Surf::create(defaults());
+    std::vector<cv::KeyPoint> k1, k2;
+    cv::Mat d1, d2;
+    f->detectAndCompute(img, cv::noArray(), k1, d1);
+    f->detectAndCompute(img2, cv::noArray(), k2, d2);
+    cv::BFMatcher matcher(f->defaultNorm(), true);
+    std::vector<cv::DMatch> matches;
+    matcher.match(d1, d2, matches);
+    ASSERT_GT(matches.size(), 50u);
+    int good = 0;
+    for (const auto& m : matches)
+    {
+        const cv::Point2f p = k1[static_cast<size_t>(m.queryIdx)].pt;
+        const cv::Vec3d q = H * cv::Vec3d(p.x, p.y, 1.0);
+        const cv::Point2f r(static_cast<float>(q[0] / q[2]), static_cast<float>(q[1] / q[2]));
+        if (cv::norm(r - k2[static_cast<size_t>(m.trainIdx)].pt) < 3.0) ++good;
+    }
+    EXPECT_GT(good, static_cast<int>(0.7 * static_cast<double>(matches.size())));
+    cv::Mat canvas;
+    cv::drawKeypoints(img, k1, canvas, cv::Scalar::all(-1),
+                      cv::DrawMatchesFlags::DRAW_RICH_KEYPOINTS);
+    EXPECT_EQ(canvas.size(), img.size());
+    std::vector<cv::KeyPoint> best = k1;
+    cv::KeyPointsFilter::retainBest(best, 10);
+    ASSERT_EQ(best.size(), 10u);
+    float top = 0;  // retainBest does not keep the order
+    for (const auto& k : best) top = std::max(top, k.response);
+    EXPECT_EQ(top, k1.front().response);
 }
 
 TEST(Surf, ComputeOnGivenKeypointsKeepsThemAndFillsMissingAngles)
@@ -305,6 +341,19 @@ TEST(Surf, SixteenBitColourFloatAndRoiGiveTheGreyResult)
     const cv::Mat roi = big(cv::Rect(100, 50, grey.cols, grey.rows));
     ASSERT_FALSE(roi.isContinuous());
     EXPECT_TRUE(sameBits(run(roi, defaults()), ref));
+}
+
+TEST(Surf, IntegralImageBoxSumsStayExactBeyondTwoToThe32)
+{
+    // 4200 x 4200 x 255 = 4.5e9 > 2^32: the uint32 integral wraps, box sums must not.
+    const cv::Mat white(4200, 4200, CV_8U, cv::Scalar(255));
+    const cv::Mat I = surf_detail::integralU32(white);
+    auto at = [&](int y, int x) { return static_cast<uint32_t>(I.at<int32_t>(y, x)); };
+    auto box = [&](int y0, int x0, int y1, int x1)
+    { return static_cast<int32_t>(at(y1, x1) - at(y0, x1) - at(y1, x0) + at(y0, x0)); };
+    EXPECT_EQ(box(4190, 4190, 4200, 4200), 100 * 255);
+    EXPECT_EQ(box(0, 0, 10, 10), 100 * 255);
+    EXPECT_EQ(box(2000, 3000, 2100, 3050), 5000 * 255);
 }
 
 TEST(Surf, UnsupportedTypesThrowClearly)

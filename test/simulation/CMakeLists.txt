@@ -1,1 +1,1 @@
-dekf_add_test(test_landmark_sim SOURCES test_landmark_sim.cpp DEPS dekf_simulation dekf_backend LABEL unit)
+dekf_add_test(test_landmark_sim SOURCES test_landmark_sim.cpp DEPS dekf_simulation dekf_backend dekf_frontend LABEL unit)

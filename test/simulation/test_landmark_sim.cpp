@@ -1,5 +1,7 @@
+#include <dekf/backend/DynamicEkfBackend.h>
 #include <dekf/backend/Models.h>
 #include <dekf/core/Config.h>
+#include <dekf/frontend/RangeBearingFrontend.h>
 #include <dekf/simulation/LandmarkSimulator.h>
 #include <gtest/gtest.h>
 #include <mrpt/obs/CActionCollection.h>
@@ -8,6 +10,7 @@
 #include <mrpt/obs/CSensoryFrame.h>
 #include <mrpt/poses/CPosePDFGaussian.h>
 
+#include <Eigen/Cholesky>
 #include <Eigen/LU>
 
 using namespace dekf;
@@ -62,8 +65,8 @@ TEST(LandmarkSimulator, OdometryIncrementsMatchDeclaredCovariance)
             // True increment in the frame of the earlier pose.
             const double c = std::cos(a.yaw()), s = std::sin(a.yaw());
             const Eigen::Vector2d d = (b.p - a.p).head<2>();
-            const Eigen::Vector3d u_true(
-                c * d.x() + s * d.y(), -s * d.x() + c * d.y(), backend::wrapAngle(b.yaw() - a.yaw()));
+            const Eigen::Vector3d u_true(c * d.x() + s * d.y(), -s * d.x() + c * d.y(),
+                                         backend::wrapAngle(b.yaw() - a.yaw()));
             Eigen::Vector3d e = inc[k].first - u_true;
             e[2] = backend::wrapAngle(e[2]);
             sum += e.dot(inc[k].second.inverse() * e);
@@ -102,4 +105,109 @@ TEST(LandmarkSimulator, ObservationsMatchGroundTruth)
     }
     ASSERT_GT(n, 1000u);
     EXPECT_NEAR(sum / n, 2.0, 0.2);
+}
+
+namespace
+{
+std::vector<core::Step> toSteps(const sim::LandmarkSimResult& r, const std::string& odometry)
+{
+    frontend::RangeBearingParams fp;
+    fp.odometry = odometry;
+    fp.odometry_noise = "params";
+    fp.ticks_per_m = 10000.0;
+    fp.wheel_base_m = 0.5;
+    frontend::RangeBearingConverter conv(fp);
+    std::vector<core::Step> steps;
+    core::Step s;
+    for (size_t i = 0; i < r.records.size(); ++i)
+        if (conv.push(r.records[i], "record " + std::to_string(i), s)) steps.push_back(s);
+    return steps;
+}
+
+sim::LandmarkSimParams diffDrive(double wheel_std)
+{
+    auto p = paperParams();
+    p.model = "diff_drive";
+    p.track_width_m = 0.5;
+    p.ticks_per_m = 10000.0;
+    p.wheel_std_per_sqrt_m = wheel_std;
+    p.moved_count = 0;
+    p.loops = 1;
+    p.rawlog_format = "observations";
+    return p;
+}
+}  // namespace
+
+// Issue 2: noiseless wheel odometry (encoder ticks through eq. 8, and the pose increments of
+// CObservationOdometry) integrates to the true path.
+TEST(LandmarkSimulator, NoiselessOdometryIntegratesToTheTruePath)
+{
+    const auto r = sim::simulateLandmarks(diffDrive(0.0), 11);
+    for (const std::string odo : {"encoders", "pose"})
+    {
+        const auto steps = toSteps(r, odo);
+        ASSERT_EQ(steps.size(), r.truth.robot.size());
+        Eigen::Vector3d x = Eigen::Vector3d::Zero();
+        double worst = 0;
+        for (size_t k = 0; k < steps.size(); ++k)
+        {
+            for (const auto& m : steps[k].motions)
+            {
+                if (odo == "encoders")
+                {
+                    ASSERT_EQ(m.kind, core::Motion::Kind::WheelTravel);
+                    x = backend::wheelMotion(x, m.ds_right_m, m.ds_left_m, m.wheel_base_m);
+                }
+                else
+                {
+                    ASSERT_EQ(m.kind, core::Motion::Kind::PoseIncrement);
+                    x = backend::composePose(x, m.delta);
+                }
+            }
+            worst = std::max(worst, (x.head<2>() - r.truth.robot[k].p.head<2>()).norm());
+        }
+        // Ticks are rounded to 0.1 mm; the path is about 650 m long.
+        EXPECT_LT(worst, odo == "encoders" ? 0.05 : 1e-6) << odo;
+    }
+}
+
+// The backend runs on wheel travel (eq. 8) from noisy encoder ticks, two loops of the paper's
+// world. (With wheel noise of 0.002 m/sqrt(m) and a 0.5 m track the heading random walk makes
+// the EKF overconfident, NEES 6 to 30: the same inconsistency as with the paper's odometry.)
+TEST(LandmarkSimulator, SlamOnEncoderTicks)
+{
+    constexpr double WHEEL_K = 0.0005;
+    auto params = diffDrive(WHEEL_K);
+    params.loops = 2;
+    const auto r = sim::simulateLandmarks(params, 12);
+    frontend::RangeBearingParams fp;
+    fp.odometry = "encoders";
+    fp.wheel_std_per_sqrt_m = WHEEL_K;
+    fp.ticks_per_m = 10000.0;
+    fp.wheel_base_m = 0.5;
+    frontend::RangeBearingConverter conv(fp);
+    backend::DynamicEkfBackend be;
+    core::Step s;
+    double err = 0, nees = 0;
+    size_t n = 0;
+    for (size_t i = 0; i < r.records.size(); ++i)
+    {
+        if (!conv.push(r.records[i], "record", s)) continue;
+        be.process(s);
+        const auto& g = r.truth.robot[s.index];
+        const auto e = be.robot();
+        Eigen::Vector3d d(e.x[0] - g.p.x(), e.x[1] - g.p.y(), backend::wrapAngle(e.x[2] - g.yaw()));
+        err += d.head<2>().norm();
+        // Wheel noise alone gives a rank-2 pose covariance at the first steps: skip those.
+        const Eigen::LLT<Eigen::Matrix3d> llt(e.P);
+        if (s.index > 10 && llt.info() == Eigen::Success)
+        {
+            nees += d.dot(llt.solve(d));
+            ++n;
+        }
+    }
+    err /= static_cast<double>(r.truth.robot.size());
+    EXPECT_LT(err, 3.0);
+    EXPECT_LT(nees / n, 8.0);
+    EXPECT_GT(nees / n, 1.0);
 }

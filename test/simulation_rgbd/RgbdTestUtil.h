@@ -4,6 +4,9 @@
 #include <dekf/simulation/rgbd/RgbdSimulator.h>
 #include <mrpt/system/filesystem.h>
 
+#include <unistd.h>
+
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <string>
@@ -16,13 +19,16 @@ inline std::string configPath(const std::string& name)
     return std::string(DEKF_SOURCE_DIR) + "/config/sim/" + name;
 }
 
-/// A fresh, empty folder under the system temp dir.
+/// A fresh, empty folder under the system temp dir (unique per process and call).
 inline std::string freshDir(const std::string& name)
 {
-    const std::string d = mrpt::system::getTempFileName() + "_" + name;
-    mrpt::system::deleteFilesInDirectory(d, true);
-    mrpt::system::createDirectory(d);
-    return d;
+    static int counter = 0;
+    const auto d = std::filesystem::temp_directory_path() /
+                   ("dekf_rgbd_test_" + name + "_" + std::to_string(::getpid()) + "_" +
+                    std::to_string(counter++));
+    std::filesystem::remove_all(d);
+    std::filesystem::create_directories(d);
+    return d.string();
 }
 
 inline core::Config testConfig(const std::vector<std::string>& overrides = {})

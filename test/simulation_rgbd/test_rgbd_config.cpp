@@ -144,3 +144,27 @@ TEST(RgbdConfig, UnknownKeyIsReported)
         EXPECT_NE(std::string(e.what()).find("focal_px"), std::string::npos) << e.what();
     }
 }
+
+TEST(RgbdConfig, UnknownKeyOrSectionFailsBeforeRendering)
+{
+    // simulateRgbd refuses before writing anything (no rawlog appears).
+    const std::string dir = dekf::sim::test::freshDir("rgbd_unknown");
+    for (const char* o : {"camera.focal_px=500", "object_sofa.pose=1,1,0"})
+    {
+        const auto cfg = testConfig({o});
+        try
+        {
+            simulateRgbd(cfg, dir + "/x.rawlog", 1);
+            ADD_FAILURE() << o << " accepted";
+        }
+        catch (const core::ConfigError& e)
+        {
+            const std::string what = e.what();
+            EXPECT_TRUE(what.find("focal_px") != std::string::npos ||
+                        what.find("object_sofa") != std::string::npos)
+                << what;
+        }
+        EXPECT_FALSE(mrpt::system::fileExists(dir + "/x.rawlog"));
+    }
+    std::filesystem::remove_all(dir);
+}

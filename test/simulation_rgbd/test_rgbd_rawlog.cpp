@@ -3,6 +3,7 @@
 #include "RgbdTestUtil.h"
 
 #include <dekf/core/Trajectory.h>
+#include <dekf/simulation/rgbd/RgbdGroundTruth.h>
 #include <gtest/gtest.h>
 #include <mrpt/img/CImage.h>
 #include <mrpt/maps/CSimplePointsMap.h>
@@ -197,8 +198,14 @@ TEST_F(RgbdRawlog, RawlogEditReadsIt)
         if (rc != 0 && text.find("not found") != std::string::npos)
             GTEST_SKIP() << "rawlog-edit not installed";
         EXPECT_EQ(rc, 0) << text;
-        EXPECT_NE(text.find("RGBD /    208"), std::string::npos) << text;
-        EXPECT_NE(text.find("ODOMETRY /    208"), std::string::npos) << text;
+        // "Sensor (Label/Occurs/Rate/Durat.) :  RGBD /    208 /5.000 /41.400"
+        const size_t frames = core::readTum(stem + ".gt.tum").size();
+        for (const std::string label : {"RGBD /", "ODOMETRY /"})
+        {
+            const auto p = text.find(label);
+            ASSERT_NE(p, std::string::npos) << text;
+            EXPECT_EQ(std::stoul(text.substr(p + label.size())), frames) << text;
+        }
     }
 }
 
@@ -348,7 +355,12 @@ TEST_F(RgbdRawlog, MovedObjectsAreNeverInViewWhenTheyMove)
         const int id = std::stoi(m[3]);
         ASSERT_GT(k, 0u);
         EXPECT_EQ(m[0], frames[k][1]) << "move time is the frame time";
-        for (size_t j : {k - 1, k})
+        // Within clearance_s of the move (0.5 s = 2 frames at 5 Hz here), and at least k-1, k.
+        const auto sc = RgbdScenario::load(testConfig());
+        const auto reach =
+            static_cast<size_t>(sc.event_clearance_s * sc.camera.frame_rate_hz + 1e-9);
+        ASSERT_GE(reach, 2u);
+        for (size_t j = k - std::min(k, reach); j <= std::min(frames.size() - 1, k + reach); ++j)
         {
             const auto lab = readLabels(stemA(), j);
             EXPECT_EQ(cv::countNonZero(lab == id), 0)
@@ -428,4 +440,69 @@ TEST_F(RgbdRawlog, DekfSimulateWritesTheSameRawlog)
     EXPECT_TRUE(fileBytes(d + "/test.rawlog") == fileBytes(stemA() + ".rawlog"));
     EXPECT_EQ(fileBytes(d + "/test.gt.tum"), fileBytes(stemA() + ".gt.tum"));
     fs::remove_all(d);
+}
+
+TEST_F(RgbdRawlog, GroundTruthReaderAgreesWithTheScene)
+{
+    const auto gt = RgbdGroundTruth::load(stemA() + ".rawlog");
+    ASSERT_EQ(gt.frames.size(), gt.robot.size());
+    ASSERT_EQ(gt.moves.size(), 3u);
+    EXPECT_EQ(gt.label_names.at(label::kFirstObject), "crate");
+    EXPECT_EQ(gt.label_names.at(label::kFloor), "floor");
+    RgbdSimulator sim(RgbdScenario::load(testConfig()), kSeed);
+    for (const auto& m : gt.moves)
+    {
+        SCOPED_TRACE(m.event);
+        auto boxOf = [&](double t)
+        {
+            for (const auto& b : gt.objectsAt(t))
+                if (b.object_id == m.object_id) return b;
+            ADD_FAILURE() << "no box for " << m.object_id;
+            return GtObjectBox{};
+        };
+        const auto before = boxOf(m.time_s - 1e-3), after = boxOf(m.time_s);
+        EXPECT_TRUE(before.present);
+        EXPECT_DOUBLE_EQ(before.x_m, m.from[0]);
+        EXPECT_DOUBLE_EQ(before.yaw_deg, m.from[3]);
+        if (m.action == "remove")
+        {
+            EXPECT_FALSE(after.present);
+            EXPECT_TRUE(std::isnan(m.to[0]));
+            continue;
+        }
+        EXPECT_DOUBLE_EQ(after.x_m, m.to[0]);
+        EXPECT_DOUBLE_EQ(after.y_m, m.to[1]);
+        // The box corners are the scene's own.
+        sim.setSceneAtFrame(m.frame);
+        const size_t i = m.object_id - label::kFirstObject;
+        const auto want = sim.scene().objectCorners(i, sim.scene().objectPose(i));
+        const auto got = after.corners();
+        for (size_t c = 0; c < 8; ++c) EXPECT_LT((want[c] - got[c]).norm(), 1e-5);
+    }
+}
+
+TEST_F(RgbdRawlog, PixelsLabelledAsAnObjectBackProjectIntoItsBox)
+{
+    // What the map-contamination metric relies on: a depth point of an object's pixel lies in
+    // the object's ground-truth box at that time (noiseless run; 5 mm margin for quantisation).
+    const auto L = loadRawlog(stemC() + ".rawlog");
+    const auto gt = RgbdGroundTruth::load(stemC() + ".rawlog");
+    size_t inside = 0, outside = 0;
+    for (size_t k = 0; k < gt.frames.size(); k += 5)
+    {
+        const auto lab = readLabels(stemC(), k);
+        const auto boxes = gt.objectsAt(gt.frames[k].time_s);
+        const auto robot = robotPose(gt.robot[k]);
+        for (int r = 0; r < lab.rows; r += 2)
+            for (int c = 0; c < lab.cols; c += 2)
+            {
+                const uint16_t id = lab.at<uint16_t>(r, c);
+                if (id < label::kFirstObject || L.scans[k]->rangeImage(r, c) == 0) continue;
+                const auto p = backProject(*L.scans[k], robot, r, c);
+                for (const auto& b : boxes)
+                    if (b.object_id == id) (b.present && b.contains(p, 0.005) ? inside : outside)++;
+            }
+    }
+    EXPECT_GT(inside, 1000u);
+    EXPECT_EQ(outside, 0u);
 }

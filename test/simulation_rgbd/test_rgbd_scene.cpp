@@ -233,3 +233,44 @@ TEST(RgbdOdometry, BiasMakesTheOdometryDrift)
     const auto& e = path.frames.back();
     EXPECT_GT(std::hypot(e.odo_x - e.x, e.odo_y - e.y), 0.1);
 }
+
+TEST(RgbdScene, DepthDiscontinuitiesHaveNoDepth)
+{
+    // A box 1.5 m in front of a wall 4 m away: along the box's silhouette the depth jumps, and
+    // those pixels lose their depth; with the edge test off they keep it (control).
+    RoomParams room;
+    ObjectParams box;
+    box.name = "b";
+    box.size_m = {0.4, 0.4, 2.0};
+    box.pose = {2.5, 2.5, 0};
+    RgbdScene scene(room, {box});
+    CameraParams cam;
+    cam.width_px = 160;
+    cam.height_px = 120;
+    cam.fx_px = cam.fy_px = 131.25;
+    cam.cx_px = 79.5;
+    cam.cy_px = 59.5;
+    cam.tilt_down_deg = 0;
+    cam.height_m = 1.0;
+    RenderBuffers buf;
+    scene.render(pinholeFrom(cam), cameraPoseInWorld(cam, 1.0, 2.5, 0), buf, 1, false);
+    SensorFrame on, off;
+    applySensorModel(cam, buf, 1, 0, on);
+    cam.depth_edge_ratio = 0;
+    applySensorModel(cam, buf, 1, 0, off);
+    size_t edge = 0, kept_off = 0;
+    const int v = 60;
+    for (int u = 1; u + 1 < 160; ++u)
+    {
+        const size_t i = static_cast<size_t>(v) * 160 + static_cast<size_t>(u);
+        const bool a = buf.labels[i] == RgbdScene::objectLabel(0);
+        const bool b = buf.labels[i + 1] == RgbdScene::objectLabel(0);
+        if (a == b) continue;  // the box's silhouette lies between u and u + 1
+        ++edge;
+        EXPECT_EQ(on.depth_mm[i], 0);
+        EXPECT_EQ(on.depth_mm[i + 1], 0);
+        kept_off += off.depth_mm[i] > 0 && off.depth_mm[i + 1] > 0;
+    }
+    EXPECT_EQ(edge, 2u);  // left and right side of the box
+    EXPECT_EQ(kept_off, 2u);
+}

@@ -45,7 +45,8 @@ std::vector<long> matchSteps(const std::vector<StepRecord>& steps, const core::G
     std::vector<long> m(steps.size(), -1);
     if (gt.indexed)
     {
-        for (size_t i = 0; i < steps.size() && i < gt.robot.size(); ++i) m[i] = static_cast<long>(i);
+        for (size_t i = 0; i < steps.size() && i < gt.robot.size(); ++i)
+            m[i] = static_cast<long>(i);
         return m;
     }
     size_t j = 0;
@@ -61,10 +62,10 @@ std::vector<long> matchSteps(const std::vector<StepRecord>& steps, const core::G
 }
 }  // namespace
 
-Evaluation evaluate(
-    const std::vector<StepRecord>& steps, const std::vector<core::LandmarkEstimate>& landmarks,
-    const std::vector<core::StateEvent>& events, const core::GroundTruth& gt,
-    const EvaluationParams& p)
+Evaluation evaluate(const std::vector<StepRecord>& steps,
+                    const std::vector<core::LandmarkEstimate>& landmarks,
+                    const std::vector<core::StateEvent>& events, const core::GroundTruth& gt,
+                    const EvaluationParams& p)
 {
     Evaluation ev;
     const auto match = matchSteps(steps, gt, p.max_time_difference_s);
@@ -87,7 +88,8 @@ Evaluation evaluate(
         gr.t = steps[i].t;
         est.push_back(s);
         ref.push_back(gr);
-        const Eigen::Vector3d d(r.x[0] - g.p.x(), r.x[1] - g.p.y(), backend::wrapAngle(r.x[2] - g.yaw()));
+        const Eigen::Vector3d d(r.x[0] - g.p.x(), r.x[1] - g.p.y(),
+                                backend::wrapAngle(r.x[2] - g.yaw()));
         const Eigen::LLT<Eigen::Matrix3d> llt(r.P);
         if (llt.info() == Eigen::Success && r.P.determinant() > 1e-18)
         {
@@ -113,8 +115,18 @@ Evaluation evaluate(
     for (const auto& l : landmarks)
     {
         if (l.cls != core::LandmarkClass::Static || !l.located) continue;
-        const auto it = gt.landmarks.find(l.id);
-        if (it == gt.landmarks.end()) continue;
+        auto it = gt.landmarks.find(l.id);
+        if (it == gt.landmarks.end())
+        {
+            // Landmarks without an observation ID (NN / JCBB association): nearest true one.
+            double best = std::numeric_limits<double>::infinity();
+            for (auto jt = gt.landmarks.begin(); jt != gt.landmarks.end(); ++jt)
+            {
+                const double d = (l.p_world - jt->second.at(t_end)).norm();
+                if (d < best) best = d, it = jt;
+            }
+            if (it == gt.landmarks.end()) continue;
+        }
         const Eigen::Vector3d truth = it->second.at(t_end);
         const double e = (l.p_world - truth).norm();
         sum_l += e;
@@ -149,7 +161,8 @@ Evaluation evaluate(
     }
     for (const auto& [key, ok] : claims)
     {
-        auto& c = key.second == static_cast<int>(core::LandmarkState::Ingoing) ? ev.ingoing : ev.outgoing;
+        auto& c =
+            key.second == static_cast<int>(core::LandmarkState::Ingoing) ? ev.ingoing : ev.outgoing;
         (ok ? c.correct : c.wrong)++;
     }
     // Recall.
@@ -165,10 +178,12 @@ Evaluation evaluate(
             if (s.t > mv.t)
                 for (auto id : s.observed)
                     if (id == mv.id && s.t < t_reseen) t_reseen = s.t;
-        const bool in_claim = claims.count({mv.id, static_cast<int>(core::LandmarkState::Ingoing)}) &&
-                              claims.at({mv.id, static_cast<int>(core::LandmarkState::Ingoing)});
-        const bool out_claim = claims.count({mv.id, static_cast<int>(core::LandmarkState::Outgoing)}) &&
-                               claims.at({mv.id, static_cast<int>(core::LandmarkState::Outgoing)});
+        const bool in_claim =
+            claims.count({mv.id, static_cast<int>(core::LandmarkState::Ingoing)}) &&
+            claims.at({mv.id, static_cast<int>(core::LandmarkState::Ingoing)});
+        const bool out_claim =
+            claims.count({mv.id, static_cast<int>(core::LandmarkState::Outgoing)}) &&
+            claims.at({mv.id, static_cast<int>(core::LandmarkState::Outgoing)});
         if (std::isfinite(t_reseen))
         {
             ++ev.ingoing.expected;
@@ -181,8 +196,7 @@ Evaluation evaluate(
         for (size_t i = 0; i < steps.size(); ++i)
         {
             const auto& s = steps[i];
-            if (s.t <= mv.t || s.t >= t_reseen || !s.sensed || match[i] < 0)
-                continue;
+            if (s.t <= mv.t || s.t >= t_reseen || !s.sensed || match[i] < 0) continue;
             const auto& g = gt.robot[static_cast<size_t>(match[i])];
             const Eigen::Vector3d x(g.p.x(), g.p.y(), g.yaw());
             Eigen::VectorXd l = mv.from.head(backend::landmarkDim(s.model));

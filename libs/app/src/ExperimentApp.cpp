@@ -16,8 +16,8 @@
 #include <fstream>
 #include <iostream>
 #include <map>
-#include <set>
 #include <mutex>
+#include <set>
 #include <sstream>
 #include <thread>
 
@@ -36,7 +36,8 @@ void ExperimentParams::load(const core::Config& cfg, const std::string& s)
     if (first_seed < 0) cfg.fail(s, "first_seed", "violates first_seed >= 0");
     if (moved_counts.empty()) cfg.fail(s, "moved_counts", "needs at least one value");
     for (double k : moved_counts)
-        if (k < 0 || k != std::floor(k)) cfg.fail(s, "moved_counts", "values must be integers >= 0");
+        if (k < 0 || k != std::floor(k))
+            cfg.fail(s, "moved_counts", "values must be integers >= 0");
     if (policies.empty()) cfg.fail(s, "policies", "needs at least one policy");
     for (const auto& p : policies)
         if (p != "dynamic" && p != "as_new" && p != "ignore" && p != "naive")
@@ -56,8 +57,8 @@ std::string fmt(double v, int prec = 3)
     return b;
 }
 
-double meanLandmarkError(
-    const std::vector<core::LandmarkEstimate>& lms, const core::GroundTruth& gt, double t)
+double meanLandmarkError(const std::vector<core::LandmarkEstimate>& lms,
+                         const core::GroundTruth& gt, double t)
 {
     double s = 0;
     size_t n = 0;
@@ -78,9 +79,9 @@ struct Job
 };
 }  // namespace
 
-std::vector<ExperimentRow> ExperimentApp::run(
-    const std::string& config_path, const std::string& out_dir,
-    const std::vector<std::string>& overrides, bool quiet)
+std::vector<ExperimentRow> ExperimentApp::run(const std::string& config_path,
+                                              const std::string& out_dir,
+                                              const std::vector<std::string>& overrides, bool quiet)
 {
     const core::Config cfg = core::Config::fromFile(config_path, overrides);
     ExperimentParams ep;
@@ -112,7 +113,8 @@ std::vector<ExperimentRow> ExperimentApp::run(
     std::string first_error;
     core::Progress progress("dekf-experiment", rows.size(), "runs");
 
-    auto worker = [&]() {
+    auto worker = [&]()
+    {
         while (true)
         {
             const size_t j = next++;
@@ -169,7 +171,8 @@ std::vector<ExperimentRow> ExperimentApp::run(
                         for (auto& e : be.takeEvents()) events.push_back(e);
                     }
                     row.runtime_s =
-                        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+                        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
+                            .count();
                     row.frames = steps.size();
                     const auto lms = be.landmarks();
                     row.ev = evaluate(recs, lms, events, simres.truth, evp);
@@ -185,8 +188,8 @@ std::vector<ExperimentRow> ExperimentApp::run(
             {
                 std::lock_guard<std::mutex> lk(err_m);
                 if (first_error.empty())
-                    first_error = "seed " + std::to_string(jobs[j].seed) + ", K = " +
-                                  std::to_string(jobs[j].moved) + ": " + errorText(e);
+                    first_error = "seed " + std::to_string(jobs[j].seed) +
+                                  ", K = " + std::to_string(jobs[j].moved) + ": " + errorText(e);
                 next = jobs.size();
                 return;
             }
@@ -212,7 +215,8 @@ std::vector<ExperimentRow> ExperimentApp::run(
     progress.update(done);
     progress.finish();
     if (!first_error.empty()) throw std::runtime_error(first_error);
-    const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+    const double wall =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
 
     // results.csv
     std::ostringstream csv;
@@ -225,7 +229,8 @@ std::vector<ExperimentRow> ExperimentApp::run(
         char b[512];
         std::snprintf(
             b, sizeof(b),
-            "%d,%d,%s,%zu,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%zu,%zu,%zu,%zu,%zu,%zu,%zu,%zu,%zu,%zu\n",
+            "%d,%d,%s,%zu,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%zu,%zu,%zu,%zu,%zu,%zu,%zu,%zu,%zu,%"
+            "zu\n",
             r.seed, r.moved, r.policy.c_str(), r.frames, r.runtime_s, r.ev.robot_error_mean_m,
             r.ev.robot_error_max_m, r.ev.landmark_error_mean_m, r.ev.landmark_error_unmoved_mean_m,
             r.ev.ate_rmse_m, r.ev.nees_mean, r.ev.ingoing.correct, r.ev.ingoing.wrong,
@@ -236,7 +241,8 @@ std::vector<ExperimentRow> ExperimentApp::run(
     core::writeFileAtomic(out_dir + "/results.csv", csv.str());
 
     // Aggregates.
-    auto select = [&](int k, const std::string& pol, auto f) {
+    auto select = [&](int k, const std::string& pol, auto f)
+    {
         std::vector<double> v;
         for (const auto& r : rows)
             if (r.moved == k && r.policy == pol) v.push_back(f(r));
@@ -245,48 +251,58 @@ std::vector<ExperimentRow> ExperimentApp::run(
     std::ostringstream md;
     md << "# dekf-experiment report\n\n"
        << "Monte Carlo study of the paper's 2D simulation (method.md section 6): " << ep.seeds
-       << " seeds (" << ep.first_seed << ".." << ep.first_seed + ep.seeds - 1 << "), K moved landmarks in {";
+       << " seeds (" << ep.first_seed << ".." << ep.first_seed + ep.seeds - 1
+       << "), K moved landmarks in {";
     for (size_t i = 0; i < ep.moved_counts.size(); ++i)
         md << (i ? ", " : "") << static_cast<int>(ep.moved_counts[i]);
     md << "}, policies {";
     for (size_t i = 0; i < P; ++i) md << (i ? ", " : "") << ep.policies[i];
-    md << "}.\n\n" << rows.size() << " runs in " << fmt(wall, 1) << " s wall time on "
-       << ep.threads << " threads (config: `" << config_path << "`).\n\n"
+    md << "}.\n\n"
+       << rows.size() << " runs in " << fmt(wall, 1) << " s wall time on " << ep.threads
+       << " threads (config: `" << config_path << "`).\n\n"
        << "Errors are means over seeds with 95 % confidence half-widths (Student t). Robot error: "
           "mean over steps of the unaligned distance between estimated and true position. "
           "Landmark error: estimated static landmarks against their true position at the end "
           "(each policy's own static set); unmoved: only landmarks that never moved.\n\n";
-    md << "| K | policy | robot error [m] | landmark error [m] | unmoved landmark error [m] | ATE [m] | NEES |\n"
+    md << "| K | policy | robot error [m] | landmark error [m] | unmoved landmark error [m] | ATE "
+          "[m] | NEES |\n"
        << "|---|---|---|---|---|---|---|\n";
     for (double kd : ep.moved_counts)
     {
         const int k = static_cast<int>(kd);
         for (const auto& pol : ep.policies)
         {
-            const auto re = select(k, pol, [](const ExperimentRow& r) { return r.ev.robot_error_mean_m; });
-            const auto le = select(k, pol, [](const ExperimentRow& r) { return r.ev.landmark_error_mean_m; });
-            const auto ue = select(k, pol, [](const ExperimentRow& r) { return r.ev.landmark_error_unmoved_mean_m; });
+            const auto re =
+                select(k, pol, [](const ExperimentRow& r) { return r.ev.robot_error_mean_m; });
+            const auto le =
+                select(k, pol, [](const ExperimentRow& r) { return r.ev.landmark_error_mean_m; });
+            const auto ue = select(
+                k, pol, [](const ExperimentRow& r) { return r.ev.landmark_error_unmoved_mean_m; });
             const auto at = select(k, pol, [](const ExperimentRow& r) { return r.ev.ate_rmse_m; });
             const auto ne = select(k, pol, [](const ExperimentRow& r) { return r.ev.nees_mean; });
-            md << "| " << k << " | " << pol << " | " << fmt(re.mean) << " ± " << fmt(re.ci95) << " | "
-               << fmt(le.mean) << " ± " << fmt(le.ci95) << " | " << fmt(ue.mean) << " ± " << fmt(ue.ci95)
-               << " | " << fmt(at.mean) << " ± " << fmt(at.ci95) << " | " << fmt(ne.mean, 2) << " |\n";
+            md << "| " << k << " | " << pol << " | " << fmt(re.mean) << " ± " << fmt(re.ci95)
+               << " | " << fmt(le.mean) << " ± " << fmt(le.ci95) << " | " << fmt(ue.mean) << " ± "
+               << fmt(ue.ci95) << " | " << fmt(at.mean) << " ± " << fmt(at.ci95) << " | "
+               << fmt(ne.mean, 2) << " |\n";
         }
     }
     // Paper comparison at the plot K.
     const int K = ep.plot_moved_count;
-    const bool has_dyn = std::find(ep.policies.begin(), ep.policies.end(), "dynamic") != ep.policies.end();
+    const bool has_dyn =
+        std::find(ep.policies.begin(), ep.policies.end(), "dynamic") != ep.policies.end();
     if (has_dyn)
     {
         md << "\n## The paper's comparison, K = " << K << "\n\n"
            << "Reduction of the mean error by `dynamic` against each other policy: "
               "1 - mean(dynamic) / mean(other), with a 95 % interval from the per-seed paired "
               "differences. The paper reports 7.85 % (robot) and 27.85 % (landmarks) for K = 4.\n\n"
-           << "| against | robot error reduction | landmark error reduction | unmoved landmark error reduction |\n|---|---|---|---|\n";
+           << "| against | robot error reduction | landmark error reduction | unmoved landmark "
+              "error reduction |\n|---|---|---|---|\n";
         for (const auto& pol : ep.policies)
         {
             if (pol == "dynamic") continue;
-            auto reduction = [&](auto f) {
+            auto reduction = [&](auto f)
+            {
                 std::vector<double> diff, other;
                 for (int s = 0; s < ep.seeds; ++s)
                 {
@@ -304,17 +320,21 @@ std::vector<ExperimentRow> ExperimentApp::run(
                 const auto d = core::sampleStats(diff);
                 const auto o = core::sampleStats(other);
                 if (o.n == 0 || o.mean == 0) return std::string("n/a");
-                return fmt(100.0 * d.mean / o.mean, 1) + " % ± " + fmt(100.0 * d.ci95 / o.mean, 1) + " %";
+                return fmt(100.0 * d.mean / o.mean, 1) + " % ± " + fmt(100.0 * d.ci95 / o.mean, 1) +
+                       " %";
             };
             md << "| " << pol << " | "
                << reduction([](const ExperimentRow& r) { return r.ev.robot_error_mean_m; }) << " | "
-               << reduction([](const ExperimentRow& r) { return r.ev.landmark_error_mean_m; }) << " | "
-               << reduction([](const ExperimentRow& r) { return r.ev.landmark_error_unmoved_mean_m; })
+               << reduction([](const ExperimentRow& r) { return r.ev.landmark_error_mean_m; })
+               << " | "
+               << reduction([](const ExperimentRow& r)
+                            { return r.ev.landmark_error_unmoved_mean_m; })
                << " |\n";
         }
     }
     // Detection quality.
-    md << "\n## Change detection (runs with K > 0)\n\n| policy | ingoing precision | ingoing recall | outgoing precision | outgoing recall |\n|---|---|---|---|---|\n";
+    md << "\n## Change detection (runs with K > 0)\n\n| policy | ingoing precision | ingoing "
+          "recall | outgoing precision | outgoing recall |\n|---|---|---|---|---|\n";
     for (const auto& pol : ep.policies)
     {
         if (pol == "naive") continue;
@@ -331,10 +351,11 @@ std::vector<ExperimentRow> ExperimentApp::run(
                 out.expected += r.ev.outgoing.expected;
                 out.found += r.ev.outgoing.found;
             }
-        md << "| " << pol << " | " << fmt(in.precision()) << " (" << in.correct << "/" << in.correct + in.wrong
-           << ") | " << fmt(in.recall()) << " (" << in.found << "/" << in.expected << ") | "
-           << fmt(out.precision()) << " (" << out.correct << "/" << out.correct + out.wrong << ") | "
-           << fmt(out.recall()) << " (" << out.found << "/" << out.expected << ") |\n";
+        md << "| " << pol << " | " << fmt(in.precision()) << " (" << in.correct << "/"
+           << in.correct + in.wrong << ") | " << fmt(in.recall()) << " (" << in.found << "/"
+           << in.expected << ") | " << fmt(out.precision()) << " (" << out.correct << "/"
+           << out.correct + out.wrong << ") | " << fmt(out.recall()) << " (" << out.found << "/"
+           << out.expected << ") |\n";
     }
     // False alarms on the static world.
     {
@@ -345,8 +366,8 @@ std::vector<ExperimentRow> ExperimentApp::run(
                 fa += r.ev.ingoing.wrong + r.ev.outgoing.wrong;
                 ++runs;
             }
-        md << "\nFalse detections in static worlds (K = 0, all policies but naive): " << fa << " in "
-           << runs << " runs.\n";
+        md << "\nFalse detections in static worlds (K = 0, all policies but naive): " << fa
+           << " in " << runs << " runs.\n";
     }
 
     // Plots.
@@ -367,7 +388,8 @@ std::vector<ExperimentRow> ExperimentApp::run(
             if (tgrid.size() < r.t.size()) tgrid = r.t;
             for (size_t i = 0; i < r.t.size(); ++i)
             {
-                if (i < r.ev.robot_error_per_step.size() && std::isfinite(r.ev.robot_error_per_step[i]))
+                if (i < r.ev.robot_error_per_step.size() &&
+                    std::isfinite(r.ev.robot_error_per_step[i]))
                     e[i].push_back(r.ev.robot_error_per_step[i]);
                 s[i].push_back(r.robot_std_m[i]);
             }
@@ -375,7 +397,9 @@ std::vector<ExperimentRow> ExperimentApp::run(
                 if (std::isfinite(v)) lerr[r.policy][t].push_back(v);
         }
         const double tstart = tgrid.empty() ? 0.0 : tgrid.front();
-        auto writeSeries = [&](const std::string& name, const std::map<std::string, std::vector<std::vector<double>>>& m) {
+        auto writeSeries = [&](const std::string& name,
+                               const std::map<std::string, std::vector<std::vector<double>>>& m)
+        {
             std::ofstream f(pd + "/" + name + ".dat");
             f << "# t";
             for (const auto& pol : ep.policies) f << " " << pol;
@@ -411,7 +435,8 @@ std::vector<ExperimentRow> ExperimentApp::run(
                 {
                     double v = std::nan("");
                     auto it = lerr.find(pol);
-                    if (it != lerr.end() && it->second.count(t)) v = core::sampleStats(it->second.at(t)).mean;
+                    if (it != lerr.end() && it->second.count(t))
+                        v = core::sampleStats(it->second.at(t)).mean;
                     f << " " << (std::isfinite(v) ? std::to_string(v) : "NaN");
                 }
                 f << "\n";
@@ -420,7 +445,9 @@ std::vector<ExperimentRow> ExperimentApp::run(
         {
             std::ofstream f(pd + "/errors_vs_k.dat");
             f << "# K";
-            for (const auto& pol : ep.policies) f << " " << pol << "_robot " << pol << "_robot_ci " << pol << "_lm " << pol << "_lm_ci";
+            for (const auto& pol : ep.policies)
+                f << " " << pol << "_robot " << pol << "_robot_ci " << pol << "_lm " << pol
+                  << "_lm_ci";
             f << "\n";
             for (double kd : ep.moved_counts)
             {
@@ -428,23 +455,30 @@ std::vector<ExperimentRow> ExperimentApp::run(
                 f << k;
                 for (const auto& pol : ep.policies)
                 {
-                    const auto re = select(k, pol, [](const ExperimentRow& r) { return r.ev.robot_error_mean_m; });
-                    const auto le = select(k, pol, [](const ExperimentRow& r) { return r.ev.landmark_error_mean_m; });
+                    const auto re = select(
+                        k, pol, [](const ExperimentRow& r) { return r.ev.robot_error_mean_m; });
+                    const auto le = select(
+                        k, pol, [](const ExperimentRow& r) { return r.ev.landmark_error_mean_m; });
                     f << " " << re.mean << " " << re.ci95 << " " << le.mean << " " << le.ci95;
                 }
                 f << "\n";
             }
         }
-        const bool have_k = std::any_of(
-            ep.moved_counts.begin(), ep.moved_counts.end(), [&](double k) { return static_cast<int>(k) == K; });
+        const bool have_k = std::any_of(ep.moved_counts.begin(), ep.moved_counts.end(),
+                                        [&](double k) { return static_cast<int>(k) == K; });
         if (!have_k)
-            md << "\nNo time-series figures: plot_moved_count = " << K << " is not among moved_counts.\n";
+            md << "\nNo time-series figures: plot_moved_count = " << K
+               << " is not among moved_counts.\n";
         if (core::gnuplotAvailable() && have_k)
         {
-            auto series = [&](const std::string& name, const std::string& title, const std::string& ylabel) {
+            auto series =
+                [&](const std::string& name, const std::string& title, const std::string& ylabel)
+            {
                 std::ostringstream gp;
-                gp << "set terminal pngcairo size 1000,600\nset output '" << pd << "/" << name << ".png'\n"
-                   << "set title '" << title << "'\nset xlabel 'time [s]'\nset ylabel '" << ylabel << "'\nset grid\nset key top left\n"
+                gp << "set terminal pngcairo noenhanced size 1000,600\nset output '" << pd << "/"
+                   << name << ".png'\n"
+                   << "set title '" << title << "'\nset xlabel 'time [s]'\nset ylabel '" << ylabel
+                   << "'\nset grid\nset key top left\n"
                    << "set datafile missing 'NaN'\nplot ";
                 for (size_t i = 0; i < P; ++i)
                     gp << (i ? ", " : "") << "'" << pd << "/" << name << ".dat' using 1:" << i + 2
@@ -455,22 +489,27 @@ std::vector<ExperimentRow> ExperimentApp::run(
             };
             const std::string kk = " (K = " + std::to_string(K) + ", mean over seeds)";
             series("robot_error_time", "robot location error" + kk, "error [m]");
-            series("robot_std_time", "robot position standard deviation" + kk, "sqrt(var x + var y) [m]");
+            series("robot_std_time", "robot position standard deviation" + kk,
+                   "sqrt(var x + var y) [m]");
             series("landmark_error_time", "static landmark error" + kk, "mean error [m]");
         }
         if (core::gnuplotAvailable())
         {
             std::ostringstream gp;
-            gp << "set terminal pngcairo size 1200,500\nset output '" << pd << "/errors_vs_k.png'\n"
-               << "set multiplot layout 1,2\nset grid\nset xlabel 'number of moved landmarks K'\nset key top left\n"
+            gp << "set terminal pngcairo noenhanced size 1200,500\nset output '" << pd
+               << "/errors_vs_k.png'\n"
+               << "set multiplot layout 1,2\nset grid\nset xlabel 'number of moved landmarks "
+                  "K'\nset key top left\n"
                << "set title 'robot error'\nset ylabel 'mean error [m]'\nplot ";
             for (size_t i = 0; i < P; ++i)
-                gp << (i ? ", " : "") << "'" << pd << "/errors_vs_k.dat' using ($1+" << (0.08 * i) << "):" << 2 + 4 * i
-                   << ":" << 3 + 4 * i << " with yerrorlines lw 2 title '" << ep.policies[i] << "'";
+                gp << (i ? ", " : "") << "'" << pd << "/errors_vs_k.dat' using ($1+" << (0.08 * i)
+                   << "):" << 2 + 4 * i << ":" << 3 + 4 * i << " with yerrorlines lw 2 title '"
+                   << ep.policies[i] << "'";
             gp << "\nset title 'static landmark error'\nplot ";
             for (size_t i = 0; i < P; ++i)
-                gp << (i ? ", " : "") << "'" << pd << "/errors_vs_k.dat' using ($1+" << (0.08 * i) << "):" << 4 + 4 * i
-                   << ":" << 5 + 4 * i << " with yerrorlines lw 2 title '" << ep.policies[i] << "'";
+                gp << (i ? ", " : "") << "'" << pd << "/errors_vs_k.dat' using ($1+" << (0.08 * i)
+                   << "):" << 4 + 4 * i << ":" << 5 + 4 * i << " with yerrorlines lw 2 title '"
+                   << ep.policies[i] << "'";
             gp << "\nunset multiplot\n";
             core::runGnuplot(gp.str(), pd + "/errors_vs_k.gp");
             plots.push_back("errors_vs_k.png");
@@ -481,8 +520,8 @@ std::vector<ExperimentRow> ExperimentApp::run(
     for (const auto& p : plots) md << "![" << p << "](" << p << ")\n\n";
     core::writeFileAtomic(out_dir + "/report.md", md.str());
     if (!quiet)
-        std::printf("dekf-experiment: %zu runs in %.1f s; %s/results.csv, %s/report.md\n", rows.size(),
-                    wall, out_dir.c_str(), out_dir.c_str());
+        std::printf("dekf-experiment: %zu runs in %.1f s; %s/results.csv, %s/report.md\n",
+                    rows.size(), wall, out_dir.c_str(), out_dir.c_str());
     return rows;
 }
 
@@ -490,7 +529,8 @@ int ExperimentApp::main(int argc, const char* const* argv)
 {
     try
     {
-        core::CommandLine cl("dekf-experiment", "Monte Carlo study over seeds, policies and moved landmarks.");
+        core::CommandLine cl("dekf-experiment",
+                             "Monte Carlo study over seeds, policies and moved landmarks.");
         cl.addOption("config", "FILE.ini", "study configuration", true);
         cl.addOption("out", "DIR", "output folder (created)", true);
         cl.addOption("set", "section.key=value", "override an INI key", false, true);

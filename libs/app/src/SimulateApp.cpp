@@ -13,9 +13,8 @@
 
 namespace dekf::app
 {
-void SimulateApp::run(
-    const std::string& config_path, const std::string& out_rawlog, uint64_t seed, bool seed_given,
-    const std::vector<std::string>& overrides, bool quiet)
+void SimulateApp::run(const std::string& config_path, const std::string& out_rawlog, uint64_t seed,
+                      bool seed_given, const std::vector<std::string>& overrides, bool quiet)
 {
     const core::Config cfg = core::Config::fromFile(config_path, overrides);
     const std::string mode =
@@ -30,8 +29,9 @@ void SimulateApp::run(
 #ifdef DEKF_HAVE_RGBD_SIM
         sim::simulateRgbd(cfg, out_rawlog, seed);
         cfg.checkAllUsed();
-        if (!quiet) std::printf("dekf-simulate: wrote %s (rgbd, seed %llu)\n", out_rawlog.c_str(),
-                                static_cast<unsigned long long>(seed));
+        if (!quiet)
+            std::printf("dekf-simulate: wrote %s (rgbd, seed %llu)\n", out_rawlog.c_str(),
+                        static_cast<unsigned long long>(seed));
         return;
 #else
         cfg.fail("simulation", "mode", "rgbd simulation is not part of this build");
@@ -58,9 +58,11 @@ int SimulateApp::main(int argc, const char* const* argv)
 {
     try
     {
-        core::CommandLine cl("dekf-simulate", "Writes a synthetic MRPT rawlog and its ground truth.");
+        core::CommandLine cl("dekf-simulate",
+                             "Writes a synthetic MRPT rawlog and its ground truth.");
         cl.addOption("config", "FILE.ini", "scenario configuration", true);
-        cl.addOption("out", "FILE.rawlog", "rawlog to write (ground truth is written beside it)", true);
+        cl.addOption("out", "FILE.rawlog", "rawlog to write (ground truth is written beside it)",
+                     true);
         cl.addOption("seed", "N", "random seed (default: [simulation] seed, else 1)");
         cl.addOption("set", "section.key=value", "override an INI key", false, true);
         cl.addFlag("quiet", "print nothing but errors");

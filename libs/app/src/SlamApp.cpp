@@ -6,8 +6,8 @@
 #include <mrpt/system/filesystem.h>
 
 #include <chrono>
-#include <filesystem>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <sstream>
@@ -28,8 +28,8 @@ void ensureWritableDir(const std::string& dir)
     std::error_code ec;
     std::filesystem::create_directories(dir, ec);
     if (!std::filesystem::is_directory(dir))
-        throw std::runtime_error(
-            "cannot create output folder '" + dir + "'" + (ec ? ": " + ec.message() : ""));
+        throw std::runtime_error("cannot create output folder '" + dir + "'" +
+                                 (ec ? ": " + ec.message() : ""));
     const std::string probe = dir + "/.dekf_write_test";
     {
         std::ofstream f(probe);
@@ -50,7 +50,8 @@ std::string errorText(const std::exception& e)
 void writeRunFiles(const RunResult& r, const std::string& dir)
 {
     core::Trajectory traj;
-    for (const auto& s : r.steps) traj.push_back(core::planarPose(s.t, s.robot.x[0], s.robot.x[1], s.robot.x[2]));
+    for (const auto& s : r.steps)
+        traj.push_back(core::planarPose(s.t, s.robot.x[0], s.robot.x[1], s.robot.x[2]));
     std::ostringstream tum;
     tum << "# timestamp tx ty tz qx qy qz qw\n";
     for (const auto& p : traj) tum << core::formatTumLine(p) << "\n";
@@ -61,10 +62,9 @@ void writeRunFiles(const RunResult& r, const std::string& dir)
     char b[256];
     for (const auto& l : r.landmarks)
     {
-        std::snprintf(
-            b, sizeof(b), "%lld,%.6f,%.6f,%.6f,%s,%s\n", static_cast<long long>(l.id),
-            l.p_world.x(), l.p_world.y(), l.p_world.z(), core::toString(l.cls),
-            core::toString(l.state));
+        std::snprintf(b, sizeof(b), "%lld,%.6f,%.6f,%.6f,%s,%s\n", static_cast<long long>(l.id),
+                      l.p_world.x(), l.p_world.y(), l.p_world.z(), core::toString(l.cls),
+                      core::toString(l.state));
         lm << b;
     }
     core::writeFileAtomic(dir + "/landmarks.csv", lm.str());
@@ -73,16 +73,15 @@ void writeRunFiles(const RunResult& r, const std::string& dir)
     ev << "time,step,landmark,old_state,new_state\n";
     for (const auto& e : r.events)
     {
-        std::snprintf(
-            b, sizeof(b), "%.6f,%zu,%lld,%s,%s\n", core::toSeconds(e.stamp), e.step,
-            static_cast<long long>(e.id), core::toString(e.from), core::toString(e.to));
+        std::snprintf(b, sizeof(b), "%.6f,%zu,%lld,%s,%s\n", core::toSeconds(e.stamp), e.step,
+                      static_cast<long long>(e.id), core::toString(e.from), core::toString(e.to));
         ev << b;
     }
     core::writeFileAtomic(dir + "/events.csv", ev.str());
 }
 
-core::JsonObject summaryJson(
-    const RunResult& r, const std::optional<Evaluation>& ev, const std::string& gt_origin)
+core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>& ev,
+                             const std::string& gt_origin)
 {
     core::JsonObject j;
     j.set("frames", r.steps.size());
@@ -91,7 +90,9 @@ core::JsonObject summaryJson(
     j.set("fps", r.runtime_s > 0 ? r.steps.size() / r.runtime_s : 0.0);
     j.set("time_per_step_ms", r.steps.empty() ? 0.0 : 1e3 * r.backend_s / r.steps.size());
     core::JsonObject stages;
-    stages.set("frontend_s", r.frontend_s).set("backend_s", r.backend_s).set("mapping_s", r.mapping_s);
+    stages.set("frontend_s", r.frontend_s)
+        .set("backend_s", r.backend_s)
+        .set("mapping_s", r.mapping_s);
     j.set("stage_times", stages);
     core::JsonObject cov;
     cov.set("static_landmarks", r.stats.static_landmarks)
@@ -134,9 +135,8 @@ core::JsonObject summaryJson(
     return j;
 }
 
-void SlamApp::run(
-    const std::string& config_path, const std::string& rawlog_path, const std::string& out_dir,
-    const std::vector<std::string>& overrides, bool quiet)
+void SlamApp::run(const std::string& config_path, const std::string& rawlog_path,
+                  const std::string& out_dir, const std::vector<std::string>& overrides, bool quiet)
 {
     using Clock = std::chrono::steady_clock;
     const core::Config cfg = core::Config::fromFile(config_path, overrides);
@@ -154,7 +154,8 @@ void SlamApp::run(
     eval_params.load(cfg, "evaluation");
     // A study config (config/paper.ini) also holds the simulator's and the study's sections:
     // those are checked by dekf-simulate and dekf-experiment.
-    for (const char* s : {"simulation", "world", "vehicle", "sensor", "moves", "output", "experiment"})
+    for (const char* s :
+         {"simulation", "world", "vehicle", "sensor", "moves", "output", "experiment"})
         cfg.markSectionUsed(s);
     cfg.checkAllUsed();
     if (!quiet) std::cout << "# dekf-slam parameters in effect\n" << cfg.effective();
@@ -218,13 +219,12 @@ void SlamApp::run(
     core::writeFileAtomic(out_dir + "/summary.json", j.dump() + "\n");
     if (!quiet)
     {
-        std::printf(
-            "dekf-slam: %zu frames in %.3f s (%s), outputs in %s\n", res.steps.size(),
-            res.runtime_s, res.policy.c_str(), out_dir.c_str());
+        std::printf("dekf-slam: %zu frames in %.3f s (%s), outputs in %s\n", res.steps.size(),
+                    res.runtime_s, res.policy.c_str(), out_dir.c_str());
         if (ev)
-            std::printf(
-                "  robot error mean %.3f m, ATE %.3f m, landmark error %.3f m, NEES %.2f\n",
-                ev->robot_error_mean_m, ev->ate_rmse_m, ev->landmark_error_mean_m, ev->nees_mean);
+            std::printf("  robot error mean %.3f m, ATE %.3f m, landmark error %.3f m, NEES %.2f\n",
+                        ev->robot_error_mean_m, ev->ate_rmse_m, ev->landmark_error_mean_m,
+                        ev->nees_mean);
     }
 }
 

@@ -17,10 +17,14 @@ const char* toString(Policy p)
 {
     switch (p)
     {
-        case Policy::Dynamic: return "dynamic";
-        case Policy::AsNew: return "as_new";
-        case Policy::Ignore: return "ignore";
-        case Policy::Naive: return "naive";
+        case Policy::Dynamic:
+            return "dynamic";
+        case Policy::AsNew:
+            return "as_new";
+        case Policy::Ignore:
+            return "ignore";
+        case Policy::Naive:
+            return "naive";
     }
     return "?";
 }
@@ -56,9 +60,8 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
     if (!(gate_probability > 0 && gate_probability < 1))
         cfg.fail(section, "gate_probability", "violates 0 < gate_probability < 1");
     if (!(new_landmark_probability >= gate_probability && new_landmark_probability < 1))
-        cfg.fail(
-            section, "new_landmark_probability",
-            "violates gate_probability <= new_landmark_probability < 1");
+        cfg.fail(section, "new_landmark_probability",
+                 "violates gate_probability <= new_landmark_probability < 1");
     if (evidence_steps < 1) cfg.fail(section, "evidence_steps", "violates evidence_steps >= 1");
     if (dynamic_retire_steps < 0)
         cfg.fail(section, "dynamic_retire_steps", "violates dynamic_retire_steps >= 0");
@@ -66,7 +69,10 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
     core::checkNonNegative(cfg, section, "initial_std_theta_deg", initial_std_theta_deg);
 }
 
-DynamicEkfBackend::DynamicEkfBackend() { setParams(BackendParams{}); }
+DynamicEkfBackend::DynamicEkfBackend()
+{
+    setParams(BackendParams{});
+}
 
 void DynamicEkfBackend::configure(const core::Config& cfg, const std::string& section)
 {
@@ -121,8 +127,8 @@ void DynamicEkfBackend::setState(Record& r, LandmarkState s, const core::Step& s
     r.state = s;
 }
 
-void DynamicEkfBackend::addToMain(
-    Record& r, const core::LandmarkObservation& z, const core::Step& step)
+void DynamicEkfBackend::addToMain(Record& r, const core::LandmarkObservation& z,
+                                  const core::Step& step)
 {
     r.key = next_key_++;
     main_.addLandmark(r.key, model_, z.z, z.R, step.T_robot_sensor);
@@ -150,8 +156,8 @@ void DynamicEkfBackend::syncIndividual(Record& r) const
     r.Pf.bottomLeftCorner(dim_, kPoseDim).setZero();
 }
 
-void DynamicEkfBackend::initIndividual(
-    Record& r, const core::LandmarkObservation& z, const core::Step& step)
+void DynamicEkfBackend::initIndividual(Record& r, const core::LandmarkObservation& z,
+                                       const core::Step& step)
 {
     Eigen::MatrixXd G_x, G_z;
     const Vec3 x = main_.robotMean();
@@ -168,20 +174,20 @@ void DynamicEkfBackend::initIndividual(
     r.miss = 0;
 }
 
-void DynamicEkfBackend::predictIndividual(
-    const Record& r, const core::Step& step, const Eigen::MatrixXd& R, Eigen::VectorXd& z_hat,
-    Eigen::MatrixXd& H, Eigen::MatrixXd& S) const
+void DynamicEkfBackend::predictIndividual(const Record& r, const core::Step& step,
+                                          const Eigen::MatrixXd& R, Eigen::VectorXd& z_hat,
+                                          Eigen::MatrixXd& H, Eigen::MatrixXd& S) const
 {
     Eigen::MatrixXd H_x, H_l;
-    z_hat = predictObservation(
-        model_, r.xf.head<kPoseDim>(), r.xf.tail(dim_), step.T_robot_sensor, &H_x, &H_l);
+    z_hat = predictObservation(model_, r.xf.head<kPoseDim>(), r.xf.tail(dim_), step.T_robot_sensor,
+                               &H_x, &H_l);
     H.resize(dim_, kPoseDim + dim_);
     H << H_x, H_l;
     S = H * r.Pf * H.transpose() + R;
 }
 
-void DynamicEkfBackend::updateIndividual(
-    Record& r, const core::LandmarkObservation& z, const core::Step& step)
+void DynamicEkfBackend::updateIndividual(Record& r, const core::LandmarkObservation& z,
+                                         const core::Step& step)
 {
     Eigen::VectorXd z_hat;
     Eigen::MatrixXd H, S;
@@ -189,7 +195,8 @@ void DynamicEkfBackend::updateIndividual(
     const Eigen::VectorXd nu = innovation(model_, z.z, z_hat);
     const Eigen::LLT<Eigen::MatrixXd> llt(S);
     if (llt.info() != Eigen::Success)
-        throw NumericalError("individual filter of landmark " + std::to_string(r.id) + ": S not SPD");
+        throw NumericalError("individual filter of landmark " + std::to_string(r.id) +
+                             ": S not SPD");
     const double d2 = nu.dot(llt.solve(nu));
     if (d2 > gate2_[dim_])
     {
@@ -211,8 +218,8 @@ void DynamicEkfBackend::updateIndividual(
     // Only the landmark part is kept: the robot part is overwritten at the next sync.
 }
 
-void DynamicEkfBackend::declareIngoing(
-    Record& r, const core::LandmarkObservation& z, const core::Step& step)
+void DynamicEkfBackend::declareIngoing(Record& r, const core::LandmarkObservation& z,
+                                       const core::Step& step)
 {
     removeFromMain(r);
     r.mismatch = 0;
@@ -255,8 +262,8 @@ void DynamicEkfBackend::declareOutgoing(Record& r, const core::Step& step)
     setState(r, LandmarkState::Outgoing, step);
 }
 
-std::vector<size_t> DynamicEkfBackend::consistentCore(
-    const core::Step& step, const std::vector<StaticObs>& obs) const
+std::vector<size_t> DynamicEkfBackend::consistentCore(const core::Step& step,
+                                                      const std::vector<StaticObs>& obs) const
 {
     // Pairwise test, independent of the robot pose: the distance between two landmarks in the
     // map against the distance between their observed positions in the sensor frame.
@@ -293,10 +300,9 @@ std::vector<size_t> DynamicEkfBackend::consistentCore(
             const double nm = dm.norm(), nz = dz.norm();
             if (nm < 1e-6 || nz < 1e-6) continue;
             const Eigen::VectorXd um = dm / nm, uz = dz / nz;
-            const Eigen::MatrixXd Pm = main_.P().block(oa, oa, dim_, dim_) +
-                                       main_.P().block(ob, ob, dim_, dim_) -
-                                       main_.P().block(oa, ob, dim_, dim_) -
-                                       main_.P().block(ob, oa, dim_, dim_);
+            const Eigen::MatrixXd Pm =
+                main_.P().block(oa, oa, dim_, dim_) + main_.P().block(ob, ob, dim_, dim_) -
+                main_.P().block(oa, ob, dim_, dim_) - main_.P().block(ob, oa, dim_, dim_);
             const double var = um.dot(Pm * um) + uz.dot((Sp[a] + Sp[b]) * uz);
             const double e = nm - nz;
             ok[a][b] = ok[b][a] = e * e <= gate1 * var;
@@ -439,7 +445,7 @@ void DynamicEkfBackend::process(const core::Step& step)
     }
 
     std::vector<EkfSlam::Measurement> accepted;
-    std::vector<std::pair<LandmarkId, size_t>> fresh;  // new landmarks (id, observation)
+    std::vector<std::pair<LandmarkId, size_t>> fresh;    // new landmarks (id, observation)
     std::vector<std::pair<LandmarkId, size_t>> dyn_obs;  // dynamic landmarks
     std::vector<std::pair<LandmarkId, size_t>> ingoing;  // static -> moved
     std::vector<std::pair<LandmarkId, size_t>> refound;  // lost -> observed again
@@ -702,8 +708,10 @@ core::BackendStats DynamicEkfBackend::stats() const
 
 namespace
 {
-const core::Registrar<core::Backend> kRegisterEkf(
-    core::backendRegistry(), "ekf", [] { return std::make_unique<DynamicEkfBackend>(); });
+const core::Registrar<core::Backend> kRegisterEkf(core::backendRegistry(), "ekf",
+                                                  [] {
+                                                      return std::make_unique<DynamicEkfBackend>();
+                                                  });
 }
 
 }  // namespace dekf::backend

@@ -58,9 +58,8 @@ void EkfSlam::predictWheels(double ds_r, double ds_l, double b, const Mat2& Q_w)
     predictRobot(x_new, F_x, F_w * Q_w * F_w.transpose());
 }
 
-void EkfSlam::addLandmark(
-    Key k, core::ObservationModel model, const Eigen::VectorXd& z, const Eigen::MatrixXd& R,
-    const mrpt::poses::CPose3D& T_rs)
+void EkfSlam::addLandmark(Key k, core::ObservationModel model, const Eigen::VectorXd& z,
+                          const Eigen::MatrixXd& R, const mrpt::poses::CPose3D& T_rs)
 {
     if (has(k)) throw std::logic_error("EkfSlam: landmark key added twice: " + std::to_string(k));
     if (backend::landmarkDim(model) != dim_)
@@ -103,9 +102,9 @@ void EkfSlam::removeLandmark(Key k)
     for (size_t i = s; i < keys_.size(); ++i) slot_[keys_[i]] = i;
 }
 
-EkfSlam::Prediction EkfSlam::predict(
-    Key k, core::ObservationModel model, const mrpt::poses::CPose3D& T_rs,
-    const Eigen::MatrixXd& R) const
+EkfSlam::Prediction EkfSlam::predict(Key k, core::ObservationModel model,
+                                     const mrpt::poses::CPose3D& T_rs,
+                                     const Eigen::MatrixXd& R) const
 {
     Prediction p;
     p.key = k;
@@ -182,12 +181,12 @@ void EkfSlam::checkHealth(const char* where) const
     for (Eigen::Index i = 0; i < x_.size(); ++i)
     {
         if (!std::isfinite(x_[i]))
-            throw NumericalError(
-                std::string(where) + ": state x[" + std::to_string(i) + "] is not finite");
+            throw NumericalError(std::string(where) + ": state x[" + std::to_string(i) +
+                                 "] is not finite");
         if (!(P_(i, i) >= 0) || !std::isfinite(P_(i, i)))
-            throw NumericalError(
-                std::string(where) + ": covariance P(" + std::to_string(i) + "," +
-                std::to_string(i) + ") = " + std::to_string(P_(i, i)) + " is negative or not finite");
+            throw NumericalError(std::string(where) + ": covariance P(" + std::to_string(i) + "," +
+                                 std::to_string(i) + ") = " + std::to_string(P_(i, i)) +
+                                 " is negative or not finite");
     }
 }
 

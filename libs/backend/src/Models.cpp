@@ -19,13 +19,13 @@ Vec3 composePose(const Vec3& x, const Vec3& u, Mat3* F_x, Mat3* F_u)
     if (F_x)
     {
         *F_x << 1, 0, -s * u[0] - c * u[1],  //
-            0, 1, c * u[0] - s * u[1],  //
+            0, 1, c * u[0] - s * u[1],       //
             0, 0, 1;
     }
     if (F_u)
     {
         *F_u << c, -s, 0,  //
-            s, c, 0,  //
+            s, c, 0,       //
             0, 0, 1;
     }
     return out;
@@ -42,7 +42,7 @@ Vec3 wheelMotion(const Vec3& x, double ds_r, double ds_l, double b, Mat3* F_x, M
     if (F_x)
     {
         *F_x << 1, 0, -ds * s,  //
-            0, 1, ds * c,  //
+            0, 1, ds * c,       //
             0, 0, 1;
     }
     if (F_w)
@@ -50,7 +50,7 @@ Vec3 wheelMotion(const Vec3& x, double ds_r, double ds_l, double b, Mat3* F_x, M
         // d/d ds_r: ds' = 1/2, a' = 1/(2b); d/d ds_l: ds' = 1/2, a' = -1/(2b).
         const double k = 0.5 / b;
         *F_w << 0.5 * c - ds * s * k, 0.5 * c + ds * s * k,  //
-            0.5 * s + ds * c * k, 0.5 * s - ds * c * k,  //
+            0.5 * s + ds * c * k, 0.5 * s - ds * c * k,      //
             1.0 / b, -1.0 / b;
     }
     return out;
@@ -131,8 +131,8 @@ void mountPose(const mrpt::poses::CPose3D& T, Mat3& R_rs, Vec3& t_rs)
 }
 }  // namespace
 
-Vec3 pointInSensor(
-    const Vec3& x, const Vec3& p, const mrpt::poses::CPose3D& T_rs, Mat3* H_x, Mat3* H_l)
+Vec3 pointInSensor(const Vec3& x, const Vec3& p, const mrpt::poses::CPose3D& T_rs, Mat3* H_x,
+                   Mat3* H_l)
 {
     Mat3 R_wr, dR_wr, R_rs;
     Vec3 t_rs;
@@ -154,8 +154,8 @@ Vec3 pointInSensor(
     return z;
 }
 
-Vec3 pointInSensorInverse(
-    const Vec3& x, const Vec3& z, const mrpt::poses::CPose3D& T_rs, Mat3* G_x, Mat3* G_z)
+Vec3 pointInSensorInverse(const Vec3& x, const Vec3& z, const mrpt::poses::CPose3D& T_rs, Mat3* G_x,
+                          Mat3* G_z)
 {
     Mat3 R_wr, dR_wr, R_rs;
     Vec3 t_rs;
@@ -179,38 +179,37 @@ int landmarkDim(core::ObservationModel m)
     return m == core::ObservationModel::RangeBearing2D ? 2 : 3;
 }
 
-Eigen::VectorXd predictObservation(
-    core::ObservationModel m, const Vec3& x, const Eigen::VectorXd& l,
-    const mrpt::poses::CPose3D& T_rs, Eigen::MatrixXd* H_x, Eigen::MatrixXd* H_l)
+Eigen::VectorXd predictObservation(core::ObservationModel m, const Vec3& x,
+                                   const Eigen::VectorXd& l, const mrpt::poses::CPose3D& T_rs,
+                                   Eigen::MatrixXd* H_x, Eigen::MatrixXd* H_l)
 {
     if (m == core::ObservationModel::RangeBearing2D)
     {
         Mat23 hx;
         Mat2 hl;
-        const Vec2 z = rangeBearing(
-            x, l.head<2>(), planarSensorPose(T_rs), H_x ? &hx : nullptr, H_l ? &hl : nullptr);
+        const Vec2 z = rangeBearing(x, l.head<2>(), planarSensorPose(T_rs), H_x ? &hx : nullptr,
+                                    H_l ? &hl : nullptr);
         if (H_x) *H_x = hx;
         if (H_l) *H_l = hl;
         return z;
     }
     Mat3 hx, hl;
-    const Vec3 z =
-        pointInSensor(x, l.head<3>(), T_rs, H_x ? &hx : nullptr, H_l ? &hl : nullptr);
+    const Vec3 z = pointInSensor(x, l.head<3>(), T_rs, H_x ? &hx : nullptr, H_l ? &hl : nullptr);
     if (H_x) *H_x = hx;
     if (H_l) *H_l = hl;
     return z;
 }
 
-Eigen::VectorXd inverseObservation(
-    core::ObservationModel m, const Vec3& x, const Eigen::VectorXd& z,
-    const mrpt::poses::CPose3D& T_rs, Eigen::MatrixXd* G_x, Eigen::MatrixXd* G_z)
+Eigen::VectorXd inverseObservation(core::ObservationModel m, const Vec3& x,
+                                   const Eigen::VectorXd& z, const mrpt::poses::CPose3D& T_rs,
+                                   Eigen::MatrixXd* G_x, Eigen::MatrixXd* G_z)
 {
     if (m == core::ObservationModel::RangeBearing2D)
     {
         Mat23 gx;
         Mat2 gz;
-        const Vec2 l = rangeBearingInverse(
-            x, z.head<2>(), planarSensorPose(T_rs), G_x ? &gx : nullptr, G_z ? &gz : nullptr);
+        const Vec2 l = rangeBearingInverse(x, z.head<2>(), planarSensorPose(T_rs),
+                                           G_x ? &gx : nullptr, G_z ? &gz : nullptr);
         if (G_x) *G_x = gx;
         if (G_z) *G_z = gz;
         return l;
@@ -223,8 +222,8 @@ Eigen::VectorXd inverseObservation(
     return l;
 }
 
-Eigen::VectorXd innovation(
-    core::ObservationModel m, const Eigen::VectorXd& z, const Eigen::VectorXd& z_hat)
+Eigen::VectorXd innovation(core::ObservationModel m, const Eigen::VectorXd& z,
+                           const Eigen::VectorXd& z_hat)
 {
     Eigen::VectorXd nu = z - z_hat;
     if (m == core::ObservationModel::RangeBearing2D) nu[1] = wrapAngle(nu[1]);

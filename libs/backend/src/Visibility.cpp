@@ -18,7 +18,7 @@ namespace
 {
 struct Polar
 {
-    double range, h, v;  // range (or depth), horizontal and vertical angles
+    double range, h, v;        // range (or depth), horizontal and vertical angles
     double s_range, s_h, s_v;  // their standard deviations
 };
 
@@ -50,14 +50,12 @@ Polar toPolar(core::ObservationModel model, const Eigen::VectorXd& z, const Eige
     return p;
 }
 
-bool inside(
-    core::ObservationModel model, const Polar& p, const core::SensorFieldOfView& fov, double k,
-    double range_margin, double angle_margin)
+bool inside(core::ObservationModel model, const Polar& p, const core::SensorFieldOfView& fov,
+            double k, double range_margin, double angle_margin)
 {
     const double dr = k * p.s_range + range_margin;
     if (p.range - dr < fov.min_range_m || p.range + dr > fov.max_range_m) return false;
-    if (fov.fov_h_rad < 2 * M_PI &&
-        std::abs(p.h) + k * p.s_h + angle_margin > 0.5 * fov.fov_h_rad)
+    if (fov.fov_h_rad < 2 * M_PI && std::abs(p.h) + k * p.s_h + angle_margin > 0.5 * fov.fov_h_rad)
         return false;
     if (model == core::ObservationModel::Point3D &&
         std::abs(p.v) + k * p.s_v + angle_margin > 0.5 * fov.fov_v_rad)
@@ -66,18 +64,17 @@ bool inside(
 }
 }  // namespace
 
-bool expectedVisible(
-    core::ObservationModel model, const Eigen::VectorXd& z_hat, const Eigen::MatrixXd& S,
-    const core::SensorFieldOfView& fov, const VisibilityParams& p)
+bool expectedVisible(core::ObservationModel model, const Eigen::VectorXd& z_hat,
+                     const Eigen::MatrixXd& S, const core::SensorFieldOfView& fov,
+                     const VisibilityParams& p)
 {
-    return inside(
-        model, toPolar(model, z_hat, &S), fov, p.sigma_margin, p.range_margin_m,
-        p.angle_margin_deg * M_PI / 180.0);
+    return inside(model, toPolar(model, z_hat, &S), fov, p.sigma_margin, p.range_margin_m,
+                  p.angle_margin_deg * M_PI / 180.0);
 }
 
-bool insideFieldOfView(
-    core::ObservationModel model, const Eigen::VectorXd& z, const core::SensorFieldOfView& fov,
-    double range_margin_m, double angle_margin_rad)
+bool insideFieldOfView(core::ObservationModel model, const Eigen::VectorXd& z,
+                       const core::SensorFieldOfView& fov, double range_margin_m,
+                       double angle_margin_rad)
 {
     return inside(model, toPolar(model, z, nullptr), fov, 0.0, range_margin_m, angle_margin_rad);
 }

@@ -12,9 +12,8 @@ CommandLine::CommandLine(std::string program, std::string summary)
     addFlag("help", "print this help and exit");
 }
 
-void CommandLine::addOption(
-    const std::string& name, const std::string& value_name, const std::string& help,
-    bool required, bool repeatable)
+void CommandLine::addOption(const std::string& name, const std::string& value_name,
+                            const std::string& help, bool required, bool repeatable)
 {
     order_.push_back(name);
     specs_[name] = Spec{value_name, help, required, repeatable, false};
@@ -41,8 +40,7 @@ bool CommandLine::parse(int argc, const char* const* argv)
             a = a.substr(0, eq);
         }
         const auto it = specs_.find(a);
-        if (it == specs_.end())
-            throw CommandLineError("unknown option '--" + a + "'\n" + usage());
+        if (it == specs_.end()) throw CommandLineError("unknown option '--" + a + "'\n" + usage());
         const Spec& s = it->second;
         if (s.flag)
         {
@@ -74,7 +72,10 @@ bool CommandLine::parse(int argc, const char* const* argv)
     return true;
 }
 
-bool CommandLine::has(const std::string& name) const { return values_.count(name) > 0; }
+bool CommandLine::has(const std::string& name) const
+{
+    return values_.count(name) > 0;
+}
 
 std::string CommandLine::get(const std::string& name, const std::string& def) const
 {

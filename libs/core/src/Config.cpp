@@ -12,7 +12,10 @@ namespace dekf::core
 {
 namespace
 {
-std::string trim(const std::string& s) { return mrpt::system::trim(s); }
+std::string trim(const std::string& s)
+{
+    return mrpt::system::trim(s);
+}
 
 std::string joined(const std::vector<std::string>& v)
 {
@@ -36,13 +39,13 @@ void checkSyntax(const std::string& text, const std::string& origin)
         if (t[0] == '[')
         {
             if (t.back() != ']')
-                throw ConfigError(
-                    origin + ":" + std::to_string(n) + ": malformed section header '" + t + "'");
+                throw ConfigError(origin + ":" + std::to_string(n) +
+                                  ": malformed section header '" + t + "'");
             continue;
         }
         if (t.find('=') == std::string::npos)
-            throw ConfigError(
-                origin + ":" + std::to_string(n) + ": expected 'key = value', got '" + t + "'");
+            throw ConfigError(origin + ":" + std::to_string(n) + ": expected 'key = value', got '" +
+                              t + "'");
     }
 }
 }  // namespace
@@ -58,9 +61,8 @@ Config Config::fromFile(const std::string& path, const std::vector<std::string>&
     return fromText(ss.str(), path, overrides);
 }
 
-Config Config::fromText(
-    const std::string& ini_text, const std::string& origin,
-    const std::vector<std::string>& overrides)
+Config Config::fromText(const std::string& ini_text, const std::string& origin,
+                        const std::vector<std::string>& overrides)
 {
     checkSyntax(ini_text, origin);
     Config c;
@@ -76,8 +78,8 @@ void Config::applyOverride(const std::string& assignment)
     const auto dot = assignment.find('.');
     if (eq == std::string::npos || dot == std::string::npos || dot > eq || dot == 0 ||
         dot + 1 == eq)
-        throw ConfigError(
-            "--set '" + assignment + "': expected section.key=value (e.g. backend.policy=naive)");
+        throw ConfigError("--set '" + assignment +
+                          "': expected section.key=value (e.g. backend.policy=naive)");
     const std::string section = trim(assignment.substr(0, dot));
     const std::string key = trim(assignment.substr(dot + 1, eq - dot - 1));
     set(section, key, trim(assignment.substr(eq + 1)));
@@ -125,7 +127,8 @@ std::string Config::rawValue(const std::string& section, const std::string& key)
     return trim(v);
 }
 
-void Config::remember(const std::string& section, const std::string& key, const std::string& v) const
+void Config::remember(const std::string& section, const std::string& key,
+                      const std::string& v) const
 {
     used_[section][key] = v;
 }
@@ -136,8 +139,8 @@ void Config::fail(const std::string& section, const std::string& key, const std:
     throw ConfigError(origin_ + ": [" + section + "] " + key + " = '" + v + "': " + why);
 }
 
-std::string Config::getString(
-    const std::string& section, const std::string& key, const std::string& def) const
+std::string Config::getString(const std::string& section, const std::string& key,
+                              const std::string& def) const
 {
     const std::string v = hasKey(section, key) ? rawValue(section, key) : def;
     remember(section, key, v);
@@ -219,9 +222,8 @@ bool Config::getBool(const std::string& section, const std::string& key, bool de
     return v;
 }
 
-std::string Config::getChoice(
-    const std::string& section, const std::string& key, const std::string& def,
-    const std::vector<std::string>& allowed) const
+std::string Config::getChoice(const std::string& section, const std::string& key,
+                              const std::string& def, const std::vector<std::string>& allowed) const
 {
     const std::string v = getString(section, key, def);
     if (std::find(allowed.begin(), allowed.end(), v) == allowed.end())
@@ -229,8 +231,8 @@ std::string Config::getChoice(
     return v;
 }
 
-std::vector<std::string> Config::getList(
-    const std::string& section, const std::string& key, const std::vector<std::string>& def) const
+std::vector<std::string> Config::getList(const std::string& section, const std::string& key,
+                                         const std::vector<std::string>& def) const
 {
     if (!hasKey(section, key))
     {
@@ -243,8 +245,8 @@ std::vector<std::string> Config::getList(
     return out;
 }
 
-std::vector<double> Config::getDoubleList(
-    const std::string& section, const std::string& key, const std::vector<double>& def) const
+std::vector<double> Config::getDoubleList(const std::string& section, const std::string& key,
+                                          const std::vector<double>& def) const
 {
     std::vector<std::string> defs;
     for (double d : def) defs.push_back(mrpt::format("%.17g", d));
@@ -261,7 +263,10 @@ std::vector<double> Config::getDoubleList(
     return out;
 }
 
-void Config::markSectionUsed(const std::string& section) const { whole_sections_.insert(section); }
+void Config::markSectionUsed(const std::string& section) const
+{
+    whole_sections_.insert(section);
+}
 
 void Config::checkAllUsed() const
 {
@@ -273,17 +278,16 @@ void Config::checkAllUsed() const
         {
             std::vector<std::string> known;
             for (const auto& kv : used_) known.push_back(kv.first);
-            throw ConfigError(
-                origin_ + ": unknown section [" + s + "] (sections read: " + joined(known) + ")");
+            throw ConfigError(origin_ + ": unknown section [" + s +
+                              "] (sections read: " + joined(known) + ")");
         }
         for (const auto& k : keys(s))
         {
             if (it->second.count(k)) continue;
             std::vector<std::string> known;
             for (const auto& kv : it->second) known.push_back(kv.first);
-            throw ConfigError(
-                origin_ + ": unknown key [" + s + "] " + k + " = '" + rawValue(s, k) +
-                "' (keys of this section: " + joined(known) + ")");
+            throw ConfigError(origin_ + ": unknown key [" + s + "] " + k + " = '" + rawValue(s, k) +
+                              "' (keys of this section: " + joined(known) + ")");
         }
     }
 }
@@ -305,20 +309,16 @@ void checkPositive(const Config& c, const std::string& section, const std::strin
     if (!(v > 0)) c.fail(section, key, "violates " + key + " > 0");
 }
 
-void checkNonNegative(
-    const Config& c, const std::string& section, const std::string& key, double v)
+void checkNonNegative(const Config& c, const std::string& section, const std::string& key, double v)
 {
     if (!(v >= 0)) c.fail(section, key, "violates " + key + " >= 0");
 }
 
-void checkRange(
-    const Config& c, const std::string& section, const std::string& key, double v, double lo,
-    double hi)
+void checkRange(const Config& c, const std::string& section, const std::string& key, double v,
+                double lo, double hi)
 {
     if (!(v >= lo && v <= hi))
-        c.fail(
-            section, key,
-            mrpt::format("violates %g <= %s <= %g", lo, key.c_str(), hi));
+        c.fail(section, key, mrpt::format("violates %g <= %s <= %g", lo, key.c_str(), hi));
 }
 
 }  // namespace dekf::core

@@ -28,6 +28,15 @@ std::string stripExtension(const std::string& path)
 
 namespace
 {
+/// True when the first line of `path` is exactly `header` (other tools write files with the
+/// same names but other columns, e.g. object moves of the RGB-D simulator).
+bool hasHeader(const std::string& path, const std::string& header)
+{
+    std::ifstream f(path);
+    std::string first;
+    return f && std::getline(f, first) && first == header;
+}
+
 std::vector<std::vector<double>> readCsvNumbers(const std::string& path, size_t cols)
 {
     std::ifstream f(path);
@@ -44,9 +53,8 @@ std::vector<std::vector<double>> readCsvNumbers(const std::string& path, size_t 
         std::vector<double> r(cols);
         for (auto& v : r)
             if (!(in >> v) || !std::isfinite(v))
-                throw std::runtime_error(
-                    path + ":" + std::to_string(n) + ": expected " + std::to_string(cols) +
-                    " finite numbers");
+                throw std::runtime_error(path + ":" + std::to_string(n) + ": expected " +
+                                         std::to_string(cols) + " finite numbers");
         rows.push_back(r);
     }
     return rows;
@@ -69,9 +77,8 @@ std::vector<std::vector<double>> readSpaceMatrix(const std::string& path, size_t
         double v;
         while (in >> v) r.push_back(v);
         if (r.size() < min_cols)
-            throw std::runtime_error(
-                path + ":" + std::to_string(n) + ": expected at least " +
-                std::to_string(min_cols) + " numbers");
+            throw std::runtime_error(path + ":" + std::to_string(n) + ": expected at least " +
+                                     std::to_string(min_cols) + " numbers");
         rows.push_back(r);
     }
     return rows;
@@ -86,7 +93,7 @@ std::optional<GroundTruth> GroundTruth::loadBeside(const std::string& rawlog)
     {
         gt.robot = readTum(stem + ".gt.tum");
         gt.origin = stem + ".gt.*";
-        if (mrpt::system::fileExists(stem + ".gt_landmarks.csv"))
+        if (hasHeader(stem + ".gt_landmarks.csv", "id,t_from,x,y,z"))
         {
             for (const auto& r : readCsvNumbers(stem + ".gt_landmarks.csv", 5))
             {
@@ -95,11 +102,10 @@ std::optional<GroundTruth> GroundTruth::loadBeside(const std::string& rawlog)
                 lt.segments.emplace_back(r[1], Eigen::Vector3d(r[2], r[3], r[4]));
             }
             for (auto& [id, lt] : gt.landmarks)
-                std::sort(
-                    lt.segments.begin(), lt.segments.end(),
-                    [](const auto& a, const auto& b) { return a.first < b.first; });
+                std::sort(lt.segments.begin(), lt.segments.end(),
+                          [](const auto& a, const auto& b) { return a.first < b.first; });
         }
-        if (mrpt::system::fileExists(stem + ".gt_moves.csv"))
+        if (hasHeader(stem + ".gt_moves.csv", "time,id,from_x,from_y,from_z,to_x,to_y,to_z"))
             for (const auto& r : readCsvNumbers(stem + ".gt_moves.csv", 8))
             {
                 MoveTruth m;
@@ -154,9 +160,8 @@ void GroundTruth::writeBeside(const std::string& rawlog) const
         for (const auto& [id, lt] : landmarks)
             for (const auto& [t0, p] : lt.segments)
             {
-                std::snprintf(
-                    b, sizeof(b), "%lld,%.6f,%.6f,%.6f,%.6f\n", static_cast<long long>(id), t0,
-                    p.x(), p.y(), p.z());
+                std::snprintf(b, sizeof(b), "%lld,%.6f,%.6f,%.6f,%.6f\n",
+                              static_cast<long long>(id), t0, p.x(), p.y(), p.z());
                 f << b;
             }
     }
@@ -167,10 +172,9 @@ void GroundTruth::writeBeside(const std::string& rawlog) const
         char b[256];
         for (const auto& m : moves)
         {
-            std::snprintf(
-                b, sizeof(b), "%.6f,%lld,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f\n", m.t,
-                static_cast<long long>(m.id), m.from.x(), m.from.y(), m.from.z(), m.to.x(),
-                m.to.y(), m.to.z());
+            std::snprintf(b, sizeof(b), "%.6f,%lld,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f\n", m.t,
+                          static_cast<long long>(m.id), m.from.x(), m.from.y(), m.from.z(),
+                          m.to.x(), m.to.y(), m.to.z());
             f << b;
         }
     }

@@ -23,7 +23,10 @@ Progress::Progress(std::string what, size_t total, std::string unit)
 {
 }
 
-Progress::~Progress() { finish(); }
+Progress::~Progress()
+{
+    finish();
+}
 
 void Progress::update(size_t done)
 {
@@ -36,14 +39,12 @@ void Progress::update(size_t done)
     if (total_ > 0)
     {
         const double left = rate > 0 ? (total_ - done) / rate : 0.0;
-        std::fprintf(
-            stderr, "\r%s: %zu/%zu %s (%.0f %%), %.1f %s/s, %.0f s left   ", what_.c_str(), done,
-            total_, unit_.c_str(), 100.0 * done / total_, rate, unit_.c_str(), left);
+        std::fprintf(stderr, "\r%s: %zu/%zu %s (%.0f %%), %.1f %s/s, %.0f s left   ", what_.c_str(),
+                     done, total_, unit_.c_str(), 100.0 * done / total_, rate, unit_.c_str(), left);
     }
     else
-        std::fprintf(
-            stderr, "\r%s: %zu %s, %.1f %s/s   ", what_.c_str(), done, unit_.c_str(), rate,
-            unit_.c_str());
+        std::fprintf(stderr, "\r%s: %zu %s, %.1f %s/s   ", what_.c_str(), done, unit_.c_str(), rate,
+                     unit_.c_str());
     std::fflush(stderr);
 }
 

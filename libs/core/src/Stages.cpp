@@ -2,16 +2,23 @@
 
 namespace dekf::core
 {
-const char* toString(LandmarkClass c) { return c == LandmarkClass::Static ? "static" : "dynamic"; }
+const char* toString(LandmarkClass c)
+{
+    return c == LandmarkClass::Static ? "static" : "dynamic";
+}
 
 const char* toString(LandmarkState s)
 {
     switch (s)
     {
-        case LandmarkState::New: return "new";
-        case LandmarkState::Existing: return "existing";
-        case LandmarkState::Ingoing: return "ingoing";
-        case LandmarkState::Outgoing: return "outgoing";
+        case LandmarkState::New:
+            return "new";
+        case LandmarkState::Existing:
+            return "existing";
+        case LandmarkState::Ingoing:
+            return "ingoing";
+        case LandmarkState::Outgoing:
+            return "outgoing";
     }
     return "?";
 }

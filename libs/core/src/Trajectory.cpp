@@ -40,8 +40,8 @@ Trajectory readTum(const std::string& path)
         double v[8];
         for (double& x : v)
             if (!(in >> x))
-                throw std::runtime_error(
-                    path + ":" + std::to_string(n) + ": expected 8 numbers (TUM format)");
+                throw std::runtime_error(path + ":" + std::to_string(n) +
+                                         ": expected 8 numbers (TUM format)");
         for (double x : v)
             if (!std::isfinite(x))
                 throw std::runtime_error(path + ":" + std::to_string(n) + ": non-finite value");
@@ -60,9 +60,8 @@ Trajectory readTum(const std::string& path)
 std::string formatTumLine(const StampedPose& p)
 {
     char b[256];
-    std::snprintf(
-        b, sizeof(b), "%.9f %.6f %.6f %.6f %.9f %.9f %.9f %.9f", p.t, p.p.x(), p.p.y(), p.p.z(),
-        p.q.x(), p.q.y(), p.q.z(), p.q.w());
+    std::snprintf(b, sizeof(b), "%.9f %.6f %.6f %.6f %.9f %.9f %.9f %.9f", p.t, p.p.x(), p.p.y(),
+                  p.p.z(), p.q.x(), p.q.y(), p.q.z(), p.q.w());
     return b;
 }
 
@@ -75,8 +74,8 @@ void writeTum(const std::string& path, const Trajectory& traj)
     if (!f) throw std::runtime_error("error writing trajectory '" + path + "'");
 }
 
-std::vector<std::pair<size_t, size_t>> associateByTime(
-    const Trajectory& est, const Trajectory& ref, double max_dt_s)
+std::vector<std::pair<size_t, size_t>> associateByTime(const Trajectory& est, const Trajectory& ref,
+                                                       double max_dt_s)
 {
     std::vector<std::pair<size_t, size_t>> pairs;
     size_t j = 0;
@@ -90,8 +89,8 @@ std::vector<std::pair<size_t, size_t>> associateByTime(
     return pairs;
 }
 
-RigidAlignment alignRigid(
-    const std::vector<Eigen::Vector3d>& est, const std::vector<Eigen::Vector3d>& ref)
+RigidAlignment alignRigid(const std::vector<Eigen::Vector3d>& est,
+                          const std::vector<Eigen::Vector3d>& ref)
 {
     RigidAlignment a;
     if (est.size() < 3) return a;
@@ -107,8 +106,8 @@ RigidAlignment alignRigid(
     return a;
 }
 
-TrajectoryErrors evaluateTrajectory(
-    const Trajectory& est, const Trajectory& ref, double max_dt_s, size_t rpe_delta)
+TrajectoryErrors evaluateTrajectory(const Trajectory& est, const Trajectory& ref, double max_dt_s,
+                                    size_t rpe_delta)
 {
     TrajectoryErrors e;
     const auto pairs = associateByTime(est, ref, max_dt_s);

@@ -22,7 +22,8 @@ void RangeBearingParams::load(const core::Config& cfg, const std::string& s)
     DEKF_LOAD(cfg, s, *this, max_range_m);
     DEKF_LOAD(cfg, s, *this, fov_deg);
     odometry = cfg.getChoice(s, "odometry", odometry, {"auto", "pose", "encoders"});
-    odometry_noise = cfg.getChoice(s, "odometry_noise", odometry_noise, {"auto", "source", "params"});
+    odometry_noise =
+        cfg.getChoice(s, "odometry_noise", odometry_noise, {"auto", "source", "params"});
     DEKF_LOAD(cfg, s, *this, odo_std_xy_m);
     DEKF_LOAD(cfg, s, *this, odo_std_phi_deg);
     DEKF_LOAD(cfg, s, *this, odo_std_xy_rel);
@@ -33,7 +34,8 @@ void RangeBearingParams::load(const core::Config& cfg, const std::string& s)
     core::checkPositive(cfg, s, "range_std_m", range_std_m);
     core::checkPositive(cfg, s, "bearing_std_deg", bearing_std_deg);
     core::checkNonNegative(cfg, s, "min_range_m", min_range_m);
-    if (!(max_range_m > min_range_m)) cfg.fail(s, "max_range_m", "violates max_range_m > min_range_m");
+    if (!(max_range_m > min_range_m))
+        cfg.fail(s, "max_range_m", "violates max_range_m > min_range_m");
     core::checkRange(cfg, s, "fov_deg", fov_deg, 1e-3, 360.0);
     core::checkNonNegative(cfg, s, "odo_std_xy_m", odo_std_xy_m);
     core::checkNonNegative(cfg, s, "odo_std_phi_deg", odo_std_phi_deg);
@@ -48,7 +50,10 @@ RangeBearingConverter::RangeBearingConverter(RangeBearingParams p) : p_(std::mov
 
 namespace
 {
-bool finite3(const Eigen::Matrix3d& m) { return m.allFinite(); }
+bool finite3(const Eigen::Matrix3d& m)
+{
+    return m.allFinite();
+}
 
 [[noreturn]] void bad(const std::string& where, const std::string& what)
 {
@@ -56,9 +61,9 @@ bool finite3(const Eigen::Matrix3d& m) { return m.allFinite(); }
 }
 }  // namespace
 
-void RangeBearingConverter::addIncrement(
-    const mrpt::poses::CPose2D& inc, const std::optional<Eigen::Matrix3d>& cov,
-    const std::string& where)
+void RangeBearingConverter::addIncrement(const mrpt::poses::CPose2D& inc,
+                                         const std::optional<Eigen::Matrix3d>& cov,
+                                         const std::string& where)
 {
     core::Motion m;
     m.kind = core::Motion::Kind::PoseIncrement;
@@ -68,8 +73,7 @@ void RangeBearingConverter::addIncrement(
         p_.odometry_noise == "source" || (p_.odometry_noise == "auto" && cov.has_value());
     if (use_source)
     {
-        if (!cov)
-            bad(where, "odometry has no covariance but [frontend] odometry_noise = source");
+        if (!cov) bad(where, "odometry has no covariance but [frontend] odometry_noise = source");
         if (!finite3(*cov) || (*cov)(0, 0) < 0 || (*cov)(1, 1) < 0 || (*cov)(2, 2) < 0)
             bad(where, "odometry covariance is not finite or has a negative variance");
         m.cov = *cov;
@@ -85,7 +89,8 @@ void RangeBearingConverter::addIncrement(
     pending_.push_back(m);
 }
 
-void RangeBearingConverter::addWheels(double ticks_left, double ticks_right, const std::string& where)
+void RangeBearingConverter::addWheels(double ticks_left, double ticks_right,
+                                      const std::string& where)
 {
     core::Motion m;
     m.kind = core::Motion::Kind::WheelTravel;
@@ -100,8 +105,8 @@ void RangeBearingConverter::addWheels(double ticks_left, double ticks_right, con
     pending_.push_back(m);
 }
 
-void RangeBearingConverter::makeStep(
-    const CObservationBearingRange& o, const std::string& where, core::Step& step)
+void RangeBearingConverter::makeStep(const CObservationBearingRange& o, const std::string& where,
+                                     core::Step& step)
 {
     step = core::Step{};
     step.index = steps_++;
@@ -113,8 +118,8 @@ void RangeBearingConverter::makeStep(
     if (p_.fov == "source")
     {
         step.fov.min_range_m = o.minSensorDistance;
-        step.fov.max_range_m = o.maxSensorDistance > 0 ? o.maxSensorDistance
-                                                       : std::numeric_limits<double>::infinity();
+        step.fov.max_range_m =
+            o.maxSensorDistance > 0 ? o.maxSensorDistance : std::numeric_limits<double>::infinity();
         step.fov.fov_h_rad = o.fieldOfView_yaw;
         step.fov_from_source = true;
         if (!std::isfinite(o.minSensorDistance) || !std::isfinite(o.fieldOfView_yaw) ||
@@ -152,8 +157,7 @@ void RangeBearingConverter::makeStep(
             R << double(o.sensor_std_range) * o.sensor_std_range, 0, 0,
                 double(o.sensor_std_yaw) * o.sensor_std_yaw;
         }
-        if (!R.allFinite() || !(R(0, 0) > 0) || !(R(1, 1) > 0) ||
-            R.determinant() <= 0)
+        if (!R.allFinite() || !(R(0, 0) > 0) || !(R(1, 1) > 0) || R.determinant() <= 0)
             bad(item,
                 "observation noise is not positive (sensor_std_range / sensor_std_yaw or "
                 "covariance); set [frontend] noise = params to supply it");
@@ -162,9 +166,8 @@ void RangeBearingConverter::makeStep(
     }
 }
 
-bool RangeBearingConverter::push(
-    const mrpt::serialization::CSerializable::Ptr& obj, const std::string& where,
-    core::Step& step)
+bool RangeBearingConverter::push(const mrpt::serialization::CSerializable::Ptr& obj,
+                                 const std::string& where, core::Step& step)
 {
     using namespace mrpt::obs;
     if (auto acts = std::dynamic_pointer_cast<CActionCollection>(obj))
@@ -174,8 +177,8 @@ bool RangeBearingConverter::push(
             auto a = acts->get(i);
             auto mv = std::dynamic_pointer_cast<CActionRobotMovement2D>(a);
             if (!mv) continue;  // other actions (3D movements) carry nothing for a planar robot
-            const bool enc = mv->hasEncodersInfo &&
-                             (p_.odometry == "encoders" || p_.odometry == "auto");
+            const bool enc =
+                mv->hasEncodersInfo && (p_.odometry == "encoders" || p_.odometry == "auto");
             if (p_.odometry == "encoders" && !mv->hasEncodersInfo)
                 bad(where, "[frontend] odometry = encoders but the action has no encoder ticks");
             if (enc)
@@ -218,9 +221,8 @@ bool RangeBearingConverter::push(
         {
             const std::pair<int32_t, int32_t> t{odo->encoderLeftTicks, odo->encoderRightTicks};
             if (last_ticks_)
-                addWheels(
-                    static_cast<double>(t.first - last_ticks_->first),
-                    static_cast<double>(t.second - last_ticks_->second), where);
+                addWheels(static_cast<double>(t.first - last_ticks_->first),
+                          static_cast<double>(t.second - last_ticks_->second), where);
             last_ticks_ = t;
         }
         else
@@ -240,9 +242,8 @@ bool RangeBearingConverter::push(
         ++ignored_;  // other sensors: not used by this frontend
         return false;
     }
-    bad(where,
-        std::string("unexpected object of class ") + obj->GetRuntimeClass()->className +
-            " (a rawlog holds actions, sensory frames or observations)");
+    bad(where, std::string("unexpected object of class ") + obj->GetRuntimeClass()->className +
+                   " (a rawlog holds actions, sensory frames or observations)");
 }
 
 void RangeBearingFrontend::configure(const core::Config& cfg, const std::string& section)
@@ -262,19 +263,22 @@ bool RangeBearingFrontend::next(core::Step& step)
     while (auto obj = reader_->next())
         if (conv_->push(obj, reader_->where(), step)) return true;
     if (conv_->steps() == 0)
-        throw RawlogError(
-            reader_->path() + ": no CObservationBearingRange found (" +
-            std::to_string(reader_->record() + 1) + " records read)");
+        throw RawlogError(reader_->path() + ": no CObservationBearingRange found (" +
+                          std::to_string(reader_->record() + 1) + " records read)");
     return false;
 }
 
-double RangeBearingFrontend::fractionRead() { return reader_ ? reader_->fractionRead() : 0.0; }
+double RangeBearingFrontend::fractionRead()
+{
+    return reader_ ? reader_->fractionRead() : 0.0;
+}
 
 namespace
 {
-const core::Registrar<core::Frontend> kRegister(
-    core::frontendRegistry(), "range_bearing",
-    [] { return std::make_unique<RangeBearingFrontend>(); });
+const core::Registrar<core::Frontend> kRegister(core::frontendRegistry(), "range_bearing",
+                                                [] {
+                                                    return std::make_unique<RangeBearingFrontend>();
+                                                });
 }
 
 }  // namespace dekf::frontend

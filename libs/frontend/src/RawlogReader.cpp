@@ -57,8 +57,8 @@ mrpt::serialization::CSerializable::Ptr RawlogReader::next()
     {
         auto obj = mrpt::serialization::archiveFrom(*counting_).ReadObject();
         if (!obj)
-            throw RawlogError(
-                path_ + " record " + std::to_string(rec) + ": empty (null) object in rawlog");
+            throw RawlogError(path_ + " record " + std::to_string(rec) +
+                              ": empty (null) object in rawlog");
         return obj;
     }
     catch (const RawlogError&)
@@ -72,17 +72,16 @@ mrpt::serialization::CSerializable::Ptr RawlogReader::next()
             --record_;
             return nullptr;  // clean end of file
         }
-        throw RawlogError(
-            path_ + " record " + std::to_string(rec) + ": truncated (file ends inside the record)");
+        throw RawlogError(path_ + " record " + std::to_string(rec) +
+                          ": truncated (file ends inside the record)");
     }
     catch (const std::exception& e)
     {
         std::string msg = e.what();
         // MRPT exception texts carry a long backtrace; keep the first line.
         if (const auto nl = msg.find('\n'); nl != std::string::npos) msg = msg.substr(0, nl);
-        throw RawlogError(
-            path_ + " record " + std::to_string(rec) + ": corrupt or truncated record (" + msg +
-            ")");
+        throw RawlogError(path_ + " record " + std::to_string(rec) +
+                          ": corrupt or truncated record (" + msg + ")");
     }
 }
 

@@ -42,28 +42,33 @@ std::vector<std::string> LandmarkMapPlot::write(const std::string& out_dir)
         f << "x,y\n";
         for (const auto& p : path_) f << p.x() << "," << p.y() << "\n";
     }
-    const std::string script = "set terminal pngcairo size " +
-                               std::to_string(params_.image_width_px) + "," +
-                               std::to_string(params_.image_height_px) +
-                               "\nset output '" + out_dir + "/" + params_.file +
-                               "'\nset size ratio -1\nset grid\nset key outside\n"
-                               "set xlabel 'x [m]'\nset ylabel 'y [m]'\n"
-                               "set title 'landmark map (estimate)'\n"
-                               "plot '" + data + "' using 1:2 every ::1 with lines lw 1.5 lc rgb '#1f77b4' title 'robot path', \\\n"
-                               "  '" + out_dir + "/landmarks.csv' using (strcol(5) eq 'static' ? $2 : 1/0):3 every ::1 with points pt 7 ps 1 lc rgb '#2ca02c' title 'static', \\\n"
-                               "  '' using (strcol(5) eq 'dynamic' && strcol(6) eq 'ingoing' ? $2 : 1/0):3 every ::1 with points pt 9 ps 1.6 lc rgb '#d62728' title 'dynamic (new place)', \\\n"
-                               "  '' using (strcol(5) eq 'dynamic' && strcol(6) eq 'outgoing' ? $2 : 1/0):3 every ::1 with points pt 8 ps 1.6 lc rgb '#ff7f0e' title 'dynamic (left, last place)'\n";
-    core::runGnuplot("set datafile separator ','\n" + script,
-                     out_dir + "/map_topdown.gp");
+    const std::string script =
+        "set terminal pngcairo noenhanced size " + std::to_string(params_.image_width_px) + "," +
+        std::to_string(params_.image_height_px) + "\nset output '" + out_dir + "/" + params_.file +
+        "'\nset size ratio -1\nset grid\nset key outside\n"
+        "set xlabel 'x [m]'\nset ylabel 'y [m]'\n"
+        "set title 'landmark map (estimate)'\n"
+        "plot '" +
+        data +
+        "' using 1:2 every ::1 with lines lw 1.5 lc rgb '#1f77b4' title 'robot path', \\\n"
+        "  '" +
+        out_dir +
+        "/landmarks.csv' using (strcol(5) eq 'static' ? $2 : 1/0):3 every ::1 with points pt 7 ps "
+        "1 lc rgb '#2ca02c' title 'static', \\\n"
+        "  '' using (strcol(5) eq 'dynamic' && strcol(6) eq 'ingoing' ? $2 : 1/0):3 every ::1 with "
+        "points pt 9 ps 1.6 lc rgb '#d62728' title 'dynamic (new place)', \\\n"
+        "  '' using (strcol(5) eq 'dynamic' && strcol(6) eq 'outgoing' ? $2 : 1/0):3 every ::1 "
+        "with points pt 8 ps 1.6 lc rgb '#ff7f0e' title 'dynamic (left, last place)'\n";
+    core::runGnuplot("set datafile separator ','\n" + script, out_dir + "/map_topdown.gp");
     return {params_.file};
 }
 
 namespace
 {
-const core::Registrar<core::Mapping> kPlot(
-    core::mappingRegistry(), "landmark_plot", [] { return std::make_unique<LandmarkMapPlot>(); });
-const core::Registrar<core::Mapping> kNone(
-    core::mappingRegistry(), "none", [] { return std::make_unique<NoMapping>(); });
+const core::Registrar<core::Mapping> kPlot(core::mappingRegistry(), "landmark_plot",
+                                           [] { return std::make_unique<LandmarkMapPlot>(); });
+const core::Registrar<core::Mapping> kNone(core::mappingRegistry(), "none",
+                                           [] { return std::make_unique<NoMapping>(); });
 }  // namespace
 
 }  // namespace dekf::mapping

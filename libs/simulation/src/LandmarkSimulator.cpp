@@ -58,13 +58,15 @@ LandmarkWorld loadWebmap(const std::string& path)
         {
             size_t rows = 0, cols = 0;
             in >> cols >> rows;
-            if (cols != 2) throw std::runtime_error(path + ":" + std::to_string(n) + ": expected 2 columns");
+            if (cols != 2)
+                throw std::runtime_error(path + ":" + std::to_string(n) + ": expected 2 columns");
             target = first == "lm" ? &w.landmarks : &w.waypoints;
             expected = rows;
             continue;
         }
         if (!target || target->size() >= expected)
-            throw std::runtime_error(path + ":" + std::to_string(n) + ": unexpected row '" + line + "'");
+            throw std::runtime_error(path + ":" + std::to_string(n) + ": unexpected row '" + line +
+                                     "'");
         std::istringstream row(line);
         double x, y;
         if (!(row >> x >> y) || !std::isfinite(x) || !std::isfinite(y))
@@ -101,11 +103,13 @@ void LandmarkSimParams::load(const core::Config& cfg)
     DEKF_LOAD(cfg, "sensor", *this, range_std_m);
     DEKF_LOAD(cfg, "sensor", *this, bearing_std_deg);
     DEKF_LOAD(cfg, "sensor", *this, detection_probability);
+    DEKF_LOAD(cfg, "sensor", *this, detect_ids);
     DEKF_LOAD(cfg, "moves", *this, moved_count);
     DEKF_LOAD(cfg, "moves", *this, move_min_distance_m);
     DEKF_LOAD(cfg, "moves", *this, move_near_path_m);
     DEKF_LOAD(cfg, "moves", *this, move_view_margin_m);
-    rawlog_format = cfg.getChoice("output", "rawlog_format", rawlog_format, {"action_sf", "observations"});
+    rawlog_format =
+        cfg.getChoice("output", "rawlog_format", rawlog_format, {"action_sf", "observations"});
 
     using core::checkNonNegative;
     using core::checkPositive;
@@ -126,7 +130,8 @@ void LandmarkSimParams::load(const core::Config& cfg)
         cfg.fail("sensor", "dt_observe_s", "violates dt_observe_s >= vehicle.dt_control_s");
     checkPositive(cfg, "sensor", "max_range_m", max_range_m);
     checkNonNegative(cfg, "sensor", "min_range_m", min_range_m);
-    if (min_range_m >= max_range_m) cfg.fail("sensor", "min_range_m", "violates min_range_m < max_range_m");
+    if (min_range_m >= max_range_m)
+        cfg.fail("sensor", "min_range_m", "violates min_range_m < max_range_m");
     checkRange(cfg, "sensor", "fov_deg", fov_deg, 1e-3, 360.0);
     checkPositive(cfg, "sensor", "range_std_m", range_std_m);
     checkPositive(cfg, "sensor", "bearing_std_deg", bearing_std_deg);
@@ -137,8 +142,10 @@ void LandmarkSimParams::load(const core::Config& cfg)
     checkNonNegative(cfg, "moves", "move_view_margin_m", move_view_margin_m);
     if (map_file.empty())
     {
-        if (landmarks.empty()) cfg.fail("world", "landmarks", "no landmarks (set landmarks or map_file)");
-        if (waypoints.empty()) cfg.fail("world", "waypoints", "no waypoints (set waypoints or map_file)");
+        if (landmarks.empty())
+            cfg.fail("world", "landmarks", "no landmarks (set landmarks or map_file)");
+        if (waypoints.empty())
+            cfg.fail("world", "waypoints", "no waypoints (set waypoints or map_file)");
         pairs(cfg, "world", "landmarks", landmarks);
         pairs(cfg, "world", "waypoints", waypoints);
     }
@@ -155,7 +162,8 @@ struct Kinematics
 {
     const LandmarkSimParams& p;
     /// Bicycle: controls (V, G). Diff drive: controls (ds_r, ds_l).
-    Vec3 step(const Vec3& x, double c0, double c1, Mat3* F_x, Eigen::Matrix<double, 3, 2>* F_c) const
+    Vec3 step(const Vec3& x, double c0, double c1, Mat3* F_x,
+              Eigen::Matrix<double, 3, 2>* F_c) const
     {
         const double dt = p.dt_control_s;
         if (p.model == "bicycle")
@@ -166,7 +174,7 @@ struct Kinematics
             if (F_x) *F_x << 1, 0, -V * dt * std::sin(a), 0, 1, V * dt * std::cos(a), 0, 0, 1;
             if (F_c)
                 *F_c << dt * std::cos(a), -V * dt * std::sin(a),  //
-                    dt * std::sin(a), V * dt * std::cos(a),  //
+                    dt * std::sin(a), V * dt * std::cos(a),       //
                     dt * std::sin(G) / p.wheel_base_m, V * dt * std::cos(G) / p.wheel_base_m;
             return o;
         }
@@ -216,7 +224,8 @@ LandmarkSimResult simulateLandmarks(const LandmarkSimParams& p, uint64_t seed)
 
     const Kinematics kin{p};
     const bool bicycle = p.model == "bicycle";
-    const int control_per_obs = std::max(1, static_cast<int>(std::lround(p.dt_observe_s / p.dt_control_s)));
+    const int control_per_obs =
+        std::max(1, static_cast<int>(std::lround(p.dt_observe_s / p.dt_control_s)));
     const double fov_half = 0.5 * p.fov_deg * kDeg;
 
     // Landmark ids 1..N (as MRPT's simulators number them).
@@ -239,15 +248,17 @@ LandmarkSimResult simulateLandmarks(const LandmarkSimParams& p, uint64_t seed)
     // Odometry accumulated since the last observation, in the frame of that pose.
     Vec3 u_acc = Vec3::Zero();
     Mat3 cov_acc = Mat3::Zero();
-    Vec3 odo_pose = Vec3::Zero();  // integrated noisy odometry (CObservationOdometry)
+    Vec3 odo_pose = Vec3::Zero();     // integrated noisy odometry (CObservationOdometry)
     double ticks_l = 0, ticks_r = 0;  // cumulative true-with-noise wheel travel in ticks
     int64_t enc_l_last = 0, enc_r_last = 0;
     bool moved = false;
     const double sV = p.speed_std_mps, sG = p.steer_std_deg * kDeg;
     const mrpt::Clock::time_point t0 = mrpt::Clock::fromDouble(0.0);
 
-    auto emitStep = [&](size_t k) {
-        const auto stamp = t0 + std::chrono::microseconds(static_cast<int64_t>(std::llround(t * 1e6)));
+    auto emitStep = [&](size_t k)
+    {
+        const auto stamp =
+            t0 + std::chrono::microseconds(static_cast<int64_t>(std::llround(t * 1e6)));
         // Observation.
         auto obs = mrpt::obs::CObservationBearingRange::Create();
         obs->sensorLabel = "RANGE_BEARING";
@@ -272,7 +283,7 @@ LandmarkSimResult simulateLandmarks(const LandmarkSimParams& p, uint64_t seed)
             m.range = static_cast<float>(r + p.range_std_m * n01(rng));
             m.yaw = static_cast<float>(wrap(b + p.bearing_std_deg * kDeg * n01(rng)));
             m.pitch = 0;
-            m.landmarkID = static_cast<int32_t>(i + 1);
+            m.landmarkID = p.detect_ids ? static_cast<int32_t>(i + 1) : -1;
             m.covariance.setZero();
             obs->sensedData.push_back(m);
             if (loop == 0) seen_in_loop1[i] = true;
@@ -319,20 +330,22 @@ LandmarkSimResult simulateLandmarks(const LandmarkSimParams& p, uint64_t seed)
             res.records.push_back(odo);
             res.records.push_back(obs);
         }
-        res.truth.robot.push_back(core::planarPose(core::toSeconds(stamp), x_true[0], x_true[1], x_true[2]));
+        res.truth.robot.push_back(
+            core::planarPose(core::toSeconds(stamp), x_true[0], x_true[1], x_true[2]));
         (void)k;
         u_acc.setZero();
         cov_acc.setZero();
     };
 
-    auto moveLandmarks = [&]() {
+    auto moveLandmarks = [&]()
+    {
         std::vector<size_t> cand;
         for (size_t i = 0; i < lm_pos.size(); ++i)
             if (seen_in_loop1[i]) cand.push_back(i);
         if (static_cast<int>(cand.size()) < p.moved_count)
-            throw std::runtime_error(
-                "moves.moved_count = " + std::to_string(p.moved_count) + ": only " +
-                std::to_string(cand.size()) + " landmarks were seen in the first loop");
+            throw std::runtime_error("moves.moved_count = " + std::to_string(p.moved_count) +
+                                     ": only " + std::to_string(cand.size()) +
+                                     " landmarks were seen in the first loop");
         std::shuffle(cand.begin(), cand.end(), rng);
         Vec2 lo = w.waypoints.front(), hi = lo;
         for (const auto& q : w.waypoints)
@@ -359,8 +372,7 @@ LandmarkSimResult simulateLandmarks(const LandmarkSimParams& p, uint64_t seed)
                         swapped = true;
                         break;
                     }
-                if (!swapped)
-                    throw std::runtime_error("moves: no landmark out of view to move");
+                if (!swapped) throw std::runtime_error("moves: no landmark out of view to move");
                 --k;
                 continue;
             }
@@ -369,8 +381,10 @@ LandmarkSimResult simulateLandmarks(const LandmarkSimParams& p, uint64_t seed)
             for (;; ++tries)
             {
                 if (tries > 100000)
-                    throw std::runtime_error("moves: found no valid new place for landmark " + std::to_string(i + 1));
-                to = Vec2(lo.x() + (hi.x() - lo.x()) * u01(rng), lo.y() + (hi.y() - lo.y()) * u01(rng));
+                    throw std::runtime_error("moves: found no valid new place for landmark " +
+                                             std::to_string(i + 1));
+                to = Vec2(lo.x() + (hi.x() - lo.x()) * u01(rng),
+                          lo.y() + (hi.y() - lo.y()) * u01(rng));
                 if (distanceToPolyline(to, w.waypoints) > p.move_near_path_m) continue;
                 if ((to - from).norm() < p.move_min_distance_m) continue;
                 if ((to - x_true.head<2>()).norm() <= out_of_view) continue;
@@ -461,7 +475,8 @@ void writeRawlog(const LandmarkSimResult& r, const std::string& rawlog_path)
 {
     {
         mrpt::io::CFileGZOutputStream f;
-        if (!f.open(rawlog_path)) throw std::runtime_error("cannot write rawlog '" + rawlog_path + "'");
+        if (!f.open(rawlog_path))
+            throw std::runtime_error("cannot write rawlog '" + rawlog_path + "'");
         auto ar = mrpt::serialization::archiveFrom(f);
         for (const auto& o : r.records) ar << *o;
     }

@@ -13,7 +13,9 @@
 #include <cstdint>
 #include <mutex>
 #include <numeric>
+#include <set>
 #include <stdexcept>
+#include <tuple>
 
 namespace dekf::frontend
 {
@@ -24,6 +26,8 @@ constexpr float kPi = 3.14159265358979323846f;
 constexpr float kDxyWeight = 0.81f;
 /// Maximum sub-sample offset accepted by the quadratic interpolation (Brown and Lowe 2002).
 constexpr float kMaxOffset = 0.5f;
+/// Moves of the interpolation to a neighbouring sample before a candidate is dropped.
+constexpr int kMaxMoves = 2;
 /// Orientation: samples within radius 6 s at step s, Gaussian sigma 2 s, window pi/3.
 constexpr int kOriRadius = 6;
 constexpr float kOriSigma = 2.0f;
@@ -198,7 +202,7 @@ bool solve3(const float A[3][3], const float b[3], float x[3])
 }
 
 /// Sub-sample offset (x, y, layer) of the maximum of a 3x3x3 neighbourhood [layer][row][col]
-/// by a quadratic fit (Brown and Lowe 2002); false if singular or beyond half a sample.
+/// by a quadratic fit (Brown and Lowe 2002); false if singular.
 bool quadraticOffset(const float nb[3][3][3], float off[3])
 {
     const float v = nb[1][1][1];
@@ -212,9 +216,7 @@ bool quadraticOffset(const float nb[3][3][3], float off[3])
     const float dys = 0.25f * (nb[2][2][1] - nb[2][0][1] - nb[0][2][1] + nb[0][0][1]);
     const float A[3][3] = {{dxx, dxy, dxs}, {dxy, dyy, dys}, {dxs, dys, dss}};
     const float b[3] = {-g[0], -g[1], -g[2]};
-    if (!solve3(A, b, off)) return false;
-    return std::abs(off[0]) <= kMaxOffset && std::abs(off[1]) <= kMaxOffset &&
-           std::abs(off[2]) <= kMaxOffset;
+    return solve3(A, b, off);
 }
 
 /// Total order on keypoints (best response first) so that the output never depends on threads.
@@ -299,29 +301,57 @@ std::vector<cv::KeyPoint> fastHessian(const Integral& in, const SurfParams& p)
                                 }
                             }
                             if (!is_max) continue;
-                            // 3x3x3 neighbourhood [layer][row][col] on the octave grid.
+                            // Quadratic fit on the 3x3x3 neighbourhood [layer][row][col]; an
+                            // offset beyond half a sample (x, y or layer) moves the fit to that
+                            // neighbour (Brown and Lowe 2002), at most kMaxMoves times.
+                            int kk = k, jj = j, li = i;
                             float nb[3][3][3];
-                            const cv::Mat* maps[3] = {&lo, &mid, &hi};
-                            for (int ls = 0; ls < 3; ++ls)
-                                for (int dj = 0; dj < 3; ++dj)
-                                {
-                                    const float* row = maps[ls]->ptr<float>(j + dj - 1);
-                                    for (int dk = 0; dk < 3; ++dk) nb[ls][dj][dk] = row[k + dk - 1];
-                                }
-                            const int px = k * step, py = j * step;
                             float off[3];
-                            if (!quadraticOffset(nb, off)) continue;
+                            bool ok = false;
+                            for (int move = 0; move <= kMaxMoves; ++move)
+                            {
+                                for (int ls = 0; ls < 3; ++ls)
+                                    for (int dj = 0; dj < 3; ++dj)
+                                    {
+                                        const float* row =
+                                            layers[static_cast<size_t>(li + ls - 1)].det.ptr<float>(
+                                                jj + dj - 1);
+                                        for (int dk = 0; dk < 3; ++dk)
+                                            nb[ls][dj][dk] = row[kk + dk - 1];
+                                    }
+                                if (!quadraticOffset(nb, off)) break;
+                                auto sgn = [](float x)
+                                { return x > kMaxOffset ? 1 : (x < -kMaxOffset ? -1 : 0); };
+                                const int mk = sgn(off[0]), mj = sgn(off[1]), ml = sgn(off[2]);
+                                if (mk == 0 && mj == 0 && ml == 0)
+                                {
+                                    ok = true;
+                                    break;
+                                }
+                                kk += mk;
+                                jj += mj;
+                                li += ml;
+                                if (li < 1 || li > p.layers) break;
+                                // The largest filter of the new triple must fit at the neighbours.
+                                const int rr = (layers[static_cast<size_t>(li + 1)].size - 1) / 2;
+                                if ((kk - 1) * step < rr || (kk + 1) * step > in.w - 1 - rr ||
+                                    (jj - 1) * step < rr || (jj + 1) * step > in.h - 1 - rr)
+                                    break;
+                            }
+                            if (!ok) continue;
+                            const int px = kk * step, py = jj * step;
                             off[0] *= static_cast<float>(step);
                             off[1] *= static_cast<float>(step);
                             cv::KeyPoint kp;
                             kp.pt.x = static_cast<float>(px) + off[0];
                             kp.pt.y = static_cast<float>(py) + off[1];
-                            kp.size = static_cast<float>(layers[i].size) +
+                            kp.size = static_cast<float>(layers[static_cast<size_t>(li)].size) +
                                       off[2] * static_cast<float>(dL);
                             kp.angle = 0.0f;
-                            kp.response = nb[1][1][1];
+                            kp.response = v;  // the maximum that was found
                             kp.octave = o;
-                            kp.class_id = laplacianSign(in, px, py, layers[i].size);
+                            kp.class_id =
+                                laplacianSign(in, px, py, layers[static_cast<size_t>(li)].size);
                             found.push_back(kp);
                         }
                     }
@@ -331,7 +361,13 @@ std::vector<cv::KeyPoint> fastHessian(const Integral& in, const SurfParams& p)
         }
     }
     std::sort(all.begin(), all.end(), betterKeypoint);
-    return all;
+    // Two maxima whose fits moved to the same sample give the same point: keep the stronger.
+    std::set<std::tuple<int, float, float, float>> seen;
+    std::vector<cv::KeyPoint> unique;
+    unique.reserve(all.size());
+    for (const auto& kp : all)
+        if (seen.emplace(kp.octave, kp.pt.x, kp.pt.y, kp.size).second) unique.push_back(kp);
+    return unique;
 }
 
 /// Gaussian weights of the orientation samples (sigma 2 s), indexed [j + 6][i + 6].

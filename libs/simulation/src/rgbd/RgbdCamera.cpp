@@ -57,6 +57,7 @@ void applySensorModel(const CameraParams& cam, const RenderBuffers& clean, uint6
     const float cos_max = static_cast<float>(std::cos(cam.max_incidence_deg * M_PI / 180));
     const double fb = cam.fx_px * cam.stereo_baseline_m;
     const double step = cam.disparity_step_px;
+    const double edge_ratio = cam.depth_edge_ratio;
     const float sigma_c = static_cast<float>(cam.color_noise_sigma);
     const bool has_colour = clean.bgr.size() == 3 * n;
     auto rows = [&](size_t i0, size_t i1)
@@ -73,10 +74,23 @@ void applySensorModel(const CameraParams& cam, const RenderBuffers& clean, uint6
                 }
             const double z = clean.depth[i];
             if (!(z > 0) || clean.cos_incidence[i] < cos_max) continue;
+            if (edge_ratio > 0)
+            {
+                // Depth discontinuity: a 4-neighbour more than edge_ratio * z nearer or farther.
+                const size_t u = i % static_cast<size_t>(W), v = i / static_cast<size_t>(W);
+                const float lim = static_cast<float>(edge_ratio * z);
+                const float zf = static_cast<float>(z);
+                if ((u > 0 && std::abs(clean.depth[i - 1] - zf) > lim) ||
+                    (u + 1 < static_cast<size_t>(W) && std::abs(clean.depth[i + 1] - zf) > lim) ||
+                    (v > 0 && std::abs(clean.depth[i - static_cast<size_t>(W)] - zf) > lim) ||
+                    (v + 1 < static_cast<size_t>(H) &&
+                     std::abs(clean.depth[i + static_cast<size_t>(W)] - zf) > lim))
+                    continue;
+            }
             double zn = z + cam.depth_noise_coeff_per_m * z * z * G[(h >> 48) & 0xFFFF];
             if (step > 0 && zn > 0)
             {
-                const double disp = std::round(fb / zn / step) * step;
+                const double disp = std::floor(fb / zn / step + 0.5) * step;
                 if (!(disp > 0)) continue;
                 zn = fb / disp;
             }

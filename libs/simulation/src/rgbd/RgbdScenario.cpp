@@ -93,6 +93,7 @@ RgbdScenario RgbdScenario::load(const Config& cfg)
         DEKF_LOAD(cfg, S, p, stereo_baseline_m);
         DEKF_LOAD(cfg, S, p, disparity_step_px);
         DEKF_LOAD(cfg, S, p, max_incidence_deg);
+        DEKF_LOAD(cfg, S, p, depth_edge_ratio);
         DEKF_LOAD(cfg, S, p, depth_dropout_prob);
         DEKF_LOAD(cfg, S, p, color_noise_sigma);
         checkPositive(cfg, S, "fx_px", p.fx_px);
@@ -112,6 +113,7 @@ RgbdScenario RgbdScenario::load(const Config& cfg)
         checkPositive(cfg, S, "stereo_baseline_m", p.stereo_baseline_m);
         checkNonNegative(cfg, S, "disparity_step_px", p.disparity_step_px);
         checkRange(cfg, S, "max_incidence_deg", p.max_incidence_deg, 1, 90);
+        checkNonNegative(cfg, S, "depth_edge_ratio", p.depth_edge_ratio);
         checkRange(cfg, S, "depth_dropout_prob", p.depth_dropout_prob, 0, 1);
         checkNonNegative(cfg, S, "color_noise_sigma", p.color_noise_sigma);
     }

@@ -233,21 +233,13 @@ void RgbdSimulator::validate(const core::Config& cfg)
             renderFrame(k, buf, true);
             return containsLabel(buf, id);
         };
-        const size_t k0 = kf == 0 ? 0 : kf - 1;
-        for (size_t k = k0; k < n; ++k)
+        // Frames checked: those within clearance_s of the event frame, and at least the frame
+        // before it and the event frame itself.
+        const auto reach = static_cast<size_t>(std::floor(sc_.event_clearance_s / fp + 1e-9));
+        const size_t first = kf > std::max<size_t>(reach, 1) ? kf - std::max<size_t>(reach, 1) : 0;
+        const size_t last = std::min(n - 1, kf + reach);
+        for (size_t k = first; k <= last; ++k)
         {
-            const double dt = std::abs(static_cast<double>(k) - static_cast<double>(kf)) * fp;
-            if (k > kf && dt > sc_.event_clearance_s) break;
-            if (k == k0)  // also look back by the clearance
-            {
-                for (size_t j = k0; j-- > 0;)
-                {
-                    if (static_cast<double>(kf - j) * fp > sc_.event_clearance_s) break;
-                    if (!inView(j)) continue;
-                    k = j;
-                    break;
-                }
-            }
             if (!inView(k)) continue;
             // Report where the object (old and new place) is out of view, to help fix the time.
             std::string clear;
@@ -469,7 +461,21 @@ RgbdRunStats RgbdSimulator::run(const std::string& out_rawlog_path)
 
 void simulateRgbd(const dekf::core::Config& cfg, const std::string& out_rawlog_path, uint64_t seed)
 {
-    RgbdSimulator sim(RgbdScenario::load(cfg), seed);
+    auto scenario = RgbdScenario::load(cfg);
+    {
+        // Unknown keys in the simulator's own sections fail now, not after minutes of rendering
+        // (the caller's final checkAllUsed() still covers the whole file).
+        core::Config mine = cfg;
+        for (const auto& s : cfg.sections())
+        {
+            const bool own = s == "room" || s == "robot" || s == "camera" || s == "odometry" ||
+                             s == "objects" || s == "events" || s == "output" ||
+                             s.rfind("object_", 0) == 0 || s.rfind("event_", 0) == 0;
+            if (!own) mine.markSectionUsed(s);
+        }
+        mine.checkAllUsed();
+    }
+    RgbdSimulator sim(std::move(scenario), seed);
     std::string laps;
     for (double t : sim.path().lap_end_s) laps += mrpt::format(" %.2f", t);
     sim.logFmt(mrpt::system::LVL_INFO, "path: %zu frames, %.2f s, laps end at (s):%s",

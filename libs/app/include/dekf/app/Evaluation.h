@@ -43,7 +43,7 @@ struct DetectionCounts
 {
     size_t correct = 0, wrong = 0, expected = 0, found = 0;
     double precision() const;  ///< NaN without detections
-    double recall() const;  ///< NaN without expected detections
+    double recall() const;     ///< NaN without expected detections
 };
 
 struct Evaluation
@@ -61,12 +61,12 @@ struct Evaluation
     size_t moved_landmarks = 0;
     DetectionCounts ingoing, outgoing;
     std::vector<double> robot_error_per_step;  ///< NaN where unmatched
-    std::vector<double> nees_per_step;  ///< NaN where P not invertible or unmatched
+    std::vector<double> nees_per_step;         ///< NaN where P not invertible or unmatched
 };
 
-Evaluation evaluate(
-    const std::vector<StepRecord>& steps, const std::vector<core::LandmarkEstimate>& landmarks,
-    const std::vector<core::StateEvent>& events, const core::GroundTruth& gt,
-    const EvaluationParams& p);
+Evaluation evaluate(const std::vector<StepRecord>& steps,
+                    const std::vector<core::LandmarkEstimate>& landmarks,
+                    const std::vector<core::StateEvent>& events, const core::GroundTruth& gt,
+                    const EvaluationParams& p);
 
 }  // namespace dekf::app

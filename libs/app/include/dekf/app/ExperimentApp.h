@@ -51,9 +51,8 @@ class ExperimentApp
    public:
     int main(int argc, const char* const* argv);
     /// Runs the study; returns the rows in a fixed order (seed, K, policy).
-    std::vector<ExperimentRow> run(
-        const std::string& config_path, const std::string& out_dir,
-        const std::vector<std::string>& overrides, bool quiet);
+    std::vector<ExperimentRow> run(const std::string& config_path, const std::string& out_dir,
+                                   const std::vector<std::string>& overrides, bool quiet);
 };
 
 }  // namespace dekf::app

@@ -14,8 +14,7 @@ class SimulateApp
 {
    public:
     int main(int argc, const char* const* argv);
-    void run(
-        const std::string& config_path, const std::string& out_rawlog, uint64_t seed,
-        bool seed_given, const std::vector<std::string>& overrides, bool quiet);
+    void run(const std::string& config_path, const std::string& out_rawlog, uint64_t seed,
+             bool seed_given, const std::vector<std::string>& overrides, bool quiet);
 };
 }  // namespace dekf::app

@@ -33,8 +33,8 @@ struct RunResult
 /// Writes trajectory.tum, landmarks.csv and events.csv into `dir`.
 void writeRunFiles(const RunResult& r, const std::string& dir);
 /// Summary fields common to dekf-slam and dekf-experiment.
-core::JsonObject summaryJson(
-    const RunResult& r, const std::optional<Evaluation>& ev, const std::string& gt_origin);
+core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>& ev,
+                             const std::string& gt_origin);
 
 class SlamApp
 {
@@ -42,9 +42,8 @@ class SlamApp
     /// Returns the process exit code; prints errors to stderr.
     int main(int argc, const char* const* argv);
     /// Runs with parsed arguments; throws on any error.
-    void run(
-        const std::string& config_path, const std::string& rawlog_path, const std::string& out_dir,
-        const std::vector<std::string>& overrides, bool quiet);
+    void run(const std::string& config_path, const std::string& rawlog_path,
+             const std::string& out_dir, const std::vector<std::string>& overrides, bool quiet);
 };
 
 /// Pipeline stage names from the [pipeline] section, with plugins loaded.

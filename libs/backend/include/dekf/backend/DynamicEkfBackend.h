@@ -32,9 +32,9 @@ namespace dekf::backend
 enum class Policy
 {
     Dynamic,  ///< case 3: individual EKF per dynamic landmark (the proposed method)
-    AsNew,  ///< case 1: the moved landmark is re-added to the main filter as a new landmark
-    Ignore,  ///< case 2: dynamic landmarks are dropped
-    Naive  ///< plain EKF SLAM: no gate on known IDs, no change detection
+    AsNew,    ///< case 1: the moved landmark is re-added to the main filter as a new landmark
+    Ignore,   ///< case 2: dynamic landmarks are dropped
+    Naive     ///< plain EKF SLAM: no gate on known IDs, no change detection
 };
 const char* toString(Policy p);
 Policy policyFromString(const std::string& s);
@@ -106,11 +106,11 @@ class DynamicEkfBackend : public core::Backend
         core::LandmarkClass cls = core::LandmarkClass::Static;
         core::LandmarkState state = core::LandmarkState::New;
         int mismatch = 0;  ///< consecutive steps observed outside the gate
-        int miss = 0;  ///< consecutive steps expected but not observed
+        int miss = 0;      ///< consecutive steps expected but not observed
         size_t n_obs = 0;
         size_t last_seen = 0;
         bool ignored = false;  ///< policy ignore: no longer used
-        bool lost = false;  ///< outgoing and not found again yet (no position)
+        bool lost = false;     ///< outgoing and not found again yet (no position)
         /// Individual filter (policy dynamic): state (robot | landmark) and covariance.
         bool has_filter = false;
         Eigen::VectorXd xf;
@@ -129,7 +129,8 @@ class DynamicEkfBackend : public core::Backend
         Eigen::VectorXd nu;
     };
     /// Indices (into `obs`) of the largest set of pairwise-consistent observations.
-    std::vector<size_t> consistentCore(const core::Step& step, const std::vector<StaticObs>& obs) const;
+    std::vector<size_t> consistentCore(const core::Step& step,
+                                       const std::vector<StaticObs>& obs) const;
 
     void initialise(const core::Step& step);
     void predict(const core::Motion& m);
@@ -142,9 +143,8 @@ class DynamicEkfBackend : public core::Backend
     void initIndividual(Record& r, const core::LandmarkObservation& z, const core::Step& step);
     void syncIndividual(Record& r) const;
     /// Individual-filter prediction of the observation: z_hat, H = [H_x H_l], S.
-    void predictIndividual(
-        const Record& r, const core::Step& step, const Eigen::MatrixXd& R, Eigen::VectorXd& z_hat,
-        Eigen::MatrixXd& H, Eigen::MatrixXd& S) const;
+    void predictIndividual(const Record& r, const core::Step& step, const Eigen::MatrixXd& R,
+                           Eigen::VectorXd& z_hat, Eigen::MatrixXd& H, Eigen::MatrixXd& S) const;
     void updateIndividual(Record& r, const core::LandmarkObservation& z, const core::Step& step);
 
     BackendParams params_;

@@ -53,9 +53,8 @@ class EkfSlam
     const std::vector<Key>& keys() const { return keys_; }
 
     /// Adds a landmark through the inverse observation model, with its full cross covariance.
-    void addLandmark(
-        Key k, core::ObservationModel model, const Eigen::VectorXd& z, const Eigen::MatrixXd& R,
-        const mrpt::poses::CPose3D& T_robot_sensor);
+    void addLandmark(Key k, core::ObservationModel model, const Eigen::VectorXd& z,
+                     const Eigen::MatrixXd& R, const mrpt::poses::CPose3D& T_robot_sensor);
     /// Removes a landmark by marginalisation (its rows and columns are deleted).
     void removeLandmark(Key k);
 
@@ -66,11 +65,10 @@ class EkfSlam
         Eigen::VectorXd z_hat;
         Eigen::MatrixXd H_x;  ///< d x kPoseDim
         Eigen::MatrixXd H_l;  ///< d x dim
-        Eigen::MatrixXd S;  ///< d x d, H P H^T + R
+        Eigen::MatrixXd S;    ///< d x d, H P H^T + R
     };
-    Prediction predict(
-        Key k, core::ObservationModel model, const mrpt::poses::CPose3D& T_robot_sensor,
-        const Eigen::MatrixXd& R) const;
+    Prediction predict(Key k, core::ObservationModel model,
+                       const mrpt::poses::CPose3D& T_robot_sensor, const Eigen::MatrixXd& R) const;
 
     /// One accepted observation for the joint update.
     struct Measurement

@@ -27,13 +27,13 @@ struct VisibilityParams
 /// True when the landmark predicted at z_hat (with covariance S) should be seen by the sensor.
 /// For RangeBearing2D z_hat = (range, bearing). For Point3D z_hat is in the optical frame of the
 /// sensor (Z forward, X right, Y down): range is the depth z, angles atan2(x, z), atan2(y, z).
-bool expectedVisible(
-    core::ObservationModel model, const Eigen::VectorXd& z_hat, const Eigen::MatrixXd& S,
-    const core::SensorFieldOfView& fov, const VisibilityParams& p);
+bool expectedVisible(core::ObservationModel model, const Eigen::VectorXd& z_hat,
+                     const Eigen::MatrixXd& S, const core::SensorFieldOfView& fov,
+                     const VisibilityParams& p);
 
 /// The same test on a noiseless position (no sigma margin): for ground-truth visibility.
-bool insideFieldOfView(
-    core::ObservationModel model, const Eigen::VectorXd& z, const core::SensorFieldOfView& fov,
-    double range_margin_m = 0.0, double angle_margin_rad = 0.0);
+bool insideFieldOfView(core::ObservationModel model, const Eigen::VectorXd& z,
+                       const core::SensorFieldOfView& fov, double range_margin_m = 0.0,
+                       double angle_margin_rad = 0.0);
 
 }  // namespace dekf::backend

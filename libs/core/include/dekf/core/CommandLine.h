@@ -23,9 +23,8 @@ class CommandLine
     CommandLine(std::string program, std::string summary);
 
     /// An option taking a value. `repeatable` options collect every occurrence.
-    void addOption(
-        const std::string& name, const std::string& value_name, const std::string& help,
-        bool required = false, bool repeatable = false);
+    void addOption(const std::string& name, const std::string& value_name, const std::string& help,
+                   bool required = false, bool repeatable = false);
     void addFlag(const std::string& name, const std::string& help);
 
     /// Parses; returns false when --help was asked (usage already printed to stdout).

@@ -35,9 +35,8 @@ class Config
     /// Loads `path`, then applies overrides of the form `section.key=value`.
     static Config fromFile(const std::string& path, const std::vector<std::string>& overrides = {});
     /// Builds from INI text (tests, embedded defaults). `origin` is used in error messages.
-    static Config fromText(
-        const std::string& ini_text, const std::string& origin = "<text>",
-        const std::vector<std::string>& overrides = {});
+    static Config fromText(const std::string& ini_text, const std::string& origin = "<text>",
+                           const std::vector<std::string>& overrides = {});
 
     /// Applies one `section.key=value` override; throws ConfigError on a malformed one.
     void applyOverride(const std::string& assignment);
@@ -50,25 +49,26 @@ class Config
     std::vector<std::string> sections() const;
     std::vector<std::string> keys(const std::string& section) const;
 
-    std::string getString(
-        const std::string& section, const std::string& key, const std::string& def) const;
+    std::string getString(const std::string& section, const std::string& key,
+                          const std::string& def) const;
     std::string requireString(const std::string& section, const std::string& key) const;
     double getDouble(const std::string& section, const std::string& key, double def) const;
     int64_t getInt(const std::string& section, const std::string& key, int64_t def) const;
     bool getBool(const std::string& section, const std::string& key, bool def) const;
     /// A value that must be one of `allowed`.
-    std::string getChoice(
-        const std::string& section, const std::string& key, const std::string& def,
-        const std::vector<std::string>& allowed) const;
+    std::string getChoice(const std::string& section, const std::string& key,
+                          const std::string& def, const std::vector<std::string>& allowed) const;
     /// Comma or space separated list of strings.
-    std::vector<std::string> getList(
-        const std::string& section, const std::string& key,
-        const std::vector<std::string>& def) const;
-    std::vector<double> getDoubleList(
-        const std::string& section, const std::string& key, const std::vector<double>& def) const;
+    std::vector<std::string> getList(const std::string& section, const std::string& key,
+                                     const std::vector<std::string>& def) const;
+    std::vector<double> getDoubleList(const std::string& section, const std::string& key,
+                                      const std::vector<double>& def) const;
 
     /// Overloads so that the DEKF_LOAD macro can pick the right reader from the member type.
-    void read(const std::string& s, const std::string& k, double& v) const { v = getDouble(s, k, v); }
+    void read(const std::string& s, const std::string& k, double& v) const
+    {
+        v = getDouble(s, k, v);
+    }
     void read(const std::string& s, const std::string& k, float& v) const
     {
         v = static_cast<float>(getDouble(s, k, v));
@@ -95,8 +95,8 @@ class Config
     std::string effective() const;
 
     /// Error helper: "<origin>: [section] key = 'value': why".
-    [[noreturn]] void fail(
-        const std::string& section, const std::string& key, const std::string& why) const;
+    [[noreturn]] void fail(const std::string& section, const std::string& key,
+                           const std::string& why) const;
 
    private:
     std::string rawValue(const std::string& section, const std::string& key) const;
@@ -110,11 +110,10 @@ class Config
 
 /// Range checks in the style "section.key = value violates key > 0".
 void checkPositive(const Config& c, const std::string& section, const std::string& key, double v);
-void checkNonNegative(
-    const Config& c, const std::string& section, const std::string& key, double v);
-void checkRange(
-    const Config& c, const std::string& section, const std::string& key, double v, double lo,
-    double hi);
+void checkNonNegative(const Config& c, const std::string& section, const std::string& key,
+                      double v);
+void checkRange(const Config& c, const std::string& section, const std::string& key, double v,
+                double lo, double hi);
 
 }  // namespace dekf::core
 

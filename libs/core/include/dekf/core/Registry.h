@@ -65,9 +65,9 @@ class Registry
         {
             std::string known;
             for (const auto& n : names()) known += (known.empty() ? "" : ", ") + n;
-            throw RegistryError(
-                where + ": unknown " + stage_ + " implementation '" + name +
-                "' (registered: " + (known.empty() ? std::string("none") : known) + ")");
+            throw RegistryError(where + ": unknown " + stage_ + " implementation '" + name +
+                                "' (registered: " + (known.empty() ? std::string("none") : known) +
+                                ")");
         }
         return f();
     }

@@ -82,8 +82,8 @@ struct BackendStats
 {
     size_t static_landmarks = 0;
     size_t dynamic_landmarks = 0;
-    size_t main_covariance_side = 0;  ///< N(l_s) Dim(l) + Dim(x)
-    size_t individual_covariance_side = 0;  ///< Dim(l) + Dim(x), one per dynamic landmark
+    size_t main_covariance_side = 0;         ///< N(l_s) Dim(l) + Dim(x)
+    size_t individual_covariance_side = 0;   ///< Dim(l) + Dim(x), one per dynamic landmark
     size_t traditional_covariance_side = 0;  ///< N(l_s + l_d) Dim(l) + Dim(x)
     size_t observations_used = 0;
     size_t observations_gated = 0;

@@ -27,8 +27,8 @@ void writeTum(const std::string& path, const Trajectory& traj);
 std::string formatTumLine(const StampedPose& p);
 
 /// Pairs of indices (estimate, reference) whose timestamps differ by at most `max_dt_s`.
-std::vector<std::pair<size_t, size_t>> associateByTime(
-    const Trajectory& est, const Trajectory& ref, double max_dt_s);
+std::vector<std::pair<size_t, size_t>> associateByTime(const Trajectory& est, const Trajectory& ref,
+                                                       double max_dt_s);
 
 /// Closed-form rigid alignment (Umeyama, no scale) of est onto ref: ref ~ R est + t.
 struct RigidAlignment
@@ -42,13 +42,13 @@ RigidAlignment alignRigid(const std::vector<Eigen::Vector3d>& est,
 struct TrajectoryErrors
 {
     size_t matched = 0;
-    double ate_rmse_m = 0;  ///< after rigid alignment
+    double ate_rmse_m = 0;        ///< after rigid alignment
     double unaligned_mean_m = 0;  ///< the paper's robot location error
     double unaligned_rmse_m = 0;
     double rpe_trans_m = 0;  ///< RMSE of relative translation error over `rpe_delta` poses
 };
-TrajectoryErrors evaluateTrajectory(
-    const Trajectory& est, const Trajectory& ref, double max_dt_s = 1e-3, size_t rpe_delta = 1);
+TrajectoryErrors evaluateTrajectory(const Trajectory& est, const Trajectory& ref,
+                                    double max_dt_s = 1e-3, size_t rpe_delta = 1);
 
 /// Mean, standard deviation and 95 % confidence half-width (Student t) of a sample.
 struct SampleStats

@@ -23,7 +23,7 @@ struct Motion
     enum class Kind
     {
         PoseIncrement,  ///< (dx, dy, dtheta) with covariance (CActionRobotMovement2D, odometry)
-        WheelTravel  ///< travelled distance of each wheel (method.md eq. 8)
+        WheelTravel     ///< travelled distance of each wheel (method.md eq. 8)
     };
     Kind kind = Kind::PoseIncrement;
     /// PoseIncrement: (dx_m, dy_m, dtheta_rad) in the frame of the earlier pose.
@@ -42,15 +42,15 @@ struct Motion
 enum class ObservationModel
 {
     RangeBearing2D,  ///< z = (range_m, bearing_rad) in the sensor frame, planar landmarks
-    Point3D  ///< z = (x, y, z) of the landmark in the sensor frame, metres
+    Point3D          ///< z = (x, y, z) of the landmark in the sensor frame, metres
 };
 
 /// One measured landmark.
 struct LandmarkObservation
 {
     LandmarkId id = kNoId;
-    Eigen::VectorXd z;  ///< 2 or 3 components, see ObservationModel
-    Eigen::MatrixXd R;  ///< covariance of z
+    Eigen::VectorXd z;              ///< 2 or 3 components, see ObservationModel
+    Eigen::MatrixXd R;              ///< covariance of z
     std::vector<float> descriptor;  ///< appearance descriptor (visual frontends), may be empty
 };
 
@@ -60,7 +60,7 @@ struct SensorFieldOfView
     double min_range_m = 0.0;
     double max_range_m = std::numeric_limits<double>::infinity();
     double fov_h_rad = 2 * M_PI;  ///< full horizontal aperture
-    double fov_v_rad = M_PI;  ///< full vertical aperture (Point3D only)
+    double fov_v_rad = M_PI;      ///< full vertical aperture (Point3D only)
 };
 
 /// One processed frame: the odometry since the previous frame and what the sensor saw.
@@ -68,7 +68,7 @@ struct Step
 {
     size_t index = 0;  ///< 0-based step number
     mrpt::Clock::time_point stamp{};
-    std::string source;  ///< "file.rawlog record 12" for messages
+    std::string source;           ///< "file.rawlog record 12" for messages
     std::vector<Motion> motions;  ///< odometry since the previous step, in order
     ObservationModel model = ObservationModel::RangeBearing2D;
     mrpt::poses::CPose3D T_robot_sensor;  ///< sensor pose on the robot
@@ -80,6 +80,9 @@ struct Step
 };
 
 /// Seconds since the epoch of a time point (for TUM files and reports).
-inline double toSeconds(mrpt::Clock::time_point t) { return mrpt::Clock::toDouble(t); }
+inline double toSeconds(mrpt::Clock::time_point t)
+{
+    return mrpt::Clock::toDouble(t);
+}
 
 }  // namespace dekf::core

@@ -54,9 +54,8 @@ class RangeBearingConverter
     explicit RangeBearingConverter(RangeBearingParams p = {});
     /// Consumes one top-level rawlog object. Returns true and fills `step` when the object
     /// completes a step (a sensory frame or a bearing-range observation). Throws naming `where`.
-    bool push(
-        const mrpt::serialization::CSerializable::Ptr& obj, const std::string& where,
-        core::Step& step);
+    bool push(const mrpt::serialization::CSerializable::Ptr& obj, const std::string& where,
+              core::Step& step);
     size_t steps() const { return steps_; }
     size_t ignoredObservations() const { return ignored_; }
 

@@ -29,7 +29,7 @@ LandmarkWorld loadWebmap(const std::string& path);
 struct LandmarkSimParams
 {
     // [world]
-    std::string map_file;  ///< webmap-style file; empty: use `landmarks` and `waypoints`
+    std::string map_file;           ///< webmap-style file; empty: use `landmarks` and `waypoints`
     std::vector<double> landmarks;  ///< x1 y1 x2 y2 ... (metres)
     std::vector<double> waypoints;  ///< x1 y1 x2 y2 ... (metres)
     // [vehicle]
@@ -37,13 +37,13 @@ struct LandmarkSimParams
     double speed_mps = 3.0;
     double max_steer_deg = 30.0;
     double steer_rate_deg_s = 20.0;
-    double wheel_base_m = 4.0;  ///< bicycle axle distance (also sets the diff_drive turn rate)
+    double wheel_base_m = 4.0;   ///< bicycle axle distance (also sets the diff_drive turn rate)
     double track_width_m = 0.5;  ///< diff_drive: distance between the wheels (eq. 8's b)
     double dt_control_s = 0.025;
-    double speed_std_mps = 0.3;  ///< bicycle: speed noise per control step
-    double steer_std_deg = 3.0;  ///< bicycle: steering noise per control step
+    double speed_std_mps = 0.3;          ///< bicycle: speed noise per control step
+    double steer_std_deg = 3.0;          ///< bicycle: steering noise per control step
     double wheel_std_per_sqrt_m = 0.02;  ///< diff_drive: wheel travel noise
-    double ticks_per_m = 10000.0;  ///< diff_drive: encoder resolution
+    double ticks_per_m = 10000.0;        ///< diff_drive: encoder resolution
     int loops = 2;
     double waypoint_reach_m = 1.0;
     // [sensor]
@@ -54,10 +54,11 @@ struct LandmarkSimParams
     double range_std_m = 0.1;
     double bearing_std_deg = 1.0;
     double detection_probability = 1.0;
+    bool detect_ids = true;  ///< false: observations carry no landmark ID (INVALID_LANDMARK_ID)
     // [moves]
     int moved_count = 0;  ///< K
     double move_min_distance_m = 10.0;
-    double move_near_path_m = 15.0;  ///< new place within this distance of the waypoint path
+    double move_near_path_m = 15.0;   ///< new place within this distance of the waypoint path
     double move_view_margin_m = 5.0;  ///< old and new place farther than max_range + margin
     // [output]
     std::string rawlog_format = "action_sf";  ///< action_sf | observations

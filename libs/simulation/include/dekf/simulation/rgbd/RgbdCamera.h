@@ -21,7 +21,8 @@ struct SensorFrame
 
 /// Sensor model: depth noise sigma = coeff * z^2, disparity quantisation (step in pixels at
 /// baseline b, focal fx), millimetre quantisation, no depth outside [min_depth_m, max_depth_m]
-/// or beyond max_incidence_deg, random dropout, Gaussian colour noise.
+/// or beyond max_incidence_deg or at depth discontinuities (depth_edge_ratio), random dropout,
+/// Gaussian colour noise.
 ///
 /// The noise of pixel i of frame `frame` comes from a counter-based generator keyed by
 /// (seed, frame, i), so the output does not depend on the number of threads.

@@ -61,8 +61,11 @@ struct CameraParams
     double stereo_baseline_m = 0.075;         ///< for disparity quantisation
     double disparity_step_px = 0.125;         ///< disparity quantisation step; 0 = off
     double max_incidence_deg = 80;            ///< larger ray/normal angles give no depth
-    double depth_dropout_prob = 0.0;          ///< share of valid depth pixels randomly dropped
-    double color_noise_sigma = 2.0;           ///< Gaussian colour noise, 8-bit units
+    /// No depth where a 4-neighbour's depth differs by more than this share of the depth
+    /// (depth discontinuities at object edges); 0 = off.
+    double depth_edge_ratio = 0.05;
+    double depth_dropout_prob = 0.0;  ///< share of valid depth pixels randomly dropped
+    double color_noise_sigma = 2.0;   ///< Gaussian colour noise, 8-bit units
 };
 
 /// [odometry]: wheel encoders and their errors.

@@ -9,7 +9,7 @@ packages=(
   libeigen3-dev libopencv-dev
   libpcl-dev liboctomap-dev libosmesa6-dev
   libgtest-dev libgmock-dev libbenchmark-dev
-  gnuplot-nox
+  gnuplot-nox zlib1g-dev
 )
 
 missing=()

@@ -200,7 +200,7 @@ void SlamApp::run(const std::string& config_path, const std::string& rawlog_path
         rec.robot = backend->robot();
         res.steps.push_back(std::move(rec));
         for (auto& e : backend->takeEvents()) res.events.push_back(e);
-        progress.update(res.steps.size());
+        progress.update(res.steps.size(), frontend->fractionRead());
     }
     progress.finish();
     res.runtime_s = std::chrono::duration<double>(Clock::now() - t0).count();

@@ -46,12 +46,30 @@ void Progress::update(size_t done)
         std::fprintf(stderr, "\r%s: %zu %s, %.1f %s/s   ", what_.c_str(), done, unit_.c_str(), rate,
                      unit_.c_str());
     std::fflush(stderr);
+    printed_ = true;
+}
+
+void Progress::update(size_t done, double fraction)
+{
+    if (!enabled_ || finished_) return;
+    if (!(fraction > 0.0 && fraction <= 1.0)) return update(done);
+    const auto now = std::chrono::steady_clock::now();
+    if (now - last_ < std::chrono::milliseconds(250)) return;
+    last_ = now;
+    const double el = std::chrono::duration<double>(now - start_).count();
+    const double rate = el > 0 ? done / el : 0.0;
+    const double left = el * (1.0 - fraction) / fraction;
+    std::fprintf(
+        stderr, "\r%s: %zu %s (%.0f %% of input), %.1f %s/s, %.0f s left   ", what_.c_str(), done,
+        unit_.c_str(), 100.0 * fraction, rate, unit_.c_str(), left);
+    std::fflush(stderr);
+    printed_ = true;
 }
 
 void Progress::finish()
 {
     if (!enabled_ || finished_) return;
     finished_ = true;
-    std::fprintf(stderr, "\n");
+    if (printed_) std::fprintf(stderr, "\n");
 }
 }  // namespace dekf::core

@@ -15,6 +15,8 @@ class Progress
     Progress(std::string what, size_t total, std::string unit = "frames");
     ~Progress();
     void update(size_t done);
+    /// With an unknown total: `fraction` (0..1) of the input consumed gives the time left.
+    void update(size_t done, double fraction);
     void finish();
     static bool enabledByEnvironment();
 
@@ -23,6 +25,7 @@ class Progress
     size_t total_;
     bool enabled_;
     bool finished_ = false;
+    bool printed_ = false;
     std::chrono::steady_clock::time_point start_, last_;
 };
 }  // namespace dekf::core

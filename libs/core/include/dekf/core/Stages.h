@@ -28,6 +28,8 @@ class Frontend : public mrpt::system::COutputLogger
     virtual void open(const std::string& path) = 0;
     /// Produces the next step; false at the end of the input. Throws naming file and record.
     virtual bool next(Step& step) = 0;
+    /// Fraction of the input consumed so far (0..1), or a negative value when unknown.
+    virtual double fractionRead() { return -1.0; }
 };
 
 /// Class of a landmark: part of the main filter, or tracked by its own filter.

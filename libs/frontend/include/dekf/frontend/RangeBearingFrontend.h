@@ -81,7 +81,7 @@ class RangeBearingFrontend : public core::Frontend
     void configure(const core::Config& cfg, const std::string& section) override;
     void open(const std::string& path) override;
     bool next(core::Step& step) override;
-    double fractionRead();
+    double fractionRead() override;
 
    private:
     RangeBearingParams params_;

@@ -69,12 +69,18 @@ TEST(PaperStudy, StaticWorldNeesInsideChiSquareBand)
     }
 }
 
-// K = 4 moved landmarks, 30 seeds, the paper's settings.
+// The paper's study as shipped (30 seeds, K = 0, 1, 2, 4, 6, 8, the four policies): dynamic is
+// far better than naive at K = 4, and the ingoing / outgoing labels meet precision and recall
+// of 0.95 over all runs with moved landmarks. (The backend's outgoing settings were chosen on
+// seeds 101..130, not on these.)
 TEST(PaperStudy, DynamicBeatsNaiveAndDetectsTheMoves)
 {
     app::ExperimentApp app;
-    const auto rows = app.run(kPaper, outDir("paper_k4"), {"experiment.moved_counts=4"}, true);
-    ASSERT_EQ(rows.size(), 120u);
+    const auto all = app.run(kPaper, outDir("paper_study"), {}, true);
+    ASSERT_EQ(all.size(), 720u);
+    std::vector<app::ExperimentRow> rows;
+    for (const auto& r : all)
+        if (r.moved == 4) rows.push_back(r);
     auto robot = [](const app::ExperimentRow& r) { return r.ev.robot_error_mean_m; };
     auto lm = [](const app::ExperimentRow& r) { return r.ev.landmark_error_mean_m; };
     const double dyn_r = meanOf(rows, "dynamic", robot), naive_r = meanOf(rows, "naive", robot);
@@ -83,24 +89,27 @@ TEST(PaperStudy, DynamicBeatsNaiveAndDetectsTheMoves)
     EXPECT_LT(dyn_r, 0.25 * naive_r) << dyn_r << " vs " << naive_r;
     EXPECT_LT(dyn_l, 0.25 * naive_l) << dyn_l << " vs " << naive_l;
     app::DetectionCounts in, out;
-    for (const auto& r : rows)
-        if (r.policy == "dynamic")
+    for (const auto& r : all)
+        if (r.policy == "dynamic" && r.moved > 0)
         {
             in.correct += r.ev.ingoing.correct, in.wrong += r.ev.ingoing.wrong;
             in.expected += r.ev.ingoing.expected, in.found += r.ev.ingoing.found;
             out.correct += r.ev.outgoing.correct, out.wrong += r.ev.outgoing.wrong;
             out.expected += r.ev.outgoing.expected, out.found += r.ev.outgoing.found;
         }
-    // Issue target: 0.95 for all four. Ingoing meets it. Outgoing measured 0.946 precision and
-    // 0.85 recall on these seeds (docs/backend.md explains the misses: a miss only counts while
-    // a landmark confirmed the robot pose in the last 10 s). The outgoing asserts guard the
-    // measured level against regressions; they are not the target.
-    EXPECT_GE(in.precision(), 0.95);
-    EXPECT_GE(in.recall(), 0.95);
-    EXPECT_GE(out.precision(), 0.92);
-    EXPECT_GE(out.recall(), 0.80);
     std::printf("ingoing P %.3f R %.3f, outgoing P %.3f R %.3f\n", in.precision(), in.recall(),
                 out.precision(), out.recall());
+    EXPECT_GE(in.precision(), 0.95);
+    EXPECT_GE(in.recall(), 0.95);
+    EXPECT_GE(out.precision(), 0.95);
+    EXPECT_GE(out.recall(), 0.95);
+    // No false detection in the static worlds.
+    for (const auto& r : all)
+        if (r.moved == 0 && r.policy != "naive")
+        {
+            EXPECT_EQ(r.ev.ingoing.wrong + r.ev.outgoing.wrong, 0u)
+                << r.policy << " seed " << r.seed;
+        }
 }
 
 // The whole study runs and writes its report (small: 3 seeds).

@@ -45,6 +45,7 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
     DEKF_LOAD(cfg, section, *this, gate_probability);
     DEKF_LOAD(cfg, section, *this, new_landmark_probability);
     DEKF_LOAD(cfg, section, *this, evidence_steps);
+    DEKF_LOAD(cfg, section, *this, outgoing_evidence_steps);
     DEKF_LOAD(cfg, section, *this, relative_consistency);
     DEKF_LOAD(cfg, section, *this, pose_confirmation_steps);
     if (pose_confirmation_steps < 0)
@@ -63,6 +64,8 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
         cfg.fail(section, "new_landmark_probability",
                  "violates gate_probability <= new_landmark_probability < 1");
     if (evidence_steps < 1) cfg.fail(section, "evidence_steps", "violates evidence_steps >= 1");
+    if (outgoing_evidence_steps < 1)
+        cfg.fail(section, "outgoing_evidence_steps", "violates outgoing_evidence_steps >= 1");
     if (dynamic_retire_steps < 0)
         cfg.fail(section, "dynamic_retire_steps", "violates dynamic_retire_steps >= 0");
     core::checkNonNegative(cfg, section, "initial_std_xy_m", initial_std_xy_m);
@@ -582,7 +585,7 @@ void DynamicEkfBackend::process(const core::Step& step)
             }
             if (expectedVisible(model_, z_hat, S, step.fov, params_.visibility))
             {
-                if (++r.miss >= params_.evidence_steps) declareOutgoing(r, step);
+                if (++r.miss >= params_.outgoing_evidence_steps) declareOutgoing(r, step);
             }
             else
                 r.miss = 0;

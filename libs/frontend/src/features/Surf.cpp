@@ -55,7 +55,10 @@ Integral makeIntegral(const cv::Mat& image)
 {
     Integral in;
     const cv::Mat grey = surf_detail::toGrey8(image);
-    in.mat = surf_detail::integralU32(grey);
+    // Reused per calling thread (see the response maps in fastHessian).
+    thread_local cv::Mat sum;
+    surf_detail::integralU32(grey, sum);
+    in.mat = sum;
     in.w = grey.cols;
     in.h = grey.rows;
     return in;
@@ -241,11 +244,18 @@ std::vector<cv::KeyPoint> fastHessian(const Integral& in, const SurfParams& p)
         const int nl = p.layers + 2;
         if (surf_detail::filterSize(o, 0) > std::min(in.w, in.h)) break;
         const int rows = (in.h - 1) / step + 1, cols = (in.w - 1) / step + 1;
+        // Response maps are kept per calling thread and reused by the next call of the same
+        // size: fresh maps cost page faults that took longer than computing them.
+        thread_local std::vector<std::vector<cv::Mat>> pool;
+        if (pool.size() <= static_cast<size_t>(o)) pool.resize(static_cast<size_t>(o) + 1);
+        auto& maps = pool[static_cast<size_t>(o)];
+        if (maps.size() < static_cast<size_t>(nl)) maps.resize(static_cast<size_t>(nl));
         std::vector<ResponseLayer> layers(static_cast<size_t>(nl));
         for (int i = 0; i < nl; ++i)
         {
             layers[i].size = surf_detail::filterSize(o, i);
-            layers[i].det.create(rows, cols, CV_32F);
+            maps[static_cast<size_t>(i)].create(rows, cols, CV_32F);
+            layers[i].det = maps[static_cast<size_t>(i)];
         }
         // All (layer, row block) jobs in one parallel loop.
         constexpr int kBlock = 16;
@@ -618,8 +628,15 @@ cv::Mat toGrey8(const cv::Mat& image)
 
 cv::Mat integralU32(const cv::Mat& grey8)
 {
+    cv::Mat sum;
+    integralU32(grey8, sum);
+    return sum;
+}
+
+void integralU32(const cv::Mat& grey8, cv::Mat& sum)
+{
     CV_Assert(grey8.type() == CV_8UC1);
-    cv::Mat sum(grey8.rows + 1, grey8.cols + 1, CV_32S);
+    sum.create(grey8.rows + 1, grey8.cols + 1, CV_32S);
     auto* I = reinterpret_cast<uint32_t*>(sum.ptr<int32_t>(0));
     const int S = static_cast<int>(sum.step1());
     std::fill(I, I + S, 0u);
@@ -636,7 +653,6 @@ cv::Mat integralU32(const cv::Mat& grey8)
             cur[x + 1] = prev[x + 1] + row;  // wraps modulo 2^32 on huge images, by design
         }
     }
-    return sum;
 }
 
 void retainBestSpread(std::vector<cv::KeyPoint>& kps, int n, cv::Size size, int grid)

@@ -58,6 +58,8 @@ struct BackendParams
     double new_landmark_probability = 0.9999;
     /// Consecutive steps of evidence before a landmark changes class.
     int evidence_steps = 3;
+    /// Consecutive steps a landmark must be expected and missing before it is outgoing.
+    int outgoing_evidence_steps = 5;
     /// Tell a drifted robot from a moved landmark by the landmarks' mutual consistency: the
     /// largest set of observations whose pairwise distances agree with the map (a test that does
     /// not depend on the robot pose) updates the filter; the others are evidence of a move.
@@ -67,7 +69,7 @@ struct BackendParams
     /// With relative_consistency: a miss counts only when an observation updated the main
     /// filter at most this many steps ago (0: at the same step), so that a pose that drifted
     /// without landmark support does not declare landmarks outgoing.
-    int pose_confirmation_steps = 50;
+    int pose_confirmation_steps = 100;
     /// Steps without observation after which a dynamic landmark's filter is retired (0: never).
     int dynamic_retire_steps = 0;
     /// Robot prior.

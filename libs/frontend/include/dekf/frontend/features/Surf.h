@@ -64,8 +64,10 @@ struct SurfParams
 /// Our SURF as an OpenCV feature detector and descriptor extractor.
 ///
 /// Thread safety: const after construction; detect/compute may run concurrently on different
-/// images. Internally the response maps and descriptors are computed with cv::parallel_for_, so
-/// cv::setNumThreads() controls the parallelism; the output is the same for any thread count.
+/// images. Each calling thread keeps its integral image and response maps between calls (about
+/// 40 bytes per pixel of the last image size) to avoid the page faults of fresh buffers. Internally
+/// the response maps and descriptors are computed with cv::parallel_for_, so cv::setNumThreads()
+/// controls the parallelism; the output is the same for any thread count.
 class Surf : public cv::Feature2D
 {
    public:
@@ -104,6 +106,8 @@ namespace surf_detail
 /// Integral image of an 8-bit grey image, (h+1) x (w+1), uint32 with wrap-around arithmetic:
 /// box sums are exact whenever the true sum fits in 31 bits, for any image size.
 cv::Mat integralU32(const cv::Mat& grey8);
+/// The same into `sum`, reusing its memory when the size matches.
+void integralU32(const cv::Mat& grey8, cv::Mat& sum);
 /// Converts any supported input to a contiguous 8-bit grey image (throws on unsupported type).
 cv::Mat toGrey8(const cv::Mat& image);
 /// Filter side of layer `layer` (0 .. layers+1) in octave `octave`: 3 (2^(octave+1)(layer+1) + 1).

@@ -10,6 +10,7 @@
 #include <mrpt/obs/CSensoryFrame.h>
 #include <mrpt/serialization/CArchive.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <functional>
@@ -66,7 +67,8 @@ std::string smallRawlog()
 {
     static std::string path;
     if (!path.empty()) return path;
-    const std::string d = dir("small");
+    // One per test process: ctest runs the tests of this file in parallel processes.
+    const std::string d = dir("small_" + std::to_string(::getpid()));
     path = d + "/small.rawlog";
     const auto r = sh(kBin + "/dekf-simulate --config " + kSrc + "/config/paper.ini --out " + path +
                       " --set vehicle.loops=1 --set moves.moved_count=0 --quiet");

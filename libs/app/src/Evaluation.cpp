@@ -10,6 +10,20 @@
 
 namespace dekf::app
 {
+StepRecord makeStepRecord(const core::Step& step, const core::RobotEstimate& robot)
+{
+    StepRecord rec;
+    rec.t = core::toSeconds(step.stamp);
+    rec.index = step.index;
+    rec.sensed = step.sensed;
+    rec.model = step.model;
+    rec.fov = step.fov;
+    rec.T_robot_sensor = step.T_robot_sensor;
+    for (const auto& o : step.observations) rec.observed.push_back(o.id);
+    rec.robot = robot;
+    return rec;
+}
+
 void EvaluationParams::load(const core::Config& cfg, const std::string& s)
 {
     DEKF_LOAD(cfg, s, *this, outgoing_min_visible_steps);

@@ -149,15 +149,7 @@ std::vector<ExperimentRow> ExperimentApp::run(const std::string& config_path,
                     for (const auto& s : steps)
                     {
                         be.process(s);
-                        StepRecord rec;
-                        rec.t = core::toSeconds(s.stamp);
-                        rec.index = s.index;
-                        rec.sensed = s.sensed;
-                        rec.model = s.model;
-                        rec.fov = s.fov;
-                        rec.T_robot_sensor = s.T_robot_sensor;
-                        for (const auto& o : s.observations) rec.observed.push_back(o.id);
-                        rec.robot = be.robot();
+                        StepRecord rec = makeStepRecord(s, be.robot());
                         if (series)
                         {
                             row.t.push_back(rec.t);

@@ -189,16 +189,7 @@ void SlamApp::run(const std::string& config_path, const std::string& rawlog_path
         res.frontend_s += std::chrono::duration<double>(b - a).count();
         res.backend_s += std::chrono::duration<double>(c - b).count();
         res.mapping_s += std::chrono::duration<double>(d - c).count();
-        StepRecord rec;
-        rec.t = core::toSeconds(step.stamp);
-        rec.index = step.index;
-        rec.sensed = step.sensed;
-        rec.model = step.model;
-        rec.fov = step.fov;
-        rec.T_robot_sensor = step.T_robot_sensor;
-        for (const auto& o : step.observations) rec.observed.push_back(o.id);
-        rec.robot = backend->robot();
-        res.steps.push_back(std::move(rec));
+        res.steps.push_back(makeStepRecord(step, backend->robot()));
         for (auto& e : backend->takeEvents()) res.events.push_back(e);
         progress.update(res.steps.size(), frontend->fractionRead());
     }

@@ -157,12 +157,15 @@ void EkfSlam::update(const std::vector<Measurement>& ms)
     const Eigen::LLT<Eigen::MatrixXd> llt(S);
     if (llt.info() != Eigen::Success)
         throw NumericalError("EkfSlam::update: innovation covariance S is not positive definite");
-    // K = PHt S^-1 ; x += K nu ; P -= K S K^T = PHt S^-1 PHt^T
-    const Eigen::MatrixXd SinvPHtT = llt.solve(PHt.transpose());  // m x n
-    x_.noalias() += SinvPHtT.transpose() * nu;
+    // With S = L L^T and W = P H^T L^-T: x += W L^-1 nu, P -= W W^T. The rank-m update touches
+    // the lower triangle only (half the work of P -= K S K^T); the upper one is mirrored after,
+    // so P stays exactly symmetric.
+    const Eigen::MatrixXd Wt = llt.matrixL().solve(PHt.transpose());  // m x n
+    const Eigen::VectorXd Linv_nu = llt.matrixL().solve(nu);
+    x_.noalias() += Wt.transpose() * Linv_nu;
     x_[2] = wrapAngle(x_[2]);
-    P_.noalias() -= PHt * SinvPHtT;
-    P_ = 0.5 * (P_ + P_.transpose()).eval();
+    P_.selfadjointView<Eigen::Lower>().rankUpdate(Wt.transpose(), -1.0);
+    P_.triangularView<Eigen::StrictlyUpper>() = P_.transpose();
 }
 
 Eigen::VectorXd EkfSlam::landmarkMean(Key k) const

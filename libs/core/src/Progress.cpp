@@ -59,9 +59,8 @@ void Progress::update(size_t done, double fraction)
     const double el = std::chrono::duration<double>(now - start_).count();
     const double rate = el > 0 ? done / el : 0.0;
     const double left = el * (1.0 - fraction) / fraction;
-    std::fprintf(
-        stderr, "\r%s: %zu %s (%.0f %% of input), %.1f %s/s, %.0f s left   ", what_.c_str(), done,
-        unit_.c_str(), 100.0 * fraction, rate, unit_.c_str(), left);
+    std::fprintf(stderr, "\r%s: %zu %s (%.0f %% of input), %.1f %s/s, %.0f s left   ",
+                 what_.c_str(), done, unit_.c_str(), 100.0 * fraction, rate, unit_.c_str(), left);
     std::fflush(stderr);
     printed_ = true;
 }

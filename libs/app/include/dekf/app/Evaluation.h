@@ -25,6 +25,9 @@ struct StepRecord
     core::RobotEstimate robot;  ///< estimate after the step
 };
 
+/// What the evaluator keeps of `step`, with the estimate after it.
+StepRecord makeStepRecord(const core::Step& step, const core::RobotEstimate& robot);
+
 struct EvaluationParams
 {
     /// Outgoing recall counts a moved landmark when its old place was in the true view for at

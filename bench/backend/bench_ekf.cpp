@@ -1,10 +1,12 @@
 // Issue 2: time per step of the main filter against the number of landmarks, for the
 // `dynamic` and `naive` policies on the same data (a robot circling in a ring of landmarks,
-// about 15 in view per step). The map is built in a first lap (not timed); the second lap is
+// about 10 in view per step). The map is built in a first lap (not timed); the second lap is
 // timed. Run: build/bin/bench_ekf [--benchmark_filter=...]
 #include <benchmark/benchmark.h>
 #include <dekf/backend/DynamicEkfBackend.h>
 
+#include <algorithm>
+#include <cmath>
 #include <map>
 #include <memory>
 #include <random>
@@ -20,8 +22,12 @@ struct Data
 
 Data makeData(int n_landmarks)
 {
-    // Landmarks uniform in an annulus around a circle of radius R; the sensor sees 8 m ahead.
-    const double R = std::max(20.0, n_landmarks / 8.0);
+    // Landmarks uniform in an annulus of radius 50 m around the circular path, 1.6 sensor ranges
+    // wide (so every landmark is seen in the first lap); the sensor range shrinks with N so that
+    // about 10 landmarks are in view at any N (same path, drift and loop closure for every N).
+    const double R = 50.0;
+    const double range = std::clamp(3200.0 / n_landmarks, 1.5, 25.0);
+    const double width = 1.6 * range;
     const int steps_per_lap = static_cast<int>(2 * M_PI * R / 0.5);
     std::mt19937 rng(1);
     std::uniform_real_distribution<double> u(0, 1);
@@ -29,7 +35,7 @@ Data makeData(int n_landmarks)
     std::vector<Eigen::Vector2d> lm;
     for (int i = 0; i < n_landmarks; ++i)
     {
-        const double a = 2 * M_PI * u(rng), r = R + (u(rng) - 0.5) * 12.0;
+        const double a = 2 * M_PI * u(rng), r = R + (u(rng) - 0.5) * width;
         lm.emplace_back(r * std::cos(a), r * std::sin(a));
     }
     Data d;
@@ -42,7 +48,7 @@ Data makeData(int n_landmarks)
         s.index = static_cast<size_t>(k);
         s.stamp = mrpt::Clock::fromDouble(0.1 * k);
         s.model = core::ObservationModel::RangeBearing2D;
-        s.fov.max_range_m = 8.0;
+        s.fov.max_range_m = range;
         s.fov.fov_h_rad = M_PI;
         if (k > 0)
         {
@@ -57,7 +63,7 @@ Data makeData(int n_landmarks)
         {
             Eigen::Vector2d z =
                 backend::rangeBearing(x, lm[static_cast<size_t>(i)], Eigen::Vector3d::Zero());
-            if (z[0] > 8.0 || std::abs(z[1]) > M_PI / 2) continue;
+            if (z[0] > range || std::abs(z[1]) > M_PI / 2) continue;
             core::LandmarkObservation o;
             o.id = i + 1;
             o.z = z + Eigen::Vector2d(0.05 * nz(rng), 0.005 * nz(rng));

@@ -192,3 +192,28 @@ TEST(Visibility, Point3DFrustumAndDepthRange)
     EXPECT_FALSE(
         expectedVisible(M::Point3D, Eigen::Vector3d(0, 0.7, 1.5), S, fov, p));  // 25 deg up
 }
+
+TEST(EkfSlam, BatchAddEqualsOneAtATime)
+{
+    EkfSlam a(2), b(2);
+    const Mat3 P0 = Eigen::Vector3d(0.04, 0.03, 0.01).asDiagonal();
+    a.reset(Vec3(1, 2, 0.3), P0);
+    b.reset(Vec3(1, 2, 0.3), P0);
+    const auto first = rb(2.0, 0.1);
+    a.addLandmark(0, core::ObservationModel::RangeBearing2D, first.z, first.R, {});
+    b.addLandmark(0, core::ObservationModel::RangeBearing2D, first.z, first.R, {});
+    std::vector<EkfSlam::NewLandmark> batch;
+    for (int k = 1; k <= 3; ++k)
+    {
+        const auto o = rb(3.0 + k, -0.5 + 0.3 * k);
+        a.addLandmark(k, core::ObservationModel::RangeBearing2D, o.z, o.R, {});
+        batch.push_back({k, o.z, o.R});
+    }
+    b.addLandmarks(batch, core::ObservationModel::RangeBearing2D, {});
+    ASSERT_EQ(a.stateSize(), b.stateSize());
+    EXPECT_LT((a.x() - b.x()).cwiseAbs().maxCoeff(), 1e-12);
+    EXPECT_LT((a.P() - b.P()).cwiseAbs().maxCoeff(), 1e-12);
+    EXPECT_EQ(a.keys(), b.keys());
+    EXPECT_THROW(b.addLandmarks(batch, core::ObservationModel::RangeBearing2D, {}),
+                 std::logic_error);
+}

@@ -611,6 +611,7 @@ void DynamicEkfBackend::process(const core::Step& step)
             addToMain(r, step.observations[i], step);
         setState(r, LandmarkState::Ingoing, step);
     }
+    std::vector<EkfSlam::NewLandmark> to_add;
     for (const auto& [id, i] : fresh)
     {
         Record r;
@@ -618,7 +619,9 @@ void DynamicEkfBackend::process(const core::Step& step)
         r.n_obs = 1;
         r.last_seen = step.index;
         r.last_R = step.observations[i].R;
-        addToMain(r, step.observations[i], step);
+        r.key = next_key_++;
+        r.cls = LandmarkClass::Static;
+        to_add.push_back({r.key, step.observations[i].z, step.observations[i].R});
         Record& stored = records_.emplace(id, std::move(r)).first->second;
         core::StateEvent e;
         e.stamp = step.stamp;
@@ -629,6 +632,7 @@ void DynamicEkfBackend::process(const core::Step& step)
         events_.push_back(e);
         stored.state = LandmarkState::New;
     }
+    main_.addLandmarks(to_add, model_, step.T_robot_sensor);
     if (params_.dynamic_retire_steps > 0)
     {
         for (auto& [id, r] : records_)

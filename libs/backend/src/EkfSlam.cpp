@@ -61,25 +61,56 @@ void EkfSlam::predictWheels(double ds_r, double ds_l, double b, const Mat2& Q_w)
 void EkfSlam::addLandmark(Key k, core::ObservationModel model, const Eigen::VectorXd& z,
                           const Eigen::MatrixXd& R, const mrpt::poses::CPose3D& T_rs)
 {
-    if (has(k)) throw std::logic_error("EkfSlam: landmark key added twice: " + std::to_string(k));
+    addLandmarks({NewLandmark{k, z, R}}, model, T_rs);
+}
+
+void EkfSlam::addLandmarks(const std::vector<NewLandmark>& lms, core::ObservationModel model,
+                           const mrpt::poses::CPose3D& T_rs)
+{
+    if (lms.empty()) return;
     if (backend::landmarkDim(model) != dim_)
         throw std::invalid_argument("EkfSlam: observation model does not match landmark dim");
-    Eigen::MatrixXd G_x, G_z;
-    const Eigen::VectorXd l = inverseObservation(model, robotMean(), z, T_rs, &G_x, &G_z);
+    for (size_t a = 0; a < lms.size(); ++a)
+    {
+        if (has(lms[a].key))
+            throw std::logic_error("EkfSlam: landmark key added twice: " +
+                                   std::to_string(lms[a].key));
+        for (size_t b = a + 1; b < lms.size(); ++b)
+            if (lms[a].key == lms[b].key)
+                throw std::logic_error("EkfSlam: landmark key added twice: " +
+                                       std::to_string(lms[a].key));
+    }
+    // All new landmarks hang off the same robot pose: P_li* = G_x,i P_r*, and between two new
+    // ones P_li,lj = G_x,i P_rr G_x,j^T (+ G_z R G_z^T on the diagonal), exactly what adding them
+    // one at a time gives, with one reallocation of P instead of one per landmark.
     const Eigen::Index n = x_.size();
-    x_.conservativeResize(n + dim_);
-    x_.tail(dim_) = l;
-    // P_ll = G_x P_rr G_x^T + G_z R G_z^T ; P_l* = G_x P_r*
-    const Eigen::MatrixXd P_lx = G_x * P_.topRows(kPoseDim);
-    Eigen::MatrixXd P_new(n + dim_, n + dim_);
+    const Eigen::Index k = static_cast<Eigen::Index>(lms.size()) * dim_;
+    Eigen::MatrixXd G_x_all(k, kPoseDim);
+    Eigen::VectorXd l_all(k);
+    Eigen::MatrixXd noise = Eigen::MatrixXd::Zero(k, k);
+    for (size_t a = 0; a < lms.size(); ++a)
+    {
+        Eigen::MatrixXd G_x, G_z;
+        const Eigen::Index o = static_cast<Eigen::Index>(a) * dim_;
+        l_all.segment(o, dim_) = inverseObservation(model, robotMean(), lms[a].z, T_rs, &G_x, &G_z);
+        G_x_all.middleRows(o, dim_) = G_x;
+        noise.block(o, o, dim_, dim_) = G_z * lms[a].R * G_z.transpose();
+    }
+    const Eigen::MatrixXd P_lx = G_x_all * P_.topRows(kPoseDim);  // k x n
+    Eigen::MatrixXd P_new(n + k, n + k);
     P_new.topLeftCorner(n, n) = P_;
-    P_new.bottomLeftCorner(dim_, n) = P_lx;
-    P_new.topRightCorner(n, dim_) = P_lx.transpose();
-    P_new.bottomRightCorner(dim_, dim_) =
-        G_x * P_.topLeftCorner<kPoseDim, kPoseDim>() * G_x.transpose() + G_z * R * G_z.transpose();
+    P_new.bottomLeftCorner(k, n) = P_lx;
+    P_new.topRightCorner(n, k) = P_lx.transpose();
+    P_new.bottomRightCorner(k, k) =
+        G_x_all * P_.topLeftCorner<kPoseDim, kPoseDim>() * G_x_all.transpose() + noise;
     P_.swap(P_new);
-    slot_[k] = keys_.size();
-    keys_.push_back(k);
+    x_.conservativeResize(n + k);
+    x_.tail(k) = l_all;
+    for (const auto& lm : lms)
+    {
+        slot_[lm.key] = keys_.size();
+        keys_.push_back(lm.key);
+    }
 }
 
 void EkfSlam::removeLandmark(Key k)

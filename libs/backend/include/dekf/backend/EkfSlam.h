@@ -55,6 +55,15 @@ class EkfSlam
     /// Adds a landmark through the inverse observation model, with its full cross covariance.
     void addLandmark(Key k, core::ObservationModel model, const Eigen::VectorXd& z,
                      const Eigen::MatrixXd& R, const mrpt::poses::CPose3D& T_robot_sensor);
+    /// Several landmarks observed from the same pose, added at once (one reallocation of P).
+    struct NewLandmark
+    {
+        Key key;
+        Eigen::VectorXd z;
+        Eigen::MatrixXd R;
+    };
+    void addLandmarks(const std::vector<NewLandmark>& lms, core::ObservationModel model,
+                      const mrpt::poses::CPose3D& T_robot_sensor);
     /// Removes a landmark by marginalisation (its rows and columns are deleted).
     void removeLandmark(Key k);
 

@@ -109,20 +109,13 @@ void BM_StepMainFilter(benchmark::State& state, const char* policy)
 }
 }  // namespace
 
-BENCHMARK_CAPTURE(BM_StepMainFilter, dynamic, "dynamic")
-    ->Arg(50)
-    ->Arg(100)
-    ->Arg(200)
-    ->Arg(500)
-    ->Arg(1000)
-    ->Arg(2000)
-    ->Unit(benchmark::kMillisecond);
-BENCHMARK_CAPTURE(BM_StepMainFilter, naive, "naive")
-    ->Arg(50)
-    ->Arg(100)
-    ->Arg(200)
-    ->Arg(500)
-    ->Arg(1000)
-    ->Arg(2000)
-    ->Unit(benchmark::kMillisecond);
+/// The map sizes of the issue, for both policies.
+void mapSizes(benchmark::internal::Benchmark* b)
+{
+    for (int n : {50, 100, 200, 500, 1000, 2000}) b->Arg(n);
+    b->Unit(benchmark::kMillisecond);
+}
+
+BENCHMARK_CAPTURE(BM_StepMainFilter, dynamic, "dynamic")->Apply(mapSizes);
+BENCHMARK_CAPTURE(BM_StepMainFilter, naive, "naive")->Apply(mapSizes);
 BENCHMARK_MAIN();

@@ -264,7 +264,7 @@ bool RangeBearingFrontend::next(core::Step& step)
         if (conv_->push(obj, reader_->where(), step)) return true;
     if (conv_->steps() == 0)
         throw RawlogError(reader_->path() + ": no CObservationBearingRange found (" +
-                          std::to_string(reader_->record() + 1) + " records read)");
+                          std::to_string(reader_->recordsRead()) + " records read)");
     return false;
 }
 

@@ -40,7 +40,7 @@ RawlogReader::RawlogReader(const std::string& path) : path_(path)
 
 std::string RawlogReader::where() const
 {
-    return path_ + " record " + std::to_string(record_ == 0 ? 0 : record_ - 1);
+    return path_ + " record " + std::to_string(record());
 }
 
 double RawlogReader::fractionRead()

@@ -30,7 +30,9 @@ class RawlogReader
     mrpt::serialization::CSerializable::Ptr next();
 
     /// 0-based index of the record returned by the last next().
-    size_t record() const { return record_ - 1; }
+    size_t record() const { return record_ == 0 ? 0 : record_ - 1; }
+    /// Number of complete records read so far.
+    size_t recordsRead() const { return record_; }
     const std::string& path() const { return path_; }
     /// "file.rawlog record 12" for messages.
     std::string where() const;

@@ -9,6 +9,8 @@
 #include <mrpt/system/COutputLogger.h>
 
 #include <Eigen/Core>
+#include <array>
+#include <cstdint>
 #include <map>
 #include <memory>
 #include <string>
@@ -30,6 +32,8 @@ class Frontend : public mrpt::system::COutputLogger
     virtual bool next(Step& step) = 0;
     /// Fraction of the input consumed so far (0..1), or a negative value when unknown.
     virtual double fractionRead() { return -1.0; }
+    /// Time spent so far per sub-stage; empty when the frontend does not split its time.
+    virtual StageSeconds stageSeconds() const { return {}; }
 };
 
 /// Class of a landmark: part of the main filter, or tracked by its own filter.
@@ -60,7 +64,15 @@ struct LandmarkEstimate
     LandmarkState state = LandmarkState::New;
     bool located = true;  ///< false for an outgoing landmark whose new place is unknown
     size_t observations = 0;
+    /// Dynamic landmarks: the place it had while it was static (its old place).
+    bool has_old_place = false;
+    Eigen::Vector3d p_old = Eigen::Vector3d::Zero();
+    size_t first_step = 0;      ///< step of the first observation
+    size_t last_seen_step = 0;  ///< step of the latest associated observation
 };
+
+/// Accumulated wall-clock seconds per named sub-stage (e.g. "ingest", "features").
+using StageSeconds = std::map<std::string, double>;
 
 /// A change of landmark state, for events.csv and the detection metrics.
 struct StateEvent
@@ -106,6 +118,19 @@ class Backend : public mrpt::system::COutputLogger
     virtual BackendStats stats() const = 0;
     /// Short name of the landmark policy in use (summary.json "policy").
     virtual std::string policy() const = 0;
+    /// For the last processed step: the landmark each observation was associated with (same
+    /// order as Step::observations), kNoId for an observation that was not used. Empty when
+    /// the backend does not report it.
+    virtual std::vector<LandmarkId> associations() const { return {}; }
+    /// Time spent so far per sub-stage (e.g. "association", "filter").
+    virtual StageSeconds stageSeconds() const { return {}; }
+};
+
+/// Points of a map product, for evaluation and rendering (world frame).
+struct MapPoints
+{
+    std::vector<Eigen::Vector3f> xyz;
+    std::vector<std::array<uint8_t, 3>> bgr;  ///< same length as xyz, or empty
 };
 
 /// Builds map products from the steps and the backend estimate, and writes them.
@@ -118,6 +143,10 @@ class Mapping : public mrpt::system::COutputLogger
     virtual void update(const Step& step, const Backend& backend) = 0;
     /// Writes the products into `out_dir`; returns the names of the files written.
     virtual std::vector<std::string> write(const std::string& out_dir) = 0;
+    /// The static map's points after write() (empty for mappings without a dense map).
+    virtual MapPoints staticPoints() const { return {}; }
+    /// Time spent so far per sub-stage (e.g. "integration", "export").
+    virtual StageSeconds stageSeconds() const { return {}; }
 };
 
 Registry<Frontend>& frontendRegistry();

@@ -6,8 +6,10 @@
 #include <mrpt/poses/CPose3D.h>
 
 #include <Eigen/Core>
+#include <cmath>
 #include <cstdint>
 #include <limits>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -52,6 +54,35 @@ struct LandmarkObservation
     Eigen::VectorXd z;              ///< 2 or 3 components, see ObservationModel
     Eigen::MatrixXd R;              ///< covariance of z
     std::vector<float> descriptor;  ///< appearance descriptor (visual frontends), may be empty
+    /// Visual frontends: keypoint pixel in the intensity image (NaN otherwise), detector
+    /// response and keypoint size in pixels.
+    double u_px = std::numeric_limits<double>::quiet_NaN();
+    double v_px = std::numeric_limits<double>::quiet_NaN();
+    double response = 0.0;
+    double size_px = 0.0;
+};
+
+/// The images of one RGB-D frame in the pixel grid of the intensity camera, for the stages that
+/// need more than the landmark observations (occlusion tests, dense mapping, rendering).
+struct RgbdFrame
+{
+    int width = 0, height = 0;
+    /// Pinhole intrinsics of the intensity camera (no distortion).
+    double fx = 0, fy = 0, cx = 0, cy = 0;
+    /// Pose of the intensity camera's optical frame (X right, Y down, Z forward) on the robot.
+    mrpt::poses::CPose3D T_robot_camera;
+    /// Depth along the optical axis in metres, row-major width x height, 0 = no depth. Resampled
+    /// into the intensity grid, not smoothed, not range-gated beyond the sensor's own limits.
+    std::vector<float> depth_m;
+    /// Colour, row-major, 3 bytes per pixel in B, G, R order; empty when the frame has none.
+    std::vector<uint8_t> bgr;
+
+    float depthAt(int u, int v) const
+    {
+        if (u < 0 || v < 0 || u >= width || v >= height) return 0.0f;
+        return depth_m[static_cast<size_t>(v) * width + u];
+    }
+    bool hasColour() const { return !bgr.empty(); }
 };
 
 /// Where the sensor sees: used for the expected set Z^e_t (method.md section 3).
@@ -77,6 +108,8 @@ struct Step
     /// False for a step that carries odometry only (no sensor reading, so no expected set).
     bool sensed = true;
     std::vector<LandmarkObservation> observations;
+    /// RGB-D frontends: the frame the observations come from (null for other sensors).
+    std::shared_ptr<const RgbdFrame> rgbd;
 };
 
 /// Seconds since the epoch of a time point (for TUM files and reports).

@@ -1,4 +1,4 @@
-foreach(dir backend frontend simulation simulation_rgbd)
+foreach(dir backend frontend frontend_rgbd simulation simulation_rgbd mapping pipeline)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
     add_subdirectory(${dir})
   endif()

@@ -1,4 +1,4 @@
-foreach(dir core backend frontend simulation simulation_rgbd mapping apps)
+foreach(dir core backend frontend frontend_rgbd simulation simulation_rgbd mapping render apps pipeline)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
     add_subdirectory(${dir})
   endif()

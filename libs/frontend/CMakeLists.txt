@@ -9,3 +9,5 @@ dekf_add_library(dekf_frontend
 
 # Visual features (SURF and OpenCV detectors, depth processing): see features.cmake.
 include(${CMAKE_CURRENT_SOURCE_DIR}/features.cmake OPTIONAL)
+# RGB-D frontend stage "rgbd" (CObservation3DRangeScan + odometry, SURF with depth).
+include(${CMAKE_CURRENT_SOURCE_DIR}/rgbd.cmake OPTIONAL)

@@ -18,6 +18,9 @@
 
 namespace dekf::core
 {
+/// Accumulated wall-clock seconds per named sub-stage (e.g. "ingest", "features").
+using StageSeconds = std::map<std::string, double>;
+
 /// Reads a recorded log and turns it into Steps.
 class Frontend : public mrpt::system::COutputLogger
 {
@@ -71,8 +74,6 @@ struct LandmarkEstimate
     size_t last_seen_step = 0;  ///< step of the latest associated observation
 };
 
-/// Accumulated wall-clock seconds per named sub-stage (e.g. "ingest", "features").
-using StageSeconds = std::map<std::string, double>;
 
 /// A change of landmark state, for events.csv and the detection metrics.
 struct StateEvent

@@ -1,0 +1,199 @@
+// Issue 5: the RGB-D pipeline end to end on the default demo scene (config/sim/rgbd_demo.ini)
+// and on the real MRPT rawlog: accuracy, change detection, map contamination, and that every
+// output is readable by its own ecosystem's tools.
+#include <dekf/core/Trajectory.h>
+#include <gtest/gtest.h>
+#include <octomap/ColorOcTree.h>
+#include <octomap/OcTree.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <opencv2/imgcodecs.hpp>
+#include <sstream>
+#include <string>
+
+namespace fs = std::filesystem;
+
+namespace
+{
+const std::string kBin = DEKF_BIN_DIR;
+const std::string kSrc = DEKF_SOURCE_DIR;
+const std::string kShared = DEKF_SHARED_DATA_DIR;
+
+struct Result
+{
+    int code = -1;
+    std::string out;
+};
+
+Result sh(const std::string& cmd)
+{
+    Result r;
+    FILE* p = popen((cmd + " 2>&1 < /dev/null").c_str(), "r");
+    char buf[4096];
+    size_t n;
+    while ((n = fread(buf, 1, sizeof(buf), p)) > 0) r.out.append(buf, n);
+    const int st = pclose(p);
+    r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+    return r;
+}
+
+std::string readFile(const std::string& path)
+{
+    std::ifstream f(path, std::ios::binary);
+    return std::string((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+}
+
+/// A number of summary.json; NaN when absent or not a number.
+double num(const std::string& js, const std::string& key)
+{
+    const auto p = js.find("\"" + key + "\": ");
+    if (p == std::string::npos) return std::nan("");
+    const char* s = js.c_str() + p + key.size() + 4;
+    char* end = nullptr;
+    const double v = std::strtod(s, &end);
+    return end == s ? std::nan("") : v;
+}
+
+std::string tempDir(const std::string& name)
+{
+    const std::string d =
+        std::string(DEKF_BIN_DIR) + "/../test_out/pipeline/" + name + "_" + std::to_string(getpid());
+    fs::remove_all(d);
+    fs::create_directories(d);
+    return d;
+}
+
+/// Figures of one run, read from its summary.json.
+struct Figures
+{
+    double ate = 0, landmark = 0, contamination = 0, in_p = 0, in_r = 0, out_p = 0, out_r = 0,
+           fps = 0;
+    size_t landmarks_evaluated = 0, map_points = 0;
+};
+
+Figures readFigures(const std::string& out)
+{
+    const std::string js = readFile(out + "/summary.json");
+    Figures f;
+    f.ate = num(js, "ate_rmse_m");
+    f.landmark = num(js, "landmark_error_mean_m");
+    f.contamination = num(js, "map_contamination");
+    f.in_p = num(js, "ingoing_precision");
+    f.in_r = num(js, "ingoing_recall");
+    f.out_p = num(js, "outgoing_precision");
+    f.out_r = num(js, "outgoing_recall");
+    f.fps = num(js, "fps");
+    f.landmarks_evaluated = static_cast<size_t>(num(js, "landmarks_evaluated"));
+    f.map_points = static_cast<size_t>(num(js, "map_points"));
+    return f;
+}
+
+class DemoScene : public ::testing::TestWithParam<int>
+{
+};
+
+// The issue's targets, per seed, for the proposed method; naive on the same scene must be
+// measurably worse in ATE and in map contamination.
+TEST_P(DemoScene, DynamicMeetsTargetsNaiveIsWorse)
+{
+    const int seed = GetParam();
+    const std::string d = tempDir("demo_seed" + std::to_string(seed));
+    const std::string rawlog = d + "/room.rawlog";
+    auto r = sh(kBin + "/dekf-simulate --config " + kSrc + "/config/sim/rgbd_demo.ini --out " +
+                rawlog + " --seed " + std::to_string(seed) + " --quiet");
+    ASSERT_EQ(r.code, 0) << r.out;
+
+    std::map<std::string, Figures> fig;
+    for (const std::string policy : {"dynamic", "naive"})
+    {
+        r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/rgbd.ini --rawlog " + rawlog +
+               " --out " + d + "/" + policy + " --set backend.policy=" + policy + " --quiet");
+        ASSERT_EQ(r.code, 0) << policy << ": " << r.out;
+        fig[policy] = readFigures(d + "/" + policy);
+    }
+    const Figures& dy = fig["dynamic"];
+    const Figures& nv = fig["naive"];
+    std::printf(
+        "seed %d        ATE [m]  landmark [m]  contamination  in P/R       out P/R      fps\n"
+        "  dynamic  %8.4f  %12.4f  %13.4f  %.2f/%.2f  %.2f/%.2f  %5.1f\n"
+        "  naive    %8.4f  %12.4f  %13.4f  %.2f/%.2f  %.2f/%.2f  %5.1f\n",
+        seed, dy.ate, dy.landmark, dy.contamination, dy.in_p, dy.in_r, dy.out_p, dy.out_r, dy.fps,
+        nv.ate, nv.landmark, nv.contamination, nv.in_p, nv.in_r, nv.out_p, nv.out_r, nv.fps);
+
+    EXPECT_LE(dy.ate, 0.05);
+    EXPECT_LE(dy.landmark, 0.05);
+    EXPECT_GE(dy.landmarks_evaluated, 50u);
+    EXPECT_GE(dy.in_r, 0.9);
+    EXPECT_GE(dy.in_p, 0.9);
+    EXPECT_GE(dy.out_r, 0.9);
+    EXPECT_GE(dy.out_p, 0.9);
+    EXPECT_LE(dy.contamination, 0.01);
+    EXPECT_GT(dy.map_points, 10000u);
+    // naive: measurably worse.
+    EXPECT_GT(nv.ate, dy.ate);
+    EXPECT_GT(nv.contamination, dy.contamination);
+    fs::remove_all(d);
+}
+
+INSTANTIATE_TEST_SUITE_P(Seeds, DemoScene, ::testing::Values(1, 2, 3));
+
+// Each output file read by its own ecosystem's tools: .bt and .ot by liboctomap, PNG by
+// OpenCV, TUM by the project's evaluator; the PCD is read by PCL in test/mapping.
+TEST(Outputs, ReadableByTheirTools)
+{
+    const std::string d = tempDir("outputs");
+    const std::string rawlog = d + "/room.rawlog";
+    auto r = sh(kBin + "/dekf-simulate --config " + kSrc + "/config/sim/rgbd_test.ini --out " +
+                rawlog + " --seed 7 --quiet");
+    ASSERT_EQ(r.code, 0) << r.out;
+    const std::string out = d + "/out";
+    r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/rgbd.ini --rawlog " + rawlog +
+           " --out " + out + " --quiet");
+    ASSERT_EQ(r.code, 0) << r.out;
+    for (const char* f : {"map_static.pcd", "map_static.ply", "map_static.bt", "map_static.ot",
+                          "trajectory.tum", "landmarks.csv", "events.csv", "summary.json",
+                          "render_topdown.png", "render_3d.png"})
+        EXPECT_TRUE(fs::exists(out + "/" + f)) << f;
+
+    octomap::OcTree tree(0.1);
+    ASSERT_TRUE(tree.readBinary(out + "/map_static.bt"));
+    EXPECT_GT(tree.getNumLeafNodes(), 1000u);
+    std::unique_ptr<octomap::AbstractOcTree> ot(octomap::AbstractOcTree::read(out + "/map_static.ot"));
+    ASSERT_TRUE(ot);
+    EXPECT_EQ(ot->getTreeType(), "ColorOcTree");
+
+    for (const char* png : {"render_topdown.png", "render_3d.png"})
+    {
+        const cv::Mat img = cv::imread(out + "/" + png, cv::IMREAD_COLOR);
+        ASSERT_FALSE(img.empty()) << png;
+        EXPECT_GE(img.cols, 64) << png;
+    }
+    const auto traj = dekf::core::readTum(out + "/trajectory.tum");
+    const auto gt = dekf::core::readTum(d + "/room.gt.tum");
+    EXPECT_EQ(traj.size(), gt.size());
+    fs::remove_all(d);
+}
+
+// The real Kinect-class frame of MRPT's test data: runs, yields features and map points.
+TEST(RealRawlog, TestsRgbdRuns)
+{
+    const std::string path = kShared + "/mrpt/tests_rgbd.rawlog";
+    if (!fs::exists(path)) GTEST_SKIP() << "no " << path;
+    const std::string d = tempDir("real");
+    const auto r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/rgbd.ini --rawlog " + path +
+                      " --out " + d + " --quiet");
+    ASSERT_EQ(r.code, 0) << r.out;
+    const std::string js = readFile(d + "/summary.json");
+    EXPECT_EQ(num(js, "frames"), 1.0);
+    EXPECT_GT(num(js, "landmarks_static"), 10.0);
+    EXPECT_GT(num(js, "map_points"), 1000.0);
+    fs::remove_all(d);
+}
+
+}  // namespace

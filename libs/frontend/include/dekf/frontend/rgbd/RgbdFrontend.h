@@ -1,0 +1,134 @@
+#pragma once
+/// \file RgbdFrontend.h
+/// Frontend stage "rgbd": RGB-D rawlogs (`CObservation3DRangeScan` with odometry as
+/// `CObservationOdometry` or `CActionRobotMovement2D`, observation-only or action/sensory-frame
+/// format, gz or plain, inline or external images) into Point3D steps: one step per RGB-D frame,
+/// with the features of the configured detector (default our SURF), their depth, 3-D point in
+/// the camera's optical frame and covariance (libs/frontend/features/Depth.h), and the frame's
+/// depth and colour in the intensity grid (core::RgbdFrame). Descriptor association is the
+/// backend's job: no landmark matching happens here. INI keys: docs/frontend_rgbd.md.
+
+#include <dekf/core/Stages.h>
+#include <dekf/frontend/RangeBearingFrontend.h>
+#include <dekf/frontend/RawlogReader.h>
+#include <dekf/frontend/features/Depth.h>
+#include <dekf/frontend/features/Detectors.h>
+#include <mrpt/obs/CObservation3DRangeScan.h>
+
+#include <deque>
+#include <exception>
+#include <memory>
+#include <set>
+#include <string>
+#include <vector>
+
+namespace dekf::frontend
+{
+/// Parameters of the "rgbd" frontend, INI section `[frontend]` (the detector's own keys are in
+/// the section named after it, depth in `[depth]`, selection in `[selection]`).
+struct RgbdFrontendParams
+{
+    /// Sensor label of the RGB-D observations to use; empty = every CObservation3DRangeScan.
+    std::string sensor_label;
+    /// Feature detector (a name of detectorRegistry(): surf, orb, akaze, sift, brisk, kaze).
+    std::string detector = "surf";
+    /// Keep at most this many observations per frame (the strongest responses); 0 = all.
+    int max_features = 300;
+    /// OpenCV worker threads for detection (cv::setNumThreads at open); 0 = OpenCV's default.
+    int threads = 0;
+    /// Read, decompress and deserialise the next records (and load external images) in a
+    /// background thread while the current frame is processed. Same output either way.
+    bool prefetch = true;
+    /// Odometry: `auto` (encoder ticks when present, else pose increments), `pose`, `encoders`;
+    /// its noise keys are those of the range-bearing frontend (RangeBearingParams: odometry_noise,
+    /// odo_std_xy_m, odo_std_phi_deg, odo_std_xy_rel, odo_std_phi_deg_per_m, ticks_per_m,
+    /// wheel_base_m, wheel_std_per_sqrt_m).
+    RangeBearingParams odometry;
+
+    void load(const core::Config& cfg, const std::string& section);
+};
+
+/// Depth of `obs` (metres along the intensity camera's optical axis, CV_32F, 0 = none) resampled
+/// into the intensity camera's grid of size `width` x `height` by a z-buffered projection of the
+/// depth pixels, with neither smoothing nor range gating: only the sensor's own zeros are holes.
+/// Writes into `out` (resized to height x width; pass a header over existing memory to avoid a
+/// copy). `obs` must be loaded and have a range image.
+void rawDepthInIntensityFrame(const mrpt::obs::CObservation3DRangeScan& obs, int width, int height,
+                              cv::Mat& out);
+
+/// Binary descriptor row (CV_8U) as floats, one 0/1 value per bit (LSB first), so that the
+/// squared L2 distance of two converted descriptors equals their Hamming distance.
+std::vector<float> bitsToFloats(const uint8_t* bytes, int n_bytes);
+
+/// True when "rgbd" is in core::frontendRegistry(). An application that only creates the
+/// frontend by name calls this once so that the linker keeps dekf_frontend_rgbd (and with it
+/// the static registrar) even under --as-needed.
+bool rgbdFrontendRegistered();
+
+/// Frontend stage "rgbd".
+class RgbdFrontend : public core::Frontend
+{
+   public:
+    RgbdFrontend();
+    ~RgbdFrontend() override;
+
+    void configure(const core::Config& cfg, const std::string& section) override;
+    void open(const std::string& path) override;
+    bool next(core::Step& step) override;
+    double fractionRead() override;
+    /// {"ingest", "features", "depth"} seconds.
+    core::StageSeconds stageSeconds() const override;
+
+    const RgbdFrontendParams& params() const { return params_; }
+
+    /// What happened to the keypoints of the last frame.
+    struct FrameCounts
+    {
+        size_t detected = 0;    ///< keypoints of the detector
+        size_t with_depth = 0;  ///< with a robust depth in the reliable range
+        size_t distinct = 0;    ///< passing [selection] (response, size, no near twin)
+        size_t kept = 0;        ///< observations after [frontend] max_features
+    };
+    const FrameCounts& lastFrameCounts() const { return counts_; }
+    /// The folder external images are read from (`<dir>/<stem>_Images`), set at open().
+    const std::string& imagesDir() const { return images_dir_; }
+
+   private:
+    class Prefetcher;
+    /// The next rawlog object (nullptr at the end) and its "file record N".
+    mrpt::serialization::CSerializable::Ptr readNext(std::string& where);
+
+    struct Pending
+    {
+        mrpt::obs::CObservation3DRangeScan::Ptr obs;
+        std::string where;
+        std::vector<core::Motion> motions;
+    };
+    void pushObject(const mrpt::serialization::CSerializable::Ptr& obj, const std::string& where);
+    void pushObservation(const mrpt::obs::CObservation::Ptr& obs, const std::string& where);
+    std::vector<core::Motion> takeMotions(const std::string& where);
+    void makeStep(Pending& p, core::Step& step);
+
+    RgbdFrontendParams params_;
+    DepthParams depth_;
+    SelectionParams selection_;
+    std::unique_ptr<FeatureDetector> detector_;
+    std::unique_ptr<RawlogReader> reader_;
+    std::unique_ptr<Prefetcher> prefetcher_;
+    std::string path_;
+    size_t records_read_ = 0;
+    double fraction_read_ = 0;
+    std::unique_ptr<RangeBearingConverter> odo_;
+    std::deque<Pending> queue_;
+    std::string images_dir_;
+    std::set<std::string> labels_seen_;
+    FrameCounts counts_;
+    bool at_end_ = false;
+    mrpt::Clock::time_point last_stamp_{};
+    std::exception_ptr error_;
+    size_t steps_ = 0;
+    size_t scans_seen_ = 0;
+    double ingest_s_ = 0, features_s_ = 0, depth_s_ = 0;
+};
+
+}  // namespace dekf::frontend

@@ -1,0 +1,678 @@
+/// \file RgbdFrontend.cpp
+/// Frontend stage "rgbd": RGB-D rawlogs into Point3D steps (see RgbdFrontend.h).
+
+#include "dekf/frontend/rgbd/RgbdFrontend.h"
+
+#include <dekf/core/Config.h>
+#include <mrpt/img/CImage.h>
+#include <mrpt/obs/CActionCollection.h>
+#include <mrpt/obs/CObservationBearingRange.h>
+#include <mrpt/obs/CObservationOdometry.h>
+#include <mrpt/obs/CSensoryFrame.h>
+#include <mrpt/system/filesystem.h>
+
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <exception>
+#include <mutex>
+#include <numeric>
+#include <thread>
+
+namespace dekf::frontend
+{
+using mrpt::obs::CObservation3DRangeScan;
+using Clock = std::chrono::steady_clock;
+
+namespace
+{
+double secondsSince(Clock::time_point t0)
+{
+    return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+[[noreturn]] void bad(const std::string& where, const std::string& what)
+{
+    throw RawlogError(where + ": " + what);
+}
+
+std::string labelText(const std::string& label)
+{
+    return "'" + label + "'";
+}
+}  // namespace
+
+void RgbdFrontendParams::load(const core::Config& cfg, const std::string& s)
+{
+    DEKF_LOAD(cfg, s, *this, sensor_label);
+    DEKF_LOAD(cfg, s, *this, detector);
+    DEKF_LOAD(cfg, s, *this, max_features);
+    DEKF_LOAD(cfg, s, *this, threads);
+    DEKF_LOAD(cfg, s, *this, prefetch);
+    core::checkNonNegative(cfg, s, "max_features", max_features);
+    core::checkRange(cfg, s, "threads", threads, 0, 256);
+    if (!detectorRegistry().has(detector))
+    {
+        std::string known;
+        for (const auto& n : detectorRegistry().names()) known += (known.empty() ? "" : ", ") + n;
+        cfg.fail(s, "detector", "unknown detector (registered: " + known + ")");
+    }
+
+    // The odometry keys and checks of the range-bearing frontend (same names, same meaning).
+    auto& o = odometry;
+    o.fov = "params";    // the converter only turns odometry into motions here
+    o.noise = "params";  // (its observation keys are not used)
+    o.odometry = cfg.getChoice(s, "odometry", o.odometry, {"auto", "pose", "encoders"});
+    o.odometry_noise =
+        cfg.getChoice(s, "odometry_noise", o.odometry_noise, {"auto", "source", "params"});
+    DEKF_LOAD(cfg, s, o, odo_std_xy_m);
+    DEKF_LOAD(cfg, s, o, odo_std_phi_deg);
+    DEKF_LOAD(cfg, s, o, odo_std_xy_rel);
+    DEKF_LOAD(cfg, s, o, odo_std_phi_deg_per_m);
+    DEKF_LOAD(cfg, s, o, ticks_per_m);
+    DEKF_LOAD(cfg, s, o, wheel_base_m);
+    DEKF_LOAD(cfg, s, o, wheel_std_per_sqrt_m);
+    core::checkNonNegative(cfg, s, "odo_std_xy_m", o.odo_std_xy_m);
+    core::checkNonNegative(cfg, s, "odo_std_phi_deg", o.odo_std_phi_deg);
+    core::checkNonNegative(cfg, s, "odo_std_xy_rel", o.odo_std_xy_rel);
+    core::checkNonNegative(cfg, s, "odo_std_phi_deg_per_m", o.odo_std_phi_deg_per_m);
+    core::checkPositive(cfg, s, "ticks_per_m", o.ticks_per_m);
+    core::checkPositive(cfg, s, "wheel_base_m", o.wheel_base_m);
+    core::checkNonNegative(cfg, s, "wheel_std_per_sqrt_m", o.wheel_std_per_sqrt_m);
+}
+
+void rawDepthInIntensityFrame(const CObservation3DRangeScan& obs, int width, int height,
+                              cv::Mat& out)
+{
+    const int rows = static_cast<int>(obs.rangeImage.rows());
+    const int cols = static_cast<int>(obs.rangeImage.cols());
+    if (out.rows != height || out.cols != width || out.type() != CV_32F)
+        out.create(height, width, CV_32F);
+    out.setTo(0.0f);
+    const auto& kd = obs.cameraParams;
+    const auto& ki = obs.cameraParamsIntensity;
+    const double fx = kd.fx(), fy = kd.fy(), cx = kd.cx(), cy = kd.cy();
+    const double units = obs.rangeUnits;
+    // Per-column and per-row ray slopes of the depth camera (MRPT depth frame: X forward,
+    // Y left, Z up): P = X (1, ky, kz).
+    std::vector<double> ky(static_cast<size_t>(cols)), kz(static_cast<size_t>(rows));
+    for (int c = 0; c < cols; ++c) ky[static_cast<size_t>(c)] = (cx - c) / fx;
+    for (int r = 0; r < rows; ++r) kz[static_cast<size_t>(r)] = (cy - r) / fy;
+
+    // T_depth_intensity; a point of the depth frame in the intensity optical frame is
+    // R^T (P - t).
+    const auto& T = obs.relativePoseIntensityWRTDepth;
+    const Eigen::Matrix3d R = T.getRotationMatrix().asEigen();
+    const Eigen::Vector3d t(T.x(), T.y(), T.z());
+    Eigen::Matrix3d R0;  // the usual optical-frame rotation: x = -Y, y = -Z, z = X
+    R0 << 0, 0, 1, -1, 0, 0, 0, -1, 0;
+    const bool registered = (R - R0).cwiseAbs().maxCoeff() < 1e-9 && t.norm() < 1e-9 &&
+                            rows == height && cols == width && ki.fx() == fx && ki.fy() == fy &&
+                            ki.cx() == cx && ki.cy() == cy;
+
+    for (int r = 0; r < rows; ++r)
+    {
+        const double kzr = kz[static_cast<size_t>(r)];
+        float* orow = registered ? out.ptr<float>(r) : nullptr;
+        for (int c = 0; c < cols; ++c)
+        {
+            const uint16_t raw = obs.rangeImage(r, c);
+            if (raw == 0) continue;
+            double X = raw * units;
+            const double kyc = ky[static_cast<size_t>(c)];
+            if (!obs.range_is_depth) X /= std::sqrt(1 + kyc * kyc + kzr * kzr);
+            if (!(X > 0) || !std::isfinite(X)) continue;
+            if (registered)
+            {
+                orow[c] = static_cast<float>(X);  // same grid: the depth is the optical z
+                continue;
+            }
+            const Eigen::Vector3d P(X, kyc * X, kzr * X);
+            const Eigen::Vector3d q = R.transpose() * (P - t);
+            if (!(q.z() > 0)) continue;
+            const int u = static_cast<int>(std::lround(ki.fx() * q.x() / q.z() + ki.cx()));
+            const int v = static_cast<int>(std::lround(ki.fy() * q.y() / q.z() + ki.cy()));
+            if (u < 0 || v < 0 || u >= width || v >= height) continue;
+            float& o = out.at<float>(v, u);
+            if (o == 0.0f || q.z() < o) o = static_cast<float>(q.z());
+        }
+    }
+}
+
+std::vector<float> bitsToFloats(const uint8_t* bytes, int n_bytes)
+{
+    std::vector<float> f(static_cast<size_t>(n_bytes) * 8);
+    for (int b = 0; b < n_bytes; ++b)
+        for (int k = 0; k < 8; ++k)
+            f[static_cast<size_t>(b * 8 + k)] = static_cast<float>((bytes[b] >> k) & 1);
+    return f;
+}
+
+namespace
+{
+/// Path of an externally stored image: absolute as stored, else relative to `images_dir`.
+std::string externalImagePath(const mrpt::img::CImage& img, const std::string& images_dir)
+{
+    const std::string& f = img.getExternalStorageFile();
+    return !f.empty() && f[0] == '/' ? f : images_dir + "/" + f;
+}
+
+/// Replaces an externally stored intensity image by its pixels, read from `images_dir` (not
+/// from MRPT's process-wide images path, so that several frontends can run at once). Returns
+/// an empty string or why it failed.
+std::string loadExternalIntensity(CObservation3DRangeScan& scan, const std::string& images_dir)
+{
+    if (!scan.hasIntensityImage || !scan.intensityImage.isExternallyStored()) return "";
+    if (!mrpt::system::directoryExists(images_dir))
+        return "stores its images externally, but the folder '" + images_dir +
+               "' does not exist";
+    const std::string path = externalImagePath(scan.intensityImage, images_dir);
+    mrpt::img::CImage img;
+    if (!mrpt::system::fileExists(path) || !img.loadFromFile(path))
+        return "cannot read its external intensity image '" + path + "'";
+    scan.intensityImage = std::move(img);
+    return "";
+}
+
+/// Loads the external images of the RGB-D observations in `obj` (errors are left for the main
+/// thread, which tries again and reports them with the record).
+void preload(const mrpt::serialization::CSerializable::Ptr& obj, const std::string& images_dir)
+{
+    auto one = [&](const mrpt::obs::CObservation::Ptr& o) {
+        auto scan = std::dynamic_pointer_cast<CObservation3DRangeScan>(o);
+        if (!scan) return;
+        try
+        {
+            if (loadExternalIntensity(*scan, images_dir).empty()) scan->load();
+        }
+        catch (const std::exception&)
+        {
+        }
+    };
+    if (auto sf = std::dynamic_pointer_cast<mrpt::obs::CSensoryFrame>(obj))
+        for (const auto& o : *sf) one(o);
+    else if (auto o = std::dynamic_pointer_cast<mrpt::obs::CObservation>(obj))
+        one(o);
+}
+}  // namespace
+
+/// Reads the rawlog in a background thread, a few records ahead, in file order.
+class RgbdFrontend::Prefetcher
+{
+   public:
+    struct Item
+    {
+        mrpt::serialization::CSerializable::Ptr obj;  ///< nullptr: end of file (or error)
+        std::string where;
+        double fraction = 0;
+        std::exception_ptr error;
+    };
+
+    Prefetcher(std::unique_ptr<RawlogReader> reader, std::string images_dir)
+        : reader_(std::move(reader)), images_dir_(std::move(images_dir))
+    {
+        thread_ = std::thread([this] { run(); });
+    }
+    ~Prefetcher()
+    {
+        {
+            std::lock_guard<std::mutex> lk(m_);
+            stop_ = true;
+        }
+        cv_.notify_all();
+        thread_.join();
+    }
+    Item pop()
+    {
+        std::unique_lock<std::mutex> lk(m_);
+        cv_.wait(lk, [this] { return !items_.empty(); });
+        Item it = std::move(items_.front());
+        items_.pop_front();
+        cv_.notify_all();
+        return it;
+    }
+
+   private:
+    static constexpr size_t kAhead = 4;  // records (an odometry record is small)
+    void run()
+    {
+        for (;;)
+        {
+            {
+                std::unique_lock<std::mutex> lk(m_);
+                cv_.wait(lk, [this] { return stop_ || items_.size() < kAhead; });
+                if (stop_) return;
+            }
+            Item it;
+            bool last = false;
+            try
+            {
+                it.obj = reader_->next();
+                it.where = reader_->where();
+                it.fraction = reader_->fractionRead();
+                if (it.obj)
+                    preload(it.obj, images_dir_);
+                else
+                    last = true;
+            }
+            catch (...)
+            {
+                it.obj.reset();
+                it.error = std::current_exception();
+                last = true;
+            }
+            {
+                std::lock_guard<std::mutex> lk(m_);
+                items_.push_back(std::move(it));
+            }
+            cv_.notify_all();
+            if (last) return;
+        }
+    }
+
+    std::unique_ptr<RawlogReader> reader_;
+    std::string images_dir_;
+    std::mutex m_;
+    std::condition_variable cv_;
+    std::deque<Item> items_;
+    bool stop_ = false;
+    std::thread thread_;
+};
+
+RgbdFrontend::RgbdFrontend() = default;
+RgbdFrontend::~RgbdFrontend() = default;
+
+mrpt::serialization::CSerializable::Ptr RgbdFrontend::readNext(std::string& where)
+{
+    if (prefetcher_)
+    {
+        auto it = prefetcher_->pop();
+        if (it.error)
+        {
+            error_ = it.error;  // the reading thread has stopped: keep reporting this
+            std::rethrow_exception(it.error);
+        }
+        where = it.where;
+        fraction_read_ = it.fraction;
+        if (it.obj) ++records_read_;
+        else fraction_read_ = 1.0;
+        return it.obj;
+    }
+    mrpt::serialization::CSerializable::Ptr obj;
+    try
+    {
+        obj = reader_->next();
+    }
+    catch (...)
+    {
+        error_ = std::current_exception();  // a truncated file stays truncated
+        throw;
+    }
+    where = reader_->where();
+    fraction_read_ = reader_->fractionRead();
+    if (obj) ++records_read_;
+    return obj;
+}
+
+void RgbdFrontend::configure(const core::Config& cfg, const std::string& section)
+{
+    params_.load(cfg, section);
+    depth_ = DepthParams::load(cfg, "depth");
+    selection_ = SelectionParams::load(cfg, "selection");
+    detector_ = createDetector(params_.detector, cfg);
+    const int type = detector_->feature2d()->descriptorType();
+    if (type != CV_32F && type != CV_8U)
+        cfg.fail(section, "detector",
+                 "descriptor type " + std::to_string(type) +
+                     " is neither float nor binary (CV_8U); not supported");
+}
+
+void RgbdFrontend::open(const std::string& path)
+{
+    if (!detector_) detector_ = createDetector(params_.detector, core::Config());
+    prefetcher_.reset();
+    reader_ = std::make_unique<RawlogReader>(path);
+    path_ = path;
+    records_read_ = 0;
+    fraction_read_ = 0;
+    odo_ = std::make_unique<RangeBearingConverter>(params_.odometry);
+    queue_.clear();
+    labels_seen_.clear();
+    steps_ = scans_seen_ = 0;
+    at_end_ = false;
+    error_ = nullptr;
+    ingest_s_ = features_s_ = depth_s_ = 0;
+    // External images live in <dir>/<stem>_Images (MRPT convention; built here because
+    // CRawlog::detectImagesDirectory mangles absolute paths on MRPT 2.5.8).
+    std::string dir = mrpt::system::extractFileDirectory(path);
+    if (dir.empty()) dir = "./";
+    if (dir.back() != '/') dir += '/';
+    images_dir_ = dir + mrpt::system::extractFileName(path) + "_Images";
+    mrpt::img::CImage::setImagesPathBase(images_dir_);
+    if (params_.threads > 0) cv::setNumThreads(params_.threads);
+    if (params_.prefetch) prefetcher_ = std::make_unique<Prefetcher>(std::move(reader_), images_dir_);
+}
+
+std::vector<core::Motion> RgbdFrontend::takeMotions(const std::string& where)
+{
+    // The converter keeps the odometry since its last step; an empty bearing-range observation
+    // closes that step and hands the motions over.
+    static const auto kFlush = std::make_shared<mrpt::obs::CObservationBearingRange>();
+    core::Step s;
+    odo_->push(kFlush, where, s);
+    return std::move(s.motions);
+}
+
+void RgbdFrontend::pushObservation(const mrpt::obs::CObservation::Ptr& obs,
+                                   const std::string& where)
+{
+    if (auto scan = std::dynamic_pointer_cast<CObservation3DRangeScan>(obs))
+    {
+        labels_seen_.insert(scan->sensorLabel);
+        if (!params_.sensor_label.empty() && scan->sensorLabel != params_.sensor_label) return;
+        Pending p;
+        p.obs = scan;
+        p.where = where;
+        p.motions = takeMotions(where);
+        if (scans_seen_++ == 0 && !p.motions.empty())
+        {
+            MRPT_LOG_INFO_STREAM(where << ": " << p.motions.size()
+                                       << " odometry increment(s) before the first RGB-D frame "
+                                          "dropped (the first frame has no motion)");
+            p.motions.clear();
+        }
+        queue_.push_back(std::move(p));
+        return;
+    }
+    if (std::dynamic_pointer_cast<mrpt::obs::CObservationOdometry>(obs))
+    {
+        core::Step unused;
+        odo_->push(obs, where, unused);
+    }
+    // Other sensors are not used by this frontend.
+}
+
+void RgbdFrontend::pushObject(const mrpt::serialization::CSerializable::Ptr& obj,
+                              const std::string& where)
+{
+    using namespace mrpt::obs;
+    if (std::dynamic_pointer_cast<CActionCollection>(obj))
+    {
+        core::Step unused;
+        odo_->push(obj, where, unused);
+        return;
+    }
+    if (auto sf = std::dynamic_pointer_cast<CSensoryFrame>(obj))
+    {
+        for (const auto& o : *sf) pushObservation(o, where);
+        return;
+    }
+    if (auto o = std::dynamic_pointer_cast<CObservation>(obj))
+    {
+        pushObservation(o, where);
+        return;
+    }
+    bad(where, std::string("unexpected object of class ") + obj->GetRuntimeClass()->className +
+                   " (a rawlog holds actions, sensory frames or observations)");
+}
+
+bool RgbdFrontend::next(core::Step& step)
+{
+    if (!reader_ && !prefetcher_) throw std::logic_error("RgbdFrontend::next before open");
+    if (error_) std::rethrow_exception(error_);
+    while (queue_.empty() && !at_end_)
+    {
+        const auto t0 = Clock::now();
+        std::string where;
+        auto obj = readNext(where);
+        if (obj)
+            pushObject(obj, where);
+        else
+            at_end_ = true;
+        ingest_s_ += secondsSince(t0);
+    }
+    if (queue_.empty())
+    {
+        if (steps_ == 0)
+        {
+            std::string seen;
+            for (const auto& l : labels_seen_) seen += (seen.empty() ? "" : ", ") + labelText(l);
+            throw RawlogError(
+                path_ + ": no CObservation3DRangeScan" +
+                (params_.sensor_label.empty()
+                     ? std::string()
+                     : " with sensor label " + labelText(params_.sensor_label) +
+                           " ([frontend] sensor_label)") +
+                " found in " + std::to_string(records_read_) + " records" +
+                (seen.empty() ? std::string() : " (RGB-D labels present: " + seen + ")"));
+        }
+        return false;
+    }
+    Pending p = std::move(queue_.front());
+    queue_.pop_front();
+    makeStep(p, step);
+    return true;
+}
+
+void RgbdFrontend::makeStep(Pending& p, core::Step& step)
+{
+    CObservation3DRangeScan& obs = *p.obs;
+    const std::string& where = p.where;
+    const std::string what = "CObservation3DRangeScan " + labelText(obs.sensorLabel);
+
+    // ---- ingest: images into memory, grey image for detection, colour bytes.
+    auto t0 = Clock::now();
+    if (const std::string e = loadExternalIntensity(obs, images_dir_); !e.empty())
+        bad(where, what + " " + e);
+    try
+    {
+        obs.load();
+    }
+    catch (const std::exception& e)
+    {
+        bad(where, what + ": cannot load its external data from '" + images_dir_ +
+                       "': " + e.what());
+    }
+    if (!obs.hasRangeImage || obs.rangeImage.rows() == 0 || obs.rangeImage.cols() == 0)
+        bad(where, what + " has no range image");
+    if (!obs.hasIntensityImage)
+        bad(where, what + " has no intensity image (needed for the features)");
+    cv::Mat img;
+    try
+    {
+        img = obs.intensityImage.asCvMatRef();
+    }
+    catch (const std::exception& e)
+    {
+        bad(where, what + ": cannot read its intensity image (images folder '" + images_dir_ +
+                       "'): " + e.what());
+    }
+    if (img.empty()) bad(where, what + " has an empty intensity image");
+    const int w = img.cols, h = img.rows;
+    const auto& ki = obs.cameraParamsIntensity;
+    if (!(ki.fx() > 0) || !(ki.fy() > 0) || !std::isfinite(ki.cx()) || !std::isfinite(ki.cy()))
+        bad(where, what + ": intensity camera intrinsics are not valid (fx, fy > 0)");
+    if (ki.ncols > 0 && ki.nrows > 0 && (int(ki.ncols) != w || int(ki.nrows) != h))
+        MRPT_LOG_THROTTLE_WARN_STREAM(
+            10.0, where << ": intensity image is " << w << "x" << h
+                        << " but cameraParamsIntensity says " << ki.ncols << "x" << ki.nrows
+                        << "; using the intrinsics as given");
+
+    auto frame = std::make_shared<core::RgbdFrame>();
+    frame->width = w;
+    frame->height = h;
+    frame->fx = ki.fx();
+    frame->fy = ki.fy();
+    frame->cx = ki.cx();
+    frame->cy = ki.cy();
+    frame->T_robot_camera = obs.sensorPose + obs.relativePoseIntensityWRTDepth;
+
+    cv::Mat img8 = img;
+    if (img.depth() == CV_16U)
+        img.convertTo(img8, CV_8U, 1.0 / 257.0);
+    else if (img.depth() == CV_32F)
+        img.convertTo(img8, CV_8U, 255.0);
+    else if (img.depth() != CV_8U)
+        bad(where, what + ": intensity image of unsupported pixel type " +
+                       std::to_string(img.type()));
+    cv::Mat grey;
+    if (img8.channels() == 1)
+        grey = img8;
+    else if (img8.channels() == 3)
+        cv::cvtColor(img8, grey, cv::COLOR_BGR2GRAY);
+    else if (img8.channels() == 4)
+        cv::cvtColor(img8, grey, cv::COLOR_BGRA2GRAY);
+    else
+        bad(where, what + ": intensity image with " + std::to_string(img8.channels()) +
+                       " channels");
+    if (img8.channels() >= 3)
+    {
+        frame->bgr.resize(static_cast<size_t>(w) * h * 3);
+        cv::Mat dst(h, w, CV_8UC3, frame->bgr.data());
+        if (img8.channels() == 3)
+            img8.copyTo(dst);
+        else
+            cv::cvtColor(img8, dst, cv::COLOR_BGRA2BGR);
+    }
+    ingest_s_ += secondsSince(t0);
+
+    // ---- features: detect and describe on the grey image.
+    t0 = Clock::now();
+    std::vector<cv::KeyPoint> kps;
+    cv::Mat desc;
+    detector_->detectAndCompute(grey, kps, desc);
+    const int norm = detector_->defaultNorm();
+    features_s_ += secondsSince(t0);
+
+    // ---- depth: raw depth for the frame, smoothed and gated copy for the keypoints, robust
+    // depth, distinct features, back-projection.
+    t0 = Clock::now();
+    frame->depth_m.resize(static_cast<size_t>(w) * h);
+    cv::Mat raw(h, w, CV_32F, frame->depth_m.data());
+    rawDepthInIntensityFrame(obs, w, h, raw);
+    const cv::Mat gated = smoothAndGate(raw, depth_);
+
+    CameraModel cam;
+    cam.fx = frame->fx;
+    cam.fy = frame->fy;
+    cam.cx = frame->cx;
+    cam.cy = frame->cy;
+    cam.width = w;
+    cam.height = h;
+    cam.T_robot_camera = frame->T_robot_camera;
+
+    // Keypoints with a robust depth first (cheap), then the within-frame distinctness test
+    // among those only (O(n^2) in their number).
+    std::vector<int> with_depth;
+    std::vector<double> depths;
+    for (int i = 0; i < static_cast<int>(kps.size()); ++i)
+        if (const auto d = robustDepth(gated, kps[static_cast<size_t>(i)].pt, depth_))
+        {
+            with_depth.push_back(i);
+            depths.push_back(*d);
+        }
+    std::vector<cv::KeyPoint> sub_kps;
+    sub_kps.reserve(with_depth.size());
+    cv::Mat sub_desc(static_cast<int>(with_depth.size()), desc.cols, desc.type());
+    for (size_t a = 0; a < with_depth.size(); ++a)
+    {
+        sub_kps.push_back(kps[static_cast<size_t>(with_depth[a])]);
+        desc.row(with_depth[a]).copyTo(sub_desc.row(static_cast<int>(a)));
+    }
+    std::vector<int> kept;
+    if (!sub_kps.empty())
+        kept = selectDistinct(sub_kps, sub_desc, norm, cv::Mat(), selection_, nullptr);
+    // Strongest first (ties by keypoint order), capped.
+    std::stable_sort(kept.begin(), kept.end(), [&](int a, int b) {
+        return sub_kps[static_cast<size_t>(a)].response > sub_kps[static_cast<size_t>(b)].response;
+    });
+
+    counts_.detected = kps.size();
+    counts_.with_depth = with_depth.size();
+    counts_.distinct = kept.size();
+    counts_.kept = std::min(kept.size(), params_.max_features > 0
+                                             ? static_cast<size_t>(params_.max_features)
+                                             : kept.size());
+    MRPT_LOG_DEBUG_STREAM(where << ": keypoints " << counts_.detected << ", with depth "
+                                << counts_.with_depth << ", distinct " << counts_.distinct
+                                << ", kept " << counts_.kept);
+
+    if (steps_ > 0 && obs.timestamp < last_stamp_)
+        MRPT_LOG_THROTTLE_WARN_STREAM(
+            10.0, where << ": RGB-D frame is older than the previous one (" << std::fixed
+                        << mrpt::Clock::toDouble(obs.timestamp) << " < "
+                        << mrpt::Clock::toDouble(last_stamp_) << " s); kept in file order");
+    last_stamp_ = obs.timestamp;
+
+    step = core::Step{};
+    step.index = steps_++;
+    step.stamp = obs.timestamp;
+    step.source = where;
+    step.motions = std::move(p.motions);
+    step.model = core::ObservationModel::Point3D;
+    step.T_robot_sensor = frame->T_robot_camera;
+    step.fov.min_range_m = depth_.min_depth_m;
+    step.fov.max_range_m = depth_.max_depth_m;
+    step.fov.fov_h_rad = std::atan2(cam.cx, cam.fx) + std::atan2(w - cam.cx, cam.fx);
+    step.fov.fov_v_rad = std::atan2(cam.cy, cam.fy) + std::atan2(h - cam.cy, cam.fy);
+    step.fov_from_source = true;
+    step.sensed = true;
+    step.observations.reserve(kept.size());
+    const bool binary = desc.type() == CV_8U;
+    kept.resize(counts_.kept);
+    for (int a : kept)
+    {
+        const cv::KeyPoint& k = sub_kps[static_cast<size_t>(a)];
+        const FeaturePoint f = backProject(k.pt, depths[static_cast<size_t>(a)], cam, depth_);
+        core::LandmarkObservation lo;
+        lo.id = core::kNoId;
+        lo.z = f.p_camera;
+        lo.R = f.cov_camera;
+        if (binary)
+            lo.descriptor = bitsToFloats(sub_desc.ptr<uint8_t>(a), sub_desc.cols);
+        else
+        {
+            const float* d = sub_desc.ptr<float>(a);
+            lo.descriptor.assign(d, d + sub_desc.cols);
+        }
+        lo.u_px = k.pt.x;
+        lo.v_px = k.pt.y;
+        lo.response = k.response;
+        lo.size_px = k.size;
+        if (!lo.z.allFinite() || !lo.R.allFinite())
+            bad(where, what + ": non-finite 3-D point at pixel (" + std::to_string(k.pt.x) +
+                           ", " + std::to_string(k.pt.y) + ")");
+        step.observations.push_back(std::move(lo));
+    }
+    step.rgbd = std::move(frame);
+    depth_s_ += secondsSince(t0);
+    obs.unload();  // external images: free them now
+}
+
+double RgbdFrontend::fractionRead()
+{
+    return fraction_read_;
+}
+
+core::StageSeconds RgbdFrontend::stageSeconds() const
+{
+    return {{"ingest", ingest_s_}, {"features", features_s_}, {"depth", depth_s_}};
+}
+
+bool rgbdFrontendRegistered()
+{
+    return core::frontendRegistry().has("rgbd");
+}
+
+namespace
+{
+const core::Registrar<core::Frontend> kRegister(core::frontendRegistry(), "rgbd", [] {
+    return std::make_unique<RgbdFrontend>();
+});
+}
+
+}  // namespace dekf::frontend

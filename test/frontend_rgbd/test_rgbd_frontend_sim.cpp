@@ -1,0 +1,259 @@
+/// Issue 5, frontend "rgbd" on the synthetic test scene: observations on the true surfaces,
+/// odometry reproducing the true path, RgbdFrame contents, determinism.
+
+#include "RgbdFrontendTestUtil.h"
+
+#include <dekf/core/Stages.h>
+#include <dekf/simulation/rgbd/RgbdGroundTruth.h>
+#include <mrpt/math/CQuaternion.h>
+
+#include <algorithm>
+#include <cmath>
+
+namespace dekf::frontend::test
+{
+namespace
+{
+mrpt::poses::CPose3D toPose(const core::StampedPose& s)
+{
+    const mrpt::math::CQuaternionDouble q(s.q.w(), s.q.x(), s.q.y(), s.q.z());
+    return mrpt::poses::CPose3D(q, s.p.x(), s.p.y(), s.p.z());
+}
+}  // namespace
+
+TEST(RgbdFrontendSim, ObservationsLieOnTheTrueSurfaces)
+{
+    const std::string dir = freshDir("surfaces");
+    const std::string rawlog = simulate(dir);
+    const auto gt = sim::RgbdGroundTruth::load(rawlog);
+    const auto steps = runAll(rawlog);
+    ASSERT_EQ(steps.size(), gt.camera.size());
+    ASSERT_GT(steps.size(), 80u);
+
+    // Noiseless depth of the same frames, from the simulator's renderer.
+    const auto cfg = simConfig();
+    sim::RgbdSimulator simulator(sim::RgbdScenario::load(cfg), 7);
+    sim::RenderBuffers truth;
+
+    size_t frames_with_30 = 0, checked = 0, within = 0;
+    for (size_t k = 0; k < steps.size(); ++k)
+    {
+        const core::Step& s = steps[k];
+        EXPECT_EQ(s.index, k);
+        EXPECT_EQ(s.model, core::ObservationModel::Point3D);
+        EXPECT_TRUE(s.sensed);
+        EXPECT_TRUE(s.fov_from_source);
+        EXPECT_NEAR(core::toSeconds(s.stamp), gt.camera[k].t, 1e-6);
+        EXPECT_NE(s.source.find("room.rawlog record"), std::string::npos);
+        if (s.observations.size() >= 30) ++frames_with_30;
+        ASSERT_TRUE(s.rgbd);
+        // The camera pose on the robot composed with the true robot pose is the true camera.
+        const auto T_world_cam = toPose(gt.robot[k]) + s.T_robot_sensor;
+        const auto T_gt = toPose(gt.camera[k]);
+        // (the TUM files carry 9 decimals)
+        ASSERT_LT((T_world_cam.asVectorVal() - T_gt.asVectorVal()).norm(), 1e-5) << s.source;
+        if (k % 10 != 0) continue;
+        simulator.renderFrame(k, truth);
+        const auto& f = *s.rgbd;
+        for (const auto& o : s.observations)
+        {
+            ASSERT_EQ(o.id, core::kNoId);
+            ASSERT_EQ(o.z.size(), 3);
+            ASSERT_EQ(o.descriptor.size(), 64u);
+            // World point back through the true camera: the keypoint's pixel.
+            double wx, wy, wz, cx, cy, cz;
+            T_gt.composePoint(o.z[0], o.z[1], o.z[2], wx, wy, wz);
+            T_gt.inverseComposePoint(wx, wy, wz, cx, cy, cz);
+            ASSERT_NEAR(f.fx * cx / cz + f.cx, o.u_px, 1e-6);
+            ASSERT_NEAR(f.fy * cy / cz + f.cy, o.v_px, 1e-6);
+            // Its depth against the rendered depth at that pixel, within 3 sigma.
+            const int u = static_cast<int>(std::lround(o.u_px));
+            const int v = static_cast<int>(std::lround(o.v_px));
+            const double d_true = truth.depth[static_cast<size_t>(v) * f.width + u];
+            ++checked;
+            if (std::abs(cz - d_true) <= 3.0 * std::sqrt(o.R(2, 2))) ++within;
+        }
+    }
+    EXPECT_GE(frames_with_30, steps.size() * 9 / 10)
+        << frames_with_30 << " of " << steps.size() << " frames with >= 30 observations";
+    std::cout << within << " of " << checked << " points within 3 sigma of the true depth; "
+              << frames_with_30 << " of " << steps.size() << " frames with >= 30 observations\n";
+    ASSERT_GT(checked, 300u);
+    EXPECT_GE(static_cast<double>(within) / checked, 0.95) << within << " of " << checked;
+}
+
+TEST(RgbdFrontendSim, WheelOdometryReproducesTheTruePath)
+{
+    // Without the simulator's wheel scale errors and slip, the ticks are the true wheel travel.
+    const std::string dir = freshDir("odometry");
+    const std::string rawlog =
+        simulate(dir, {"odometry.left_scale_error=0", "odometry.right_scale_error=0",
+                       "odometry.slip_sigma_per_sqrt_m=0"});
+    const auto gt = sim::RgbdGroundTruth::load(rawlog);
+    const auto steps = runAll(rawlog);
+    ASSERT_GE(steps.size(), 30u);
+    EXPECT_TRUE(steps[0].motions.empty());
+    // Integrate method.md eq. 8 from the true first pose.
+    double x = gt.robot[0].p.x(), y = gt.robot[0].p.y(), th = gt.robot[0].yaw();
+    double max_err = 0;
+    for (size_t k = 1; k < steps.size(); ++k)
+    {
+        ASSERT_EQ(steps[k].motions.size(), 1u) << steps[k].source;
+        const auto& m = steps[k].motions[0];
+        ASSERT_EQ(m.kind, core::Motion::Kind::WheelTravel);
+        EXPECT_DOUBLE_EQ(m.wheel_base_m, 0.35);
+        EXPECT_GT(m.wheel_cov(0, 0), 0);
+        const double ds = 0.5 * (m.ds_left_m + m.ds_right_m);
+        const double dth = (m.ds_right_m - m.ds_left_m) / m.wheel_base_m;
+        x += ds * std::cos(th + 0.5 * dth);
+        y += ds * std::sin(th + 0.5 * dth);
+        th += dth;
+        max_err = std::max(max_err, std::hypot(x - gt.robot[k].p.x(), y - gt.robot[k].p.y()));
+    }
+    // The whole lap (about 9 m and four 90-degree turns) within 3 cm.
+    EXPECT_LT(max_err, 0.03);
+    const double travelled = std::hypot(gt.robot[20].p.x() - gt.robot[0].p.x(),
+                                        gt.robot[20].p.y() - gt.robot[0].p.y());
+    EXPECT_GT(travelled, 1.0);  // the check covers real motion
+
+    // odometry = pose: increments of the integrated odometry pose, with params covariance.
+    const auto pose_steps = runAll(rawlog, {"frontend.odometry=pose"});
+    ASSERT_EQ(pose_steps.size(), steps.size());
+    ASSERT_EQ(pose_steps[5].motions.size(), 1u);
+    EXPECT_EQ(pose_steps[5].motions[0].kind, core::Motion::Kind::PoseIncrement);
+    EXPECT_TRUE(pose_steps[5].motions[0].has_cov);
+    EXPECT_NEAR(pose_steps[5].motions[0].cov(0, 0), 0.01 * 0.01, 1e-12);
+}
+
+TEST(RgbdFrontendSim, RgbdFrameHoldsRawDepthAndColour)
+{
+    const std::string dir = freshDir("frame");
+    const std::string rawlog = simulate(dir);
+    std::vector<std::string> ov;
+    if (const char* e = std::getenv("RGBD_TEST_SET")) ov = {std::string(e)};
+    if (const char* e = std::getenv("RGBD_TEST_SET2")) ov.push_back(e);
+    auto f = makeFrontend(frontendConfig(ov));
+    f->open(rawlog);
+    core::Step s;
+    ASSERT_TRUE(f->next(s));
+    ASSERT_TRUE(s.rgbd);
+    const auto& fr = *s.rgbd;
+    EXPECT_EQ(fr.width, 320);
+    EXPECT_EQ(fr.height, 240);
+    ASSERT_EQ(fr.depth_m.size(), 320u * 240u);
+    ASSERT_EQ(fr.bgr.size(), 320u * 240u * 3u);
+    EXPECT_EQ(fr.T_robot_camera.asVectorVal(), s.T_robot_sensor.asVectorVal());
+    // Not gated to [depth] max_depth_m: far depths (up to the sensor's 5 m) remain.
+    float mx = 0;
+    size_t valid = 0;
+    for (float d : fr.depth_m)
+    {
+        mx = std::max(mx, d);
+        if (d > 0) ++valid;
+    }
+    EXPECT_GT(mx, 3.6f);
+    EXPECT_LE(mx, 5.0f + 1e-3f);
+    EXPECT_GT(valid, fr.depth_m.size() / 2);
+    // Fov from the intrinsics (rgbd_test.ini: fx = 262.5 at 320 px: about 63 deg).
+    EXPECT_NEAR(s.fov.fov_h_rad, 2 * std::atan(160.0 / fr.fx), 0.01);
+    EXPECT_DOUBLE_EQ(s.fov.max_range_m, 3.5);
+    // Stage times and progress.
+    const auto t = f->stageSeconds();
+    EXPECT_EQ(t.size(), 3u);
+    EXPECT_GT(t.at("ingest"), 0.0);
+    EXPECT_GT(t.at("features"), 0.0);
+    EXPECT_GT(t.at("depth"), 0.0);
+    EXPECT_GT(f->fractionRead(), 0.0);
+    size_t n = 1, sum_detected = 0, sum_depth = 0, sum_distinct = 0, sum_kept = 0;
+    do
+    {
+        const auto& c = f->lastFrameCounts();
+        sum_detected += c.detected;
+        sum_depth += c.with_depth;
+        sum_distinct += c.distinct;
+        sum_kept += c.kept;
+        EXPECT_EQ(c.kept, s.observations.size());
+        EXPECT_LE(c.kept, 300u);
+    } while (f->next(s) && ++n);
+    std::cout << "per frame: keypoints " << sum_detected / n << ", with depth " << sum_depth / n
+              << ", distinct " << sum_distinct / n << ", kept " << sum_kept / n << "\n";
+    EXPECT_GT(sum_kept / n, 50u);
+    EXPECT_DOUBLE_EQ(f->fractionRead(), 1.0);
+}
+
+TEST(RgbdFrontendSim, ExternalImagesGiveTheSameObservations)
+{
+    const std::string dir_in = freshDir("inline");
+    const std::string dir_ex = freshDir("external");
+    const std::string in = simulate(dir_in);
+    const std::string ex = simulate(dir_ex, {"output.image_storage=external"});
+    const auto a = runAll(in);
+    const auto b = runAll(ex);
+    ASSERT_EQ(a.size(), b.size());
+    for (size_t k = 0; k < a.size(); ++k) expectSameObservations(a[k], b[k]);
+
+    // A missing image file: named, with the record.
+    {
+        std::vector<std::string> pngs;
+        for (const auto& e : std::filesystem::directory_iterator(dir_ex + "/room_Images"))
+            pngs.push_back(e.path().string());
+        std::sort(pngs.begin(), pngs.end());
+        ASSERT_EQ(pngs.size(), a.size());
+        std::filesystem::rename(pngs[2], pngs[2] + ".bak");
+        const std::string e = [&] {
+            try
+            {
+                runAll(ex);
+            }
+            catch (const std::runtime_error& err)
+            {
+                return std::string(err.what());
+            }
+            return std::string();
+        }();
+        EXPECT_NE(e.find(pngs[2]), std::string::npos) << e;
+        EXPECT_NE(e.find("record 5"), std::string::npos) << e;
+        std::filesystem::rename(pngs[2] + ".bak", pngs[2]);
+    }
+
+    // Without the images folder: a clear message naming it.
+    std::filesystem::rename(dir_ex + "/room_Images", dir_ex + "/moved_Images");
+    auto f = makeFrontend(frontendConfig());
+    f->open(ex);
+    core::Step s;
+    try
+    {
+        f->next(s);
+        FAIL() << "expected an error for the missing images folder";
+    }
+    catch (const std::runtime_error& e)
+    {
+        const std::string msg = e.what();
+        EXPECT_NE(msg.find(dir_ex + "/room_Images"), std::string::npos) << msg;
+        EXPECT_NE(msg.find("does not exist"), std::string::npos) << msg;
+        EXPECT_NE(msg.find("record 1"), std::string::npos) << msg;
+    }
+}
+
+TEST(RgbdFrontendSim, DeterministicAndRegistered)
+{
+    const std::string dir = freshDir("determinism");
+    const std::string rawlog = simulate(dir);
+    ASSERT_TRUE(rgbdFrontendRegistered());
+    ASSERT_TRUE(core::frontendRegistry().has("rgbd"));
+    auto fe = core::frontendRegistry().create("rgbd", "test");
+    const auto cfg = frontendConfig({"frontend.threads=1", "frontend.prefetch=false"});
+    fe->configure(cfg, "frontend");
+    fe->open(rawlog);
+    const auto b = runAll(rawlog, {"frontend.threads=2"});
+    core::Step s;
+    size_t k = 0;
+    while (fe->next(s))
+    {
+        ASSERT_LT(k, b.size());
+        expectSameObservations(s, b[k++]);
+    }
+    EXPECT_EQ(k, b.size());
+}
+
+}  // namespace dekf::frontend::test

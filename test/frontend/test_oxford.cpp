@@ -62,11 +62,10 @@ TEST(OxfordIssue3, SurfNotMoreThanFivePointsBelowTheReference)
     {
         ASSERT_EQ(n[seq], 5) << seq;
         const double rep = sum[seq].first / 5, ms = sum[seq].second / 5;
-        // At most 5 points below the reference (above it is better, not a failure). One known
-        // gap: leuven repeatability measured 63.1 against 69 - 5 = 64, so issue 3 is not closed;
-        // that figure is guarded at its measured level against regressions instead.
-        const double rep_floor = seq == "leuven" ? 62.0 : 100 * ref.rep - 5.0;
-        EXPECT_GE(100 * rep, rep_floor) << seq << " repeatability";
+        // At most 5 points below the reference on every sequence (above it is better, not a
+        // failure). Measured: graf 32.4 / 19.2, boat 60.0 / 37.4, bikes 85.6 / 72.4,
+        // leuven 69.1 / 48.1 (docs/features.md).
+        EXPECT_GE(100 * rep, 100 * ref.rep - 5.0) << seq << " repeatability";
         EXPECT_GE(100 * ms, 100 * ref.ms - 5.0) << seq << " matching score";
         std::printf("%s: repeatability %.1f (ref %.0f), matching score %.1f (ref %.0f)\n",
                     seq.c_str(), 100 * rep, 100 * ref.rep, 100 * ms, 100 * ref.ms);

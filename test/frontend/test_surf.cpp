@@ -95,8 +95,9 @@ TEST_P(SurfRotation, RepeatableAndMatchable)
     const cv::Size size = texturedImage().size();
     const HomographyScores s = scoreTransform(rotationAboutCentre(size, GetParam()), defaults());
     EXPECT_GT(s.common1, 100);
-    // Measured (issue 3): 30 deg: 0.79 / 0.65 / 0.94; 60 deg: 0.81 / 0.67 / 0.93;
-    // 90 deg: 1.00 / 0.88 / 1.00.
+    // Measured (issue 3, current defaults): 30 deg: 0.82 / 0.70 / 0.96; 60 deg: 0.85 / 0.70 /
+    // 0.96; 90 deg: 0.98 / 0.85 / 0.99 (before: 0.79 / 0.65 / 0.94, 0.81 / 0.67 / 0.93, 1.00 /
+    // 0.88 / 1.00).
     EXPECT_GE(s.repeatability, 0.68) << "rotation " << GetParam();
     EXPECT_GE(s.matching_score, 0.55) << "rotation " << GetParam();
     EXPECT_GE(s.precision, 0.83) << "rotation " << GetParam();
@@ -113,7 +114,8 @@ TEST_P(SurfScale, RepeatableAndMatchable)
     const cv::Size size = texturedImage().size();
     const HomographyScores s = scoreTransform(zoomAboutCentre(size, GetParam()), defaults());
     EXPECT_GT(s.common1, 30);
-    // Measured (issue 3): 1.5: 0.77 / 0.67; 2: 0.82 / 0.72.
+    // Measured (issue 3, current defaults): 1.5: 0.79 / 0.69; 2: 0.83 / 0.77 (before: 0.77 /
+    // 0.67, 0.82 / 0.72).
     EXPECT_GE(s.repeatability, 0.65) << "scale " << GetParam();
     EXPECT_GE(s.matching_score, 0.55) << "scale " << GetParam();
 }
@@ -123,7 +125,8 @@ INSTANTIATE_TEST_SUITE_P(Issue3, SurfScale, ::testing::Values(1.5, 2.0));
 TEST(Surf, NoiseKeepsRepeatability)
 {
     const HomographyScores s = scoreTransform(cv::Matx33d::eye(), defaults(), 8.0);
-    // Measured (issue 3): 0.91 / 0.88 with sigma 8 grey levels.
+    // Measured (issue 3, current defaults): 0.95 / 0.90 with sigma 8 grey levels (before: 0.91 /
+    // 0.88).
     EXPECT_GE(s.repeatability, 0.80);
     EXPECT_GE(s.matching_score, 0.75);
 }
@@ -394,7 +397,7 @@ TEST(SurfParams, LoadsEveryKeyAndRejectsBadValuesNamingThem)
     const auto cfg = core::Config::fromText(
         "[surf]\nhessian_threshold = 321\noctaves = 3\nlayers = 3\nextended = true\n"
         "upright = true\nmax_keypoints = 50\nspread_grid = 4\ninitial_step = 2\n"
-        "first_subsampled_octave = 1\n",
+        "first_subsampled_octave = 2\ninterpolation_moves = 2\n",
         "test.ini");
     const SurfParams p = SurfParams::load(cfg);
     EXPECT_EQ(p.hessian_threshold, 321);
@@ -405,11 +408,13 @@ TEST(SurfParams, LoadsEveryKeyAndRejectsBadValuesNamingThem)
     EXPECT_EQ(p.max_keypoints, 50);
     EXPECT_EQ(p.spread_grid, 4);
     EXPECT_EQ(p.initial_step, 2);
-    EXPECT_EQ(p.first_subsampled_octave, 1);
+    EXPECT_EQ(p.first_subsampled_octave, 2);
+    EXPECT_EQ(p.interpolation_moves, 2);
     EXPECT_NO_THROW(cfg.checkAllUsed());
 
     for (const std::string bad : {"octaves = 0", "layers = 12", "hessian_threshold = -1",
-                                  "max_keypoints = -5", "initial_step = 3"})
+                                  "max_keypoints = -5", "initial_step = 3",
+                                  "interpolation_moves = 5"})
     {
         const auto c = core::Config::fromText("[surf]\n" + bad + "\n", "bad.ini");
         try

@@ -24,10 +24,11 @@ namespace
 constexpr float kPi = 3.14159265358979323846f;
 /// Relative weight of Dxy in the determinant (0.9^2, Bay et al. 2008 eq. 4).
 constexpr float kDxyWeight = 0.81f;
-/// Maximum sub-sample offset accepted by the quadratic interpolation (Brown and Lowe 2002).
-constexpr float kMaxOffset = 0.5f;
-/// Moves of the interpolation to a neighbouring sample before a candidate is dropped.
-constexpr int kMaxMoves = 2;
+/// Offset beyond which a fit moves to the neighbouring sample (interpolation_moves > 0).
+constexpr float kMoveOffset = 0.5f;
+/// Largest offset (samples, in x, y and layer) of the accepted fit without moves, as the
+/// reference (OpenCV contrib SURF) accepts its single quadratic fit.
+constexpr float kMaxOffsetNoMoves = 1.0f;
 /// Orientation: samples within radius 6 s at step s, Gaussian sigma 2 s, window pi/3.
 constexpr int kOriRadius = 6;
 constexpr float kOriSigma = 2.0f;
@@ -311,14 +312,15 @@ std::vector<cv::KeyPoint> fastHessian(const Integral& in, const SurfParams& p)
                                 }
                             }
                             if (!is_max) continue;
-                            // Quadratic fit on the 3x3x3 neighbourhood [layer][row][col]; an
-                            // offset beyond half a sample (x, y or layer) moves the fit to that
-                            // neighbour (Brown and Lowe 2002), at most kMaxMoves times.
+                            // Quadratic fit on the 3x3x3 neighbourhood [layer][row][col]
+                            // (Brown and Lowe 2002). interpolation_moves = 0: one fit, kept when
+                            // every offset is within one sample. Otherwise an offset beyond half
+                            // a sample moves the fit to that neighbour, at most that many times.
                             int kk = k, jj = j, li = i;
                             float nb[3][3][3];
                             float off[3];
                             bool ok = false;
-                            for (int move = 0; move <= kMaxMoves; ++move)
+                            for (int move = 0; move <= p.interpolation_moves; ++move)
                             {
                                 for (int ls = 0; ls < 3; ++ls)
                                     for (int dj = 0; dj < 3; ++dj)
@@ -330,14 +332,23 @@ std::vector<cv::KeyPoint> fastHessian(const Integral& in, const SurfParams& p)
                                             nb[ls][dj][dk] = row[kk + dk - 1];
                                     }
                                 if (!quadraticOffset(nb, off)) break;
+                                if (p.interpolation_moves == 0)
+                                {
+                                    // One fit, kept when within one sample (as the reference).
+                                    ok = std::abs(off[0]) <= kMaxOffsetNoMoves &&
+                                         std::abs(off[1]) <= kMaxOffsetNoMoves &&
+                                         std::abs(off[2]) <= kMaxOffsetNoMoves;
+                                    break;
+                                }
                                 auto sgn = [](float x)
-                                { return x > kMaxOffset ? 1 : (x < -kMaxOffset ? -1 : 0); };
+                                { return x > kMoveOffset ? 1 : (x < -kMoveOffset ? -1 : 0); };
                                 const int mk = sgn(off[0]), mj = sgn(off[1]), ml = sgn(off[2]);
                                 if (mk == 0 && mj == 0 && ml == 0)
                                 {
                                     ok = true;
                                     break;
                                 }
+                                if (move == p.interpolation_moves) break;
                                 kk += mk;
                                 jj += mj;
                                 li += ml;
@@ -701,6 +712,7 @@ SurfParams SurfParams::load(const core::Config& cfg, const std::string& section)
     DEKF_LOAD(cfg, section, p, spread_grid);
     DEKF_LOAD(cfg, section, p, initial_step);
     DEKF_LOAD(cfg, section, p, first_subsampled_octave);
+    DEKF_LOAD(cfg, section, p, interpolation_moves);
     p.validate(cfg, section);
     return p;
 }
@@ -714,6 +726,7 @@ void SurfParams::validate(const core::Config& cfg, const std::string& section) c
     core::checkRange(cfg, section, "spread_grid", spread_grid, 1, 64);
     core::checkRange(cfg, section, "initial_step", initial_step, 1, 2);
     core::checkRange(cfg, section, "first_subsampled_octave", first_subsampled_octave, 1, 8);
+    core::checkRange(cfg, section, "interpolation_moves", interpolation_moves, 0, 4);
 }
 
 void SurfParams::validate() const
@@ -733,6 +746,8 @@ void SurfParams::validate() const
     if (first_subsampled_octave < 1 || first_subsampled_octave > 8)
         bad("first_subsampled_octave", first_subsampled_octave,
             "1 <= first_subsampled_octave <= 8");
+    if (interpolation_moves < 0 || interpolation_moves > 4)
+        bad("interpolation_moves", interpolation_moves, "0 <= interpolation_moves <= 4");
 }
 
 Surf::Surf(const SurfParams& params) : params_(params)

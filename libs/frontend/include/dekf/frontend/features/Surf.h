@@ -49,9 +49,14 @@ struct SurfParams
     /// Sampling step of the first octave in pixels (1 or 2; the paper's implementation uses 2).
     int initial_step = 1;
     /// Octaves before this one are sampled at `initial_step`; from it on the step doubles per
-    /// octave. 1 is the paper's (and OpenCV's) scheme; 2 keeps octave 1 at full resolution,
-    /// which measured better on the Oxford blur and zoom sequences (docs/features.md).
-    int first_subsampled_octave = 2;
+    /// octave. 1 is the paper's (and OpenCV's) scheme, which keeps the 3x3 suppression window
+    /// proportional to the filter; 2 keeps octave 1 at full resolution (the earlier default:
+    /// several maxima per blob in low-contrast images, see docs/features.md).
+    int first_subsampled_octave = 1;
+    /// Sub-pixel interpolation: 0 = one quadratic fit, kept when its offset is within one
+    /// sample in x, y and layer (as OpenCV contrib's SURF); n > 0 = an offset beyond half a
+    /// sample moves the fit to that neighbour, at most n times, else the point is dropped.
+    int interpolation_moves = 0;
 
     /// Reads every key of `section` (missing keys keep their defaults), then validate().
     static SurfParams load(const core::Config& cfg, const std::string& section = "surf");

@@ -1,0 +1,1010 @@
+#include <dekf/mapping/StaticMap.h>
+
+#include <octomap/ColorOcTree.h>
+#include <octomap/OcTree.h>
+
+#include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <deque>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <map>
+#include <random>
+#include <sstream>
+#include <stdexcept>
+#include <unordered_map>
+
+#include "PclExport.h"
+
+namespace dekf::mapping
+{
+// --------------------------------------------------------------------------------------------
+// Parameters
+// --------------------------------------------------------------------------------------------
+void StaticMapParams::load(const core::Config& cfg, const std::string& s)
+{
+    DEKF_LOAD(cfg, s, *this, keyframe_min_translation_m);
+    DEKF_LOAD(cfg, s, *this, keyframe_min_rotation_deg);
+    DEKF_LOAD(cfg, s, *this, keyframe_every_n_frames);
+    DEKF_LOAD(cfg, s, *this, depth_stride_px);
+    DEKF_LOAD(cfg, s, *this, max_depth_m);
+    DEKF_LOAD(cfg, s, *this, voxel_size_m);
+    DEKF_LOAD(cfg, s, *this, min_points_per_voxel);
+    DEKF_LOAD(cfg, s, *this, max_map_voxels);
+    DEKF_LOAD(cfg, s, *this, octomap_resolution_m);
+    DEKF_LOAD(cfg, s, *this, octomap_ray_stride);
+    DEKF_LOAD(cfg, s, *this, use_colour);
+    DEKF_LOAD(cfg, s, *this, exclude_dynamic);
+    DEKF_LOAD(cfg, s, *this, seed_surface_tol_m);
+    DEKF_LOAD(cfg, s, *this, segment_max_radius_m);
+    DEKF_LOAD(cfg, s, *this, segment_link_m);
+    DEKF_LOAD(cfg, s, *this, segment_link_footprints);
+    DEKF_LOAD(cfg, s, *this, map_link_m);
+    DEKF_LOAD(cfg, s, *this, floor_band_m);
+    DEKF_LOAD(cfg, s, *this, plane_band_m);
+    DEKF_LOAD(cfg, s, *this, plane_min_extent_m);
+    DEKF_LOAD(cfg, s, *this, plane_min_share);
+    DEKF_LOAD(cfg, s, *this, plane_max_tilt_deg);
+    DEKF_LOAD(cfg, s, *this, plane_max_depth_m);
+    DEKF_LOAD(cfg, s, *this, plane_ransac_dist_m);
+    DEKF_LOAD(cfg, s, *this, plane_ransac_iterations);
+    DEKF_LOAD(cfg, s, *this, max_planes_per_keyframe);
+    validate(cfg, s);
+}
+
+void StaticMapParams::validate(const core::Config& cfg, const std::string& s) const
+{
+    using core::checkNonNegative;
+    using core::checkPositive;
+    using core::checkRange;
+    checkNonNegative(cfg, s, "keyframe_min_translation_m", keyframe_min_translation_m);
+    checkRange(cfg, s, "keyframe_min_rotation_deg", keyframe_min_rotation_deg, 0.0, 180.0);
+    checkRange(cfg, s, "keyframe_every_n_frames", keyframe_every_n_frames, 0, 1e6);
+    checkRange(cfg, s, "depth_stride_px", depth_stride_px, 1, 64);
+    checkPositive(cfg, s, "max_depth_m", max_depth_m);
+    checkRange(cfg, s, "voxel_size_m", voxel_size_m, 0.002, 1.0);
+    checkRange(cfg, s, "min_points_per_voxel", min_points_per_voxel, 1, 1e6);
+    checkRange(cfg, s, "max_map_voxels", max_map_voxels, 1, 1e9);
+    checkRange(cfg, s, "octomap_resolution_m", octomap_resolution_m, 0.005, 2.0);
+    checkRange(cfg, s, "octomap_ray_stride", octomap_ray_stride, 1, 16);
+    checkPositive(cfg, s, "seed_surface_tol_m", seed_surface_tol_m);
+    checkPositive(cfg, s, "segment_max_radius_m", segment_max_radius_m);
+    checkPositive(cfg, s, "segment_link_m", segment_link_m);
+    checkNonNegative(cfg, s, "segment_link_footprints", segment_link_footprints);
+    checkPositive(cfg, s, "map_link_m", map_link_m);
+    checkNonNegative(cfg, s, "floor_band_m", floor_band_m);
+    checkNonNegative(cfg, s, "plane_band_m", plane_band_m);
+    checkPositive(cfg, s, "plane_min_extent_m", plane_min_extent_m);
+    checkRange(cfg, s, "plane_min_share", plane_min_share, 0.0, 1.0);
+    checkRange(cfg, s, "plane_max_tilt_deg", plane_max_tilt_deg, 0.1, 45.0);
+    checkPositive(cfg, s, "plane_max_depth_m", plane_max_depth_m);
+    checkPositive(cfg, s, "plane_ransac_dist_m", plane_ransac_dist_m);
+    checkRange(cfg, s, "plane_ransac_iterations", plane_ransac_iterations, 1, 100000);
+    checkRange(cfg, s, "max_planes_per_keyframe", max_planes_per_keyframe, 0, 32);
+    if (map_link_m < voxel_size_m)
+        cfg.fail(s, "map_link_m",
+                 "violates map_link_m >= voxel_size_m (" + std::to_string(voxel_size_m) + ")");
+}
+
+// --------------------------------------------------------------------------------------------
+// Internals
+// --------------------------------------------------------------------------------------------
+namespace
+{
+using Clock = std::chrono::steady_clock;
+double secondsSince(Clock::time_point t0)
+{
+    return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+constexpr int kKeyBits = 21;
+constexpr int64_t kKeyOffset = int64_t(1) << (kKeyBits - 1);
+constexpr int64_t kKeyMask = (int64_t(1) << kKeyBits) - 1;
+
+struct VoxelIndex
+{
+    int64_t x, y, z;
+};
+
+uint64_t packKey(int64_t x, int64_t y, int64_t z)
+{
+    return (static_cast<uint64_t>((x + kKeyOffset) & kKeyMask) << (2 * kKeyBits)) |
+           (static_cast<uint64_t>((y + kKeyOffset) & kKeyMask) << kKeyBits) |
+           static_cast<uint64_t>((z + kKeyOffset) & kKeyMask);
+}
+
+/// Accumulated depth points of one voxel.
+struct Voxel
+{
+    float sum_x = 0, sum_y = 0, sum_z = 0;
+    float sum_b = 0, sum_g = 0, sum_r = 0;
+    uint32_t count = 0;
+    Eigen::Vector3f centroid() const
+    {
+        const float k = 1.0f / static_cast<float>(count);
+        return {sum_x * k, sum_y * k, sum_z * k};
+    }
+};
+
+/// A dominant plane of the room (wall, ceiling): n.p + d = 0, applied inside its box.
+struct StructurePlane
+{
+    Eigen::Vector3d n = Eigen::Vector3d::UnitZ();
+    double d = 0;
+    Eigen::Vector3d lo, hi;  ///< box of its inliers (grown when applied)
+    size_t support = 0;
+};
+
+/// The decimated points of one keyframe.
+struct FrameGrid
+{
+    int gw = 0, gh = 0;
+    std::vector<Eigen::Vector3f> p_world;
+    std::vector<float> depth;  ///< 0 = invalid
+    std::vector<uint8_t> structure;
+    std::vector<uint8_t> member;
+    size_t index(int gx, int gy) const { return static_cast<size_t>(gy) * gw + gx; }
+};
+}  // namespace
+
+struct StaticMap::Impl
+{
+    StaticMapParams p;
+    std::unordered_map<uint64_t, Voxel> voxels;
+    std::unique_ptr<octomap::OcTree> octree;
+    std::vector<StructurePlane> planes;
+    std::vector<core::LandmarkEstimate> last_landmarks;
+    bool have_keyframe = false;
+    mrpt::poses::CPose3D last_keyframe_pose;
+    size_t frames_since_keyframe = 0;
+    Stats stats;
+    double t_integration = 0, t_segmentation = 0, t_export = 0;
+    core::MapPoints final_points;
+    bool written = false;
+    mrpt::system::COutputLogger* log = nullptr;
+
+    void reset()
+    {
+        voxels.clear();
+        octree = std::make_unique<octomap::OcTree>(p.octomap_resolution_m);
+        planes.clear();
+        have_keyframe = false;
+        frames_since_keyframe = 0;
+        stats = {};
+    }
+
+    VoxelIndex indexOf(const Eigen::Vector3f& q) const
+    {
+        const double inv = 1.0 / p.voxel_size_m;
+        return {static_cast<int64_t>(std::floor(q.x() * inv)),
+                static_cast<int64_t>(std::floor(q.y() * inv)),
+                static_cast<int64_t>(std::floor(q.z() * inv))};
+    }
+    uint64_t keyOf(const Eigen::Vector3f& q) const
+    {
+        const auto i = indexOf(q);
+        return packKey(i.x, i.y, i.z);
+    }
+
+    bool isKeyframe(const mrpt::poses::CPose3D& T_world_camera)
+    {
+        ++frames_since_keyframe;
+        if (!have_keyframe) return true;
+        if (p.keyframe_every_n_frames > 0 &&
+            frames_since_keyframe >= static_cast<size_t>(p.keyframe_every_n_frames))
+            return true;
+        const mrpt::poses::CPose3D rel = T_world_camera - last_keyframe_pose;
+        if (rel.translation().norm() >= p.keyframe_min_translation_m) return true;
+        const Eigen::Matrix3d R = rel.getRotationMatrix().asEigen();
+        const double c = std::clamp((R.trace() - 1.0) / 2.0, -1.0, 1.0);
+        return std::acos(c) * 180.0 / M_PI >= p.keyframe_min_rotation_deg;
+    }
+
+    bool isStructure(const Eigen::Vector3f& q) const
+    {
+        if (q.z() < p.floor_band_m) return true;
+        const Eigen::Vector3d x = q.cast<double>();
+        constexpr double kBoxMargin = 0.2;
+        for (const auto& pl : planes)
+        {
+            if (std::abs(pl.n.dot(x) + pl.d) > p.plane_band_m) continue;
+            if ((x.array() < pl.lo.array() - kBoxMargin).any() ||
+                (x.array() > pl.hi.array() + kBoxMargin).any())
+                continue;
+            return true;
+        }
+        return false;
+    }
+
+    void buildGrid(const core::RgbdFrame& f, const mrpt::poses::CPose3D& T_wc, FrameGrid& g) const;
+    void detectPlanes(const FrameGrid& g, size_t frame_index);
+    void mergePlane(const StructurePlane& pl);
+    void segmentFrame(const core::RgbdFrame& f, const mrpt::poses::CPose3D& T_wc,
+                      const core::Step& step, const core::Backend& backend,
+                      const std::vector<core::LandmarkEstimate>& lms, FrameGrid& g) const;
+    void integrate(const core::RgbdFrame& f, const mrpt::poses::CPose3D& T_wc, FrameGrid& g);
+    size_t removeMappedObjects(const std::vector<core::LandmarkEstimate>& lms);
+    void insertRays(const octomap::Pointcloud& cloud, const octomap::point3d& origin);
+    core::MapPoints points() const;
+};
+
+void StaticMap::Impl::buildGrid(const core::RgbdFrame& f, const mrpt::poses::CPose3D& T_wc,
+                                FrameGrid& g) const
+{
+    const int s = p.depth_stride_px;
+    g.gw = (f.width + s - 1) / s;
+    g.gh = (f.height + s - 1) / s;
+    const size_t n = static_cast<size_t>(g.gw) * g.gh;
+    g.p_world.assign(n, Eigen::Vector3f::Zero());
+    g.depth.assign(n, 0.0f);
+    g.structure.assign(n, 0);
+    g.member.assign(n, 0);
+    const Eigen::Matrix3f R = T_wc.getRotationMatrix().asEigen().cast<float>();
+    const Eigen::Vector3f t(static_cast<float>(T_wc.x()), static_cast<float>(T_wc.y()),
+                            static_cast<float>(T_wc.z()));
+    const float ifx = static_cast<float>(1.0 / f.fx), ify = static_cast<float>(1.0 / f.fy);
+    const float cx = static_cast<float>(f.cx), cy = static_cast<float>(f.cy);
+    for (int gy = 0; gy < g.gh; ++gy)
+        for (int gx = 0; gx < g.gw; ++gx)
+        {
+            const int u = gx * s, v = gy * s;
+            const float d = f.depth_m[static_cast<size_t>(v) * f.width + u];
+            if (!(d > 0.0f) || !std::isfinite(d)) continue;
+            const size_t i = g.index(gx, gy);
+            g.depth[i] = d;
+            const Eigen::Vector3f pc((u - cx) * ifx * d, (v - cy) * ify * d, d);
+            g.p_world[i] = R * pc + t;
+        }
+}
+
+void StaticMap::Impl::mergePlane(const StructurePlane& pl)
+{
+    for (auto& q : planes)
+    {
+        const double c = q.n.dot(pl.n);
+        if (std::abs(c) < std::cos(5.0 * M_PI / 180.0)) continue;
+        const double d = c > 0 ? pl.d : -pl.d;
+        if (std::abs(q.d - d) > 0.05) continue;
+        // Same plane: keep the better supported equation, widen the box.
+        if (pl.support > q.support)
+        {
+            q.n = c > 0 ? pl.n : Eigen::Vector3d(-pl.n);
+            q.d = d;
+            q.support = pl.support;
+        }
+        q.lo = q.lo.cwiseMin(pl.lo);
+        q.hi = q.hi.cwiseMax(pl.hi);
+        return;
+    }
+    constexpr size_t kMaxPlanes = 64;
+    if (planes.size() < kMaxPlanes) planes.push_back(pl);
+}
+
+void StaticMap::Impl::detectPlanes(const FrameGrid& g, size_t frame_index)
+{
+    if (p.max_planes_per_keyframe == 0) return;
+    std::vector<Eigen::Vector3d> pts;
+    pts.reserve(g.depth.size());
+    for (size_t i = 0; i < g.depth.size(); ++i)
+        if (g.depth[i] > 0 && g.depth[i] <= p.plane_max_depth_m &&
+            g.p_world[i].z() >= p.floor_band_m)
+            pts.push_back(g.p_world[i].cast<double>());
+    const size_t n_all = pts.size();
+    if (n_all < 50) return;
+    // Evaluate hypotheses on at most 2000 points (a fixed stride keeps it deterministic).
+    std::mt19937 rng(static_cast<uint32_t>(1000003u * (frame_index + 1)));
+    // Walls and ceilings are level: a tilted plane through an object face and the wall strip
+    // beside it must not pass as a wall.
+    const double tilt = p.plane_max_tilt_deg * M_PI / 180.0;
+    const double cos_tol = std::cos(tilt), sin_tol = std::sin(tilt);
+    std::vector<uint8_t> used(n_all, 0);
+    for (int k = 0; k < p.max_planes_per_keyframe; ++k)
+    {
+        std::vector<size_t> idx;
+        for (size_t i = 0; i < n_all; ++i)
+            if (!used[i]) idx.push_back(i);
+        if (idx.size() < 50) break;
+        const size_t step = std::max<size_t>(1, idx.size() / 2000);
+        std::uniform_int_distribution<size_t> pick(0, idx.size() - 1);
+        size_t best_count = 0;
+        Eigen::Vector3d best_n = Eigen::Vector3d::UnitZ();
+        double best_d = 0;
+        for (int it = 0; it < p.plane_ransac_iterations; ++it)
+        {
+            const Eigen::Vector3d& a = pts[idx[pick(rng)]];
+            const Eigen::Vector3d& b = pts[idx[pick(rng)]];
+            const Eigen::Vector3d& c = pts[idx[pick(rng)]];
+            Eigen::Vector3d nrm = (b - a).cross(c - a);
+            const double len = nrm.norm();
+            if (len < 1e-9) continue;
+            nrm /= len;
+            const bool vertical = std::abs(nrm.z()) < sin_tol;
+            const bool horizontal = std::abs(nrm.z()) > cos_tol;
+            if (!vertical && !horizontal) continue;
+            const double d = -nrm.dot(a);
+            size_t count = 0;
+            for (size_t j = 0; j < idx.size(); j += step)
+                if (std::abs(nrm.dot(pts[idx[j]]) + d) < p.plane_ransac_dist_m) ++count;
+            if (count > best_count)
+            {
+                best_count = count;
+                best_n = nrm;
+                best_d = d;
+            }
+        }
+        if (best_count == 0) break;
+        // Inliers over all points, least-squares refit (PCA), extent along the plane.
+        std::vector<size_t> in;
+        for (size_t i : idx)
+            if (std::abs(best_n.dot(pts[i]) + best_d) < p.plane_ransac_dist_m) in.push_back(i);
+        if (in.size() < 3 || static_cast<double>(in.size()) < p.plane_min_share * n_all) break;
+        Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+        for (size_t i : in) mean += pts[i];
+        mean /= static_cast<double>(in.size());
+        Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
+        for (size_t i : in) C += (pts[i] - mean) * (pts[i] - mean).transpose();
+        Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(C);
+        Eigen::Vector3d nrm = es.eigenvectors().col(0).normalized();
+        for (size_t i : in) used[i] = 1;
+        const bool vertical = std::abs(nrm.z()) < sin_tol;
+        const bool horizontal = std::abs(nrm.z()) > cos_tol;
+        if (!vertical && !horizontal) continue;
+        StructurePlane pl;
+        pl.n = nrm;
+        pl.d = -nrm.dot(mean);
+        pl.lo = Eigen::Vector3d::Constant(std::numeric_limits<double>::max());
+        pl.hi = -pl.lo;
+        for (size_t i : in)
+        {
+            pl.lo = pl.lo.cwiseMin(pts[i]);
+            pl.hi = pl.hi.cwiseMax(pts[i]);
+        }
+        // Extent: the longest run of occupied 10 cm bins along an in-plane horizontal axis, so
+        // that coplanar pieces far apart (a box face and a strip of a side wall) do not add up.
+        auto longestRun = [&](const Eigen::Vector3d& axis)
+        {
+            constexpr double kBin = 0.10;
+            std::map<int64_t, int> bins;
+            for (size_t i : in) ++bins[static_cast<int64_t>(std::floor(axis.dot(pts[i]) / kBin))];
+            // a bin counts when it holds at least a quarter of the mean bin count (a plane
+            // grazing the noise tail of another surface leaves sparse bins)
+            double mean = 0;
+            for (const auto& kv : bins) mean += kv.second;
+            mean /= static_cast<double>(std::max<size_t>(1, bins.size()));
+            const double min_count = std::max(3.0, 0.25 * mean);
+            double best_run = 0, run = 0;
+            int64_t prev = std::numeric_limits<int64_t>::min();
+            for (const auto& kv : bins)
+            {
+                if (kv.second < min_count) continue;
+                run = (kv.first == prev + 1) ? run + kBin : kBin;
+                prev = kv.first;
+                best_run = std::max(best_run, run);
+            }
+            return best_run;
+        };
+        const double extent = vertical
+                                  ? longestRun(nrm.cross(Eigen::Vector3d::UnitZ()).normalized())
+                                  : std::max(longestRun(Eigen::Vector3d::UnitX()),
+                                             longestRun(Eigen::Vector3d::UnitY()));
+        if (extent < p.plane_min_extent_m) continue;
+        pl.support = in.size();
+        mergePlane(pl);
+    }
+}
+
+void StaticMap::Impl::segmentFrame(const core::RgbdFrame& f, const mrpt::poses::CPose3D& T_wc,
+                                   const core::Step& step, const core::Backend& backend,
+                                   const std::vector<core::LandmarkEstimate>& lms,
+                                   FrameGrid& g) const
+{
+    const int s = p.depth_stride_px;
+    // Seeds: grid cells with a surface, and the 3-D places they stand for.
+    std::vector<size_t> seed_cells;
+    std::vector<Eigen::Vector3f> seed_points;
+    std::map<core::LandmarkId, const core::LandmarkEstimate*> dyn;
+    for (const auto& l : lms)
+        if (l.cls == core::LandmarkClass::Dynamic) dyn[l.id] = &l;
+    if (dyn.empty()) return;
+
+    // (a) pixels of this frame's observations associated with a dynamic landmark
+    const auto assoc = backend.associations();
+    for (size_t k = 0; k < assoc.size() && k < step.observations.size(); ++k)
+    {
+        if (assoc[k] == core::kNoId || !dyn.count(assoc[k])) continue;
+        const auto& o = step.observations[k];
+        if (!std::isfinite(o.u_px) || !std::isfinite(o.v_px)) continue;
+        const int gx0 = static_cast<int>(std::lround(o.u_px / s));
+        const int gy0 = static_cast<int>(std::lround(o.v_px / s));
+        // nearest valid cell within one cell
+        size_t best = std::numeric_limits<size_t>::max();
+        int best_d2 = 100;
+        for (int dy = -1; dy <= 1; ++dy)
+            for (int dx = -1; dx <= 1; ++dx)
+            {
+                const int gx = gx0 + dx, gy = gy0 + dy;
+                if (gx < 0 || gy < 0 || gx >= g.gw || gy >= g.gh) continue;
+                const size_t i = g.index(gx, gy);
+                if (g.depth[i] <= 0) continue;
+                if (dx * dx + dy * dy < best_d2)
+                {
+                    best_d2 = dx * dx + dy * dy;
+                    best = i;
+                }
+            }
+        if (best != std::numeric_limits<size_t>::max())
+        {
+            seed_cells.push_back(best);
+            seed_points.push_back(g.p_world[best]);
+        }
+    }
+    // (b) the places (new and old) of dynamic landmarks, where the frame shows a surface there
+    const mrpt::poses::CPose3D T_cw = -T_wc;
+    auto seedAtPlace = [&](const Eigen::Vector3d& pw)
+    {
+        double cxp, cyp, czp;
+        T_cw.composePoint(pw.x(), pw.y(), pw.z(), cxp, cyp, czp);
+        if (czp <= 0.05) return;
+        const double u = f.fx * cxp / czp + f.cx, v = f.fy * cyp / czp + f.cy;
+        const int gx0 = static_cast<int>(std::lround(u / s));
+        const int gy0 = static_cast<int>(std::lround(v / s));
+        const Eigen::Vector3f q = pw.cast<float>();
+        size_t best = std::numeric_limits<size_t>::max();
+        float best_dist = static_cast<float>(p.seed_surface_tol_m);
+        for (int dy = -2; dy <= 2; ++dy)
+            for (int dx = -2; dx <= 2; ++dx)
+            {
+                const int gx = gx0 + dx, gy = gy0 + dy;
+                if (gx < 0 || gy < 0 || gx >= g.gw || gy >= g.gh) continue;
+                const size_t i = g.index(gx, gy);
+                if (g.depth[i] <= 0) continue;
+                const float dist = (g.p_world[i] - q).norm();
+                if (dist <= best_dist)
+                {
+                    best_dist = dist;
+                    best = i;
+                }
+            }
+        if (best == std::numeric_limits<size_t>::max()) return;
+        seed_cells.push_back(best);
+        seed_points.push_back(q);
+    };
+    for (const auto& kv : dyn)
+    {
+        const auto& l = *kv.second;
+        if (l.located) seedAtPlace(l.p_world);
+        if (l.has_old_place) seedAtPlace(l.p_old);
+    }
+    if (seed_cells.empty()) return;
+
+    // Region growing on the decimated grid: 3-D link between 4-neighbours, bounded distance to
+    // the nearest seed; structure cells (floor band, dominant planes) join but do not grow.
+    const float r2 = static_cast<float>(p.segment_max_radius_m * p.segment_max_radius_m);
+    auto nearSeed = [&](const Eigen::Vector3f& q)
+    {
+        for (const auto& sp : seed_points)
+            if ((q - sp).squaredNorm() <= r2) return true;
+        return false;
+    };
+    const float spacing_per_m = static_cast<float>(s / f.fx);
+    std::deque<size_t> queue;
+    for (size_t c : seed_cells)
+    {
+        if (g.member[c]) continue;
+        g.member[c] = 1;
+        if (!g.structure[c]) queue.push_back(c);
+    }
+    const int dxs[4] = {1, -1, 0, 0}, dys[4] = {0, 0, 1, -1};
+    while (!queue.empty())
+    {
+        const size_t c = queue.front();
+        queue.pop_front();
+        const int gx = static_cast<int>(c % g.gw), gy = static_cast<int>(c / g.gw);
+        const float link =
+            static_cast<float>(p.segment_link_m) +
+            static_cast<float>(p.segment_link_footprints) * spacing_per_m * g.depth[c];
+        for (int k = 0; k < 4; ++k)
+        {
+            const int nx = gx + dxs[k], ny = gy + dys[k];
+            if (nx < 0 || ny < 0 || nx >= g.gw || ny >= g.gh) continue;
+            const size_t nb = g.index(nx, ny);
+            if (g.member[nb] || g.depth[nb] <= 0) continue;
+            if ((g.p_world[nb] - g.p_world[c]).norm() > link) continue;
+            if (!nearSeed(g.p_world[nb])) continue;
+            g.member[nb] = 1;
+            if (!g.structure[nb]) queue.push_back(nb);
+        }
+    }
+}
+
+void StaticMap::Impl::integrate(const core::RgbdFrame& f, const mrpt::poses::CPose3D& T_wc,
+                                FrameGrid& g)
+{
+    const int s = p.depth_stride_px;
+    octomap::Pointcloud cloud;
+    cloud.reserve(g.depth.size());
+    const bool colour = p.use_colour && f.hasColour();
+    for (int gy = 0; gy < g.gh; ++gy)
+        for (int gx = 0; gx < g.gw; ++gx)
+        {
+            const size_t i = g.index(gx, gy);
+            if (g.depth[i] <= 0) continue;
+            if (g.member[i])
+            {
+                ++stats.points_excluded;
+                continue;
+            }
+            const auto& q = g.p_world[i];
+            cloud.push_back(q.x(), q.y(), q.z());
+            if (g.depth[i] > p.max_depth_m) continue;
+            const uint64_t key = keyOf(q);
+            auto it = voxels.find(key);
+            if (it == voxels.end())
+            {
+                if (voxels.size() >= static_cast<size_t>(p.max_map_voxels))
+                {
+                    ++stats.voxels_dropped;
+                    continue;
+                }
+                it = voxels.emplace(key, Voxel{}).first;
+            }
+            Voxel& v = it->second;
+            v.sum_x += q.x();
+            v.sum_y += q.y();
+            v.sum_z += q.z();
+            if (colour)
+            {
+                const size_t pix = (static_cast<size_t>(gy * s) * f.width + gx * s) * 3;
+                v.sum_b += f.bgr[pix];
+                v.sum_g += f.bgr[pix + 1];
+                v.sum_r += f.bgr[pix + 2];
+            }
+            else
+            {
+                v.sum_b += 160;
+                v.sum_g += 160;
+                v.sum_r += 160;
+            }
+            ++v.count;
+            ++stats.points_integrated;
+        }
+    const auto t_oct = Clock::now();
+    insertRays(cloud, octomap::point3d(static_cast<float>(T_wc.x()), static_cast<float>(T_wc.y()),
+                                       static_cast<float>(T_wc.z())));
+    // Lazy evaluation skips inner nodes and pruning per insertion; catch up regularly so that
+    // the tree stays pruned (memory) and inner occupancies are valid.
+    constexpr size_t kPruneEvery = 10;
+    if (stats.keyframes % kPruneEvery == 0)
+    {
+        octree->updateInnerOccupancy();
+        octree->prune();
+    }
+    stats.octomap_seconds += secondsSince(t_oct);
+}
+
+/// Ray-cast insertion: every endpoint within max_depth_m is occupied; free space along the rays
+/// to one endpoint per cell of octomap_ray_stride x the resolution (all cells for stride 1),
+/// clipped at max_depth_m. Lazy evaluation: inner nodes are updated when the tree is pruned.
+void StaticMap::Impl::insertRays(const octomap::Pointcloud& cloud, const octomap::point3d& origin)
+{
+    octomap::KeySet occupied, free_cells;
+    std::unordered_map<uint64_t, octomap::point3d> ray_ends;
+    const double max_range = p.max_depth_m;
+    const double coarse = p.octomap_resolution_m * p.octomap_ray_stride;
+    for (size_t i = 0; i < cloud.size(); ++i)
+    {
+        octomap::point3d e = cloud[i];
+        const octomap::point3d dir = e - origin;
+        const double len = dir.norm();
+        if (len > max_range)
+            e = origin + dir * static_cast<float>(max_range / len);
+        else
+        {
+            octomap::OcTreeKey k;
+            if (octree->coordToKeyChecked(e, k)) occupied.insert(k);
+        }
+        const uint64_t ck = packKey(static_cast<int64_t>(std::floor(e.x() / coarse)),
+                                    static_cast<int64_t>(std::floor(e.y() / coarse)),
+                                    static_cast<int64_t>(std::floor(e.z() / coarse)));
+        ray_ends.emplace(ck, e);  // first endpoint of a coarse cell, in image order
+    }
+    octomap::KeyRay ray;
+    for (const auto& kv : ray_ends)
+        if (octree->computeRayKeys(origin, kv.second, ray))
+            for (const auto& k : ray) free_cells.insert(k);
+    for (const auto& k : free_cells)
+        if (!occupied.count(k)) octree->updateNode(k, false, true);
+    for (const auto& k : occupied) octree->updateNode(k, true, true);
+}
+
+size_t StaticMap::Impl::removeMappedObjects(const std::vector<core::LandmarkEstimate>& lms)
+{
+    // Seeds: the places of dynamic landmarks where the map has a surface (a voxel centroid
+    // within seed_surface_tol_m).
+    std::vector<uint64_t> seed_keys;
+    std::vector<Eigen::Vector3f> seed_points;
+    const int reach = static_cast<int>(std::ceil(p.seed_surface_tol_m / p.voxel_size_m));
+    auto seedAt = [&](const Eigen::Vector3d& pw)
+    {
+        const Eigen::Vector3f q = pw.cast<float>();
+        const auto c = indexOf(q);
+        float best = static_cast<float>(p.seed_surface_tol_m);
+        uint64_t best_key = 0;
+        bool found = false;
+        for (int64_t dz = -reach; dz <= reach; ++dz)
+            for (int64_t dy = -reach; dy <= reach; ++dy)
+                for (int64_t dx = -reach; dx <= reach; ++dx)
+                {
+                    const uint64_t k = packKey(c.x + dx, c.y + dy, c.z + dz);
+                    const auto it = voxels.find(k);
+                    if (it == voxels.end()) continue;
+                    const float dist = (it->second.centroid() - q).norm();
+                    if (dist <= best)
+                    {
+                        best = dist;
+                        best_key = k;
+                        found = true;
+                    }
+                }
+        if (!found) return;
+        seed_keys.push_back(best_key);
+        seed_points.push_back(q);
+    };
+    for (const auto& l : lms)
+    {
+        if (l.cls != core::LandmarkClass::Dynamic) continue;
+        if (l.located) seedAt(l.p_world);
+        if (l.has_old_place) seedAt(l.p_old);
+    }
+    if (seed_keys.empty()) return 0;
+
+    // Candidates: voxels within segment_max_radius_m of a seed, indexed by link-sized cells.
+    const float r2 = static_cast<float>(p.segment_max_radius_m * p.segment_max_radius_m);
+    const double cell = p.map_link_m;
+    struct Cand
+    {
+        uint64_t key;
+        Eigen::Vector3f c;
+        bool structure;
+        bool member;
+    };
+    std::vector<Cand> cands;
+    std::map<uint64_t, size_t> cand_of_key;
+    for (const auto& kv : voxels)
+    {
+        const Eigen::Vector3f c = kv.second.centroid();
+        bool near = false;
+        for (const auto& sp : seed_points)
+            if ((c - sp).squaredNorm() <= r2)
+            {
+                near = true;
+                break;
+            }
+        if (near) cands.push_back({kv.first, c, isStructure(c), false});
+    }
+    // Sort so that the result does not depend on the hash map's order.
+    std::sort(cands.begin(), cands.end(),
+              [](const Cand& a, const Cand& b) { return a.key < b.key; });
+    std::map<uint64_t, std::vector<size_t>> grid;
+    auto cellKey = [&](const Eigen::Vector3f& c, int dx, int dy, int dz)
+    {
+        return packKey(static_cast<int64_t>(std::floor(c.x() / cell)) + dx,
+                       static_cast<int64_t>(std::floor(c.y() / cell)) + dy,
+                       static_cast<int64_t>(std::floor(c.z() / cell)) + dz);
+    };
+    for (size_t i = 0; i < cands.size(); ++i)
+    {
+        grid[cellKey(cands[i].c, 0, 0, 0)].push_back(i);
+        cand_of_key[cands[i].key] = i;
+    }
+    std::deque<size_t> queue;
+    for (uint64_t k : seed_keys)
+    {
+        const auto it = cand_of_key.find(k);
+        if (it == cand_of_key.end()) continue;
+        Cand& c = cands[it->second];
+        if (c.member) continue;
+        c.member = true;
+        if (!c.structure) queue.push_back(it->second);
+    }
+    const float link2 = static_cast<float>(p.map_link_m * p.map_link_m);
+    while (!queue.empty())
+    {
+        const size_t i = queue.front();
+        queue.pop_front();
+        const Eigen::Vector3f ci = cands[i].c;
+        for (int dz = -1; dz <= 1; ++dz)
+            for (int dy = -1; dy <= 1; ++dy)
+                for (int dx = -1; dx <= 1; ++dx)
+                {
+                    const auto it = grid.find(cellKey(ci, dx, dy, dz));
+                    if (it == grid.end()) continue;
+                    for (size_t j : it->second)
+                    {
+                        Cand& cj = cands[j];
+                        if (cj.member || (cj.c - ci).squaredNorm() > link2) continue;
+                        cj.member = true;
+                        if (!cj.structure) queue.push_back(j);
+                    }
+                }
+    }
+    // Remove the members; their octree cells become free unless a remaining voxel is inside.
+    std::map<octomap::OcTreeKey, bool,
+             bool (*)(const octomap::OcTreeKey&, const octomap::OcTreeKey&)>
+        cells([](const octomap::OcTreeKey& a, const octomap::OcTreeKey& b)
+              { return std::lexicographical_compare(&a.k[0], &a.k[3], &b.k[0], &b.k[3]); });
+    size_t removed = 0;
+    for (const auto& c : cands)
+    {
+        if (!c.member) continue;
+        voxels.erase(c.key);
+        ++removed;
+        octomap::OcTreeKey ok;
+        if (octree->coordToKeyChecked(octomap::point3d(c.c.x(), c.c.y(), c.c.z()), ok))
+            cells[ok] = true;
+    }
+    for (const auto& c : cands)
+    {
+        if (c.member) continue;
+        octomap::OcTreeKey ok;
+        if (octree->coordToKeyChecked(octomap::point3d(c.c.x(), c.c.y(), c.c.z()), ok))
+        {
+            const auto it = cells.find(ok);
+            if (it != cells.end()) it->second = false;
+        }
+    }
+    for (const auto& kv : cells)
+        if (kv.second) octree->setNodeValue(kv.first, octree->getClampingThresMinLog(), true);
+    stats.voxels_removed += removed;
+    return removed;
+}
+
+core::MapPoints StaticMap::Impl::points() const
+{
+    std::vector<std::pair<uint64_t, const Voxel*>> sorted;
+    sorted.reserve(voxels.size());
+    for (const auto& kv : voxels)
+        if (kv.second.count >= static_cast<uint32_t>(p.min_points_per_voxel))
+            sorted.emplace_back(kv.first, &kv.second);
+    std::sort(sorted.begin(), sorted.end(),
+              [](const auto& a, const auto& b) { return a.first < b.first; });
+    core::MapPoints m;
+    m.xyz.reserve(sorted.size());
+    m.bgr.reserve(sorted.size());
+    for (const auto& kv : sorted)
+    {
+        const Voxel& v = *kv.second;
+        m.xyz.push_back(v.centroid());
+        const float k = 1.0f / static_cast<float>(v.count);
+        auto u8 = [&](float x)
+        { return static_cast<uint8_t>(std::clamp(std::lround(x * k), 0L, 255L)); };
+        m.bgr.push_back({u8(v.sum_b), u8(v.sum_g), u8(v.sum_r)});
+    }
+    return m;
+}
+
+// --------------------------------------------------------------------------------------------
+// StaticMap
+// --------------------------------------------------------------------------------------------
+StaticMap::StaticMap() : impl_(std::make_unique<Impl>())
+{
+    impl_->log = this;
+    impl_->reset();
+}
+StaticMap::~StaticMap() = default;
+
+void StaticMap::configure(const core::Config& cfg, const std::string& section)
+{
+    impl_->p.load(cfg, section);
+    impl_->reset();
+}
+
+void StaticMap::setParams(const StaticMapParams& p)
+{
+    const auto cfg = core::Config::fromText("", "StaticMap::setParams");
+    try
+    {
+        p.validate(cfg, "mapping");
+    }
+    catch (const core::ConfigError& e)
+    {
+        throw std::invalid_argument(e.what());
+    }
+    impl_->p = p;
+    impl_->reset();
+}
+
+const StaticMapParams& StaticMap::params() const
+{
+    return impl_->p;
+}
+
+void StaticMap::update(const core::Step& step, const core::Backend& backend)
+{
+    auto& m = *impl_;
+    ++m.stats.frames;
+    // The latest estimate is what write() applies (final exclusions).
+    m.last_landmarks = backend.landmarks();
+    m.written = false;
+    if (!step.rgbd) return;
+    const core::RgbdFrame& f = *step.rgbd;
+    if (f.width <= 0 || f.height <= 0 ||
+        f.depth_m.size() != static_cast<size_t>(f.width) * f.height)
+        throw std::runtime_error(step.source + ": RGB-D frame " + std::to_string(f.width) + "x" +
+                                 std::to_string(f.height) + " with " +
+                                 std::to_string(f.depth_m.size()) + " depth values");
+    if (f.hasColour() && f.bgr.size() != f.depth_m.size() * 3)
+        throw std::runtime_error(step.source + ": RGB-D frame colour size " +
+                                 std::to_string(f.bgr.size()) + " != 3 x pixels");
+    if (!(f.fx > 0) || !(f.fy > 0) || !std::isfinite(f.cx) || !std::isfinite(f.cy))
+        throw std::runtime_error(step.source + ": RGB-D frame with invalid intrinsics");
+    const auto r = backend.robot();
+    if (!r.x.allFinite()) throw std::runtime_error(step.source + ": robot estimate is not finite");
+    const mrpt::poses::CPose3D T_world_robot(r.x.x(), r.x.y(), 0.0, r.x.z(), 0.0, 0.0);
+    const mrpt::poses::CPose3D T_world_camera = T_world_robot + f.T_robot_camera;
+    if (!m.isKeyframe(T_world_camera)) return;
+    m.have_keyframe = true;
+    m.last_keyframe_pose = T_world_camera;
+    m.frames_since_keyframe = 0;
+    ++m.stats.keyframes;
+    m.written = false;
+
+    auto t0 = Clock::now();
+    FrameGrid g;
+    m.buildGrid(f, T_world_camera, g);
+    m.t_integration += secondsSince(t0);
+
+    t0 = Clock::now();
+    m.detectPlanes(g, step.index);
+    for (size_t i = 0; i < g.depth.size(); ++i)
+        if (g.depth[i] > 0) g.structure[i] = m.isStructure(g.p_world[i]) ? 1 : 0;
+    if (m.p.exclude_dynamic)
+    {
+        m.segmentFrame(f, T_world_camera, step, backend, m.last_landmarks, g);
+        m.removeMappedObjects(m.last_landmarks);
+    }
+    m.t_segmentation += secondsSince(t0);
+
+    t0 = Clock::now();
+    m.integrate(f, T_world_camera, g);
+    m.t_integration += secondsSince(t0);
+}
+
+namespace
+{
+/// Writes through `writer(tmp)` then renames to `final_path`.
+template <class F>
+void atomicWrite(const std::string& final_path, F&& writer)
+{
+    const std::string tmp = final_path + ".tmp";
+    try
+    {
+        writer(tmp);
+    }
+    catch (...)
+    {
+        std::error_code ec;
+        std::filesystem::remove(tmp, ec);
+        throw;
+    }
+    std::error_code ec;
+    std::filesystem::rename(tmp, final_path, ec);
+    if (ec)
+    {
+        std::filesystem::remove(tmp, ec);
+        throw std::runtime_error("cannot rename '" + tmp + "' to '" + final_path + "'");
+    }
+}
+}  // namespace
+
+std::vector<std::string> StaticMap::write(const std::string& out_dir)
+{
+    auto& m = *impl_;
+    auto t0 = Clock::now();
+    if (m.p.exclude_dynamic) m.removeMappedObjects(m.last_landmarks);
+    m.t_segmentation += secondsSince(t0);
+
+    t0 = Clock::now();
+    std::error_code ec;
+    if (!std::filesystem::is_directory(out_dir, ec))
+        throw std::runtime_error("static_map: output folder '" + out_dir +
+                                 "' does not exist or is not a folder");
+    {
+        // Probe: a clear message for an unwritable folder before any PCL/OctoMap call.
+        const std::string probe = out_dir + "/.map_static.probe";
+        std::ofstream f(probe);
+        if (!f)
+            throw std::runtime_error("static_map: cannot write in output folder '" + out_dir + "'");
+        f.close();
+        std::filesystem::remove(probe, ec);
+    }
+    m.final_points = m.points();
+    m.written = true;
+    const std::string base = out_dir + "/map_static";
+    atomicWrite(base + ".pcd",
+                [&](const std::string& t) { detail::writePcdBinary(t, m.final_points); });
+    atomicWrite(base + ".ply",
+                [&](const std::string& t) { detail::writePlyBinary(t, m.final_points); });
+    m.octree->updateInnerOccupancy();
+    m.octree->prune();
+    atomicWrite(base + ".bt",
+                [&](const std::string& t)
+                {
+                    if (!m.octree->writeBinaryConst(t))
+                        throw std::runtime_error("cannot write '" + t + "' (OctoMap)");
+                });
+    atomicWrite(base + ".ot",
+                [&](const std::string& t)
+                {
+                    // The colour tree: the maximum-likelihood occupancy of the OcTree (occupied
+                    // and free), coloured by the voxel map's points.
+                    octomap::ColorOcTree ct(m.p.octomap_resolution_m);
+                    std::stringstream ss;
+                    m.octree->writeBinaryData(ss);
+                    ct.readBinaryData(ss);
+                    for (size_t i = 0; i < m.final_points.xyz.size(); ++i)
+                    {
+                        const auto& q = m.final_points.xyz[i];
+                        const auto& c = m.final_points.bgr[i];
+                        octomap::OcTreeKey k;
+                        if (!ct.coordToKeyChecked(octomap::point3d(q.x(), q.y(), q.z()), k))
+                            continue;
+                        auto* node = ct.search(k);
+                        if (node && ct.isNodeOccupied(node))
+                            ct.integrateNodeColor(k, c[2], c[1], c[0]);
+                    }
+                    ct.updateInnerOccupancy();
+                    if (!ct.write(t))
+                        throw std::runtime_error("cannot write '" + t + "' (OctoMap)");
+                });
+    m.t_export += secondsSince(t0);
+    for (const auto& pl : m.planes)
+        MRPT_LOG_DEBUG_STREAM("structure plane n="
+                              << pl.n.transpose() << " d=" << pl.d << " lo=" << pl.lo.transpose()
+                              << " hi=" << pl.hi.transpose() << " support=" << pl.support);
+    MRPT_LOG_INFO_STREAM("static map: " << m.final_points.xyz.size() << " points, "
+                                        << m.octree->getNumLeafNodes() << " octree leaves, "
+                                        << m.stats.keyframes << " keyframes of " << m.stats.frames
+                                        << " frames, " << m.stats.voxels_removed
+                                        << " voxels removed as dynamic");
+    return {"map_static.pcd", "map_static.ply", "map_static.bt", "map_static.ot"};
+}
+
+core::MapPoints StaticMap::staticPoints() const
+{
+    if (impl_->written) return impl_->final_points;
+    return {};
+}
+
+core::MapPoints StaticMap::currentPoints() const
+{
+    return impl_->points();
+}
+
+core::StageSeconds StaticMap::stageSeconds() const
+{
+    return {{"integration", impl_->t_integration},
+            {"segmentation", impl_->t_segmentation},
+            {"export", impl_->t_export}};
+}
+
+StaticMap::Stats StaticMap::stats() const
+{
+    Stats s = impl_->stats;
+    s.voxels = impl_->voxels.size();
+    s.structure_planes = impl_->planes.size();
+    return s;
+}
+
+namespace
+{
+const core::Registrar<core::Mapping> kStaticMap(core::mappingRegistry(), "static_map",
+                                                [] { return std::make_unique<StaticMap>(); });
+}  // namespace
+
+}  // namespace dekf::mapping

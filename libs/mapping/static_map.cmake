@@ -1,0 +1,15 @@
+# Mapping stage "static_map": static dense map (PCL cloud and OctoMap), dynamic objects kept out.
+# PCL only in src/static_map/PclExport.cpp (its headers cost ~10 s per translation unit).
+find_package(PCL 1.13 REQUIRED COMPONENTS common io)
+find_package(octomap REQUIRED)
+dekf_add_library(dekf_static_map
+  SOURCES
+    src/static_map/StaticMap.cpp
+    src/static_map/PclExport.cpp
+  DEPS
+    dekf_core
+  PRIVATE_DEPS
+    ${PCL_COMMON_LIBRARIES} ${PCL_IO_LIBRARIES} ${OCTOMAP_LIBRARIES} Eigen3::Eigen
+)
+target_include_directories(dekf_static_map SYSTEM PRIVATE ${PCL_INCLUDE_DIRS} ${OCTOMAP_INCLUDE_DIRS})
+target_compile_definitions(dekf_static_map PRIVATE ${PCL_DEFINITIONS})

@@ -4,8 +4,12 @@
 #include <mrpt/slam/data_association.h>
 
 #include <Eigen/Cholesky>
+#include <algorithm>
+#include <chrono>
 #include <cmath>
+#include <numeric>
 #include <set>
+#include <stdexcept>
 
 namespace dekf::backend
 {
@@ -41,7 +45,8 @@ Policy policyFromString(const std::string& s)
 void BackendParams::load(const core::Config& cfg, const std::string& section)
 {
     policy = cfg.getChoice(section, "policy", policy, {"dynamic", "as_new", "ignore", "naive"});
-    association = cfg.getChoice(section, "association", association, {"nn", "jcbb"});
+    association =
+        cfg.getChoice(section, "association", association, {"nn", "jcbb", "descriptor"});
     DEKF_LOAD(cfg, section, *this, gate_probability);
     DEKF_LOAD(cfg, section, *this, new_landmark_probability);
     DEKF_LOAD(cfg, section, *this, evidence_steps);
@@ -57,6 +62,46 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
     DEKF_LOAD(cfg, section, *this, initial_std_xy_m);
     DEKF_LOAD(cfg, section, *this, initial_std_theta_deg);
     visibility.load(cfg, section);
+    DEKF_LOAD(cfg, section, *this, descriptor_ratio);
+    DEKF_LOAD(cfg, section, *this, descriptor_max_distance);
+    DEKF_LOAD(cfg, section, *this, descriptors_per_landmark);
+    DEKF_LOAD(cfg, section, *this, descriptor_new_view_distance);
+    DEKF_LOAD(cfg, section, *this, ingoing_agreement_m);
+    DEKF_LOAD(cfg, section, *this, max_updates_per_step);
+    DEKF_LOAD(cfg, section, *this, max_new_per_step);
+    DEKF_LOAD(cfg, section, *this, max_landmarks);
+    DEKF_LOAD(cfg, section, *this, prune_min_observations);
+    DEKF_LOAD(cfg, section, *this, prune_window_steps);
+    DEKF_LOAD(cfg, section, *this, forget_lost_steps);
+    DEKF_LOAD(cfg, section, *this, image_margin_px);
+    DEKF_LOAD(cfg, section, *this, depth_window_px);
+    DEKF_LOAD(cfg, section, *this, depth_margin_sigma);
+    DEKF_LOAD(cfg, section, *this, depth_margin_m);
+    DEKF_LOAD(cfg, section, *this, outgoing_weak_steps);
+    if (!(descriptor_ratio > 0 && descriptor_ratio <= 1))
+        cfg.fail(section, "descriptor_ratio", "violates 0 < descriptor_ratio <= 1");
+    if (!(descriptor_max_distance > 0))
+        cfg.fail(section, "descriptor_max_distance", "violates descriptor_max_distance > 0");
+    if (descriptors_per_landmark < 1)
+        cfg.fail(section, "descriptors_per_landmark", "violates descriptors_per_landmark >= 1");
+    core::checkNonNegative(cfg, section, "descriptor_new_view_distance",
+                           descriptor_new_view_distance);
+    if (!(ingoing_agreement_m > 0))
+        cfg.fail(section, "ingoing_agreement_m", "violates ingoing_agreement_m > 0");
+    for (const auto& [key, v] : {std::pair<const char*, int>{"max_updates_per_step",
+                                                            max_updates_per_step},
+                                 {"max_new_per_step", max_new_per_step},
+                                 {"max_landmarks", max_landmarks},
+                                 {"prune_min_observations", prune_min_observations},
+                                 {"forget_lost_steps", forget_lost_steps},
+                                 {"depth_window_px", depth_window_px},
+                                 {"outgoing_weak_steps", outgoing_weak_steps}})
+        if (v < 0) cfg.fail(section, key, std::string("violates ") + key + " >= 0");
+    if (prune_window_steps < 1)
+        cfg.fail(section, "prune_window_steps", "violates prune_window_steps >= 1");
+    core::checkNonNegative(cfg, section, "image_margin_px", image_margin_px);
+    core::checkNonNegative(cfg, section, "depth_margin_sigma", depth_margin_sigma);
+    core::checkNonNegative(cfg, section, "depth_margin_m", depth_margin_m);
     // validate()
     if (!(gate_probability > 0 && gate_probability < 1))
         cfg.fail(section, "gate_probability", "violates 0 < gate_probability < 1");
@@ -88,7 +133,9 @@ void DynamicEkfBackend::setParams(const BackendParams& p)
 {
     params_ = p;
     policy_ = policyFromString(p.policy);
-    association_ = p.association == "nn" ? Association::NearestNeighbour : Association::Jcbb;
+    association_ = p.association == "nn"           ? Association::NearestNeighbour
+                   : p.association == "descriptor" ? Association::Descriptor
+                                                   : Association::Jcbb;
     for (int d = 1; d <= 3; ++d) gate2_[d] = core::chi2Quantile(p.gate_probability, d);
 }
 
@@ -145,6 +192,11 @@ void DynamicEkfBackend::removeFromMain(Record& r)
     if (r.key < 0) return;
     r.last_p = main_.landmarkMean(r.key);
     r.last_P = main_.landmarkCov(r.key);
+    if (r.cls == LandmarkClass::Static)
+    {
+        r.has_old_place = true;
+        r.p_old = r.last_p;
+    }
     main_.removeLandmark(r.key);
     r.key = -1;
 }
@@ -189,7 +241,7 @@ void DynamicEkfBackend::predictIndividual(const Record& r, const core::Step& ste
     S = H * r.Pf * H.transpose() + R;
 }
 
-void DynamicEkfBackend::updateIndividual(Record& r, const core::LandmarkObservation& z,
+bool DynamicEkfBackend::updateIndividual(Record& r, const core::LandmarkObservation& z,
                                          const core::Step& step)
 {
     Eigen::VectorXd z_hat;
@@ -204,13 +256,14 @@ void DynamicEkfBackend::updateIndividual(Record& r, const core::LandmarkObservat
     if (d2 > gate2_[dim_])
     {
         ++stats_.observations_gated;
-        if (++r.mismatch >= params_.evidence_steps)
+        const int count = z.descriptor.empty() ? ++r.mismatch : agreeingEvidence(r, z, step);
+        if (count >= params_.evidence_steps)
         {
             // Moved again: restart its filter at the new place.
             initIndividual(r, z, step);
             setState(r, LandmarkState::Ingoing, step);
         }
-        return;
+        return false;
     }
     r.mismatch = 0;
     const Eigen::MatrixXd PHt = r.Pf * H.transpose();
@@ -219,6 +272,7 @@ void DynamicEkfBackend::updateIndividual(Record& r, const core::LandmarkObservat
     r.Pf -= K * S * K.transpose();
     r.Pf = 0.5 * (r.Pf + r.Pf.transpose()).eval();
     // Only the landmark part is kept: the robot part is overwritten at the next sync.
+    return true;
 }
 
 void DynamicEkfBackend::declareIngoing(Record& r, const core::LandmarkObservation& z,
@@ -422,44 +476,371 @@ std::vector<LandmarkId> DynamicEkfBackend::associateWithoutIds(const core::Step&
     return ids;
 }
 
+std::vector<LandmarkId> DynamicEkfBackend::associateByDescriptor(const core::Step& step,
+                                                                 std::vector<double>& dist)
+{
+    // Brute force over every known landmark's kept views (static, dynamic and lost ones: a
+    // landmark found again elsewhere must match globally), as one float matrix product.
+    const size_t M = step.observations.size();
+    std::vector<LandmarkId> ids(M, core::kNoId);
+    dist.assign(M, std::numeric_limits<double>::infinity());
+    Eigen::Index dd = -1;
+    for (size_t i = 0; i < M; ++i)
+    {
+        const auto& z = step.observations[i];
+        if (z.id != core::kNoId) continue;
+        if (z.descriptor.empty())
+            throw std::runtime_error(step.source + ": observation " + std::to_string(i) +
+                                     " has neither a landmark ID nor a descriptor (backend "
+                                     "association = descriptor)");
+        if (dd < 0) dd = static_cast<Eigen::Index>(z.descriptor.size());
+        if (static_cast<Eigen::Index>(z.descriptor.size()) != dd)
+            throw std::runtime_error(step.source + ": observation " + std::to_string(i) +
+                                     " has a descriptor of size " +
+                                     std::to_string(z.descriptor.size()) + ", expected " +
+                                     std::to_string(dd));
+        for (float v : z.descriptor)
+            if (!std::isfinite(v))
+                throw std::runtime_error(step.source + ": observation " + std::to_string(i) +
+                                         " has a non-finite descriptor value");
+    }
+    if (dd < 0) return ids;
+    std::vector<const Record*> owner;
+    std::vector<LandmarkId> owner_id;
+    size_t rows = 0;
+    for (const auto& [id, r] : records_)
+        if (!r.ignored && !r.desc.empty()) rows += r.desc.size();
+    Eigen::MatrixXf D(static_cast<Eigen::Index>(rows), dd);
+    std::vector<int> row_lm;
+    row_lm.reserve(rows);
+    Eigen::Index row = 0;
+    for (const auto& [id, r] : records_)
+    {
+        if (r.ignored || r.desc.empty()) continue;
+        for (const auto& d : r.desc)
+        {
+            if (static_cast<Eigen::Index>(d.size()) != dd)
+                throw std::runtime_error(step.source + ": descriptor size " +
+                                         std::to_string(dd) + " differs from the map's (" +
+                                         std::to_string(d.size()) + ")");
+            D.row(row++) = Eigen::Map<const Eigen::RowVectorXf>(d.data(), dd);
+            row_lm.push_back(static_cast<int>(owner_id.size()));
+        }
+        owner_id.push_back(id);
+    }
+    std::vector<size_t> qi;
+    for (size_t i = 0; i < M; ++i)
+        if (step.observations[i].id == core::kNoId) qi.push_back(i);
+    Eigen::MatrixXf Q(static_cast<Eigen::Index>(qi.size()), dd);
+    for (size_t k = 0; k < qi.size(); ++k)
+        Q.row(static_cast<Eigen::Index>(k)) =
+            Eigen::Map<const Eigen::RowVectorXf>(step.observations[qi[k]].descriptor.data(), dd);
+    struct Cand
+    {
+        double d;
+        size_t obs;
+        int lm;
+    };
+    std::vector<Cand> cands;
+    const double ratio = params_.descriptor_ratio, dmax = params_.descriptor_max_distance;
+    if (rows > 0)
+    {
+        const Eigen::VectorXf qn = Q.rowwise().squaredNorm();
+        const Eigen::RowVectorXf dn = D.rowwise().squaredNorm().transpose();
+        Eigen::MatrixXf G = -2.0f * (Q * D.transpose());
+        G.colwise() += qn;
+        G.rowwise() += dn;
+        for (size_t k = 0; k < qi.size(); ++k)
+        {
+            // Nearest and second nearest distinct landmark (min over its views).
+            double b1 = std::numeric_limits<double>::infinity(), b2 = b1;
+            int l1 = -1, cur = -1;
+            double cur_min = b1;
+            auto flush = [&] {
+                if (cur < 0) return;
+                if (cur_min < b1)
+                    b2 = b1, b1 = cur_min, l1 = cur;
+                else if (cur_min < b2)
+                    b2 = cur_min;
+            };
+            for (Eigen::Index j = 0; j < G.cols(); ++j)
+            {
+                const int lm = row_lm[static_cast<size_t>(j)];
+                if (lm != cur)
+                {
+                    flush();
+                    cur = lm;
+                    cur_min = std::numeric_limits<double>::infinity();
+                }
+                cur_min = std::min(cur_min, static_cast<double>(G(static_cast<Eigen::Index>(k), j)));
+            }
+            flush();
+            const double d1 = std::sqrt(std::max(0.0, b1));
+            const double d2 = std::sqrt(std::max(0.0, b2));
+            const size_t i = qi[k];
+            dist[i] = d1;
+            if (l1 < 0 || d1 > dmax) continue;  // new landmark
+            if (std::isfinite(b2) && !(d1 < ratio * d2))
+            {
+                ids[i] = -2;  // ambiguous: dropped
+                continue;
+            }
+            cands.push_back({d1, i, l1});
+        }
+    }
+    // One observation per landmark: greedy by distance.
+    std::sort(cands.begin(), cands.end(), [](const Cand& a, const Cand& b) {
+        return a.d < b.d || (a.d == b.d && a.obs < b.obs);
+    });
+    std::vector<bool> used(owner_id.size(), false);
+    for (const auto& c : cands)
+    {
+        if (used[static_cast<size_t>(c.lm)])
+        {
+            ids[c.obs] = -2;  // a closer observation took this landmark
+            continue;
+        }
+        used[static_cast<size_t>(c.lm)] = true;
+        ids[c.obs] = owner_id[static_cast<size_t>(c.lm)];
+    }
+    return ids;
+}
+
+int DynamicEkfBackend::agreeingEvidence(Record& r, const core::LandmarkObservation& z,
+                                        const core::Step& step)
+{
+    const Eigen::VectorXd pw =
+        inverseObservation(model_, main_.robotMean(), z.z, step.T_robot_sensor, nullptr, nullptr);
+    if (r.mismatch > 0 && r.ev_p.size() == pw.size() &&
+        (pw - r.ev_p).norm() <= params_.ingoing_agreement_m)
+    {
+        r.ev_p = (r.ev_p * r.mismatch + pw) / (r.mismatch + 1);
+        ++r.mismatch;
+    }
+    else
+    {
+        r.mismatch = 1;
+        r.ev_p = pw;
+    }
+    return r.mismatch;
+}
+
+void DynamicEkfBackend::learnDescriptor(Record& r, const std::vector<float>& d, double)
+{
+    if (d.empty()) return;
+    size_t best = 0;
+    double best_d = std::numeric_limits<double>::infinity();
+    for (size_t k = 0; k < r.desc.size(); ++k)
+    {
+        if (r.desc[k].size() != d.size()) continue;
+        double s = 0;
+        for (size_t j = 0; j < d.size(); ++j)
+        {
+            const double e = static_cast<double>(r.desc[k][j]) - d[j];
+            s += e * e;
+        }
+        if (s < best_d) best_d = s, best = k;
+    }
+    if (!r.desc.empty() && std::isfinite(best_d)) ++r.desc_uses[best];
+    if (std::sqrt(best_d) <= params_.descriptor_new_view_distance) return;  // view known
+    if (r.desc.size() < static_cast<size_t>(params_.descriptors_per_landmark))
+    {
+        r.desc.push_back(d);
+        r.desc_uses.push_back(1);
+        return;
+    }
+    // Full: replace the least used view (never the first one, the creation view).
+    size_t worst = r.desc.size();
+    for (size_t k = 1; k < r.desc.size(); ++k)
+        if (worst == r.desc.size() || r.desc_uses[k] < r.desc_uses[worst]) worst = k;
+    if (worst == r.desc.size()) return;
+    r.desc[worst] = d;
+    r.desc_uses[worst] = 1;
+}
+
+std::vector<size_t> DynamicEkfBackend::spreadSelect(const core::Step& step,
+                                                    const std::vector<size_t>& cand,
+                                                    size_t cap) const
+{
+    if (cand.size() <= cap) return cand;
+    // An 8 x 6 grid over the image; round robin over the cells, strongest response first.
+    double w = 0, h = 0;
+    if (step.rgbd)
+        w = step.rgbd->width, h = step.rgbd->height;
+    else
+        for (size_t i : cand)
+        {
+            const auto& z = step.observations[i];
+            if (std::isfinite(z.u_px)) w = std::max(w, z.u_px + 1);
+            if (std::isfinite(z.v_px)) h = std::max(h, z.v_px + 1);
+        }
+    constexpr int kGx = 8, kGy = 6;
+    std::vector<std::vector<size_t>> cells(kGx * kGy);
+    for (size_t i : cand)
+    {
+        const auto& z = step.observations[i];
+        int c = 0;
+        if (w > 0 && h > 0 && std::isfinite(z.u_px) && std::isfinite(z.v_px))
+        {
+            const int cx = std::clamp(static_cast<int>(z.u_px / w * kGx), 0, kGx - 1);
+            const int cy = std::clamp(static_cast<int>(z.v_px / h * kGy), 0, kGy - 1);
+            c = cy * kGx + cx;
+        }
+        cells[static_cast<size_t>(c)].push_back(i);
+    }
+    auto stronger = [&](size_t a, size_t b) {
+        const double ra = step.observations[a].response, rb = step.observations[b].response;
+        return ra > rb || (ra == rb && a < b);
+    };
+    for (auto& c : cells) std::sort(c.begin(), c.end(), stronger);
+    std::vector<size_t> out;
+    for (size_t rank = 0; out.size() < cap; ++rank)
+    {
+        std::vector<size_t> layer;
+        for (const auto& c : cells)
+            if (rank < c.size()) layer.push_back(c[rank]);
+        if (layer.empty()) break;
+        std::sort(layer.begin(), layer.end(), stronger);
+        for (size_t i : layer)
+            if (out.size() < cap) out.push_back(i);
+    }
+    std::sort(out.begin(), out.end());
+    return out;
+}
+
+int DynamicEkfBackend::rgbdEvidence(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l,
+                                    const Eigen::MatrixXd& R, const core::Step& step) const
+{
+    const core::RgbdFrame& f = *step.rgbd;
+    Mat3 H_x, H_l;
+    const Vec3 p = pointInSensor(main_.robotMean(), Vec3(l[0], l[1], l[2]), f.T_robot_camera,
+                                 &H_x, &H_l);
+    if (!(p.z() > 1e-3)) return -1;
+    Mat3 S = H_x * main_.robotCov() * H_x.transpose() + H_l * P_l * H_l.transpose();
+    if (R.rows() == 3 && R.cols() == 3) S += R;
+    const double k = params_.visibility.sigma_margin;
+    const double sd = std::sqrt(std::max(0.0, S(2, 2)));
+    const double rm = params_.visibility.range_margin_m;
+    if (p.z() - k * sd - rm < step.fov.min_range_m || p.z() + k * sd + rm > step.fov.max_range_m)
+        return -1;
+    const double u = f.fx * p.x() / p.z() + f.cx, v = f.fy * p.y() / p.z() + f.cy;
+    const double su = f.fx * std::sqrt(std::max(0.0, S(0, 0))) / p.z();
+    const double sv = f.fy * std::sqrt(std::max(0.0, S(1, 1))) / p.z();
+    const double mu = params_.image_margin_px + k * su, mv = params_.image_margin_px + k * sv;
+    if (!(u >= mu && u <= f.width - 1 - mu && v >= mv && v <= f.height - 1 - mv)) return -1;
+    const int ui = static_cast<int>(std::lround(u)), vi = static_cast<int>(std::lround(v));
+    const int wdw = params_.depth_window_px;
+    float buf[256];
+    std::vector<float> big;
+    float* d = buf;
+    const int n_max = (2 * wdw + 1) * (2 * wdw + 1);
+    if (n_max > 256)
+    {
+        big.resize(static_cast<size_t>(n_max));
+        d = big.data();
+    }
+    int n = 0;
+    for (int y = vi - wdw; y <= vi + wdw; ++y)
+        for (int x = ui - wdw; x <= ui + wdw; ++x)
+        {
+            const float z = f.depthAt(x, y);
+            if (z > 0 && std::isfinite(z)) d[n++] = z;
+        }
+    if (n == 0) return 0;  // no depth: no evidence either way
+    std::nth_element(d, d + n / 2, d + n);
+    const double med = d[n / 2];
+    const double margin = params_.depth_margin_sigma * sd + params_.depth_margin_m;
+    if (med < p.z() - margin) return 0;  // occluded by a nearer surface
+    if (med > p.z() + margin) return 2;  // the surface around its pixel is farther: gone
+    return 1;                            // the surface is still there: a missed detection
+}
+
+size_t DynamicEkfBackend::filterLandmarks() const
+{
+    size_t n = main_.numLandmarks();
+    for (const auto& [id, r] : records_) n += r.has_filter;
+    return n;
+}
+
+core::StageSeconds DynamicEkfBackend::stageSeconds() const
+{
+    return {{"association", t_assoc_s_}, {"filter", t_filter_s_}};
+}
+
 void DynamicEkfBackend::process(const core::Step& step)
 {
+    using Clock = std::chrono::steady_clock;
+    const auto t0 = Clock::now();
+    double t_assoc = 0;
     if (!initialised_) initialise(step);
     if (step.model != model_)
         throw std::invalid_argument(
             step.source + ": observation model changed within a run (landmark dimension fixed)");
     for (const auto& m : step.motions) predict(m);
     main_.checkHealth("after prediction");
-    if (!step.sensed) return;
+    const size_t M = step.observations.size();
+    assoc_.assign(step.sensed ? M : 0, core::kNoId);
+    if (!step.sensed)
+    {
+        t_filter_s_ += std::chrono::duration<double>(Clock::now() - t0).count();
+        return;
+    }
 
     // Landmark IDs: from the observations, or by association.
-    std::vector<LandmarkId> ids(step.observations.size());
-    bool any_without = false;
-    for (size_t i = 0; i < step.observations.size(); ++i)
+    const auto ta = Clock::now();
+    std::vector<LandmarkId> ids(M);
+    bool any_without = false, any_desc = false;
+    for (size_t i = 0; i < M; ++i)
     {
         ids[i] = step.observations[i].id;
-        if (ids[i] == core::kNoId) any_without = true;
+        if (ids[i] == core::kNoId)
+        {
+            any_without = true;
+            any_desc = any_desc || !step.observations[i].descriptor.empty();
+        }
     }
-    if (any_without)
+    // Descriptor mode: observations without ID associated by appearance (docs/backend.md).
+    const bool desc_mode =
+        any_without && (association_ == Association::Descriptor ||
+                        (any_desc && model_ == core::ObservationModel::Point3D));
+    std::vector<double> mdist;
+    if (desc_mode)
+    {
+        if (model_ != core::ObservationModel::Point3D)
+            throw std::runtime_error(step.source +
+                                     ": descriptor association needs Point3D observations");
+        const auto assoc = associateByDescriptor(step, mdist);
+        for (size_t i = 0; i < M; ++i)
+            if (ids[i] == core::kNoId) ids[i] = assoc[i];
+    }
+    else if (any_without)
     {
         const auto assoc = associateWithoutIds(step);
         for (size_t i = 0; i < ids.size(); ++i)
             if (ids[i] == core::kNoId) ids[i] = assoc[i];
     }
+    t_assoc += std::chrono::duration<double>(Clock::now() - ta).count();
 
     std::vector<EkfSlam::Measurement> accepted;
     std::vector<std::pair<LandmarkId, size_t>> fresh;    // new landmarks (id, observation)
     std::vector<std::pair<LandmarkId, size_t>> dyn_obs;  // dynamic landmarks
     std::vector<std::pair<LandmarkId, size_t>> ingoing;  // static -> moved
     std::vector<std::pair<LandmarkId, size_t>> refound;  // lost -> observed again
+    std::vector<size_t> new_cand;                        // descriptor mode: unmatched
     std::set<LandmarkId> seen;
     std::vector<StaticObs> statics;  // observations of landmarks in the main filter
-    for (size_t i = 0; i < step.observations.size(); ++i)
+    for (size_t i = 0; i < M; ++i)
     {
         const LandmarkId id = ids[i];
         if (id == -2) continue;
         const auto& z = step.observations[i];
+        if (desc_mode && id == core::kNoId)
+        {
+            new_cand.push_back(i);
+            continue;
+        }
         if (!seen.insert(id).second) continue;  // one observation per landmark and step
+        assoc_[i] = id;
         auto it = records_.find(id);
         if (it == records_.end())
         {
@@ -470,11 +851,15 @@ void DynamicEkfBackend::process(const core::Step& step)
         r.last_seen = step.index;
         r.last_R = z.R;
         r.miss = 0;
+        r.weak_miss = 0;
         ++r.n_obs;
         if (r.ignored) continue;
         if (r.lost)
         {
-            refound.emplace_back(id, i);
+            // Descriptor matches can be wrong: a lost landmark is found again only when the
+            // matched observations agree in position over evidence_steps steps.
+            if (z.descriptor.empty() || agreeingEvidence(r, z, step) >= params_.evidence_steps)
+                refound.emplace_back(id, i);
             continue;
         }
         if (r.has_filter)
@@ -499,16 +884,53 @@ void DynamicEkfBackend::process(const core::Step& step)
         pass[k] = d2 <= gate2_[dim_];
         n_pass += pass[k];
     }
+    // Cap on the observations of the update (and of the core test): passing and failing ones
+    // each chosen by response, spread over the image. The others are seen but left out.
+    std::vector<bool> active(statics.size(), true);
+    const size_t cap = static_cast<size_t>(params_.max_updates_per_step);
+    if (cap > 0 && statics.size() > cap)
+    {
+        for (int want = 1; want >= 0; --want)
+        {
+            std::vector<size_t> cand_obs;
+            std::map<size_t, size_t> by_obs;
+            for (size_t k = 0; k < statics.size(); ++k)
+                if (pass[k] == static_cast<bool>(want))
+                {
+                    cand_obs.push_back(statics[k].obs);
+                    by_obs[statics[k].obs] = k;
+                }
+            if (cand_obs.size() <= cap) continue;
+            for (size_t k : cand_obs) active[by_obs[k]] = false;
+            for (size_t o : spreadSelect(step, cand_obs, cap)) active[by_obs[o]] = true;
+        }
+        n_pass = 0;
+        for (size_t k = 0; k < statics.size(); ++k) n_pass += active[k] && pass[k];
+    }
+    std::vector<size_t> act;
+    for (size_t k = 0; k < statics.size(); ++k)
+        if (active[k]) act.push_back(k);
     const bool use_core = policy_ != Policy::Naive && params_.relative_consistency &&
-                          n_pass < statics.size() && statics.size() >= 2;
+                          n_pass < act.size() && act.size() >= 2;
     size_t core_size = 0;
     if (use_core)
     {
-        const auto core = consistentCore(step, statics);
-        for (size_t k : core) in_core[k] = true;
-        core_size = core.size();
+        if (act.size() == statics.size())
+        {
+            const auto core = consistentCore(step, statics);
+            for (size_t k : core) in_core[k] = true;
+            core_size = core.size();
+        }
+        else
+        {
+            std::vector<StaticObs> sub;
+            for (size_t k : act) sub.push_back(statics[k]);
+            const auto core = consistentCore(step, sub);
+            for (size_t k : core) in_core[act[k]] = true;
+            core_size = core.size();
+        }
     }
-    for (size_t k = 0; k < statics.size(); ++k)
+    for (size_t k : act)
     {
         auto& so = statics[k];
         Record& r = records_.at(so.id);
@@ -527,12 +949,18 @@ void DynamicEkfBackend::process(const core::Step& step)
         if (accept)
         {
             r.mismatch = 0;
+            ++r.n_acc;
+            if (desc_mode && !z.descriptor.empty()) learnDescriptor(r, z.descriptor, mdist[so.obs]);
             accepted.push_back(EkfSlam::Measurement{std::move(so.pred), std::move(so.nu), z.R});
             if (r.state != LandmarkState::Existing) setState(r, LandmarkState::Existing, step);
             continue;
         }
         ++stats_.observations_gated;
-        if (evidence && ++r.mismatch >= params_.evidence_steps) ingoing.emplace_back(so.id, so.obs);
+        if (!evidence) continue;
+        if (!z.descriptor.empty() && r.n_acc < static_cast<size_t>(params_.prune_min_observations))
+            continue;  // not confirmed yet: possibly created from a wrong match
+        const int count = z.descriptor.empty() ? ++r.mismatch : agreeingEvidence(r, z, step);
+        if (count >= params_.evidence_steps) ingoing.emplace_back(so.id, so.obs);
     }
     stats_.observations_used += accepted.size();
     main_.update(accepted);
@@ -548,12 +976,44 @@ void DynamicEkfBackend::process(const core::Step& step)
         (has_confirmed_ &&
          step.index - last_confirmed_step_ <= static_cast<size_t>(params_.pose_confirmation_steps));
     has_confirmed_ = has_confirmed_ || !accepted.empty();
+    const bool rgbd_vis = step.rgbd && model_ == core::ObservationModel::Point3D &&
+                          step.rgbd->width > 0 && step.rgbd->height > 0 &&
+                          step.rgbd->depth_m.size() ==
+                              static_cast<size_t>(step.rgbd->width) * step.rgbd->height;
     if (policy_ != Policy::Naive && pose_confirmed)
     {
         for (auto& [id, r] : records_)
         {
             if (seen.count(id) || r.ignored || r.lost) continue;
             if (r.key < 0 && !r.has_filter) continue;
+            if (rgbd_vis)
+            {
+                // Occlusion-aware expected set (docs/backend.md): only a landmark whose pixel
+                // now shows a farther surface counts as strong evidence of its absence.
+                const Eigen::VectorXd l = r.key >= 0 ? main_.landmarkMean(r.key) : r.xf.tail(dim_);
+                const Eigen::MatrixXd Pl =
+                    r.key >= 0 ? main_.landmarkCov(r.key) : r.Pf.bottomRightCorner(dim_, dim_);
+                const int ev = rgbdEvidence(l, Pl, r.last_R, step);
+                if (ev < 0)
+                {
+                    r.miss = 0;
+                    r.weak_miss = 0;
+                    continue;
+                }
+                if (ev == 0) continue;  // occluded or no depth: no evidence either way
+                ++r.weak_miss;
+                if (ev == 2)
+                    ++r.miss;
+                else
+                    r.miss = 0;
+                if (r.miss >= params_.outgoing_evidence_steps ||
+                    (params_.outgoing_weak_steps > 0 && r.weak_miss >= params_.outgoing_weak_steps))
+                {
+                    r.weak_miss = 0;
+                    declareOutgoing(r, step);
+                }
+                continue;
+            }
             // Cheap test on the mean first: most of the map is far outside the sensor's view.
             {
                 const Eigen::VectorXd l = r.key >= 0 ? main_.landmarkMean(r.key) : r.xf.tail(dim_);
@@ -597,7 +1057,12 @@ void DynamicEkfBackend::process(const core::Step& step)
     {
         Record& r = records_.at(id);
         syncIndividual(r);
-        updateIndividual(r, step.observations[i], step);
+        const auto& z = step.observations[i];
+        if (updateIndividual(r, z, step))
+        {
+            ++r.n_acc;
+            if (desc_mode && !z.descriptor.empty()) learnDescriptor(r, z.descriptor, mdist[i]);
+        }
     }
     for (const auto& [id, i] : refound)
     {
@@ -611,16 +1076,41 @@ void DynamicEkfBackend::process(const core::Step& step)
             addToMain(r, step.observations[i], step);
         setState(r, LandmarkState::Ingoing, step);
     }
+    if (desc_mode && !new_cand.empty())
+    {
+        // New landmarks: bounded per step and by the map size, strongest and spread first.
+        size_t room = std::numeric_limits<size_t>::max();
+        if (params_.max_landmarks > 0)
+        {
+            const size_t n = filterLandmarks();
+            const size_t cap_l = static_cast<size_t>(params_.max_landmarks);
+            room = n >= cap_l ? 0 : cap_l - n;
+        }
+        if (params_.max_new_per_step > 0)
+            room = std::min(room, static_cast<size_t>(params_.max_new_per_step));
+        for (size_t i : spreadSelect(step, new_cand, room))
+        {
+            fresh.emplace_back(next_internal_id_++, i);
+            assoc_[i] = fresh.back().first;
+        }
+    }
     std::vector<EkfSlam::NewLandmark> to_add;
     for (const auto& [id, i] : fresh)
     {
         Record r;
         r.id = id;
         r.n_obs = 1;
+        r.n_acc = 1;
+        r.first_step = step.index;
         r.last_seen = step.index;
         r.last_R = step.observations[i].R;
         r.key = next_key_++;
         r.cls = LandmarkClass::Static;
+        if (!step.observations[i].descriptor.empty())
+        {
+            r.desc.push_back(step.observations[i].descriptor);
+            r.desc_uses.push_back(1);
+        }
         to_add.push_back({r.key, step.observations[i].z, step.observations[i].R});
         Record& stored = records_.emplace(id, std::move(r)).first->second;
         core::StateEvent e;
@@ -645,7 +1135,35 @@ void DynamicEkfBackend::process(const core::Step& step)
                 r.lost = true;
             }
     }
+    if (params_.prune_min_observations > 0 || params_.forget_lost_steps > 0)
+    {
+        // Weak landmarks (seen fewer than N times in the M steps after creation) leave the
+        // main filter (marginalised) and are forgotten; so are long-lost ones.
+        const size_t win = static_cast<size_t>(params_.prune_window_steps);
+        for (auto it = records_.begin(); it != records_.end();)
+        {
+            Record& r = it->second;
+            const bool weak = params_.prune_min_observations > 0 && r.key >= 0 &&
+                              r.cls == LandmarkClass::Static &&
+                              step.index - r.first_step >= win &&
+                              r.n_acc < static_cast<size_t>(params_.prune_min_observations);
+            const bool forgotten = params_.forget_lost_steps > 0 && r.key < 0 && !r.has_filter &&
+                                   step.index - r.last_seen >
+                                       static_cast<size_t>(params_.forget_lost_steps);
+            if (weak)
+            {
+                main_.removeLandmark(r.key);
+                ++pruned_;
+            }
+            if (weak || forgotten)
+                it = records_.erase(it);
+            else
+                ++it;
+        }
+    }
     main_.checkHealth("after landmark management");
+    t_assoc_s_ += t_assoc;
+    t_filter_s_ += std::chrono::duration<double>(Clock::now() - t0).count() - t_assoc;
 }
 
 core::RobotEstimate DynamicEkfBackend::robot() const
@@ -685,6 +1203,10 @@ std::vector<core::LandmarkEstimate> DynamicEkfBackend::landmarks() const
             e.located = false;
         }
         if (p.size() == 0) continue;
+        e.first_step = r.first_step;
+        e.last_seen_step = r.last_seen;
+        e.has_old_place = r.has_old_place && r.p_old.size() == dim_;
+        if (e.has_old_place) e.p_old.head(dim_) = r.p_old;
         e.p_world.head(dim_) = p;
         e.cov.topLeftCorner(dim_, dim_) = P;
         out.push_back(e);

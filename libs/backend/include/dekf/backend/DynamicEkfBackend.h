@@ -43,14 +43,17 @@ Policy policyFromString(const std::string& s);
 enum class Association
 {
     NearestNeighbour,
-    Jcbb
+    Jcbb,
+    Descriptor  ///< appearance descriptors, then the position gate (RGB-D, docs/backend.md)
 };
 
 struct BackendParams
 {
     /// dynamic | as_new | ignore | naive
     std::string policy = "dynamic";
-    /// Association for observations without IDs: nn | jcbb (IDs, when present, are used).
+    /// Association for observations without IDs: nn | jcbb | descriptor (IDs, when present,
+    /// are used). Observations without ID that carry a descriptor are always associated by
+    /// descriptor, whatever this key says.
     std::string association = "jcbb";
     /// Probability of the chi-square innovation gate (position test of a known landmark).
     double gate_probability = 0.999;
@@ -78,6 +81,49 @@ struct BackendParams
     /// Expected-set visibility margins.
     VisibilityParams visibility;
 
+    // --- Descriptor association and landmark management (RGB-D; all inactive at defaults for
+    // observations without descriptors, so the 2-D behaviour is unchanged).
+    /// Nearest landmark descriptor distance d1 must be < descriptor_ratio x d2 (second nearest
+    /// distinct landmark).
+    double descriptor_ratio = 0.8;
+    /// Largest descriptor distance (L2) of a match; above it the observation is a new landmark.
+    double descriptor_max_distance = 0.3;
+    /// Descriptors kept per landmark (views); matching takes the minimum over them.
+    int descriptors_per_landmark = 3;
+    /// A matched descriptor farther than this from all kept ones is stored as a new view.
+    double descriptor_new_view_distance = 0.1;
+    /// Ingoing / re-found evidence counts only while the gate-failing observations agree with
+    /// each other: world positions within this distance of the running mean, metres.
+    double ingoing_agreement_m = 0.15;
+    /// Cap on the observations used in the main-filter update per step (0: no cap); chosen
+    /// spread over the image (grid cells) and by detector response.
+    int max_updates_per_step = 0;
+    /// Cap on the landmarks added per step (0: no cap); spread and response as above.
+    int max_new_per_step = 0;
+    /// Bound on the landmarks with a filter (main filter plus individual ones); when full, no
+    /// new landmarks (0: no bound).
+    int max_landmarks = 0;
+    /// Pruning: a static landmark accepted by the gate fewer than prune_min_observations times
+    /// within prune_window_steps steps after its creation is removed (marginalised). 0: off.
+    /// With descriptors, a landmark also needs that many accepted observations before a gate
+    /// failure counts as ingoing evidence (a landmark created from a wrong match cannot move).
+    int prune_min_observations = 0;
+    int prune_window_steps = 20;
+    /// Outgoing or retired landmarks without position are forgotten (descriptors dropped)
+    /// after this many steps without observation (0: kept for ever).
+    int forget_lost_steps = 0;
+    /// Occlusion-aware expected set (steps with an RGB-D frame): pixel margin at the border.
+    double image_margin_px = 10.0;
+    /// Half size of the depth window around the landmark's pixel, pixels.
+    int depth_window_px = 2;
+    /// Depth agreement margin = depth_margin_sigma x sigma_depth (predicted) + depth_margin_m.
+    double depth_margin_sigma = 3.0;
+    double depth_margin_m = 0.05;
+    /// Consecutive misses with the surface still there (depth agrees) that make a landmark
+    /// outgoing (0: such weak misses never do; outgoing then needs the depth to be farther
+    /// for outgoing_evidence_steps steps).
+    int outgoing_weak_steps = 0;
+
     void load(const core::Config& cfg, const std::string& section);
 };
 
@@ -96,8 +142,19 @@ class DynamicEkfBackend : public core::Backend
     std::vector<core::StateEvent> takeEvents() override;
     core::BackendStats stats() const override;
     std::string policy() const override { return toString(policy_); }
+    std::vector<core::LandmarkId> associations() const override { return assoc_; }
+    core::StageSeconds stageSeconds() const override;
 
     const EkfSlam& mainFilter() const { return main_; }
+    /// Landmarks removed by pruning so far.
+    size_t prunedLandmarks() const { return pruned_; }
+    /// Individual filters (dynamic landmarks currently tracked).
+    size_t individualFilters() const
+    {
+        size_t n = 0;
+        for (const auto& [id, r] : records_) n += r.has_filter;
+        return n;
+    }
 
    private:
     /// Everything known about one landmark (by the observation's landmark ID).
@@ -120,6 +177,15 @@ class DynamicEkfBackend : public core::Backend
         Eigen::VectorXd last_p;  ///< last known position
         Eigen::MatrixXd last_P;
         Eigen::MatrixXd last_R;  ///< last observation noise (for the expected-set test)
+        size_t first_step = 0;
+        bool has_old_place = false;  ///< position while static, when it turned dynamic
+        Eigen::VectorXd p_old;
+        /// Descriptor association: kept views (rows) and how often each one was the nearest.
+        std::vector<std::vector<float>> desc;
+        std::vector<int> desc_uses;
+        int weak_miss = 0;     ///< consecutive misses with the depth agreeing (RGB-D)
+        size_t n_acc = 0;      ///< observations accepted by a gate (pruning, confirmation)
+        Eigen::VectorXd ev_p;  ///< running mean of the gate-failing observations (world)
     };
 
     /// An observation of a landmark of the main filter, with its prediction.
@@ -147,7 +213,25 @@ class DynamicEkfBackend : public core::Backend
     /// Individual-filter prediction of the observation: z_hat, H = [H_x H_l], S.
     void predictIndividual(const Record& r, const core::Step& step, const Eigen::MatrixXd& R,
                            Eigen::VectorXd& z_hat, Eigen::MatrixXd& H, Eigen::MatrixXd& S) const;
-    void updateIndividual(Record& r, const core::LandmarkObservation& z, const core::Step& step);
+    bool updateIndividual(Record& r, const core::LandmarkObservation& z, const core::Step& step);
+
+    /// Descriptor association (docs/backend.md): landmark per observation, kNoId for a new
+    /// one, -2 for an ambiguous one; `dist` gets the match distance.
+    std::vector<core::LandmarkId> associateByDescriptor(const core::Step& step,
+                                                        std::vector<double>& dist);
+    /// Counts gate-failing evidence that agrees in world position with the earlier evidence;
+    /// returns the count (restarts at 1 when the position disagrees).
+    int agreeingEvidence(Record& r, const core::LandmarkObservation& z, const core::Step& step);
+    void learnDescriptor(Record& r, const std::vector<float>& d, double dist);
+    /// Indices (into `cand`, observation indices) chosen by response, spread over the image.
+    std::vector<size_t> spreadSelect(const core::Step& step, const std::vector<size_t>& cand,
+                                     size_t cap) const;
+    /// Occlusion-aware expected-set test for RGB-D: -1 outside the view or the reliable range,
+    /// 0 occluded or no depth (no evidence), 1 expected and the surface is still there (weak
+    /// evidence), 2 expected and the depth around its pixel is farther (strong evidence).
+    int rgbdEvidence(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l,
+                     const Eigen::MatrixXd& R, const core::Step& step) const;
+    size_t filterLandmarks() const;
 
     BackendParams params_;
     Policy policy_ = Policy::Dynamic;
@@ -164,6 +248,9 @@ class DynamicEkfBackend : public core::Backend
     size_t last_confirmed_step_ = 0;
     bool has_confirmed_ = false;
     core::BackendStats stats_;
+    std::vector<core::LandmarkId> assoc_;
+    double t_assoc_s_ = 0, t_filter_s_ = 0;
+    size_t pruned_ = 0;
 };
 
 }  // namespace dekf::backend

@@ -35,6 +35,26 @@ void EvaluationParams::load(const core::Config& cfg, const std::string& s)
     core::checkNonNegative(cfg, s, "visible_range_margin_m", visible_range_margin_m);
     core::checkRange(cfg, s, "visible_angle_margin_deg", visible_angle_margin_deg, 0, 90);
     core::checkPositive(cfg, s, "max_time_difference_s", max_time_difference_s);
+    DEKF_LOAD(cfg, s, *this, rgbd_min_visible_frames);
+    DEKF_LOAD(cfg, s, *this, rgbd_view_margin_px);
+    DEKF_LOAD(cfg, s, *this, rgbd_min_view_depth_m);
+    DEKF_LOAD(cfg, s, *this, rgbd_max_view_depth_m);
+    DEKF_LOAD(cfg, s, *this, rgbd_min_label_share);
+    DEKF_LOAD(cfg, s, *this, rgbd_landmark_min_observations);
+    DEKF_LOAD(cfg, s, *this, contamination_margin_m);
+    DEKF_LOAD(cfg, s, *this, contamination_floor_band_m);
+    if (rgbd_min_visible_frames < 1)
+        cfg.fail(s, "rgbd_min_visible_frames", "violates rgbd_min_visible_frames >= 1");
+    core::checkNonNegative(cfg, s, "rgbd_view_margin_px", rgbd_view_margin_px);
+    core::checkNonNegative(cfg, s, "rgbd_min_view_depth_m", rgbd_min_view_depth_m);
+    if (!(rgbd_max_view_depth_m > rgbd_min_view_depth_m))
+        cfg.fail(s, "rgbd_max_view_depth_m", "violates rgbd_max_view_depth_m > rgbd_min_view_depth_m");
+    core::checkRange(cfg, s, "rgbd_min_label_share", rgbd_min_label_share, 0, 1);
+    if (rgbd_landmark_min_observations < 1)
+        cfg.fail(s, "rgbd_landmark_min_observations",
+                 "violates rgbd_landmark_min_observations >= 1");
+    core::checkNonNegative(cfg, s, "contamination_margin_m", contamination_margin_m);
+    core::checkNonNegative(cfg, s, "contamination_floor_band_m", contamination_floor_band_m);
 }
 
 double DetectionCounts::precision() const

@@ -1,15 +1,27 @@
+#include <dekf/app/BatchRunner.h>
 #include <dekf/app/SlamApp.h>
 #include <dekf/core/CommandLine.h>
+#include <dekf/core/Gnuplot.h>
 #include <dekf/core/GroundTruth.h>
 #include <dekf/core/Progress.h>
 #include <dekf/core/Trajectory.h>
 #include <mrpt/system/filesystem.h>
+#include <sys/resource.h>
+#ifdef DEKF_HAVE_RGBD_SIM
+#include <dekf/app/RgbdEvaluation.h>
+#endif
+#ifdef DEKF_HAVE_RENDER
+#include <dekf/mapping/Render.h>
+#endif
 
+#include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <mutex>
 #include <sstream>
 
 namespace dekf::app
@@ -92,8 +104,16 @@ core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>
     core::JsonObject stages;
     stages.set("frontend_s", r.frontend_s)
         .set("backend_s", r.backend_s)
-        .set("mapping_s", r.mapping_s);
+        .set("mapping_s", r.mapping_s)
+        .set("ingest_s", r.ingest_s)
+        .set("features_s", r.features_s)
+        .set("association_s", r.association_s)
+        .set("filter_s", r.filter_s)
+        .set("export_s", r.export_s)
+        .set("evaluation_s", r.evaluation_s);
     j.set("stage_times", stages);
+    j.set("peak_rss_mb", r.peak_rss_mb);
+    j.set("map_points", r.map_points);
     core::JsonObject cov;
     cov.set("static_landmarks", r.stats.static_landmarks)
         .set("dynamic_landmarks", r.stats.dynamic_landmarks)
@@ -135,34 +155,194 @@ core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>
     return j;
 }
 
-void SlamApp::run(const std::string& config_path, const std::string& rawlog_path,
-                  const std::string& out_dir, const std::vector<std::string>& overrides, bool quiet)
+namespace
 {
-    using Clock = std::chrono::steady_clock;
-    const core::Config cfg = core::Config::fromFile(config_path, overrides);
+using Clock = std::chrono::steady_clock;
+double since(Clock::time_point t0)
+{
+    return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+/// Plugin loading touches process-wide state: one thread at a time (batch runs).
+std::mutex& pluginMutex()
+{
+    static std::mutex m;
+    return m;
+}
+
+/// A configured pipeline: the config and the three stages, before any input is read.
+struct Pipeline
+{
+    core::Config cfg;
     PipelineSpec spec;
-    spec.load(cfg);
-    core::loadPlugins(spec.plugins);
-    const std::string where = cfg.origin() + ": [pipeline]";
-    auto frontend = core::frontendRegistry().create(spec.frontend, where + " frontend");
-    auto backend = core::backendRegistry().create(spec.backend, where + " backend");
-    auto mapping = core::mappingRegistry().create(spec.mapping, where + " mapping");
-    frontend->configure(cfg, "frontend");
-    backend->configure(cfg, "backend");
-    mapping->configure(cfg, "mapping");
+    std::unique_ptr<core::Frontend> frontend;
+    std::unique_ptr<core::Backend> backend;
+    std::unique_ptr<core::Mapping> mapping;
     EvaluationParams eval_params;
-    eval_params.load(cfg, "evaluation");
+#ifdef DEKF_HAVE_RENDER
+    mapping::RenderParams render_params;
+#endif
+    bool render_section_ignored = false;
+};
+
+Pipeline buildPipeline(const std::string& config_path, const std::vector<std::string>& overrides)
+{
+    Pipeline p;
+    p.cfg = core::Config::fromFile(config_path, overrides);
+    const core::Config& cfg = p.cfg;
+    p.spec.load(cfg);
+    {
+        std::lock_guard<std::mutex> lock(pluginMutex());
+        core::loadPlugins(p.spec.plugins);
+    }
+    const std::string where = cfg.origin() + ": [pipeline]";
+    p.frontend = core::frontendRegistry().create(p.spec.frontend, where + " frontend");
+    p.backend = core::backendRegistry().create(p.spec.backend, where + " backend");
+    p.mapping = core::mappingRegistry().create(p.spec.mapping, where + " mapping");
+    p.frontend->configure(cfg, "frontend");
+    p.backend->configure(cfg, "backend");
+    p.mapping->configure(cfg, "mapping");
+    p.eval_params.load(cfg, "evaluation");
+#ifdef DEKF_HAVE_RENDER
+    p.render_params.load(cfg, "render");
+#else
+    // Built without the OSMesa renderer: [render] has nobody to read it.
+    p.render_section_ignored = cfg.hasSection("render");
+    cfg.markSectionUsed("render");
+#endif
     // A study config (config/paper.ini) also holds the simulator's and the study's sections:
     // those are checked by dekf-simulate and dekf-experiment.
     for (const char* s :
          {"simulation", "world", "vehicle", "sensor", "moves", "output", "experiment"})
         cfg.markSectionUsed(s);
     cfg.checkAllUsed();
+    return p;
+}
+
+double sumMatching(const core::StageSeconds& st, const std::vector<std::string>& names)
+{
+    double s = 0;
+    for (const auto& [k, v] : st)
+        for (const auto& n : names)
+            if (k.find(n) != std::string::npos)
+            {
+                s += v;
+                break;
+            }
+    return s;
+}
+
+/// plot_error.png (robot position error and landmark count over time) and plot_states.png
+/// (cumulative state-change events by new state); gnuplot, small PNGs.
+std::vector<std::string> writePlots(const std::string& dir, const RunResult& r, const Evaluation& ev)
+{
+    std::vector<std::string> written;
+    if (!core::gnuplotAvailable() || r.steps.empty()) return written;
+    const double t0 = r.steps.front().t;
+    {
+        std::ostringstream d;
+        d << "# time_s robot_position_error_m landmarks\n";
+        char b[128];
+        for (size_t i = 0; i < r.steps.size(); ++i)
+        {
+            const double e = i < ev.robot_error_per_step.size() ? ev.robot_error_per_step[i]
+                                                                 : std::nan("");
+            std::snprintf(b, sizeof(b), "%.6f %.6g %zu\n", r.steps[i].t - t0, e,
+                          i < r.landmark_count.size() ? r.landmark_count[i] : size_t{0});
+            d << b;
+        }
+        core::writeFileAtomic(dir + "/plot_error.dat", d.str());
+        std::ostringstream gp;
+        gp << "set terminal pngcairo noenhanced size 800,560 font ',9'\nset output '" << dir
+           << "/plot_error.png'\nset datafile missing 'nan'\nset multiplot layout 2,1\n"
+           << "set grid\nset xlabel 'time since the first step [s]'\n"
+           << "set title 'robot position error vs ground truth (not aligned; RGB-D: first pose anchored)'\n"
+           << "set ylabel 'error [m]'\nplot '" << dir
+           << "/plot_error.dat' using 1:2 with lines lw 1.5 notitle\n"
+           << "set title 'landmarks with a filter'\nset ylabel 'landmarks'\nplot '" << dir
+           << "/plot_error.dat' using 1:3 with steps lw 1.5 notitle\nunset multiplot\n";
+        core::runGnuplot(gp.str(), dir + "/plot_error.gp");
+        written.push_back("plot_error.png");
+    }
+    {
+        std::ostringstream d;
+        d << "# time_s new existing ingoing outgoing (cumulative events by new state)\n";
+        size_t c[4] = {0, 0, 0, 0};
+        char b[160];
+        auto row = [&](double t)
+        {
+            std::snprintf(b, sizeof(b), "%.6f %zu %zu %zu %zu\n", t, c[0], c[1], c[2], c[3]);
+            d << b;
+        };
+        row(0.0);
+        for (const auto& e : r.events)
+        {
+            ++c[static_cast<int>(e.to)];
+            row(core::toSeconds(e.stamp) - t0);
+        }
+        row(r.steps.back().t - t0);
+        core::writeFileAtomic(dir + "/plot_states.dat", d.str());
+        std::ostringstream gp;
+        // Ingoing/outgoing on the left axis, new/existing (usually many more) on the right;
+        // explicit ranges so that runs without events still plot.
+        const double y1 = 1.05 * static_cast<double>(std::max<size_t>(1, std::max(c[2], c[3])));
+        const double y2 = 1.05 * static_cast<double>(std::max<size_t>(1, std::max(c[0], c[1])));
+        gp << "set terminal pngcairo noenhanced size 800,420 font ',9'\nset output '" << dir
+           << "/plot_states.png'\nset grid\nset key top left\n"
+           << "set title 'landmark state changes (cumulative, by new state)'\n"
+           << "set xlabel 'time since the first step [s]'\n"
+           << "set ylabel 'ingoing, outgoing events'\nset y2label 'new, existing events'\n"
+           << "set yrange [0:" << y1 << "]\nset y2range [0:" << y2 << "]\nset ytics nomirror\n"
+           << "set y2tics\n"
+           << "plot '" << dir << "/plot_states.dat' using 1:4 with steps lw 2 title 'ingoing', "
+           << "'' using 1:5 with steps lw 2 title 'outgoing', '' using 1:2 axes x1y2 with steps "
+              "lw 1 dt 2 title 'new (right axis)', '' using 1:3 axes x1y2 with steps lw 1 dt 3 "
+              "title 'existing (right axis)'\n";
+        core::runGnuplot(gp.str(), dir + "/plot_states.gp");
+        written.push_back("plot_states.png");
+    }
+    return written;
+}
+}  // namespace
+
+void SlamApp::checkConfig(const std::string& config_path, const std::vector<std::string>& overrides)
+{
+    (void)buildPipeline(config_path, overrides);
+}
+
+RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlog_path,
+                        const std::string& out_dir, const std::vector<std::string>& overrides,
+                        bool quiet, RunMonitor* monitor)
+{
+    Pipeline pl = buildPipeline(config_path, overrides);
+    const core::Config& cfg = pl.cfg;
+    auto& frontend = pl.frontend;
+    auto& backend = pl.backend;
+    auto& mapping = pl.mapping;
     if (!quiet) std::cout << "# dekf-slam parameters in effect\n" << cfg.effective();
+    if (!quiet && pl.render_section_ignored)
+        std::cout << "dekf-slam: note: built without the OSMesa renderer; [render] is ignored\n";
 
     ensureWritableDir(out_dir);
     core::writeFileAtomic(out_dir + "/config_effective.ini", cfg.effective());
-    const auto gt = core::GroundTruth::loadBeside(rawlog_path);
+
+    // Ground truth: the RGB-D simulator's set (<stem>.gt_objects.csv and friends), else the
+    // 2-D files (core::GroundTruth::loadBeside).
+    std::optional<core::GroundTruth> gt;
+#ifdef DEKF_HAVE_RGBD_SIM
+    std::unique_ptr<RgbdEvaluator> rgbd;
+    if (RgbdEvaluator::present(rawlog_path))
+    {
+        rgbd = std::make_unique<RgbdEvaluator>(rawlog_path, pl.eval_params);
+        core::GroundTruth g;
+        g.robot = rgbd->truth().robot;
+        g.origin = core::stripExtension(rawlog_path) + ".gt_*" +
+                   (rgbd->hasScene() ? " (with scene)" : " (no gt_scene.ini)");
+        gt = std::move(g);
+    }
+    else
+#endif
+        gt = core::GroundTruth::loadBeside(rawlog_path);
 
     frontend->open(rawlog_path);
     RunResult res;
@@ -191,46 +371,244 @@ void SlamApp::run(const std::string& config_path, const std::string& rawlog_path
         res.mapping_s += std::chrono::duration<double>(d - c).count();
         res.steps.push_back(makeStepRecord(step, backend->robot()));
         for (auto& e : backend->takeEvents()) res.events.push_back(e);
-        progress.update(res.steps.size(), frontend->fractionRead());
+        const auto st = backend->stats();
+        res.landmark_count.push_back(st.static_landmarks + st.dynamic_landmarks);
+#ifdef DEKF_HAVE_RGBD_SIM
+        if (rgbd)
+        {
+            const auto e0 = Clock::now();
+            rgbd->observe(step, backend->associations());
+            if (res.steps.size() % 256 == 0) rgbd->retain(backend->landmarks());
+            res.evaluation_s += since(e0);
+        }
+#endif
+        if (monitor)
+        {
+            monitor->frames = res.steps.size();
+            monitor->fraction = frontend->fractionRead();
+        }
+        else
+            progress.update(res.steps.size(), frontend->fractionRead());
     }
     progress.finish();
-    res.runtime_s = std::chrono::duration<double>(Clock::now() - t0).count();
+    res.runtime_s = since(t0) - res.evaluation_s;
     res.landmarks = backend->landmarks();
     res.stats = backend->stats();
+    // Sub-stage split of the measured stage times (names reported by the stages).
+    res.features_s = std::min(res.frontend_s, sumMatching(frontend->stageSeconds(),
+                                                          {"feature", "depth", "descriptor"}));
+    res.ingest_s = res.frontend_s - res.features_s;
+    res.association_s =
+        std::min(res.backend_s, sumMatching(backend->stageSeconds(), {"assoc", "match"}));
+    res.filter_s = res.backend_s - res.association_s;
 
+    // Outputs. Errors of the renders and plots come after everything else is written.
+    const auto tx = Clock::now();
     writeRunFiles(res, out_dir);
-    const auto tm = Clock::now();
     mapping->write(out_dir);
-    res.mapping_s += std::chrono::duration<double>(Clock::now() - tm).count();
+    const core::MapPoints map = mapping->staticPoints();
+    res.map_points = map.xyz.size();
+    res.export_s += since(tx);
+
+    const auto te = Clock::now();
     std::optional<Evaluation> ev;
-    if (gt) ev = evaluate(res.steps, res.landmarks, res.events, *gt, eval_params);
+    // Ground truth drawn in the estimate's frame (renders).
+    std::vector<Eigen::Vector3d> gt_in_map;
+    if (gt)
+        for (const auto& g : gt->robot) gt_in_map.push_back(g.p);
+#ifdef DEKF_HAVE_RGBD_SIM
+    if (rgbd && gt)
+    {
+        // The RGB-D map starts at the origin, the simulated world elsewhere: robot errors over
+        // time are taken after anchoring the first pose (ATE and RPE do not depend on it).
+        const auto anchor = firstPoseAnchor(res.steps, gt->robot, pl.eval_params.max_time_difference_s);
+        ev = evaluate(anchoredSteps(res.steps, anchor), res.landmarks, res.events, *gt,
+                      pl.eval_params);
+        for (auto& p : gt_in_map) p = anchor.inverse(p);
+    }
+    else
+#endif
+        if (gt)
+        ev = evaluate(res.steps, res.landmarks, res.events, *gt, pl.eval_params);
+    core::JsonObject extra;
+    bool have_extra = false;
+    RunFigures fig;
+#ifdef DEKF_HAVE_RGBD_SIM
+    if (rgbd && ev)
+    {
+        const RgbdEvaluation rv = rgbd->finish(res.steps, res.landmarks, res.events, map);
+        rgbd->writeTracks(out_dir + "/evaluation_landmarks.csv");
+        ev->landmark_error_mean_m = rv.landmark_error_mean_m;
+        ev->landmark_error_unmoved_mean_m = rv.landmark_error_unmoved_mean_m;
+        ev->landmarks_evaluated = rv.landmarks_evaluated;
+        ev->moved_landmarks = rv.detection.moved_landmarks;
+        ev->ingoing = rv.detection.ingoing;
+        ev->outgoing = rv.detection.outgoing;
+        extra.set("evaluation", "rgbd")
+            .set("ground_truth_scene", rv.has_scene)
+            .set("map_contamination_points", rv.contamination.inside)
+            .set("map_contamination_by_place", [&] {
+                core::JsonObject o;
+                for (const auto& [name, n] : rv.contamination_by_place) o.set(name, n);
+                return o;
+            }())
+            .set("landmark_error_median_m", rv.landmark_error_median_m)
+            .set("landmarks_few_observations", rv.landmarks_few_observations)
+            .set("landmarks_on_removed_objects", rv.landmarks_on_removed)
+            .set("observations_off_surface_share", rv.observations_off_label_share)
+            .set("landmark_truth_spread_median_m", rv.truth_spread_median_m)
+            .set("landmarks_truth_spread_over_5cm", rv.landmarks_spread_over_5cm)
+            .set("moved_objects", rv.detection.moved_objects)
+            .set("moved_landmarks_outgoing", rv.detection.moved_landmarks_outgoing)
+            .set("moved_landmarks_ingoing", rv.detection.moved_landmarks_ingoing)
+            .set("ingoing_found", rv.detection.ingoing.found)
+            .set("outgoing_found", rv.detection.outgoing.found)
+            .set("anchor_offset_m", rv.anchor_offset_m);
+        have_extra = true;
+        fig.map_contamination = rv.contamination.fraction();
+    }
+#endif
+    res.evaluation_s += since(te);
+
+    std::vector<std::string> output_errors;
+    const auto tp = Clock::now();
+    if (ev)
+    {
+        try
+        {
+            writePlots(out_dir, res, *ev);
+        }
+        catch (const std::exception& e)
+        {
+            output_errors.push_back("plots: " + errorText(e));
+        }
+    }
+#ifdef DEKF_HAVE_RENDER
+    if (pl.render_params.enabled && (!map.xyz.empty() || !res.landmarks.empty()))
+    {
+        mapping::RenderScene scene;
+        scene.points = map.xyz;
+        scene.points_bgr = map.bgr;
+        for (const auto& l : res.landmarks)
+        {
+            mapping::RenderScene::Landmark rl;
+            rl.p = l.p_world;
+            rl.dynamic = l.cls == core::LandmarkClass::Dynamic;
+            rl.located = l.located;
+            rl.has_old_place = l.has_old_place;
+            rl.p_old = l.p_old;
+            scene.landmarks.push_back(rl);
+        }
+        for (const auto& s : res.steps)
+            scene.trajectory_est.emplace_back(s.robot.x[0], s.robot.x[1], 0.0);
+        scene.trajectory_gt = gt_in_map;
+        for (const bool topdown : {true, false})
+        {
+            const std::string name = topdown ? "render_topdown.png" : "render_3d.png";
+            try
+            {
+                if (topdown)
+                    mapping::renderTopdown(scene, pl.render_params, out_dir + "/" + name);
+                else
+                    mapping::renderPerspective(scene, pl.render_params, out_dir + "/" + name);
+            }
+            catch (const std::exception& e)
+            {
+                output_errors.push_back(name + ": " + errorText(e));
+            }
+        }
+    }
+#endif
+    res.export_s += since(tp);
+    struct rusage ru
+    {
+    };
+    if (getrusage(RUSAGE_SELF, &ru) == 0) res.peak_rss_mb = static_cast<double>(ru.ru_maxrss) / 1024.0;
+
     core::JsonObject j = summaryJson(res, ev, gt ? gt->origin : "");
+    if (have_extra) j.set("rgbd_evaluation", extra);
+    if (have_extra) j.set("map_contamination", fig.map_contamination);
     j.set("rawlog", rawlog_path);
     j.set("config", config_path);
+    std::string all_errors;
+    for (const auto& e : output_errors) all_errors += (all_errors.empty() ? "" : "; ") + e;
+    if (!output_errors.empty()) j.set("output_errors", all_errors);
     core::writeFileAtomic(out_dir + "/summary.json", j.dump() + "\n");
+
+    fig.frames = res.steps.size();
+    fig.fps = res.runtime_s > 0 ? static_cast<double>(res.steps.size()) / res.runtime_s : 0.0;
+    fig.policy = res.policy;
+    if (ev)
+    {
+        fig.ate_rmse_m = ev->ate_rmse_m;
+        fig.landmark_error_mean_m = ev->landmark_error_mean_m;
+        fig.ingoing_precision = ev->ingoing.precision();
+        fig.ingoing_recall = ev->ingoing.recall();
+        fig.outgoing_precision = ev->outgoing.precision();
+        fig.outgoing_recall = ev->outgoing.recall();
+    }
     if (!quiet)
     {
-        std::printf("dekf-slam: %zu frames in %.3f s (%s), outputs in %s\n", res.steps.size(),
-                    res.runtime_s, res.policy.c_str(), out_dir.c_str());
+        std::printf("dekf-slam: %zu frames in %.3f s (%.1f fps, %s), outputs in %s\n",
+                    res.steps.size(), res.runtime_s, fig.fps, res.policy.c_str(),
+                    out_dir.c_str());
         if (ev)
             std::printf("  robot error mean %.3f m, ATE %.3f m, landmark error %.3f m, NEES %.2f\n",
                         ev->robot_error_mean_m, ev->ate_rmse_m, ev->landmark_error_mean_m,
                         ev->nees_mean);
     }
+    if (!output_errors.empty())
+        throw std::runtime_error("writing the renders/plots into '" + out_dir +
+                                 "' failed (the other outputs are valid): " + all_errors);
+    return fig;
 }
 
 int SlamApp::main(int argc, const char* const* argv)
 {
     try
     {
-        core::CommandLine cl("dekf-slam", "Runs the dekf pipeline over an MRPT rawlog.");
+        core::CommandLine cl("dekf-slam", "Runs the dekf pipeline over one or several MRPT rawlogs.");
         cl.addOption("config", "FILE.ini", "pipeline configuration", true);
-        cl.addOption("rawlog", "FILE.rawlog", "input rawlog", true);
-        cl.addOption("out", "DIR", "output folder (created)", true);
+        cl.addOption("rawlog", "FILE.rawlog",
+                     "input rawlog; repeat it or give a quoted glob ('dir/*.rawlog') for a batch",
+                     false, true);
+        cl.addOption("rawlog-list", "FILE",
+                     "batch: a file with one rawlog per line (# comments; relative paths are "
+                     "relative to the list's folder)");
+        cl.addOption("out", "DIR",
+                     "output folder (created; required); a batch writes DIR/<stem>/ per rawlog "
+                     "and DIR/batch_summary.{csv,md}");
+        cl.addOption("jobs", "N", "batch: runs in parallel (default 1)");
         cl.addOption("set", "section.key=value", "override an INI key", false, true);
         cl.addFlag("quiet", "print nothing but errors");
         if (!cl.parse(argc, argv)) return 0;
-        run(cl.get("config"), cl.get("rawlog"), cl.get("out"), cl.getAll("set"), cl.has("quiet"));
+        const auto rawlogs = BatchRunner::expandRawlogs(cl.getAll("rawlog"), cl.get("rawlog-list"));
+        if (rawlogs.empty())
+            throw core::CommandLineError("missing required option --rawlog (or --rawlog-list)\n" +
+                                         cl.usage());
+        if (!cl.has("out"))
+            throw core::CommandLineError("missing required option --out\n" + cl.usage());
+        const int64_t jobs = cl.getInt("jobs", 1);
+        if (jobs < 1) throw core::CommandLineError("option --jobs must be >= 1");
+        if (rawlogs.size() == 1)
+        {
+            run(cl.get("config"), rawlogs.front(), cl.get("out"), cl.getAll("set"),
+                cl.has("quiet"));
+            return 0;
+        }
+        BatchRunner batch;
+        const auto rows = batch.run(cl.get("config"), rawlogs, cl.get("out"), cl.getAll("set"),
+                                    static_cast<int>(jobs), cl.has("quiet"));
+        size_t failed = 0;
+        for (const auto& r : rows) failed += r.ok ? 0 : 1;
+        if (failed)
+        {
+            for (const auto& r : rows)
+                if (!r.ok) std::cerr << "dekf-slam: error: " << r.rawlog << ": " << r.error << "\n";
+            std::cerr << "dekf-slam: " << failed << " of " << rows.size()
+                      << " runs failed (see " << cl.get("out") << "/batch_summary.csv)\n";
+            return 1;
+        }
         return 0;
     }
     catch (const std::exception& e)

@@ -138,6 +138,7 @@ RgbdOutputPaths RgbdOutputPaths::fromRawlog(const std::string& rawlog_path)
     p.gt_moves_csv = p.stem + ".gt_moves.csv";
     p.gt_frames_csv = p.stem + ".gt_frames.csv";
     p.gt_label_ids_csv = p.stem + ".gt_label_ids.csv";
+    p.gt_scene_ini = p.stem + ".gt_scene.ini";
     p.labels_dir = p.stem + "_gt_labels";
     p.images_dir = p.stem + "_Images";
     return p;
@@ -483,5 +484,10 @@ void simulateRgbd(const dekf::core::Config& cfg, const std::string& out_rawlog_p
                laps.c_str());
     sim.validate(cfg);
     sim.run(out_rawlog_path);
+    // The scenario in effect (all of its keys were read by RgbdScenario::load above), for the
+    // evaluation's ray casts (dekf::app::RgbdEvaluator).
+    core::writeFileAtomic(RgbdOutputPaths::fromRawlog(out_rawlog_path).gt_scene_ini,
+                          "; dekf-simulate rgbd: scenario in effect (for the evaluation)\n" +
+                              cfg.effective());
 }
 }  // namespace dekf::sim

@@ -39,6 +39,25 @@ struct EvaluationParams
     /// Maximum time difference when matching estimate and ground-truth poses.
     double max_time_difference_s = 1e-3;
 
+    // RGB-D ground truth (dekf::app::RgbdEvaluator; definitions in docs/apps.md).
+    /// A change is expected to be detected when it could be seen in at least this many frames
+    /// after it (outgoing: old place in view; ingoing: object seen at its new place).
+    int rgbd_min_visible_frames = 5;
+    /// Old place "in view": its box centre projects inside the image shrunk by this margin...
+    double rgbd_view_margin_px = 10.0;
+    /// ... at a depth (optical z) within [rgbd_min_view_depth_m, rgbd_max_view_depth_m].
+    double rgbd_min_view_depth_m = 0.4;
+    double rgbd_max_view_depth_m = 4.0;
+    /// Object "seen at its new place": its label covers at least this share of the label image.
+    double rgbd_min_label_share = 0.01;
+    /// Static landmarks with fewer observations on their surface are not evaluated.
+    int rgbd_landmark_min_observations = 2;
+    /// Map contamination: a moved object's volume is grown by this margin...
+    double contamination_margin_m = 0.01;
+    /// ... and its bottom band z < base_z + this is ignored (the floor under a moved box), as
+    /// are (with the scene) points this near a wall, the floor or the ceiling.
+    double contamination_floor_band_m = 0.02;
+
     void load(const core::Config& cfg, const std::string& section);
 };
 

@@ -4,13 +4,20 @@
 ///
 /// Runs the pipeline chosen in [pipeline] (frontend, backend, mapping, plugins) over a rawlog
 /// and writes DIR/trajectory.tum, DIR/landmarks.csv, DIR/events.csv, DIR/summary.json and
-/// DIR/config_effective.ini (and the mapping stage's products).
+/// DIR/config_effective.ini (and the mapping stage's products, the renders
+/// render_topdown.png / render_3d.png, and with ground truth plot_error.png / plot_states.png).
+///
+/// Several rawlogs (`--rawlog` repeated, a quoted glob `--rawlog 'dir/*.rawlog'`, or
+/// `--rawlog-list FILE`) run as a batch, `--jobs N` at a time, each into DIR/<stem>/, with
+/// DIR/batch_summary.csv and DIR/batch_summary.md (see BatchRunner.h and docs/apps.md).
 
 #include <dekf/app/Evaluation.h>
 #include <dekf/core/Config.h>
 #include <dekf/core/Json.h>
 #include <dekf/core/Stages.h>
 
+#include <atomic>
+#include <limits>
 #include <memory>
 #include <optional>
 #include <string>
@@ -28,6 +35,14 @@ struct RunResult
     std::string policy;
     double runtime_s = 0;
     double frontend_s = 0, backend_s = 0, mapping_s = 0;
+    /// Per-stage times (summary.json stage_times): ingest + features = frontend_s,
+    /// association + filter = backend_s, mapping_s = the mapping stage's update(), export_s =
+    /// writing every output (run files, map products, renders, plots).
+    double ingest_s = 0, features_s = 0, association_s = 0, filter_s = 0, export_s = 0;
+    double evaluation_s = 0;  ///< ground-truth evaluation (not part of runtime_s)
+    double peak_rss_mb = 0;   ///< process peak resident set size (getrusage ru_maxrss)
+    size_t map_points = 0;    ///< points of the mapping stage's static map
+    std::vector<size_t> landmark_count;  ///< landmarks with a filter after each step
 };
 
 /// Writes trajectory.tum, landmarks.csv and events.csv into `dir`.
@@ -36,14 +51,41 @@ void writeRunFiles(const RunResult& r, const std::string& dir);
 core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>& ev,
                              const std::string& gt_origin);
 
+/// Headline figures of one run (batch_summary rows); NaN where not evaluated.
+struct RunFigures
+{
+    size_t frames = 0;
+    double fps = 0;
+    std::string policy;
+    double ate_rmse_m = std::numeric_limits<double>::quiet_NaN();
+    double landmark_error_mean_m = std::numeric_limits<double>::quiet_NaN();
+    double map_contamination = std::numeric_limits<double>::quiet_NaN();
+    double ingoing_precision = std::numeric_limits<double>::quiet_NaN();
+    double ingoing_recall = std::numeric_limits<double>::quiet_NaN();
+    double outgoing_precision = std::numeric_limits<double>::quiet_NaN();
+    double outgoing_recall = std::numeric_limits<double>::quiet_NaN();
+};
+
+/// Progress of a run read by another thread (batch progress line).
+struct RunMonitor
+{
+    std::atomic<size_t> frames{0};
+    std::atomic<double> fraction{0.0};  ///< of the input read, 0..1
+};
+
 class SlamApp
 {
    public:
     /// Returns the process exit code; prints errors to stderr.
     int main(int argc, const char* const* argv);
-    /// Runs with parsed arguments; throws on any error.
-    void run(const std::string& config_path, const std::string& rawlog_path,
-             const std::string& out_dir, const std::vector<std::string>& overrides, bool quiet);
+    /// Runs with parsed arguments; throws on any error. With `monitor`, progress goes there
+    /// instead of the terminal. Thread-safe: each call owns its stages.
+    RunFigures run(const std::string& config_path, const std::string& rawlog_path,
+                   const std::string& out_dir, const std::vector<std::string>& overrides,
+                   bool quiet, RunMonitor* monitor = nullptr);
+    /// Loads the config and configures the stages without running (checks every key).
+    static void checkConfig(const std::string& config_path,
+                            const std::vector<std::string>& overrides);
 };
 
 /// Pipeline stage names from the [pipeline] section, with plugins loaded.

@@ -32,6 +32,9 @@ struct RgbdOutputPaths
     std::string gt_moves_csv;      ///< <stem>.gt_moves.csv: one line per event
     std::string gt_frames_csv;     ///< <stem>.gt_frames.csv: frame index, time, label file
     std::string gt_label_ids_csv;  ///< <stem>.gt_label_ids.csv: label id -> surface name
+    /// <stem>.gt_scene.ini: the scenario in effect (every key with its value), so that an
+    /// evaluation can rebuild the scene (RgbdScenario::load) and ray-cast it.
+    std::string gt_scene_ini;
     std::string labels_dir;        ///< <stem>_gt_labels/: 16-bit PNG object-id image per frame
     std::string images_dir;        ///< <stem>_Images/: colour PNGs (external image storage only)
     static RgbdOutputPaths fromRawlog(const std::string& rawlog_path);

@@ -1,0 +1,48 @@
+#pragma once
+/// \file BatchRunner.h
+/// `dekf-slam` over several rawlogs: N runs in parallel threads (each owns its stages), each
+/// into OUT/<stem>/, and one table OUT/batch_summary.csv + OUT/batch_summary.md. A failing run
+/// does not stop the others; its row says why.
+
+#include <dekf/app/SlamApp.h>
+
+#include <string>
+#include <vector>
+
+namespace dekf::app
+{
+/// One row of the batch table.
+struct BatchRow
+{
+    std::string rawlog;
+    std::string out_dir;
+    bool ok = false;
+    std::string error;  ///< one line; empty when ok
+    double wall_s = 0;
+    RunFigures figures;
+};
+
+class BatchRunner
+{
+   public:
+    /// The rawlogs of the command line: each `--rawlog` value (a value with * ? or [ is a glob,
+    /// its matches sorted; no match is an error), then the lines of `list_file` (when not
+    /// empty; blank lines and # comments skipped; relative paths are relative to the list's
+    /// folder). Throws naming the pattern or the file.
+    static std::vector<std::string> expandRawlogs(const std::vector<std::string>& args,
+                                                  const std::string& list_file);
+    /// Out folder names: OUT/<stem>, made unique with _2, _3, ... in the given order.
+    static std::vector<std::string> outDirs(const std::vector<std::string>& rawlogs,
+                                            const std::string& out_dir);
+
+    /// Runs every rawlog (`jobs` at a time) and writes the summary table; returns the rows in
+    /// the input order. Throws only for problems common to all runs (config, out folder).
+    std::vector<BatchRow> run(const std::string& config_path,
+                              const std::vector<std::string>& rawlogs, const std::string& out_dir,
+                              const std::vector<std::string>& overrides, int jobs, bool quiet);
+
+    /// Writes OUT/batch_summary.csv and OUT/batch_summary.md.
+    static void writeSummary(const std::vector<BatchRow>& rows, const std::string& out_dir);
+};
+
+}  // namespace dekf::app

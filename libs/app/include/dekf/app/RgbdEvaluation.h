@@ -1,0 +1,205 @@
+#pragma once
+/// \file RgbdEvaluation.h
+/// Evaluation of an RGB-D run against the ground truth written by the RGB-D simulator beside
+/// the rawlog (docs/simulation_rgbd.md; definitions in docs/apps.md): landmark truth by ray
+/// casting the true scene, change detection per moved object, and map contamination.
+///
+/// Robot metrics (ATE, RPE, unaligned error, NEES) come from dekf::app::evaluate() with the
+/// RGB-D robot path (<stem>.gt.tum) as core::GroundTruth; this file adds what needs the scene.
+
+#include <dekf/app/Evaluation.h>
+#include <dekf/core/Stages.h>
+#include <dekf/simulation/rgbd/RgbdGroundTruth.h>
+#include <dekf/simulation/rgbd/RgbdScene.h>
+
+#include <Eigen/Geometry>
+#include <functional>
+#include <limits>
+#include <map>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace dekf::app
+{
+/// Planar transform from the estimate's frame to the ground-truth world, anchored at the first
+/// matched pose: the RGB-D pipeline starts its map at the origin, the simulator's world has
+/// the robot elsewhere. Identity when the estimate starts at the true pose.
+struct FrameAnchor
+{
+    Eigen::Matrix3d R = Eigen::Matrix3d::Identity();  ///< rotation about z by `yaw_rad`
+    Eigen::Vector3d t = Eigen::Vector3d::Zero();      ///< t.z() = 0
+    double yaw_rad = 0;
+    Eigen::Vector3d operator()(const Eigen::Vector3d& p) const { return R * p + t; }
+    Eigen::Vector3d inverse(const Eigen::Vector3d& p) const { return R.transpose() * (p - t); }
+};
+/// The anchor of the first step matched (within `max_dt_s`) to a pose of `gt_robot`.
+FrameAnchor firstPoseAnchor(const std::vector<StepRecord>& steps, const core::Trajectory& gt_robot,
+                            double max_dt_s);
+/// `steps` with their robot estimate (pose and covariance) expressed in the world by `a`.
+std::vector<StepRecord> anchoredSteps(const std::vector<StepRecord>& steps, const FrameAnchor& a);
+
+/// What the evaluator keeps per landmark (bounded: one running sum, not every observation).
+struct LandmarkTruthTrack
+{
+    /// Label of the surface at the landmark's first associated observation (label::kFirstObject
+    /// + i = object i; smaller ids are room surfaces).
+    uint16_t label = 0;
+    size_t first_frame = 0;  ///< ground-truth frame of the first associated observation
+    /// Sum of the true points of the observations that hit `label`, in the frame of that
+    /// surface: world for room surfaces, the object's own frame (footprint centre, base) for
+    /// objects, so that a moved object carries its landmarks' truth with it.
+    Eigen::Vector3d sum_local = Eigen::Vector3d::Zero();
+    /// Sum of the squared norms of the same points: their spread (RMS distance from the mean)
+    /// shows a landmark whose observations were different surface points (mis-association).
+    double sum_sq_local = 0;
+    size_t n_on_label = 0;  ///< observations whose true ray hit `label`
+    /// RMS distance of the true points from their mean (0 with fewer than 2).
+    double spread() const;
+    size_t n_total = 0;     ///< observations associated with the landmark
+};
+
+/// Per move (row of gt_moves.csv), frames after it in which the change could be seen.
+struct MoveVisibility
+{
+    size_t old_place_frames = 0;  ///< old box centre projected inside the image and depth range
+    size_t new_place_frames = 0;  ///< object's label on >= rgbd_min_label_share of the pixels
+};
+
+/// Change-detection figures of an RGB-D run.
+struct RgbdDetection
+{
+    DetectionCounts ingoing, outgoing;
+    size_t moved_objects = 0;    ///< moves/removals of objects with a landmark mapped before
+    size_t moved_landmarks = 0;  ///< landmarks on an object first observed before its change
+    size_t moved_landmarks_outgoing = 0;  ///< ... of them with a correct outgoing event
+    size_t moved_landmarks_ingoing = 0;   ///< ... of them with a correct ingoing event
+};
+
+/// Change detection from the landmark tracks, the moves, their visibility (same order as
+/// `moves`) and the backend's events; `step_frame[s]` is the ground-truth frame of step s
+/// (SIZE_MAX when unmatched). Definitions in docs/apps.md:
+///  - an outgoing event on L at step s is correct iff L's object was moved or removed at a
+///    frame F <= frame(s) and L was first observed before F; ingoing likewise with "moved";
+///  - precision = correct / events of that kind (every event counts);
+///  - outgoing expected for a move/removal whose object had a landmark first observed before
+///    F and whose old place was in view for >= min_visible_frames frames after F; found if one
+///    of those landmarks got a correct outgoing event at a frame in [F, next change of the
+///    object); ingoing likewise for moves with the object seen at its new place.
+RgbdDetection evaluateRgbdDetections(const std::map<core::LandmarkId, LandmarkTruthTrack>& tracks,
+                                     const std::vector<sim::GtMove>& moves,
+                                     const std::vector<MoveVisibility>& visibility,
+                                     const std::vector<core::StateEvent>& events,
+                                     const std::vector<size_t>& step_frame,
+                                     int min_visible_frames);
+
+/// A changed object's true volume (at its old or at its new place).
+struct ChangedVolume
+{
+    sim::GtObjectBox box;  ///< pose and size; `present` is ignored
+    /// Optional finer test (the object's parts, for tables and shelves): a point inside the
+    /// grown box counts only when this returns true. Empty: the box alone.
+    std::function<bool(const Eigen::Vector3d&)> refine;
+};
+
+struct ContaminationCount
+{
+    size_t points = 0;
+    size_t inside = 0;
+    std::vector<size_t> per_volume;  ///< points counted for each volume (the first that holds it)
+    double fraction() const;  ///< inside / points, NaN without points
+};
+
+/// Share of `points` inside any of `volumes`: inside the box grown by `margin_m`, and not in
+/// the floor band z < base_z_m + floor_band_m of that box (the floor under a moved box is
+/// static), and accepted by `refine` when set. Each point is counted once.
+ContaminationCount countContamination(const std::vector<Eigen::Vector3f>& points,
+                                      const std::vector<ChangedVolume>& volumes, double margin_m,
+                                      double floor_band_m);
+
+/// Figures of an RGB-D evaluation (summary.json keys of the same names).
+struct RgbdEvaluation
+{
+    bool has_scene = false;  ///< <stem>.gt_scene.ini found: landmark truth by ray casting
+    double landmark_error_mean_m = std::numeric_limits<double>::quiet_NaN();
+    double landmark_error_median_m = std::numeric_limits<double>::quiet_NaN();
+    double landmark_error_unmoved_mean_m = std::numeric_limits<double>::quiet_NaN();
+    size_t landmarks_evaluated = 0;
+    size_t landmarks_few_observations = 0;  ///< static, located, < min observations on label
+    size_t landmarks_on_removed = 0;        ///< static at the end but their object is gone
+    double observations_off_label_share = std::numeric_limits<double>::quiet_NaN();
+    /// Of the evaluated landmarks: median spread of their true points, and how many have a
+    /// spread above 5 cm (their observations were not one surface point).
+    double truth_spread_median_m = std::numeric_limits<double>::quiet_NaN();
+    size_t landmarks_spread_over_5cm = 0;
+    RgbdDetection detection;
+    ContaminationCount contamination;
+    /// Contamination points per changed object and place, e.g. "table_old": 12.
+    std::vector<std::pair<std::string, size_t>> contamination_by_place;
+    /// Norm of the translation of the first-pose anchor (estimate frame -> world).
+    double anchor_offset_m = 0;
+};
+
+/// Collects per-step truth during a run and evaluates at the end. One per run (not shared
+/// between threads).
+class RgbdEvaluator
+{
+   public:
+    /// True when `<stem>.gt_objects.csv` is beside the rawlog (the RGB-D simulator's set).
+    static bool present(const std::string& rawlog_path);
+
+    /// Loads the ground truth (throws naming the file) and, when `<stem>.gt_scene.ini` exists,
+    /// rebuilds the scene for ray casting.
+    RgbdEvaluator(const std::string& rawlog_path, const EvaluationParams& p);
+    ~RgbdEvaluator();
+
+    const sim::RgbdGroundTruth& truth() const { return gt_; }
+    bool hasScene() const { return scene_ != nullptr; }
+
+    /// Records the truth of the observations of `step` that the backend associated with a
+    /// landmark (`associations`: same order as step.observations, kNoId = unused).
+    void observe(const core::Step& step, const std::vector<core::LandmarkId>& associations);
+    /// Drops the tracks of landmarks not in `alive`, except those on objects that change
+    /// (their events and landmark-level counts need them). Keeps memory bounded on long runs.
+    void retain(const std::vector<core::LandmarkEstimate>& alive);
+
+    /// Evaluates the run.
+    RgbdEvaluation finish(const std::vector<StepRecord>& steps,
+                          const std::vector<core::LandmarkEstimate>& landmarks,
+                          const std::vector<core::StateEvent>& events, const core::MapPoints& map);
+
+    const std::map<core::LandmarkId, LandmarkTruthTrack>& tracks() const { return tracks_; }
+    /// Writes `path` (CSV): per tracked landmark its surface label, first frame, observation
+    /// counts and true position at the end (NaN without the scene or on a removed object).
+    void writeTracks(const std::string& path) const;
+
+   private:
+    long frameOf(double t_s) const;
+    void setSceneAt(double t_s);
+    uint16_t labelFromImage(size_t frame, double u, double v);
+    std::vector<MoveVisibility> visibility(size_t last_frame);
+    /// The label PNG of `frame` (cached), or null when there is none.
+    const std::vector<uint16_t>* labelImage(size_t frame, int& w, int& h);
+
+    std::string rawlog_;
+    std::string dir_;
+    EvaluationParams p_;
+    sim::RgbdGroundTruth gt_;
+    std::unique_ptr<sim::RgbdScene> scene_;
+    sim::CameraParams scene_camera_;
+    size_t scene_version_ = static_cast<size_t>(-1);
+    /// Intrinsics of the observations (from the first step with an RGB-D frame, else the scene).
+    sim::PinholeModel cam_;
+    bool have_cam_ = false;
+    std::vector<size_t> step_frame_;
+    std::map<core::LandmarkId, LandmarkTruthTrack> tracks_;
+    size_t obs_total_ = 0, obs_off_label_ = 0;
+    std::vector<bool> object_changes_;  ///< per object index: some move/removal in the truth
+    // Label image cache (one frame).
+    long label_frame_ = -1;
+    std::vector<uint16_t> label_buf_;
+    int label_w_ = 0, label_h_ = 0;
+};
+
+}  // namespace dekf::app

@@ -1,0 +1,228 @@
+// Issue 5 (batch use): several rawlogs in one dekf-slam call, N runs in parallel, each into its
+// own folder, one summary table; a failing run does not stop the others.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+namespace fs = std::filesystem;
+
+namespace
+{
+const std::string kBin = DEKF_BIN_DIR;
+const std::string kSrc = DEKF_SOURCE_DIR;
+
+struct Result
+{
+    int code = -1;
+    std::string out;
+};
+
+Result sh(const std::string& cmd)
+{
+    Result r;
+    FILE* p = popen((cmd + " 2>&1 < /dev/null").c_str(), "r");
+    char buf[4096];
+    size_t n;
+    while ((n = fread(buf, 1, sizeof(buf), p)) > 0) r.out.append(buf, n);
+    const int st = pclose(p);
+    r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+    return r;
+}
+
+std::string readFile(const std::string& path)
+{
+    std::ifstream f(path, std::ios::binary);
+    return std::string((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+}
+
+std::vector<std::string> lines(const std::string& text)
+{
+    std::vector<std::string> v;
+    std::istringstream in(text);
+    for (std::string l; std::getline(in, l);) v.push_back(l);
+    return v;
+}
+
+/// Per-process folder (ctest runs the tests of this file in parallel processes).
+std::string dir(const std::string& name)
+{
+    const std::string d = kBin + "/../test_out/apps_batch/" + name + "_" + std::to_string(getpid());
+    fs::remove_all(d);
+    fs::create_directories(d);
+    return d;
+}
+
+/// Two short paper-world rawlogs (one loop, no moves), seeds 1 and 2, in their own folder.
+const std::string& rawlogDir()
+{
+    static std::string d;
+    if (!d.empty()) return d;
+    d = dir("rawlogs");
+    for (const char* seed : {"1", "2"})
+    {
+        const auto r = sh(kBin + "/dekf-simulate --config " + kSrc + "/config/paper.ini --out " + d +
+                          "/run" + seed + ".rawlog --seed " + seed +
+                          " --set vehicle.loops=1 --set moves.moved_count=0 --quiet");
+        EXPECT_EQ(r.code, 0) << r.out;
+    }
+    return d;
+}
+
+std::string slam(const std::string& args)
+{
+    // Small renders keep the test fast; the batch logic does not depend on them.
+    return kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini " + args +
+           " --set render.width_px=320 --set render.height_px=240";
+}
+
+void expectCompleteRun(const std::string& out)
+{
+    for (const char* f : {"trajectory.tum", "landmarks.csv", "events.csv", "summary.json",
+                          "config_effective.ini"})
+        EXPECT_TRUE(fs::exists(out + "/" + f)) << out << "/" << f;
+    EXPECT_NE(readFile(out + "/summary.json").find("\"frames\""), std::string::npos) << out;
+}
+}  // namespace
+
+TEST(DekfSlamBatch, TwoRawlogsInParallelWriteTwoFoldersAndOneTable)
+{
+    const std::string raw = rawlogDir();
+    const std::string out = dir("two");
+    const auto r = sh(slam("--rawlog " + raw + "/run1.rawlog --rawlog " + raw +
+                           "/run2.rawlog --out " + out + " --jobs 2 --quiet"));
+    ASSERT_EQ(r.code, 0) << r.out;
+    EXPECT_EQ(r.out.find('\r'), std::string::npos) << "progress line printed without a tty";
+    expectCompleteRun(out + "/run1");
+    expectCompleteRun(out + "/run2");
+    EXPECT_FALSE(fs::exists(out + "/summary.json"));  // per run, not at the top
+    const auto csv = lines(readFile(out + "/batch_summary.csv"));
+    ASSERT_EQ(csv.size(), 3u);
+    EXPECT_EQ(csv[0].rfind("rawlog,out_dir,status,frames,fps,policy,ate_rmse_m,", 0), 0u);
+    EXPECT_NE(csv[1].find("run1.rawlog"), std::string::npos);
+    EXPECT_NE(csv[1].find(",ok,"), std::string::npos) << csv[1];
+    EXPECT_NE(csv[2].find("run2.rawlog"), std::string::npos);
+    EXPECT_NE(csv[2].find(",ok,"), std::string::npos) << csv[2];
+    const std::string md = readFile(out + "/batch_summary.md");
+    EXPECT_NE(md.find("| rawlog | status | frames |"), std::string::npos) << md;
+    // Different seeds, different runs: the batch did not mix their outputs.
+    EXPECT_NE(readFile(out + "/run1/trajectory.tum"), readFile(out + "/run2/trajectory.tum"));
+}
+
+TEST(DekfSlamBatch, FailingRawlogGetsAnErrorRowOthersComplete)
+{
+    const std::string raw = rawlogDir();
+    const std::string out = dir("fail");
+    const std::string bad = out + "/garbage.rawlog";
+    {
+        std::ofstream f(bad, std::ios::binary);
+        for (int i = 0; i < 5000; ++i) f.put(static_cast<char>((i * 7919) % 251));
+    }
+    const auto r = sh(slam("--rawlog " + raw + "/run1.rawlog --rawlog " + bad + " --rawlog " +
+                           raw + "/run2.rawlog --out " + out + "/o --jobs 2 --quiet"));
+    EXPECT_EQ(r.code, 1) << r.out;
+    EXPECT_NE(r.out.find("garbage.rawlog record 0"), std::string::npos) << r.out;
+    expectCompleteRun(out + "/o/run1");
+    expectCompleteRun(out + "/o/run2");
+    const auto csv = lines(readFile(out + "/o/batch_summary.csv"));
+    ASSERT_EQ(csv.size(), 4u);
+    EXPECT_NE(csv[1].find(",ok,"), std::string::npos) << csv[1];
+    EXPECT_NE(csv[2].find("garbage.rawlog"), std::string::npos) << csv[2];
+    EXPECT_NE(csv[2].find(",error,"), std::string::npos) << csv[2];
+    EXPECT_NE(csv[2].find("record 0"), std::string::npos) << csv[2];
+    EXPECT_NE(csv[3].find(",ok,"), std::string::npos) << csv[3];
+    EXPECT_NE(readFile(out + "/o/batch_summary.md").find("error: "), std::string::npos);
+}
+
+TEST(DekfSlamBatch, GlobListFileAndUniqueStems)
+{
+    const std::string raw = rawlogDir();
+    const std::string out = dir("glob");
+    // Glob (quoted: dekf-slam expands it, sorted).
+    auto r = sh(slam("--rawlog '" + raw + "/run*.rawlog' --out " + out + "/g --quiet"));
+    ASSERT_EQ(r.code, 0) << r.out;
+    auto csv = lines(readFile(out + "/g/batch_summary.csv"));
+    ASSERT_EQ(csv.size(), 3u);
+    EXPECT_LT(csv[1].find("run1.rawlog"), std::string::npos);
+    EXPECT_LT(csv[2].find("run2.rawlog"), std::string::npos);
+    expectCompleteRun(out + "/g/run1");
+    expectCompleteRun(out + "/g/run2");
+
+    // List file with a comment, a relative path and the same rawlog twice: unique folders.
+    fs::copy_file(raw + "/run1.rawlog", out + "/local.rawlog");
+    {
+        std::ofstream f(out + "/list.txt");
+        f << "# rawlogs of the test\n" << raw << "/run2.rawlog\n\nlocal.rawlog\n" << raw
+          << "/run2.rawlog\n";
+    }
+    r = sh(slam("--rawlog-list " + out + "/list.txt --out " + out + "/l --jobs 3 --quiet"));
+    ASSERT_EQ(r.code, 0) << r.out;
+    csv = lines(readFile(out + "/l/batch_summary.csv"));
+    ASSERT_EQ(csv.size(), 4u);
+    expectCompleteRun(out + "/l/run2");
+    expectCompleteRun(out + "/l/local");
+    expectCompleteRun(out + "/l/run2_2");
+
+    // A pattern without matches fails naming it.
+    r = sh(slam("--rawlog '" + raw + "/nothing*.rawlog' --out " + out + "/n --quiet"));
+    EXPECT_NE(r.code, 0);
+    EXPECT_NE(r.out.find("nothing*.rawlog"), std::string::npos) << r.out;
+    // One rawlog from a glob: outputs in DIR itself, as for a single --rawlog.
+    r = sh(slam("--rawlog '" + raw + "/run1*.rawlog' --out " + out + "/one --quiet"));
+    ASSERT_EQ(r.code, 0) << r.out;
+    expectCompleteRun(out + "/one");
+    EXPECT_FALSE(fs::exists(out + "/one/batch_summary.csv"));
+}
+
+TEST(DekfSlamBatch, BadConfigFailsOnceBeforeAnyRun)
+{
+    const std::string raw = rawlogDir();
+    const std::string out = dir("badcfg");
+    const auto r = sh(slam("--rawlog " + raw + "/run1.rawlog --rawlog " + raw +
+                           "/run2.rawlog --out " + out + " --set backend.gate_probability=1.5"));
+    EXPECT_EQ(r.code, 1) << r.out;
+    EXPECT_NE(r.out.find("[backend] gate_probability = '1.5'"), std::string::npos) << r.out;
+    EXPECT_FALSE(fs::exists(out + "/run1"));
+}
+
+TEST(DekfSlamOutputs, RendersPlotsStageTimesAndRenderErrorAfterTheOtherOutputs)
+{
+    const std::string raw = rawlogDir();
+    const std::string out = dir("render");
+    auto r = sh(slam("--rawlog " + raw + "/run1.rawlog --out " + out + "/ok --quiet"));
+    ASSERT_EQ(r.code, 0) << r.out;
+    const std::string js = readFile(out + "/ok/summary.json");
+    for (const char* k : {"\"ingest_s\"", "\"features_s\"", "\"association_s\"", "\"filter_s\"",
+                          "\"mapping_s\"", "\"export_s\"", "\"frontend_s\"", "\"backend_s\"",
+                          "\"fps\"", "\"peak_rss_mb\"", "\"map_points\""})
+        EXPECT_NE(js.find(k), std::string::npos) << k;
+    if (sh("command -v gnuplot").code == 0)
+    {
+        for (const char* f : {"plot_error.png", "plot_states.png"})
+            EXPECT_GT(fs::file_size(out + "/ok/" + f), 1000u) << f;
+    }
+    if (!fs::exists(out + "/ok/render_3d.png")) GTEST_SKIP() << "built without the renderer";
+    EXPECT_GT(fs::file_size(out + "/ok/render_topdown.png"), 1000u);
+
+    // The render cannot be written (a folder has its name): clear error, exit 1, and every
+    // other output complete.
+    fs::create_directories(out + "/bad/render_topdown.png/x");
+    r = sh(slam("--rawlog " + raw + "/run1.rawlog --out " + out + "/bad --quiet"));
+    EXPECT_EQ(r.code, 1) << r.out;
+    EXPECT_NE(r.out.find("render_topdown.png"), std::string::npos) << r.out;
+    expectCompleteRun(out + "/bad");
+    EXPECT_TRUE(fs::exists(out + "/bad/render_3d.png"));
+    EXPECT_NE(readFile(out + "/bad/summary.json").find("\"output_errors\""), std::string::npos);
+
+    // enabled = false: no renders.
+    r = sh(slam("--rawlog " + raw + "/run1.rawlog --out " + out + "/off --quiet --set "
+                "render.enabled=false"));
+    ASSERT_EQ(r.code, 0) << r.out;
+    EXPECT_FALSE(fs::exists(out + "/off/render_topdown.png"));
+}

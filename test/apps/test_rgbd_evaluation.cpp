@@ -1,0 +1,369 @@
+// Issue 5 (what must hold): the RGB-D ground-truth evaluation on synthetic inputs: map
+// contamination counting, landmark truth by ray casting the simulated scene, and change
+// detection precision / recall on hand-made events.
+#include <dekf/app/RgbdEvaluation.h>
+#include <dekf/core/Config.h>
+#include <dekf/simulation/rgbd/RgbdScenario.h>
+#include <dekf/simulation/rgbd/RgbdSimulator.h>
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <filesystem>
+#include <memory>
+
+namespace fs = std::filesystem;
+using namespace dekf;
+
+namespace
+{
+sim::GtObjectBox box(double x, double y, double base_z, double yaw_deg, double sx, double sy,
+                     double sz)
+{
+    sim::GtObjectBox b;
+    b.x_m = x;
+    b.y_m = y;
+    b.base_z_m = base_z;
+    b.yaw_deg = yaw_deg;
+    b.size_x_m = sx;
+    b.size_y_m = sy;
+    b.size_z_m = sz;
+    return b;
+}
+}  // namespace
+
+TEST(RgbdEvaluation, ContaminationCountsPointsInsideChangedVolumesOnce)
+{
+    // Box A: [0.5, 1.5] x [0.5, 1.5] x [0, 1]; box B: 2 m x 0.4 m rotated by 90 deg at (3, 3),
+    // i.e. x in [2.8, 3.2], y in [2, 4], z in [0.2, 0.7].
+    app::ChangedVolume a, b, a_again;
+    a.box = box(1, 1, 0, 0, 1, 1, 1);
+    b.box = box(3, 3, 0.2, 90, 2, 0.4, 0.5);
+    a_again.box = a.box;  // the same place twice (old place of one move, new place of another)
+    const std::vector<Eigen::Vector3f> pts = {
+        {1.0f, 1.0f, 0.5f},     // A
+        {0.505f, 1.0f, 0.5f},   // A, inside the 1 cm margin
+        {0.48f, 1.0f, 0.5f},    // outside A (2 cm off)
+        {1.0f, 1.0f, 0.01f},    // A's floor band: not counted
+        {1.0f, 1.0f, 0.03f},    // A, above the band
+        {3.0f, 3.9f, 0.5f},     // B (long side along y after the rotation)
+        {3.9f, 3.0f, 0.5f},     // not B: the long side is not along x
+        {3.0f, 3.0f, 0.21f},    // B's floor band (base 0.2): not counted
+        {5.0f, 5.0f, 0.5f},     // nowhere
+        {1.49f, 0.51f, 1.005f}  // A corner, inside the margin
+    };
+    const auto c = app::countContamination(pts, {a, b, a_again}, 0.01, 0.02);
+    EXPECT_EQ(c.points, 10u);
+    EXPECT_EQ(c.inside, 5u);
+    EXPECT_DOUBLE_EQ(c.fraction(), 0.5);
+
+    // A refinement (the object's parts) can only remove points.
+    a.refine = [](const Eigen::Vector3d& p) { return p.x() > 0.9; };
+    const auto r = app::countContamination(pts, {a, b}, 0.01, 0.02);
+    EXPECT_EQ(r.inside, 4u);  // (1, 1, 0.5), (1, 1, 0.03), the corner, B
+    EXPECT_TRUE(std::isnan(app::countContamination({}, {a}, 0.01, 0.02).fraction()));
+}
+
+TEST(RgbdEvaluation, DetectionPrecisionAndRecallOnHandMadeEvents)
+{
+    using core::LandmarkState;
+    // Object 10 moved at frame 20, object 11 removed at frame 30.
+    std::vector<sim::GtMove> moves(2);
+    moves[0].frame = 20;
+    moves[0].object_id = 10;
+    moves[0].action = "move";
+    moves[1].frame = 30;
+    moves[1].object_id = 11;
+    moves[1].action = "remove";
+    std::vector<app::MoveVisibility> vis(2);
+    vis[0].old_place_frames = 10;
+    vis[0].new_place_frames = 10;
+    vis[1].old_place_frames = 2;  // < 5: its outgoing detection is not expected
+    std::map<core::LandmarkId, app::LandmarkTruthTrack> tracks;
+    auto track = [&](core::LandmarkId id, uint16_t label, size_t first)
+    {
+        app::LandmarkTruthTrack t;
+        t.label = label;
+        t.first_frame = first;
+        tracks[id] = t;
+    };
+    track(1, 10, 5);   // on object 10 before its move
+    track(2, 10, 50);  // on object 10, first seen after the move
+    track(3, 3, 0);    // on a wall
+    track(4, 11, 2);   // on object 11 before its removal
+    std::vector<size_t> step_frame(100);
+    for (size_t i = 0; i < step_frame.size(); ++i) step_frame[i] = i;
+    auto ev = [](size_t step, core::LandmarkId id, LandmarkState to)
+    {
+        core::StateEvent e;
+        e.step = step;
+        e.id = id;
+        e.from = LandmarkState::Existing;
+        e.to = to;
+        return e;
+    };
+    const std::vector<core::StateEvent> events = {
+        ev(25, 1, LandmarkState::Outgoing),  // correct
+        ev(10, 1, LandmarkState::Outgoing),  // wrong: before the move
+        ev(60, 2, LandmarkState::Outgoing),  // wrong: first seen after the move
+        ev(40, 3, LandmarkState::Outgoing),  // wrong: wall
+        ev(35, 4, LandmarkState::Outgoing),  // correct (removed)
+        ev(30, 1, LandmarkState::Ingoing),   // correct
+        ev(40, 4, LandmarkState::Ingoing),   // wrong: removed, not moved
+        ev(41, 9, LandmarkState::Ingoing),   // wrong: unknown landmark
+        ev(42, 1, LandmarkState::Existing),  // not a detection
+    };
+    const auto d = app::evaluateRgbdDetections(tracks, moves, vis, events, step_frame, 5);
+    EXPECT_EQ(d.outgoing.correct, 2u);
+    EXPECT_EQ(d.outgoing.wrong, 3u);
+    EXPECT_DOUBLE_EQ(d.outgoing.precision(), 0.4);
+    EXPECT_EQ(d.outgoing.expected, 1u);
+    EXPECT_EQ(d.outgoing.found, 1u);
+    EXPECT_DOUBLE_EQ(d.outgoing.recall(), 1.0);
+    EXPECT_EQ(d.ingoing.correct, 1u);
+    EXPECT_EQ(d.ingoing.wrong, 2u);
+    EXPECT_EQ(d.ingoing.expected, 1u);
+    EXPECT_EQ(d.ingoing.found, 1u);
+    EXPECT_EQ(d.moved_objects, 2u);
+    EXPECT_EQ(d.moved_landmarks, 2u);  // 1 and 4
+    EXPECT_EQ(d.moved_landmarks_outgoing, 2u);
+    EXPECT_EQ(d.moved_landmarks_ingoing, 1u);
+
+    // Without the ingoing event the move is missed; not seen at the new place: not expected.
+    std::vector<core::StateEvent> no_in(events.begin(), events.begin() + 5);
+    auto m = app::evaluateRgbdDetections(tracks, moves, vis, no_in, step_frame, 5);
+    EXPECT_EQ(m.ingoing.expected, 1u);
+    EXPECT_EQ(m.ingoing.found, 0u);
+    EXPECT_DOUBLE_EQ(m.ingoing.recall(), 0.0);
+    EXPECT_TRUE(std::isnan(m.ingoing.precision()));
+    vis[0].new_place_frames = 4;
+    m = app::evaluateRgbdDetections(tracks, moves, vis, no_in, step_frame, 5);
+    EXPECT_EQ(m.ingoing.expected, 0u);
+    EXPECT_TRUE(std::isnan(m.ingoing.recall()));
+}
+
+TEST(RgbdEvaluation, EvaluationKeysAreValidated)
+{
+    app::EvaluationParams p;
+    const auto bad = core::Config::fromText("[evaluation]\nrgbd_min_label_share = 2\n", "e.ini");
+    try
+    {
+        p.load(bad, "evaluation");
+        FAIL() << "no error";
+    }
+    catch (const core::ConfigError& e)
+    {
+        EXPECT_NE(std::string(e.what()).find("[evaluation] rgbd_min_label_share = '2'"),
+                  std::string::npos)
+            << e.what();
+    }
+    const auto depth = core::Config::fromText(
+        "[evaluation]\nrgbd_min_view_depth_m = 3\nrgbd_max_view_depth_m = 2\n", "e.ini");
+    EXPECT_THROW(p.load(depth, "evaluation"), core::ConfigError);
+}
+
+namespace
+{
+/// The small test scene (config/sim/rgbd_test.ini at 2 frames/s: 84 QVGA frames), simulated
+/// once per process.
+struct SimulatedRoom
+{
+    std::string rawlog;
+    std::unique_ptr<sim::RgbdScene> scene;
+    sim::CameraParams camera;
+    sim::RgbdGroundTruth gt;
+};
+
+const SimulatedRoom& room()
+{
+    static std::unique_ptr<SimulatedRoom> r;
+    if (r) return *r;
+    r = std::make_unique<SimulatedRoom>();
+    const std::string d = std::string(DEKF_BIN_DIR) + "/../test_out/apps_rgbd_eval/room_" +
+                          std::to_string(getpid());
+    fs::remove_all(d);
+    fs::create_directories(d);
+    r->rawlog = d + "/room.rawlog";
+    const auto cfg = core::Config::fromFile(std::string(DEKF_SOURCE_DIR) +
+                                                "/config/sim/rgbd_test.ini",
+                                            {"camera.frame_rate_hz=2"});
+    sim::simulateRgbd(cfg, r->rawlog, 7);
+    // The scene as the evaluator rebuilds it, from the file the simulator wrote.
+    const auto sc = sim::RgbdScenario::load(
+        core::Config::fromFile(sim::RgbdOutputPaths::fromRawlog(r->rawlog).gt_scene_ini));
+    r->scene = std::make_unique<sim::RgbdScene>(sc.room, sc.objects);
+    r->camera = sc.camera;
+    r->gt = sim::RgbdGroundTruth::load(r->rawlog);
+    return *r;
+}
+
+void setObjects(sim::RgbdScene& scene, const sim::RgbdGroundTruth& gt, double t)
+{
+    for (const auto& b : gt.objectsAt(t + 1e-6))
+    {
+        sim::ObjectPose p;
+        p.x = b.x_m;
+        p.y = b.y_m;
+        p.base_z = b.base_z_m;
+        p.yaw = b.yaw_deg * M_PI / 180;
+        p.present = b.present;
+        scene.setObjectPose(b.object_id - sim::label::kFirstObject, p);
+    }
+}
+
+/// Pixel of world point `p` in frame k, if in the image and not hidden.
+bool project(const SimulatedRoom& r, size_t k, const Eigen::Vector3d& p, double& u, double& v)
+{
+    const auto& c = r.gt.camera[k];
+    const Eigen::Vector3d pc = c.q.toRotationMatrix().transpose() * (p - c.p);
+    if (pc.z() < 0.3) return false;
+    const auto cam = sim::pinholeFrom(r.camera);
+    u = cam.fx * pc.x() / pc.z() + cam.cx;
+    v = cam.fy * pc.y() / pc.z() + cam.cy;
+    if (u < 1 || v < 1 || u > cam.width - 2 || v > cam.height - 2) return false;
+    sim::SurfaceHit hit;
+    if (!r.scene->castRay(c.p, p - c.p, hit)) return false;
+    return std::abs(hit.t - 1.0f) * (p - c.p).norm() < 2e-3;  // nothing in front of it
+}
+}  // namespace
+
+TEST(RgbdEvaluation, LandmarkTruthByRayCastIsTheTrueSurfacePoint)
+{
+    const auto& r = room();
+    auto& scene = *r.scene;
+    const auto cam = sim::pinholeFrom(r.camera);
+    ASSERT_FALSE(r.gt.moves.empty());
+    const auto& table_move = r.gt.moves.front();  // the table, moved first (rgbd_test.ini)
+    ASSERT_EQ(table_move.action, "move");
+    const size_t F = table_move.frame;
+
+    // Landmark 1: a room surface point seen at the image centre of frame 0. Landmark 2: a point
+    // on the moved object, picked in the first frame (before its move) that shows it.
+    setObjects(scene, r.gt, r.gt.frames[0].time_s);
+    auto castPixel = [&](size_t k, double u, double v, Eigen::Vector3d& p, uint16_t& label)
+    {
+        const auto& c = r.gt.camera[k];
+        const Eigen::Vector3d d =
+            c.q.toRotationMatrix() * Eigen::Vector3d((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, 1);
+        sim::SurfaceHit hit;
+        if (!scene.castRay(c.p, d, hit)) return false;
+        p = c.p + static_cast<double>(hit.t) * d;
+        label = hit.label;
+        return true;
+    };
+    Eigen::Vector3d P1, P2;
+    uint16_t label1 = 0, label2 = 0;
+    ASSERT_TRUE(castPixel(0, cam.cx, cam.cy, P1, label1));
+    ASSERT_LT(label1, sim::label::kFirstObject);
+    bool found = false;
+    for (size_t k = 0; k < F && !found; ++k)
+    {
+        setObjects(scene, r.gt, r.gt.frames[k].time_s);
+        for (int v = 20; v < cam.height - 20 && !found; v += 10)
+            for (int u = 20; u < cam.width - 20 && !found; u += 10)
+                found = castPixel(k, u + 0.3, v + 0.6, P2, label2) &&
+                        label2 == table_move.object_id;
+    }
+    ASSERT_TRUE(found) << "the moved object is never in view before its move";
+
+    // Steps at the ground-truth frames with the true robot pose; observations at the exact
+    // projections of the two points (the object's point moves with the object).
+    app::EvaluationParams ep;
+    app::RgbdEvaluator evaluator(r.rawlog, ep);
+    ASSERT_TRUE(evaluator.hasScene());
+    std::vector<app::StepRecord> steps;
+    Eigen::Isometry3d T_old = Eigen::Isometry3d::Identity(), T_new = T_old;
+    T_old.translation() = Eigen::Vector3d(table_move.from[0], table_move.from[1], table_move.from[2]);
+    T_old.linear() = Eigen::AngleAxisd(table_move.from[3] * M_PI / 180, Eigen::Vector3d::UnitZ())
+                         .toRotationMatrix();
+    T_new.translation() = Eigen::Vector3d(table_move.to[0], table_move.to[1], table_move.to[2]);
+    T_new.linear() =
+        Eigen::AngleAxisd(table_move.to[3] * M_PI / 180, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+    const Eigen::Vector3d P2_new = T_new * (T_old.inverse() * P2);
+    size_t n1 = 0, n2 = 0;
+    auto frame = std::make_shared<core::RgbdFrame>();
+    frame->width = cam.width;
+    frame->height = cam.height;
+    frame->fx = cam.fx;
+    frame->fy = cam.fy;
+    frame->cx = cam.cx;
+    frame->cy = cam.cy;
+    for (size_t k = 0; k < r.gt.frames.size(); ++k)
+    {
+        setObjects(scene, r.gt, r.gt.frames[k].time_s);
+        core::Step step;
+        step.index = k;
+        step.stamp = mrpt::Clock::fromDouble(r.gt.frames[k].time_s);
+        step.rgbd = frame;
+        std::vector<core::LandmarkId> assoc;
+        double u = 0, v = 0;
+        if (project(r, k, P1, u, v))
+        {
+            core::LandmarkObservation o;
+            o.u_px = u;
+            o.v_px = v;
+            step.observations.push_back(o);
+            assoc.push_back(1);
+            ++n1;
+        }
+        if (project(r, k, k < F ? P2 : P2_new, u, v))
+        {
+            core::LandmarkObservation o;
+            o.u_px = u;
+            o.v_px = v;
+            step.observations.push_back(o);
+            assoc.push_back(2);
+            ++n2;
+        }
+        core::LandmarkObservation unused;  // not associated: ignored
+        unused.u_px = 5;
+        unused.v_px = 5;
+        step.observations.push_back(unused);
+        assoc.push_back(core::kNoId);
+        evaluator.observe(step, assoc);
+
+        app::StepRecord rec;
+        rec.t = core::toSeconds(step.stamp);
+        rec.index = k;
+        const auto& g = r.gt.robot[k];
+        rec.robot.x = Eigen::Vector3d(g.p.x(), g.p.y(), g.yaw());
+        steps.push_back(rec);
+    }
+    ASSERT_GE(n1, 2u);
+    ASSERT_GE(n2, 2u);
+    ASSERT_EQ(evaluator.tracks().at(1).label, label1);
+    ASSERT_EQ(evaluator.tracks().at(2).label, label2);
+    EXPECT_EQ(evaluator.tracks().at(1).n_on_label, n1);
+    // One surface point seen many times: its true points coincide.
+    EXPECT_LT(evaluator.tracks().at(1).spread(), 2e-3);
+    EXPECT_LT(evaluator.tracks().at(2).spread(), 2e-3);
+
+    std::vector<core::LandmarkEstimate> lms(2);
+    lms[0].id = 1;
+    lms[0].p_world = P1;
+    lms[1].id = 2;
+    lms[1].p_world = P2_new;  // where the object's point is at the end
+    auto res = evaluator.finish(steps, lms, {}, {});
+    EXPECT_EQ(res.landmarks_evaluated, 2u);
+    EXPECT_LT(res.landmark_error_mean_m, 2e-3);
+    EXPECT_LT(res.anchor_offset_m, 1e-6);
+    EXPECT_LT(res.observations_off_label_share, 0.05);
+    EXPECT_EQ(res.landmarks_spread_over_5cm, 0u);
+
+    // The old place of the moved point is an error of the size of the move; a 10 cm offset of
+    // the room point shows as 10 cm.
+    lms[1].p_world = P2;
+    lms[0].p_world = P1 + Eigen::Vector3d(0, 0, 0.1);
+    res = evaluator.finish(steps, lms, {}, {});
+    EXPECT_NEAR(res.landmark_error_mean_m, 0.5 * (0.1 + (P2_new - P2).norm()), 3e-3);
+    EXPECT_GT((P2_new - P2).norm(), 0.02);
+
+    // A map point on the moved object's old place counts as contamination, a wall point not.
+    core::MapPoints map;
+    const Eigen::Vector3d wall = P1;
+    map.xyz = {P2.cast<float>(), P2_new.cast<float>(), wall.cast<float>(),
+               (wall + Eigen::Vector3d(0.01, 0, 0)).cast<float>()};
+    res = evaluator.finish(steps, lms, {}, map);
+    EXPECT_EQ(res.contamination.points, 4u);
+    EXPECT_EQ(res.contamination.inside, 2u);
+}

@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
-# The main job on a built-in default: installs what is missing, builds, simulates the paper's
-# 2D world (config/paper.ini: 35 landmarks, two loops, 4 landmarks moved between the loops),
-# runs dekf-slam with the proposed method and with plain EKF SLAM, and prints where the outputs are.
-# Usage: bash scripts/demo.sh [OUT_DIR]   (default: out/demo)
+# The main job on a built-in default: installs what is missing, builds, simulates the default
+# RGB-D demo scene (config/sim/rgbd_demo.ini: a 5 m x 4 m textured room seen at VGA over two
+# laps; a table and a crate are moved and a wall panel is removed while the camera looks
+# elsewhere), runs the RGB-D pipeline (config/rgbd.ini) with the proposed method and with plain
+# EKF SLAM, and prints a comparison and where the outputs are.
+# Usage: bash scripts/demo.sh [OUT_DIR]   (default: out/demo; about 220 MB)
+#        DEKF_DEMO=paper bash scripts/demo.sh   the paper's 2-D landmark world instead
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 build="${DEKF_BUILD_DIR:-$root/build}"
@@ -10,24 +13,29 @@ out="${1:-$root/out/demo}"
 bash "$root/scripts/build.sh"
 bin="$build/bin"
 mkdir -p "$out"
-"$bin/dekf-simulate" --config "$root/config/paper.ini" --out "$out/paper.rawlog" --seed 1
+if [[ "${DEKF_DEMO:-rgbd}" == paper ]]; then
+  cfg_sim="$root/config/paper.ini"; cfg="$root/config/paper.ini"; rawlog="$out/paper.rawlog"
+else
+  cfg_sim="$root/config/sim/rgbd_demo.ini"; cfg="$root/config/rgbd.ini"; rawlog="$out/room.rawlog"
+fi
+"$bin/dekf-simulate" --config "$cfg_sim" --out "$rawlog" --seed 1 --quiet
 for policy in dynamic naive; do
-  "$bin/dekf-slam" --config "$root/config/paper.ini" --rawlog "$out/paper.rawlog" \
-    --out "$out/$policy" --set backend.policy=$policy --quiet
+  "$bin/dekf-slam" --config "$cfg" --rawlog "$rawlog" --out "$out/$policy" \
+    --set backend.policy=$policy --quiet
 done
 python3 - "$out" <<'PY' 2>/dev/null || true
 import json, sys
 out = sys.argv[1]
-print("\n| policy | robot error [m] | ATE [m] | landmark error [m] | ingoing P/R | outgoing P/R |")
-print("|---|---|---|---|---|---|")
+print("\n| policy | ATE [m] | landmark error [m] | map contamination | ingoing P/R | outgoing P/R | fps |")
+print("|---|---|---|---|---|---|---|")
 for p in ("dynamic", "naive"):
     s = json.load(open(f"{out}/{p}/summary.json"))
-    f = lambda k: "n/a" if s.get(k) is None else f"{s[k]:.2f}"
-    print(f"| {p} | {f('robot_error_mean_m')} | {f('ate_rmse_m')} | {f('landmark_error_mean_m')} | "
-          f"{f('ingoing_precision')}/{f('ingoing_recall')} | {f('outgoing_precision')}/{f('outgoing_recall')} |")
+    f = lambda k, d=3: "n/a" if s.get(k) is None else f"{s[k]:.{d}f}"
+    print(f"| {p} | {f('ate_rmse_m')} | {f('landmark_error_mean_m')} | {f('map_contamination', 4)} | "
+          f"{f('ingoing_precision', 2)}/{f('ingoing_recall', 2)} | {f('outgoing_precision', 2)}/{f('outgoing_recall', 2)} | {f('fps', 1)} |")
 PY
 echo
 echo "Outputs in $out:"
-echo "  paper.rawlog (+ paper.gt.tum, paper.gt_landmarks.csv, paper.gt_moves.csv)"
-echo "  dynamic/ and naive/: trajectory.tum, landmarks.csv, events.csv, summary.json, map_topdown.png"
-echo "The full Monte Carlo study: $bin/dekf-experiment --config config/paper.ini --out out/study"
+echo "  $(basename "$rawlog") and its ground truth beside it"
+echo "  dynamic/ and naive/: trajectory.tum, landmarks.csv, events.csv, summary.json,"
+echo "  map_static.{pcd,ply,bt,ot}, render_topdown.png, render_3d.png, plot_error.png, plot_states.png"

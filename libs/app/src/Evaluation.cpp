@@ -43,6 +43,7 @@ void EvaluationParams::load(const core::Config& cfg, const std::string& s)
     DEKF_LOAD(cfg, s, *this, rgbd_landmark_min_observations);
     DEKF_LOAD(cfg, s, *this, contamination_margin_m);
     DEKF_LOAD(cfg, s, *this, contamination_floor_band_m);
+    DEKF_LOAD(cfg, s, *this, ingoing_place_margin_m);
     if (rgbd_min_visible_frames < 1)
         cfg.fail(s, "rgbd_min_visible_frames", "violates rgbd_min_visible_frames >= 1");
     core::checkNonNegative(cfg, s, "rgbd_view_margin_px", rgbd_view_margin_px);
@@ -55,6 +56,7 @@ void EvaluationParams::load(const core::Config& cfg, const std::string& s)
                  "violates rgbd_landmark_min_observations >= 1");
     core::checkNonNegative(cfg, s, "contamination_margin_m", contamination_margin_m);
     core::checkNonNegative(cfg, s, "contamination_floor_band_m", contamination_floor_band_m);
+    core::checkNonNegative(cfg, s, "ingoing_place_margin_m", ingoing_place_margin_m);
 }
 
 double DetectionCounts::precision() const

@@ -129,7 +129,9 @@ RgbdDetection evaluateRgbdDetections(const std::map<core::LandmarkId, LandmarkTr
                                      const std::vector<MoveVisibility>& visibility,
                                      const std::vector<core::StateEvent>& events,
                                      const std::vector<size_t>& step_frame,
-                                     int min_visible_frames)
+                                     int min_visible_frames,
+                                     const std::function<bool(core::LandmarkId, size_t)>&
+                                         ingoing_at_new_place)
 {
     if (visibility.size() != moves.size())
         throw std::invalid_argument("evaluateRgbdDetections: one visibility per move expected");
@@ -159,6 +161,7 @@ RgbdDetection evaluateRgbdDetections(const std::map<core::LandmarkId, LandmarkTr
                 if (m.object_id != it->second.label || m.frame > f) continue;
                 if (out ? !changes(m) : m.action != "move") continue;
                 if (it->second.first_frame >= m.frame) continue;
+                if (in && ingoing_at_new_place && !ingoing_at_new_place(e.id, j)) continue;
                 ok = true;
                 if (f < window_end[j]) (out ? found_out : found_in)[j] = true;
             }
@@ -544,8 +547,22 @@ RgbdEvaluation RgbdEvaluator::finish(const std::vector<StepRecord>& steps,
     for (size_t f : step_frame_)
         if (f != kNoFrame) last_frame = std::max(last_frame, f);
     const auto vis = visibility(last_frame);
+    // An ingoing landmark must end near its object's new place (final estimate, anchored).
+    std::map<core::LandmarkId, Eigen::Vector3d> final_place;
+    for (const auto& l : landmarks)
+        if (l.located) final_place[l.id] = anchor(l.p_world);
+    std::map<uint16_t, sim::GtObjectBox> dims;
+    for (const auto& b : gt_.objects) dims.emplace(b.object_id, b);
+    const auto at_new_place = [&](core::LandmarkId id, size_t j)
+    {
+        const auto it = final_place.find(id);
+        const auto& m = gt_.moves.at(j);
+        if (it == final_place.end() || !dims.count(m.object_id) || !std::isfinite(m.to[0]))
+            return false;
+        return boxAt(dims.at(m.object_id), m.to).contains(it->second, p_.ingoing_place_margin_m);
+    };
     ev.detection = evaluateRgbdDetections(tracks_, gt_.moves, vis, events, step_frame_,
-                                          p_.rgbd_min_visible_frames);
+                                          p_.rgbd_min_visible_frames, at_new_place);
 
     // Map contamination: static-map points inside a changed object's true volume, at its old
     // or at its new place.

@@ -67,6 +67,12 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
     DEKF_LOAD(cfg, section, *this, descriptors_per_landmark);
     DEKF_LOAD(cfg, section, *this, descriptor_new_view_distance);
     DEKF_LOAD(cfg, section, *this, ingoing_agreement_m);
+    DEKF_LOAD(cfg, section, *this, guided_radius_m);
+    DEKF_LOAD(cfg, section, *this, ingoing_min_group);
+    DEKF_LOAD(cfg, section, *this, ingoing_group_extent_m);
+    DEKF_LOAD(cfg, section, *this, ingoing_group_tolerance_m);
+    DEKF_LOAD(cfg, section, *this, ingoing_group_window_steps);
+    DEKF_LOAD(cfg, section, *this, static_floor_band_m);
     DEKF_LOAD(cfg, section, *this, max_updates_per_step);
     DEKF_LOAD(cfg, section, *this, max_new_per_step);
     DEKF_LOAD(cfg, section, *this, max_landmarks);
@@ -86,6 +92,17 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
         cfg.fail(section, "descriptors_per_landmark", "violates descriptors_per_landmark >= 1");
     core::checkNonNegative(cfg, section, "descriptor_new_view_distance",
                            descriptor_new_view_distance);
+    if (ingoing_min_group < 1) cfg.fail(section, "ingoing_min_group", "violates ingoing_min_group >= 1");
+    if (!(ingoing_group_extent_m > 0))
+        cfg.fail(section, "ingoing_group_extent_m", "violates ingoing_group_extent_m > 0");
+    if (!(ingoing_group_tolerance_m > 0))
+        cfg.fail(section, "ingoing_group_tolerance_m", "violates ingoing_group_tolerance_m > 0");
+    if (ingoing_group_window_steps < 0)
+        cfg.fail(section, "ingoing_group_window_steps", "violates ingoing_group_window_steps >= 0");
+    if (!(static_floor_band_m >= 0))
+        cfg.fail(section, "static_floor_band_m", "violates static_floor_band_m >= 0");
+    if (!(guided_radius_m >= 0))
+        cfg.fail(section, "guided_radius_m", "violates guided_radius_m >= 0");
     if (!(ingoing_agreement_m > 0))
         cfg.fail(section, "ingoing_agreement_m", "violates ingoing_agreement_m > 0");
     for (const auto& [key, v] : {std::pair<const char*, int>{"max_updates_per_step",
@@ -257,7 +274,9 @@ bool DynamicEkfBackend::updateIndividual(Record& r, const core::LandmarkObservat
     {
         ++stats_.observations_gated;
         const int count = z.descriptor.empty() ? ++r.mismatch : agreeingEvidence(r, z, step);
-        if (count >= params_.evidence_steps)
+        if (count >= params_.evidence_steps &&
+            (z.descriptor.empty() ||
+             ingoingGroupConfirms(r.id, r.xf.tail(dim_), r.ev_p, step.index)))
         {
             // Moved again: restart its filter at the new place.
             initIndividual(r, z, step);
@@ -273,6 +292,29 @@ bool DynamicEkfBackend::updateIndividual(Record& r, const core::LandmarkObservat
     r.Pf = 0.5 * (r.Pf + r.Pf.transpose()).eval();
     // Only the landmark part is kept: the robot part is overwritten at the next sync.
     return true;
+}
+
+bool DynamicEkfBackend::ingoingGroupConfirms(LandmarkId id, const Eigen::VectorXd& p_old,
+                                              const Eigen::VectorXd& p_new, size_t step)
+{
+    if (params_.static_floor_band_m > 0 && dim_ == 3 && p_old[2] < params_.static_floor_band_m)
+        return false;  // room structure (floor) does not move
+    if (params_.ingoing_min_group <= 1) return true;
+    const size_t win = static_cast<size_t>(params_.ingoing_group_window_steps);
+    for (auto it = pending_moves_.begin(); it != pending_moves_.end();)
+        it = step - it->second.step > win ? pending_moves_.erase(it) : std::next(it);
+    pending_moves_[id] = PendingMove{p_old, p_new, step};
+    int partners = 0;
+    for (const auto& [other, pm] : pending_moves_)
+    {
+        if (other == id) continue;
+        const double d_old = (pm.p_old - p_old).norm();
+        if (d_old > params_.ingoing_group_extent_m) continue;
+        if (std::abs((pm.p_new - p_new).norm() - d_old) > params_.ingoing_group_tolerance_m)
+            continue;
+        ++partners;
+    }
+    return partners + 1 >= params_.ingoing_min_group;
 }
 
 void DynamicEkfBackend::declareIngoing(Record& r, const core::LandmarkObservation& z,
@@ -550,8 +592,61 @@ std::vector<LandmarkId> DynamicEkfBackend::associateByDescriptor(const core::Ste
         Eigen::MatrixXf G = -2.0f * (Q * D.transpose());
         G.colwise() += qn;
         G.rowwise() += dn;
+        // Guided stage (guided_radius_m > 0): near located landmarks first.
+        std::vector<bool> guided_done(qi.size(), false);
+        std::vector<bool> lm_taken(owner_id.size(), false);
+        if (params_.guided_radius_m > 0)
+        {
+            std::vector<Eigen::VectorXd> lp(owner_id.size());
+            std::vector<bool> located(owner_id.size(), false);
+            for (size_t o = 0; o < owner_id.size(); ++o)
+            {
+                const Record& r = records_.at(owner_id[o]);
+                if (r.key >= 0)
+                    lp[o] = main_.landmarkMean(r.key), located[o] = true;
+                else if (r.has_filter)
+                    lp[o] = r.xf.tail(dim_), located[o] = true;
+            }
+            // Per observation the landmark views' minimum distance, for the near landmarks.
+            std::vector<Cand> near;
+            const double r2 = params_.guided_radius_m * params_.guided_radius_m;
+            for (size_t k = 0; k < qi.size(); ++k)
+            {
+                const Eigen::VectorXd pw =
+                    inverseObservation(model_, main_.robotMean(), step.observations[qi[k]].z,
+                                       step.T_robot_sensor, nullptr, nullptr);
+                std::vector<double> dmin(owner_id.size(), std::numeric_limits<double>::infinity());
+                for (Eigen::Index j = 0; j < G.cols(); ++j)
+                {
+                    const int lm = row_lm[static_cast<size_t>(j)];
+                    if (!located[static_cast<size_t>(lm)]) continue;
+                    dmin[static_cast<size_t>(lm)] =
+                        std::min(dmin[static_cast<size_t>(lm)],
+                                 static_cast<double>(G(static_cast<Eigen::Index>(k), j)));
+                }
+                for (size_t o = 0; o < owner_id.size(); ++o)
+                {
+                    if (!located[o] || !std::isfinite(dmin[o])) continue;
+                    if ((lp[o] - pw).squaredNorm() > r2) continue;
+                    const double d = std::sqrt(std::max(0.0, dmin[o]));
+                    if (d <= dmax) near.push_back({d, k, static_cast<int>(o)});
+                }
+            }
+            std::sort(near.begin(), near.end(), [](const Cand& a, const Cand& b) {
+                return a.d < b.d || (a.d == b.d && (a.obs < b.obs || (a.obs == b.obs && a.lm < b.lm)));
+            });
+            for (const auto& c : near)
+            {
+                if (guided_done[c.obs] || lm_taken[static_cast<size_t>(c.lm)]) continue;
+                guided_done[c.obs] = true;
+                lm_taken[static_cast<size_t>(c.lm)] = true;
+                ids[qi[c.obs]] = owner_id[static_cast<size_t>(c.lm)];
+                dist[qi[c.obs]] = c.d;
+            }
+        }
         for (size_t k = 0; k < qi.size(); ++k)
         {
+            if (guided_done[k]) continue;
             // Nearest and second nearest distinct landmark (min over its views).
             double b1 = std::numeric_limits<double>::infinity(), b2 = b1;
             int l1 = -1, cur = -1;
@@ -593,6 +688,9 @@ std::vector<LandmarkId> DynamicEkfBackend::associateByDescriptor(const core::Ste
         return a.d < b.d || (a.d == b.d && a.obs < b.obs);
     });
     std::vector<bool> used(owner_id.size(), false);
+    for (size_t o = 0; o < owner_id.size(); ++o)
+        for (size_t i = 0; i < M; ++i)
+            if (ids[i] == owner_id[o]) used[o] = true;  // taken in the guided stage
     for (const auto& c : cands)
     {
         if (used[static_cast<size_t>(c.lm)])
@@ -853,13 +951,21 @@ void DynamicEkfBackend::process(const core::Step& step)
         r.miss = 0;
         r.weak_miss = 0;
         ++r.n_obs;
-        if (r.ignored) continue;
+        if (r.ignored)
+        {
+            assoc_[i] = core::kNoId;
+            continue;
+        }
         if (r.lost)
         {
             // Descriptor matches can be wrong: a lost landmark is found again only when the
             // matched observations agree in position over evidence_steps steps.
-            if (z.descriptor.empty() || agreeingEvidence(r, z, step) >= params_.evidence_steps)
+            if (z.descriptor.empty() ||
+                (agreeingEvidence(r, z, step) >= params_.evidence_steps &&
+                 ingoingGroupConfirms(id, r.last_p, r.ev_p, step.index)))
                 refound.emplace_back(id, i);
+            else
+                assoc_[i] = core::kNoId;
             continue;
         }
         if (r.has_filter)
@@ -956,11 +1062,15 @@ void DynamicEkfBackend::process(const core::Step& step)
             continue;
         }
         ++stats_.observations_gated;
+        assoc_[so.obs] = core::kNoId;  // associations() reports used observations only
         if (!evidence) continue;
         if (!z.descriptor.empty() && r.n_acc < static_cast<size_t>(params_.prune_min_observations))
             continue;  // not confirmed yet: possibly created from a wrong match
         const int count = z.descriptor.empty() ? ++r.mismatch : agreeingEvidence(r, z, step);
-        if (count >= params_.evidence_steps) ingoing.emplace_back(so.id, so.obs);
+        if (count >= params_.evidence_steps &&
+            (!desc_mode ||
+             ingoingGroupConfirms(so.id, main_.landmarkMean(r.key), r.ev_p, step.index)))
+            ingoing.emplace_back(so.id, so.obs);
     }
     stats_.observations_used += accepted.size();
     main_.update(accepted);
@@ -993,6 +1103,8 @@ void DynamicEkfBackend::process(const core::Step& step)
                 const Eigen::VectorXd l = r.key >= 0 ? main_.landmarkMean(r.key) : r.xf.tail(dim_);
                 const Eigen::MatrixXd Pl =
                     r.key >= 0 ? main_.landmarkCov(r.key) : r.Pf.bottomRightCorner(dim_, dim_);
+                if (params_.static_floor_band_m > 0 && l[2] < params_.static_floor_band_m)
+                    continue;  // room structure (floor): not a candidate for a move
                 const int ev = rgbdEvidence(l, Pl, r.last_R, step);
                 if (ev < 0)
                 {
@@ -1052,13 +1164,21 @@ void DynamicEkfBackend::process(const core::Step& step)
         }
     }
 
-    for (const auto& [id, i] : ingoing) declareIngoing(records_.at(id), step.observations[i], step);
+    for (size_t k = 0; k < statics.size(); ++k)
+        if (!active[k]) assoc_[statics[k].obs] = core::kNoId;  // seen, left out by the cap
+    for (const auto& [id, i] : ingoing)
+    {
+        declareIngoing(records_.at(id), step.observations[i], step);
+        assoc_[i] = id;
+    }
     for (const auto& [id, i] : dyn_obs)
     {
         Record& r = records_.at(id);
         syncIndividual(r);
         const auto& z = step.observations[i];
-        if (updateIndividual(r, z, step))
+        const bool updated = updateIndividual(r, z, step);
+        if (!updated && r.state != LandmarkState::Ingoing) assoc_[i] = core::kNoId;
+        if (updated)
         {
             ++r.n_acc;
             if (desc_mode && !z.descriptor.empty()) learnDescriptor(r, z.descriptor, mdist[i]);

@@ -57,6 +57,9 @@ struct EvaluationParams
     /// ... and its bottom band z < base_z + this is ignored (the floor under a moved box), as
     /// are (with the scene) points this near a wall, the floor or the ceiling.
     double contamination_floor_band_m = 0.02;
+    /// RGB-D: an ingoing event is correct only when the landmark's final estimate lies within
+    /// this margin of its object's true box at the new place.
+    double ingoing_place_margin_m = 0.10;
 
     void load(const core::Config& cfg, const std::string& section);
 };

@@ -86,13 +86,18 @@ struct RgbdDetection
 ///  - outgoing expected for a move/removal whose object had a landmark first observed before
 ///    F and whose old place was in view for >= min_visible_frames frames after F; found if one
 ///    of those landmarks got a correct outgoing event at a frame in [F, next change of the
-///    object); ingoing likewise for moves with the object seen at its new place.
+///    object); ingoing likewise for moves with the object seen at its new place;
+///  - with `ingoing_at_new_place` (landmark, move index), an ingoing event is correct only when
+///    it also says the landmark's estimate lies at the object's new place (a wrong descriptor
+///    match with a landmark of the moved object is not a detection).
 RgbdDetection evaluateRgbdDetections(const std::map<core::LandmarkId, LandmarkTruthTrack>& tracks,
                                      const std::vector<sim::GtMove>& moves,
                                      const std::vector<MoveVisibility>& visibility,
                                      const std::vector<core::StateEvent>& events,
                                      const std::vector<size_t>& step_frame,
-                                     int min_visible_frames);
+                                     int min_visible_frames,
+                                     const std::function<bool(core::LandmarkId, size_t)>&
+                                         ingoing_at_new_place = {});
 
 /// A changed object's true volume (at its old or at its new place).
 struct ChangedVolume

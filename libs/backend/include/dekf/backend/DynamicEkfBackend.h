@@ -95,6 +95,24 @@ struct BackendParams
     /// Ingoing / re-found evidence counts only while the gate-failing observations agree with
     /// each other: world positions within this distance of the running mean, metres.
     double ingoing_agreement_m = 0.15;
+    /// Descriptor association, guided stage: an observation whose world point lies within this
+    /// distance of a located landmark (static or dynamic) whose descriptor is within
+    /// descriptor_max_distance is that landmark's (the closest descriptor among those near);
+    /// only the remaining observations are matched globally (ratio test), and only those can be
+    /// evidence that a landmark moved. 0: global matching only.
+    double guided_radius_m = 0.0;
+    /// Descriptor mode: a landmark is declared moved (ingoing) only together with at least
+    /// ingoing_min_group - 1 other moved landmarks of the same rigid body: their old places
+    /// within ingoing_group_extent_m of each other and their mutual distance kept within
+    /// ingoing_group_tolerance_m at the new places (evidence of the last
+    /// ingoing_group_window_steps steps). 1: each landmark on its own.
+    int ingoing_min_group = 1;
+    double ingoing_group_extent_m = 1.5;
+    double ingoing_group_tolerance_m = 0.05;
+    int ingoing_group_window_steps = 10;
+    /// Landmarks whose height above the floor (world z = 0, the robot's ground plane) is below
+    /// this are room structure: never declared moved. 0: off.
+    double static_floor_band_m = 0.0;
     /// Cap on the observations used in the main-filter update per step (0: no cap); chosen
     /// spread over the image (grid cells) and by detector response.
     int max_updates_per_step = 0;
@@ -206,6 +224,16 @@ class DynamicEkfBackend : public core::Backend
     void setState(Record& r, core::LandmarkState s, const core::Step& step);
     void declareIngoing(Record& r, const core::LandmarkObservation& z, const core::Step& step);
     void declareOutgoing(Record& r, const core::Step& step);
+    /// Group test of ingoing evidence (ingoing_min_group): true when landmark `id`, seen at
+    /// `p_new` with its old place `p_old`, has enough rigid partners among recent evidence.
+    bool ingoingGroupConfirms(core::LandmarkId id, const Eigen::VectorXd& p_old,
+                              const Eigen::VectorXd& p_new, size_t step);
+    struct PendingMove
+    {
+        Eigen::VectorXd p_old, p_new;
+        size_t step = 0;
+    };
+    std::map<core::LandmarkId, PendingMove> pending_moves_;
     void addToMain(Record& r, const core::LandmarkObservation& z, const core::Step& step);
     void removeFromMain(Record& r);
     void initIndividual(Record& r, const core::LandmarkObservation& z, const core::Step& step);

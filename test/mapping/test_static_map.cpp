@@ -389,3 +389,111 @@ TEST(StaticMap, VoxelMapStaysWithinItsBound)
     bad.voxel_size_m = 0;
     EXPECT_THROW(map.setParams(bad), std::invalid_argument);
 }
+
+// ---------------------------------------------------------------------------------------------
+// Geometric change detection (issue 5: objects that moved without a re-identified landmark).
+namespace
+{
+/// Two sweeps (before and after a change) of a static scene, no dynamic landmarks.
+std::unique_ptr<StaticMap> runTwoSweeps(const Scene& before, const Scene& after, bool detect)
+{
+    auto map = std::make_unique<StaticMap>();
+    StaticMapParams p;
+    p.detect_appeared = detect;
+    p.detect_vanished = detect;
+    map->setParams(p);
+    FakeBackend be;
+    for (int phase = 0; phase < 2; ++phase)
+        for (int k = 0; k < kFrames; ++k)
+        {
+            // the second sweep goes back along the first one (other noise)
+            const int kk = phase == 0 ? k : kFrames - 1 - k;
+            core::Step step;
+            step.index = static_cast<size_t>(phase * kFrames + k);
+            step.source = "synthetic frame " + std::to_string(step.index);
+            const Eigen::Vector3d r = poseAt(kk, kFrames);
+            step.rgbd = renderFrame(phase == 0 ? before : after, r, kW, kH,
+                                    100u + static_cast<uint32_t>(step.index));
+            be.robot_est.x = r;
+            map->update(step, be);
+        }
+    map->write(freshDir("change"));
+    return map;
+}
+
+Scene freeStandingBox(bool present)
+{
+    Scene sc;
+    sc.has_box = present;
+    sc.box.lo = {1.8, -0.3, 0.0};
+    sc.box.hi = {2.2, 0.2, 0.4};
+    return sc;
+}
+}  // namespace
+
+TEST(StaticMap, AppearedBoxIsExcludedWithoutLandmarks)
+{
+    const Scene empty = freeStandingBox(false), with_box = freeStandingBox(true);
+    const auto on = runTwoSweeps(empty, with_box, true);
+    const auto off = runTwoSweeps(empty, with_box, false);
+    const auto c_on = count(on->staticPoints(), with_box, {with_box.box});
+    const auto c_off = count(off->staticPoints(), with_box, {with_box.box});
+    std::printf(
+        "appeared box: %zu of %zu points in the box with detection, %zu of %zu without; "
+        "%zu seeds, %zu voxels excluded\n",
+        c_on.in_box, c_on.total, c_off.in_box, c_off.total, on->stats().change_seeds,
+        on->stats().voxels_changed);
+    ASSERT_GT(c_off.in_box, 300u);
+    EXPECT_LE(c_on.in_box, c_off.in_box / 20);
+    // floor and walls stay (the box's contact rim may go)
+    EXPECT_GE(static_cast<double>(c_on.total - c_on.in_box), 0.97 * (c_off.total - c_off.in_box));
+}
+
+TEST(StaticMap, VanishedBoxIsDroppedFromTheCloud)
+{
+    const Scene with_box = freeStandingBox(true), empty = freeStandingBox(false);
+    const auto on = runTwoSweeps(with_box, empty, true);
+    const auto off = runTwoSweeps(with_box, empty, false);
+    const auto c_on = count(on->staticPoints(), with_box, {with_box.box});
+    const auto c_off = count(off->staticPoints(), with_box, {with_box.box});
+    std::printf(
+        "vanished box: %zu of %zu points in the box with detection, %zu of %zu without; "
+        "%zu voxels dropped\n",
+        c_on.in_box, c_on.total, c_off.in_box, c_off.total, on->stats().voxels_vanished);
+    ASSERT_GT(c_off.in_box, 300u);
+    EXPECT_LE(c_on.in_box, c_off.in_box / 10);
+}
+
+TEST(StaticMap, StaticSceneKeepsItsPointsWithChangeDetection)
+{
+    const Scene sc = freeStandingBox(true);
+    const auto on = runTwoSweeps(sc, sc, true);
+    const auto off = runTwoSweeps(sc, sc, false);
+    const size_t n_on = on->staticPoints().xyz.size(), n_off = off->staticPoints().xyz.size();
+    std::printf("static scene: %zu points with detection, %zu without (%zu seeds, %zu vanished)\n",
+                n_on, n_off, on->stats().change_seeds, on->stats().voxels_vanished);
+    ASSERT_GT(n_off, 10000u);
+    EXPECT_GE(static_cast<double>(n_on), 0.99 * n_off);
+}
+
+TEST(StaticMap, ChangeDetectionKeysAreValidated)
+{
+    const std::string ini = std::string(DEKF_SOURCE_DIR) + "/config/rgbd.ini";
+    for (const std::string bad :
+         {"mapping.change_min_keyframes=0", "mapping.appear_free_max_probability=0.7",
+          "mapping.vanish_margin_m=0", "mapping.appear_margin_cells=9"})
+    {
+        auto cfg = core::Config::fromFile(ini, {bad});
+        StaticMap m;
+        try
+        {
+            m.configure(cfg, "mapping");
+            ADD_FAILURE() << "no error for " << bad;
+        }
+        catch (const core::ConfigError& e)
+        {
+            const std::string key = bad.substr(8, bad.find('=') - 8);
+            EXPECT_NE(std::string(e.what()).find(key), std::string::npos) << e.what();
+        }
+    }
+}

@@ -133,11 +133,10 @@ TEST_P(DemoScene, DynamicMeetsTargetsNaiveIsWorse)
     EXPECT_GE(dy.out_r, 0.9);
     EXPECT_GE(dy.out_p, 0.9);
     EXPECT_GT(dy.map_points, 10000u);
-    // Not met yet (issue 5 stays open): map contamination is 1.4 to 1.5 % against 1 %, and the
-    // moved objects are not found at their new places (ingoing recall 0: they show other faces
-    // there; printed above, not asserted). Contamination guarded at the measured level so that
-    // a regression shows.
-    EXPECT_LE(dy.contamination, 0.02);
+    EXPECT_LE(dy.contamination, 0.01);
+    // Not met (issue 5 stays open): the moved objects are not found again at their new places
+    // by their landmarks (ingoing recall 0: they show other faces there; printed above, not
+    // asserted). The map keeps them out by geometric change detection instead (docs/mapping.md).
     // naive: measurably worse in ATE. Its contamination is reported, not compared: its map is
     // smeared by the wrong updates, so fewer of its points fall inside the objects' volumes.
     EXPECT_GT(nv.ate, 5 * dy.ate);

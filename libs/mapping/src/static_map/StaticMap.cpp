@@ -15,6 +15,7 @@
 #include <limits>
 #include <map>
 #include <random>
+#include <set>
 #include <sstream>
 #include <stdexcept>
 #include <unordered_map>
@@ -54,6 +55,16 @@ void StaticMapParams::load(const core::Config& cfg, const std::string& s)
     DEKF_LOAD(cfg, s, *this, plane_ransac_dist_m);
     DEKF_LOAD(cfg, s, *this, plane_ransac_iterations);
     DEKF_LOAD(cfg, s, *this, max_planes_per_keyframe);
+    DEKF_LOAD(cfg, s, *this, detect_appeared);
+    DEKF_LOAD(cfg, s, *this, detect_vanished);
+    DEKF_LOAD(cfg, s, *this, appear_free_max_probability);
+    DEKF_LOAD(cfg, s, *this, vanish_margin_m);
+    DEKF_LOAD(cfg, s, *this, vanish_min_keyframes);
+    DEKF_LOAD(cfg, s, *this, vanish_every_n_keyframes);
+    DEKF_LOAD(cfg, s, *this, appear_margin_cells);
+    DEKF_LOAD(cfg, s, *this, change_max_depth_m);
+    DEKF_LOAD(cfg, s, *this, change_min_keyframes);
+    DEKF_LOAD(cfg, s, *this, change_min_cluster_voxels);
     validate(cfg, s);
 }
 
@@ -86,6 +97,15 @@ void StaticMapParams::validate(const core::Config& cfg, const std::string& s) co
     checkPositive(cfg, s, "plane_ransac_dist_m", plane_ransac_dist_m);
     checkRange(cfg, s, "plane_ransac_iterations", plane_ransac_iterations, 1, 100000);
     checkRange(cfg, s, "max_planes_per_keyframe", max_planes_per_keyframe, 0, 32);
+    // Below 0.5 (free), above OctoMap's default clamping minimum 0.1192 (reachable).
+    checkRange(cfg, s, "appear_free_max_probability", appear_free_max_probability, 0.12, 0.5);
+    checkPositive(cfg, s, "vanish_margin_m", vanish_margin_m);
+    checkRange(cfg, s, "vanish_min_keyframes", vanish_min_keyframes, 1, 250);
+    checkRange(cfg, s, "vanish_every_n_keyframes", vanish_every_n_keyframes, 1, 1000);
+    checkRange(cfg, s, "appear_margin_cells", appear_margin_cells, 0, 4);
+    checkPositive(cfg, s, "change_max_depth_m", change_max_depth_m);
+    checkRange(cfg, s, "change_min_keyframes", change_min_keyframes, 1, 250);
+    checkRange(cfg, s, "change_min_cluster_voxels", change_min_cluster_voxels, 1, 1e6);
     if (map_link_m < voxel_size_m)
         cfg.fail(s, "map_link_m",
                  "violates map_link_m >= voxel_size_m (" + std::to_string(voxel_size_m) + ")");
@@ -124,6 +144,10 @@ struct Voxel
     float sum_x = 0, sum_y = 0, sum_z = 0;
     float sum_b = 0, sum_g = 0, sum_r = 0;
     uint32_t count = 0;
+    uint16_t last_evidence_kf = 0;  ///< keyframe stamp (mod 2^16) of the last appeared evidence
+    uint8_t evidence_kf = 0;        ///< keyframes with appeared evidence (saturating)
+    uint8_t changed = 0;            ///< part of an appeared object: kept, never exported
+    uint8_t through_kf = 0;         ///< keyframes that saw through it since its last point
     Eigen::Vector3f centroid() const
     {
         const float k = 1.0f / static_cast<float>(count);
@@ -138,6 +162,15 @@ struct StructurePlane
     double d = 0;
     Eigen::Vector3d lo, hi;  ///< box of its inliers (grown when applied)
     size_t support = 0;
+};
+
+/// A voxel near a segment's seeds (region growing in the voxel map).
+struct MapCand
+{
+    uint64_t key;
+    Eigen::Vector3f c;
+    bool structure;
+    bool member;
 };
 
 /// The decimated points of one keyframe.
@@ -162,6 +195,33 @@ struct StaticMap::Impl
     bool have_keyframe = false;
     mrpt::poses::CPose3D last_keyframe_pose;
     size_t frames_since_keyframe = 0;
+    /// Appeared: voxels that reached change_min_keyframes, not yet in a large enough cluster;
+    /// and the seeds of accepted clusters (grown again in write()). Ordered: deterministic.
+    std::set<uint64_t> pending_seeds, change_seeds;
+    /// Voxels by block of 16^3 voxels (element pointers of `voxels` are stable until erased),
+    /// so that the see-through test visits only blocks in the view.
+    std::unordered_map<uint64_t, std::vector<Voxel*>> blocks;
+    static constexpr int kBlockShift = 4;
+    uint64_t blockOf(uint64_t key) const
+    {
+        const int64_t x = static_cast<int64_t>((key >> (2 * kKeyBits)) & kKeyMask) - kKeyOffset;
+        const int64_t y = static_cast<int64_t>((key >> kKeyBits) & kKeyMask) - kKeyOffset;
+        const int64_t z = static_cast<int64_t>(key & kKeyMask) - kKeyOffset;
+        return packKey(x >> kBlockShift, y >> kBlockShift, z >> kBlockShift);
+    }
+    void eraseVoxel(uint64_t key)
+    {
+        const auto it = voxels.find(key);
+        if (it == voxels.end()) return;
+        auto& b = blocks[blockOf(key)];
+        const auto bi = std::find(b.begin(), b.end(), &it->second);
+        if (bi != b.end())
+        {
+            *bi = b.back();
+            b.pop_back();
+        }
+        voxels.erase(it);
+    }
     Stats stats;
     double t_integration = 0, t_segmentation = 0, t_export = 0;
     core::MapPoints final_points;
@@ -171,8 +231,11 @@ struct StaticMap::Impl
     void reset()
     {
         voxels.clear();
+        blocks.clear();
         octree = std::make_unique<octomap::OcTree>(p.octomap_resolution_m);
         planes.clear();
+        pending_seeds.clear();
+        change_seeds.clear();
         have_keyframe = false;
         frames_since_keyframe = 0;
         stats = {};
@@ -229,6 +292,20 @@ struct StaticMap::Impl
                       const std::vector<core::LandmarkEstimate>& lms, FrameGrid& g) const;
     void integrate(const core::RgbdFrame& f, const mrpt::poses::CPose3D& T_wc, FrameGrid& g);
     size_t removeMappedObjects(const std::vector<core::LandmarkEstimate>& lms);
+    /// Region growing in the voxel map from seed voxels (seed_points bound the extent); returns
+    /// the member keys, sorted.
+    void growInMap(const std::vector<uint64_t>& seed_keys,
+                   const std::vector<Eigen::Vector3f>& seed_points,
+                   std::vector<MapCand>& cands) const;
+    /// Appeared evidence of a point: its OctoMap cell confidently free, no occupied neighbour.
+    bool inAppearedCell(
+        const Eigen::Vector3f& q,
+        std::unordered_map<octomap::OcTreeKey, uint8_t, octomap::OcTreeKey::KeyHash>& cache) const;
+    /// Clusters the pending seeds; grows the accepted ones (all = every accepted seed again).
+    size_t excludeAppeared(bool all);
+    /// Vanished evidence: counts the keyframe for every voxel it sees through.
+    void seeThrough(const core::RgbdFrame& f, const mrpt::poses::CPose3D& T_wc, const FrameGrid& g);
+    size_t dropVanished();
     void insertRays(const octomap::Pointcloud& cloud, const octomap::point3d& origin);
     core::MapPoints points() const;
 };
@@ -529,6 +606,10 @@ void StaticMap::Impl::integrate(const core::RgbdFrame& f, const mrpt::poses::CPo
     octomap::Pointcloud cloud;
     cloud.reserve(g.depth.size());
     const bool colour = p.use_colour && f.hasColour();
+    const bool appear = p.exclude_dynamic && p.detect_appeared;
+    const auto stamp = static_cast<uint16_t>(stats.keyframes & 0xffff);
+    const auto min_kf = static_cast<uint8_t>(p.change_min_keyframes);
+    std::unordered_map<octomap::OcTreeKey, uint8_t, octomap::OcTreeKey::KeyHash> cell_cache;
     for (int gy = 0; gy < g.gh; ++gy)
         for (int gx = 0; gx < g.gw; ++gx)
         {
@@ -544,7 +625,8 @@ void StaticMap::Impl::integrate(const core::RgbdFrame& f, const mrpt::poses::CPo
             if (g.depth[i] > p.max_depth_m) continue;
             const uint64_t key = keyOf(q);
             auto it = voxels.find(key);
-            if (it == voxels.end())
+            const bool is_new = it == voxels.end();
+            if (is_new)
             {
                 if (voxels.size() >= static_cast<size_t>(p.max_map_voxels))
                 {
@@ -552,8 +634,22 @@ void StaticMap::Impl::integrate(const core::RgbdFrame& f, const mrpt::poses::CPo
                     continue;
                 }
                 it = voxels.emplace(key, Voxel{}).first;
+                blocks[blockOf(key)].push_back(&it->second);
             }
             Voxel& v = it->second;
+            // Appeared evidence (before this keyframe enters the OctoMap): a new voxel in a
+            // confidently free cell, or a voxel with such evidence seen again.
+            if (appear && !v.changed && !g.structure[i] && g.depth[i] <= p.change_max_depth_m &&
+                (is_new ? inAppearedCell(q, cell_cache)
+                        : (v.evidence_kf > 0 && v.last_evidence_kf != stamp)))
+            {
+                if (v.evidence_kf == 0 || v.last_evidence_kf != stamp)
+                {
+                    v.last_evidence_kf = stamp;
+                    if (v.evidence_kf < 255) ++v.evidence_kf;
+                    if (v.evidence_kf == min_kf) pending_seeds.insert(key);
+                }
+            }
             v.sum_x += q.x();
             v.sum_y += q.y();
             v.sum_z += q.z();
@@ -571,8 +667,15 @@ void StaticMap::Impl::integrate(const core::RgbdFrame& f, const mrpt::poses::CPo
                 v.sum_r += 160;
             }
             ++v.count;
+            v.through_kf = 0;
             ++stats.points_integrated;
         }
+    if (appear && !pending_seeds.empty())
+    {
+        const auto t_app = Clock::now();
+        excludeAppeared(false);
+        stats.change_seconds += secondsSince(t_app);
+    }
     const auto t_oct = Clock::now();
     insertRays(cloud, octomap::point3d(static_cast<float>(T_wc.x()), static_cast<float>(T_wc.y()),
                                        static_cast<float>(T_wc.z())));
@@ -622,62 +725,30 @@ void StaticMap::Impl::insertRays(const octomap::Pointcloud& cloud, const octomap
     for (const auto& k : occupied) octree->updateNode(k, true, true);
 }
 
-size_t StaticMap::Impl::removeMappedObjects(const std::vector<core::LandmarkEstimate>& lms)
+void StaticMap::Impl::growInMap(const std::vector<uint64_t>& seed_keys,
+                                const std::vector<Eigen::Vector3f>& seed_points,
+                                std::vector<MapCand>& cands) const
 {
-    // Seeds: the places of dynamic landmarks where the map has a surface (a voxel centroid
-    // within seed_surface_tol_m).
-    std::vector<uint64_t> seed_keys;
-    std::vector<Eigen::Vector3f> seed_points;
-    const int reach = static_cast<int>(std::ceil(p.seed_surface_tol_m / p.voxel_size_m));
-    auto seedAt = [&](const Eigen::Vector3d& pw)
-    {
-        const Eigen::Vector3f q = pw.cast<float>();
-        const auto c = indexOf(q);
-        float best = static_cast<float>(p.seed_surface_tol_m);
-        uint64_t best_key = 0;
-        bool found = false;
-        for (int64_t dz = -reach; dz <= reach; ++dz)
-            for (int64_t dy = -reach; dy <= reach; ++dy)
-                for (int64_t dx = -reach; dx <= reach; ++dx)
-                {
-                    const uint64_t k = packKey(c.x + dx, c.y + dy, c.z + dz);
-                    const auto it = voxels.find(k);
-                    if (it == voxels.end()) continue;
-                    const float dist = (it->second.centroid() - q).norm();
-                    if (dist <= best)
-                    {
-                        best = dist;
-                        best_key = k;
-                        found = true;
-                    }
-                }
-        if (!found) return;
-        seed_keys.push_back(best_key);
-        seed_points.push_back(q);
-    };
-    for (const auto& l : lms)
-    {
-        if (l.cls != core::LandmarkClass::Dynamic) continue;
-        if (l.located) seedAt(l.p_world);
-        if (l.has_old_place) seedAt(l.p_old);
-    }
-    if (seed_keys.empty()) return 0;
-
     // Candidates: voxels within segment_max_radius_m of a seed, indexed by link-sized cells.
     const float r2 = static_cast<float>(p.segment_max_radius_m * p.segment_max_radius_m);
     const double cell = p.map_link_m;
-    struct Cand
+    using Cand = MapCand;
+    cands.clear();
+    // Bounding box of the seeds grown by the radius: a cheap test before the distances.
+    Eigen::Vector3f lo = Eigen::Vector3f::Constant(std::numeric_limits<float>::max());
+    Eigen::Vector3f hi = -lo;
+    for (const auto& sp : seed_points)
     {
-        uint64_t key;
-        Eigen::Vector3f c;
-        bool structure;
-        bool member;
-    };
-    std::vector<Cand> cands;
+        lo = lo.cwiseMin(sp);
+        hi = hi.cwiseMax(sp);
+    }
+    lo.array() -= static_cast<float>(p.segment_max_radius_m);
+    hi.array() += static_cast<float>(p.segment_max_radius_m);
     std::map<uint64_t, size_t> cand_of_key;
     for (const auto& kv : voxels)
     {
         const Eigen::Vector3f c = kv.second.centroid();
+        if ((c.array() < lo.array()).any() || (c.array() > hi.array()).any()) continue;
         bool near = false;
         for (const auto& sp : seed_points)
             if ((c - sp).squaredNorm() <= r2)
@@ -733,6 +804,231 @@ size_t StaticMap::Impl::removeMappedObjects(const std::vector<core::LandmarkEsti
                     }
                 }
     }
+}
+
+bool StaticMap::Impl::inAppearedCell(
+    const Eigen::Vector3f& q,
+    std::unordered_map<octomap::OcTreeKey, uint8_t, octomap::OcTreeKey::KeyHash>& cache) const
+{
+    octomap::OcTreeKey k;
+    if (!octree->coordToKeyChecked(octomap::point3d(q.x(), q.y(), q.z()), k)) return false;
+    const auto it = cache.find(k);
+    if (it != cache.end()) return it->second != 0;
+    const float free_max = octomap::logodds(p.appear_free_max_probability);
+    bool appeared = false;
+    const octomap::OcTreeNode* n = octree->search(k);
+    if (n && n->getLogOdds() <= free_max)
+    {
+        // Margin: no occupied cell around it (a surface next to carved space: grazing rays,
+        // depth noise in front of a wall).
+        appeared = true;
+        const int r = p.appear_margin_cells;
+        for (int dz = -r; dz <= r && appeared; ++dz)
+            for (int dy = -r; dy <= r && appeared; ++dy)
+                for (int dx = -r; dx <= r && appeared; ++dx)
+                {
+                    if (dx == 0 && dy == 0 && dz == 0) continue;
+                    octomap::OcTreeKey nk(static_cast<octomap::key_type>(k[0] + dx),
+                                          static_cast<octomap::key_type>(k[1] + dy),
+                                          static_cast<octomap::key_type>(k[2] + dz));
+                    const octomap::OcTreeNode* nn = octree->search(nk);
+                    if (nn && octree->isNodeOccupied(nn)) appeared = false;
+                }
+    }
+    cache.emplace(k, appeared ? 1 : 0);
+    return appeared;
+}
+
+size_t StaticMap::Impl::excludeAppeared(bool all)
+{
+    // Clusters of pending seeds: seeds within 2 voxel steps are linked.
+    std::vector<uint64_t> accepted;
+    std::set<uint64_t> left = pending_seeds;
+    auto unpack = [](uint64_t k)
+    {
+        return VoxelIndex{static_cast<int64_t>((k >> (2 * kKeyBits)) & kKeyMask) - kKeyOffset,
+                          static_cast<int64_t>((k >> kKeyBits) & kKeyMask) - kKeyOffset,
+                          static_cast<int64_t>(k & kKeyMask) - kKeyOffset};
+    };
+    while (!left.empty())
+    {
+        std::vector<uint64_t> cluster{*left.begin()};
+        left.erase(left.begin());
+        for (size_t h = 0; h < cluster.size(); ++h)
+        {
+            const VoxelIndex c = unpack(cluster[h]);
+            for (int64_t dz = -2; dz <= 2; ++dz)
+                for (int64_t dy = -2; dy <= 2; ++dy)
+                    for (int64_t dx = -2; dx <= 2; ++dx)
+                    {
+                        const auto it = left.find(packKey(c.x + dx, c.y + dy, c.z + dz));
+                        if (it == left.end()) continue;
+                        cluster.push_back(*it);
+                        left.erase(it);
+                    }
+        }
+        if (cluster.size() < static_cast<size_t>(p.change_min_cluster_voxels)) continue;
+        for (uint64_t k : cluster)
+        {
+            pending_seeds.erase(k);
+            change_seeds.insert(k);
+            accepted.push_back(k);
+        }
+    }
+    if (all) accepted.assign(change_seeds.begin(), change_seeds.end());
+    // Seeds that still exist; their centroids, one per 10 cm cell, bound the extent.
+    std::vector<uint64_t> seed_keys;
+    std::map<uint64_t, Eigen::Vector3f> coarse;
+    constexpr double kCoarse = 0.10;
+    for (uint64_t k : accepted)
+    {
+        const auto it = voxels.find(k);
+        if (it == voxels.end()) continue;
+        seed_keys.push_back(k);
+        const Eigen::Vector3f c = it->second.centroid();
+        coarse.emplace(packKey(static_cast<int64_t>(std::floor(c.x() / kCoarse)),
+                               static_cast<int64_t>(std::floor(c.y() / kCoarse)),
+                               static_cast<int64_t>(std::floor(c.z() / kCoarse))),
+                       c);
+    }
+    if (seed_keys.empty()) return 0;
+    std::vector<Eigen::Vector3f> seed_points;
+    for (const auto& kv : coarse) seed_points.push_back(kv.second);
+    std::vector<MapCand> cands;
+    growInMap(seed_keys, seed_points, cands);
+    // The members stay in the voxel map (so that the object's later points land in excluded
+    // voxels) but are never exported; the OctoMap keeps what ray casting gives.
+    size_t n = 0;
+    for (const auto& c : cands)
+    {
+        if (!c.member) continue;
+        Voxel& v = voxels.at(c.key);
+        if (v.changed) continue;
+        v.changed = 1;
+        ++n;
+    }
+    stats.change_seeds = change_seeds.size();
+    stats.voxels_changed += n;
+    return n;
+}
+
+void StaticMap::Impl::seeThrough(const core::RgbdFrame& f, const mrpt::poses::CPose3D& T_wc,
+                                 const FrameGrid& g)
+{
+    const int s = p.depth_stride_px;
+    const Eigen::Matrix3f R_cw = T_wc.getRotationMatrix().asEigen().cast<float>().transpose();
+    const Eigen::Vector3f t_wc(static_cast<float>(T_wc.x()), static_cast<float>(T_wc.y()),
+                               static_cast<float>(T_wc.z()));
+    const float fx = static_cast<float>(f.fx / s), fy = static_cast<float>(f.fy / s);
+    const float cx = static_cast<float>(f.cx / s), cy = static_cast<float>(f.cy / s);
+    const float margin = static_cast<float>(p.vanish_margin_m);
+    const float max_depth = static_cast<float>(p.change_max_depth_m);
+    const float block_m = static_cast<float>(p.voxel_size_m * (1 << kBlockShift));
+    const float block_r = 0.8660254f * block_m;  // half diagonal
+    const float w = static_cast<float>(g.gw), h = static_cast<float>(g.gh);
+    for (auto& bk : blocks)
+    {
+        if (bk.second.empty()) continue;
+        // Block test: centre of the block in the camera, with its half diagonal.
+        const uint64_t b = bk.first;
+        const Eigen::Vector3f bc(
+            (static_cast<float>(static_cast<int64_t>((b >> (2 * kKeyBits)) & kKeyMask) -
+                                kKeyOffset) +
+             0.5f) *
+                block_m,
+            (static_cast<float>(static_cast<int64_t>((b >> kKeyBits) & kKeyMask) - kKeyOffset) +
+             0.5f) *
+                block_m,
+            (static_cast<float>(static_cast<int64_t>(b & kKeyMask) - kKeyOffset) + 0.5f) * block_m);
+        const Eigen::Vector3f bp = R_cw * (bc - t_wc);
+        if (bp.z() + block_r < 0.1f || bp.z() - block_r > max_depth) continue;
+        if (bp.z() > block_r)
+        {
+            const float zn = bp.z() - block_r;  // nearest depth: widest projection
+            const float ub = fx * bp.x() / bp.z() + cx, vb = fy * bp.y() / bp.z() + cy;
+            const float ru = fx * block_r / zn + 1.0f, rv = fy * block_r / zn + 1.0f;
+            if (ub + ru < 0 || ub - ru > w || vb + rv < 0 || vb - rv > h) continue;
+        }
+        for (Voxel* vp : bk.second)
+        {
+            Voxel& v = *vp;
+            if (v.changed || v.through_kf == 255 ||
+                v.count < static_cast<uint32_t>(p.min_points_per_voxel))
+                continue;
+            const Eigen::Vector3f pc = R_cw * (v.centroid() - t_wc);
+            if (!(pc.z() > 0.1f) || pc.z() > max_depth) continue;
+            const int gx = static_cast<int>(std::lround(fx * pc.x() / pc.z() + cx));
+            const int gy = static_cast<int>(std::lround(fy * pc.y() / pc.z() + cy));
+            if (gx < 1 || gy < 1 || gx >= g.gw - 1 || gy >= g.gh - 1) continue;
+            // Seen through only when the whole 3x3 neighbourhood is farther (grazing views of a
+            // surface and depth edges have a nearer neighbour); a segmented (dynamic) pixel is no
+            // evidence.
+            const float behind = pc.z() + margin;
+            bool through = true;
+            for (int dy = -1; dy <= 1 && through; ++dy)
+                for (int dx = -1; dx <= 1 && through; ++dx)
+                {
+                    const size_t i = g.index(gx + dx, gy + dy);
+                    if (!(g.depth[i] > behind) || g.member[i]) through = false;
+                }
+            if (through) ++v.through_kf;
+        }
+    }
+}
+
+size_t StaticMap::Impl::dropVanished()
+{
+    std::vector<uint64_t> gone;
+    for (const auto& kv : voxels)
+        if (!kv.second.changed && kv.second.through_kf >= p.vanish_min_keyframes)
+            gone.push_back(kv.first);
+    for (uint64_t k : gone) eraseVoxel(k);
+    stats.voxels_vanished += gone.size();
+    return gone.size();
+}
+
+size_t StaticMap::Impl::removeMappedObjects(const std::vector<core::LandmarkEstimate>& lms)
+{
+    // Seeds: the places of dynamic landmarks where the map has a surface (a voxel centroid
+    // within seed_surface_tol_m).
+    std::vector<uint64_t> seed_keys;
+    std::vector<Eigen::Vector3f> seed_points;
+    const int reach = static_cast<int>(std::ceil(p.seed_surface_tol_m / p.voxel_size_m));
+    auto seedAt = [&](const Eigen::Vector3d& pw)
+    {
+        const Eigen::Vector3f q = pw.cast<float>();
+        const auto c = indexOf(q);
+        float best = static_cast<float>(p.seed_surface_tol_m);
+        uint64_t best_key = 0;
+        bool found = false;
+        for (int64_t dz = -reach; dz <= reach; ++dz)
+            for (int64_t dy = -reach; dy <= reach; ++dy)
+                for (int64_t dx = -reach; dx <= reach; ++dx)
+                {
+                    const uint64_t k = packKey(c.x + dx, c.y + dy, c.z + dz);
+                    const auto it = voxels.find(k);
+                    if (it == voxels.end()) continue;
+                    const float dist = (it->second.centroid() - q).norm();
+                    if (dist <= best)
+                    {
+                        best = dist;
+                        best_key = k;
+                        found = true;
+                    }
+                }
+        if (!found) return;
+        seed_keys.push_back(best_key);
+        seed_points.push_back(q);
+    };
+    for (const auto& l : lms)
+    {
+        if (l.cls != core::LandmarkClass::Dynamic) continue;
+        if (l.located) seedAt(l.p_world);
+        if (l.has_old_place) seedAt(l.p_old);
+    }
+    if (seed_keys.empty()) return 0;
+    std::vector<MapCand> cands;
+    growInMap(seed_keys, seed_points, cands);
     // Remove the members; their octree cells become free unless a remaining voxel is inside.
     std::map<octomap::OcTreeKey, bool,
              bool (*)(const octomap::OcTreeKey&, const octomap::OcTreeKey&)>
@@ -742,7 +1038,7 @@ size_t StaticMap::Impl::removeMappedObjects(const std::vector<core::LandmarkEsti
     for (const auto& c : cands)
     {
         if (!c.member) continue;
-        voxels.erase(c.key);
+        eraseVoxel(c.key);
         ++removed;
         octomap::OcTreeKey ok;
         if (octree->coordToKeyChecked(octomap::point3d(c.c.x(), c.c.y(), c.c.z()), ok))
@@ -758,8 +1054,13 @@ size_t StaticMap::Impl::removeMappedObjects(const std::vector<core::LandmarkEsti
             if (it != cells.end()) it->second = false;
         }
     }
+    // Free, but not confidently free: the removal is no observation of empty space, so it gives
+    // no appeared evidence (the surface still there) and no vanished drop; rays through the cell
+    // make it confidently free when it is empty.
+    const float removed_logodds =
+        octomap::logodds(std::min(0.45, p.appear_free_max_probability + 0.07));
     for (const auto& kv : cells)
-        if (kv.second) octree->setNodeValue(kv.first, octree->getClampingThresMinLog(), true);
+        if (kv.second) octree->setNodeValue(kv.first, removed_logodds, true);
     stats.voxels_removed += removed;
     return removed;
 }
@@ -769,7 +1070,7 @@ core::MapPoints StaticMap::Impl::points() const
     std::vector<std::pair<uint64_t, const Voxel*>> sorted;
     sorted.reserve(voxels.size());
     for (const auto& kv : voxels)
-        if (kv.second.count >= static_cast<uint32_t>(p.min_points_per_voxel))
+        if (kv.second.count >= static_cast<uint32_t>(p.min_points_per_voxel) && !kv.second.changed)
             sorted.emplace_back(kv.first, &kv.second);
     std::sort(sorted.begin(), sorted.end(),
               [](const auto& a, const auto& b) { return a.first < b.first; });
@@ -871,6 +1172,13 @@ void StaticMap::update(const core::Step& step, const core::Backend& backend)
     m.t_segmentation += secondsSince(t0);
 
     t0 = Clock::now();
+    if (m.p.exclude_dynamic && m.p.detect_vanished &&
+        m.stats.keyframes % static_cast<size_t>(m.p.vanish_every_n_keyframes) == 0)
+        m.seeThrough(f, T_world_camera, g);
+    m.stats.change_seconds += secondsSince(t0);
+    m.t_segmentation += secondsSince(t0);
+
+    t0 = Clock::now();
     m.integrate(f, T_world_camera, g);
     m.t_integration += secondsSince(t0);
 }
@@ -906,7 +1214,12 @@ std::vector<std::string> StaticMap::write(const std::string& out_dir)
 {
     auto& m = *impl_;
     auto t0 = Clock::now();
-    if (m.p.exclude_dynamic) m.removeMappedObjects(m.last_landmarks);
+    if (m.p.exclude_dynamic)
+    {
+        m.removeMappedObjects(m.last_landmarks);
+        if (m.p.detect_appeared) m.excludeAppeared(true);
+        if (m.p.detect_vanished) m.dropVanished();
+    }
     m.t_segmentation += secondsSince(t0);
 
     t0 = Clock::now();
@@ -967,11 +1280,14 @@ std::vector<std::string> StaticMap::write(const std::string& out_dir)
         MRPT_LOG_DEBUG_STREAM("structure plane n="
                               << pl.n.transpose() << " d=" << pl.d << " lo=" << pl.lo.transpose()
                               << " hi=" << pl.hi.transpose() << " support=" << pl.support);
-    MRPT_LOG_INFO_STREAM("static map: " << m.final_points.xyz.size() << " points, "
-                                        << m.octree->getNumLeafNodes() << " octree leaves, "
-                                        << m.stats.keyframes << " keyframes of " << m.stats.frames
-                                        << " frames, " << m.stats.voxels_removed
-                                        << " voxels removed as dynamic");
+    MRPT_LOG_INFO_STREAM("static map: "
+                         << m.final_points.xyz.size() << " points, " << m.octree->getNumLeafNodes()
+                         << " octree leaves, " << m.stats.keyframes << " keyframes of "
+                         << m.stats.frames << " frames, " << m.stats.voxels_removed
+                         << " voxels removed as dynamic, " << m.stats.voxels_changed
+                         << " as appeared (" << m.change_seeds.size() << " seeds), "
+                         << m.stats.voxels_vanished << " as vanished; change detection "
+                         << m.stats.change_seconds << " s");
     return {"map_static.pcd", "map_static.ply", "map_static.bt", "map_static.ot"};
 }
 

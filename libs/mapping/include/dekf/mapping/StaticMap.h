@@ -74,6 +74,35 @@ struct StaticMapParams
     int plane_ransac_iterations = 150;
     int max_planes_per_keyframe = 3;
 
+    /// Geometric change detection (docs/mapping.md "Change detection"; only with
+    /// exclude_dynamic). Appeared: a new voxel whose OctoMap cell was confidently free before this
+    /// keyframe (and no occupied cell in its 26-neighbourhood) gets appeared evidence.
+    bool detect_appeared = true;
+    /// Vanished: a mapped voxel is seen through in a keyframe when the depth image, at its
+    /// projection and the 8 neighbouring grid cells, lies farther than vanish_margin_m behind it;
+    /// at write(), voxels seen through in vanish_min_keyframes keyframes since their last point
+    /// are dropped.
+    bool detect_vanished = true;
+    /// Appeared: a cell is confidently free at or below this occupancy probability (OctoMap's
+    /// clamping minimum is 0.12: about 5 more misses than hits).
+    double appear_free_max_probability = 0.13;
+    /// Appeared: no occupied OctoMap cell within this many cells of the point's cell (a surface
+    /// next to carved space: grazing rays, depth noise, pose error of a few cm, shelf gaps).
+    int appear_margin_cells = 2;
+    /// Vanished: the depth behind the voxel must exceed its depth by this much.
+    double vanish_margin_m = 0.03;
+    /// Vanished: keyframes seeing through a voxel (since its last point) before it is dropped.
+    int vanish_min_keyframes = 2;
+    /// Vanished: the see-through test runs on every N-th keyframe (time: ~4 ms per VGA keyframe).
+    int vanish_every_n_keyframes = 2;
+    /// Appeared evidence and see-through tests only up to this depth (noise grows as z^2).
+    double change_max_depth_m = 3.0;
+    /// A voxel seeds a changed object after appeared evidence in this many keyframes (the first
+    /// in free space, then re-observed).
+    int change_min_keyframes = 2;
+    /// ... and only in a cluster (voxels within 2 voxel steps) of at least this many seeds.
+    int change_min_cluster_voxels = 40;
+
     void load(const core::Config& cfg, const std::string& section = "mapping");
     /// Throws core::ConfigError "section.key = value violates ..." (cfg names the file).
     void validate(const core::Config& cfg, const std::string& section = "mapping") const;
@@ -107,6 +136,10 @@ class StaticMap : public core::Mapping
         size_t structure_planes = 0;   ///< dominant planes known
         size_t voxels_dropped = 0;     ///< not added because of max_map_voxels
         double octomap_seconds = 0;    ///< part of "integration" spent in the OctoMap
+        size_t change_seeds = 0;       ///< voxels seeding a changed object (appeared)
+        size_t voxels_changed = 0;     ///< voxels kept out as part of an appeared object
+        size_t voxels_vanished = 0;    ///< voxels dropped at write() as vanished
+        double change_seconds = 0;     ///< see-through tests and appeared-object growing
     };
     Stats stats() const;
     /// The current map (voxels with at least min_points_per_voxel points), sorted by voxel.

@@ -3,12 +3,13 @@
 /// Simulates one lap of config/sim/rgbd_test.ini (no events, no label images) at each size into
 /// the temp dir first, then runs the frontend over it with config/frontend_rgbd_snippet.ini
 /// (threads from DEKF_BENCH_THREADS, default 2;
-/// DEKF_BENCH_PREFETCH=false switches the read-ahead thread off). Counters: ms per frame of each stage.
+/// DEKF_BENCH_PREFETCH=false switches the read-ahead thread off). Counters: ms per frame of each
+/// stage.
 #include <benchmark/benchmark.h>
 #include <dekf/frontend/rgbd/RgbdFrontend.h>
 #include <dekf/simulation/rgbd/RgbdSimulator.h>
-#include <opencv2/imgproc.hpp>
 #include <unistd.h>
+#include <opencv2/imgproc.hpp>
 
 #include <cstdlib>
 #include <filesystem>
@@ -47,11 +48,11 @@ const std::string& rawlog(int width)
                           std::to_string(width));
         std::filesystem::create_directories(dir);
         path = (dir / "room.rawlog").string();
-        const auto cfg = core::Config::fromFile(
-            source("config/sim/rgbd_test.ini"),
-            {"robot.laps=1", "events.names=", "output.write_labels=false",
-             "camera.width_px=" + std::to_string(width),
-             "camera.height_px=" + std::to_string(height)});
+        const auto cfg =
+            core::Config::fromFile(source("config/sim/rgbd_test.ini"),
+                                   {"robot.laps=1", "events.names=", "output.write_labels=false",
+                                    "camera.width_px=" + std::to_string(width),
+                                    "camera.height_px=" + std::to_string(height)});
         for (const auto& sec : cfg.sections())  // the events are switched off
             if (sec.rfind("event_", 0) == 0) cfg.markSectionUsed(sec);
         sim::simulateRgbd(cfg, path, 1);
@@ -74,16 +75,17 @@ std::string prefetch()
 void BM_RgbdFrontend(benchmark::State& st)
 {
     const std::string& path = rawlog(static_cast<int>(st.range(0)));
-    const auto cfg = core::Config::fromFile(source("config/frontend_rgbd_snippet.ini"),
-                                            {"frontend.threads=" + std::to_string(threads()),
-                                             "frontend.prefetch=" + prefetch()});
+    const auto cfg = core::Config::fromFile(
+        source("config/frontend_rgbd_snippet.ini"),
+        {"frontend.threads=" + std::to_string(threads()), "frontend.prefetch=" + prefetch()});
     frontend::RgbdFrontend fe;
     fe.configure(cfg, "frontend");
     fe.open(path);
     core::Step s;
     size_t frames = 0, observations = 0;
     std::map<std::string, double> total;  // stage seconds over all passes
-    auto addPass = [&] {
+    auto addPass = [&]
+    {
         for (const auto& [k, v] : fe.stageSeconds()) total[k] += v;
     };
     for (auto _ : st)

@@ -67,8 +67,8 @@ const std::string& rawlogDir()
     d = dir("rawlogs");
     for (const char* seed : {"1", "2"})
     {
-        const auto r = sh(kBin + "/dekf-simulate --config " + kSrc + "/config/paper.ini --out " + d +
-                          "/run" + seed + ".rawlog --seed " + seed +
+        const auto r = sh(kBin + "/dekf-simulate --config " + kSrc + "/config/paper.ini --out " +
+                          d + "/run" + seed + ".rawlog --seed " + seed +
                           " --set vehicle.loops=1 --set moves.moved_count=0 --quiet");
         EXPECT_EQ(r.code, 0) << r.out;
     }
@@ -84,8 +84,8 @@ std::string slam(const std::string& args)
 
 void expectCompleteRun(const std::string& out)
 {
-    for (const char* f : {"trajectory.tum", "landmarks.csv", "events.csv", "summary.json",
-                          "config_effective.ini"})
+    for (const char* f :
+         {"trajectory.tum", "landmarks.csv", "events.csv", "summary.json", "config_effective.ini"})
         EXPECT_TRUE(fs::exists(out + "/" + f)) << out << "/" << f;
     EXPECT_NE(readFile(out + "/summary.json").find("\"frames\""), std::string::npos) << out;
 }
@@ -124,8 +124,8 @@ TEST(DekfSlamBatch, FailingRawlogGetsAnErrorRowOthersComplete)
         std::ofstream f(bad, std::ios::binary);
         for (int i = 0; i < 5000; ++i) f.put(static_cast<char>((i * 7919) % 251));
     }
-    const auto r = sh(slam("--rawlog " + raw + "/run1.rawlog --rawlog " + bad + " --rawlog " +
-                           raw + "/run2.rawlog --out " + out + "/o --jobs 2 --quiet"));
+    const auto r = sh(slam("--rawlog " + raw + "/run1.rawlog --rawlog " + bad + " --rawlog " + raw +
+                           "/run2.rawlog --out " + out + "/o --jobs 2 --quiet"));
     EXPECT_EQ(r.code, 1) << r.out;
     EXPECT_NE(r.out.find("garbage.rawlog record 0"), std::string::npos) << r.out;
     expectCompleteRun(out + "/o/run1");
@@ -158,8 +158,9 @@ TEST(DekfSlamBatch, GlobListFileAndUniqueStems)
     fs::copy_file(raw + "/run1.rawlog", out + "/local.rawlog");
     {
         std::ofstream f(out + "/list.txt");
-        f << "# rawlogs of the test\n" << raw << "/run2.rawlog\n\nlocal.rawlog\n" << raw
-          << "/run2.rawlog\n";
+        f << "# rawlogs of the test\n"
+          << raw << "/run2.rawlog\n\nlocal.rawlog\n"
+          << raw << "/run2.rawlog\n";
     }
     r = sh(slam("--rawlog-list " + out + "/list.txt --out " + out + "/l --jobs 3 --quiet"));
     ASSERT_EQ(r.code, 0) << r.out;
@@ -221,7 +222,8 @@ TEST(DekfSlamOutputs, RendersPlotsStageTimesAndRenderErrorAfterTheOtherOutputs)
     EXPECT_NE(readFile(out + "/bad/summary.json").find("\"output_errors\""), std::string::npos);
 
     // enabled = false: no renders.
-    r = sh(slam("--rawlog " + raw + "/run1.rawlog --out " + out + "/off --quiet --set "
+    r = sh(slam("--rawlog " + raw + "/run1.rawlog --out " + out +
+                "/off --quiet --set "
                 "render.enabled=false"));
     ASSERT_EQ(r.code, 0) << r.out;
     EXPECT_FALSE(fs::exists(out + "/off/render_topdown.png"));

@@ -179,14 +179,13 @@ const SimulatedRoom& room()
     static std::unique_ptr<SimulatedRoom> r;
     if (r) return *r;
     r = std::make_unique<SimulatedRoom>();
-    const std::string d = std::string(DEKF_BIN_DIR) + "/../test_out/apps_rgbd_eval/room_" +
-                          std::to_string(getpid());
+    const std::string d =
+        std::string(DEKF_BIN_DIR) + "/../test_out/apps_rgbd_eval/room_" + std::to_string(getpid());
     fs::remove_all(d);
     fs::create_directories(d);
     r->rawlog = d + "/room.rawlog";
-    const auto cfg = core::Config::fromFile(std::string(DEKF_SOURCE_DIR) +
-                                                "/config/sim/rgbd_test.ini",
-                                            {"camera.frame_rate_hz=2"});
+    const auto cfg = core::Config::fromFile(
+        std::string(DEKF_SOURCE_DIR) + "/config/sim/rgbd_test.ini", {"camera.frame_rate_hz=2"});
     sim::simulateRgbd(cfg, r->rawlog, 7);
     // The scene as the evaluator rebuilds it, from the file the simulator wrote.
     const auto sc = sim::RgbdScenario::load(
@@ -243,8 +242,8 @@ TEST(RgbdEvaluation, LandmarkTruthByRayCastIsTheTrueSurfacePoint)
     auto castPixel = [&](size_t k, double u, double v, Eigen::Vector3d& p, uint16_t& label)
     {
         const auto& c = r.gt.camera[k];
-        const Eigen::Vector3d d =
-            c.q.toRotationMatrix() * Eigen::Vector3d((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, 1);
+        const Eigen::Vector3d d = c.q.toRotationMatrix() *
+                                  Eigen::Vector3d((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, 1);
         sim::SurfaceHit hit;
         if (!scene.castRay(c.p, d, hit)) return false;
         p = c.p + static_cast<double>(hit.t) * d;
@@ -261,8 +260,8 @@ TEST(RgbdEvaluation, LandmarkTruthByRayCastIsTheTrueSurfacePoint)
         setObjects(scene, r.gt, r.gt.frames[k].time_s);
         for (int v = 20; v < cam.height - 20 && !found; v += 10)
             for (int u = 20; u < cam.width - 20 && !found; u += 10)
-                found = castPixel(k, u + 0.3, v + 0.6, P2, label2) &&
-                        label2 == table_move.object_id;
+                found =
+                    castPixel(k, u + 0.3, v + 0.6, P2, label2) && label2 == table_move.object_id;
     }
     ASSERT_TRUE(found) << "the moved object is never in view before its move";
 
@@ -273,12 +272,13 @@ TEST(RgbdEvaluation, LandmarkTruthByRayCastIsTheTrueSurfacePoint)
     ASSERT_TRUE(evaluator.hasScene());
     std::vector<app::StepRecord> steps;
     Eigen::Isometry3d T_old = Eigen::Isometry3d::Identity(), T_new = T_old;
-    T_old.translation() = Eigen::Vector3d(table_move.from[0], table_move.from[1], table_move.from[2]);
+    T_old.translation() =
+        Eigen::Vector3d(table_move.from[0], table_move.from[1], table_move.from[2]);
     T_old.linear() = Eigen::AngleAxisd(table_move.from[3] * M_PI / 180, Eigen::Vector3d::UnitZ())
                          .toRotationMatrix();
     T_new.translation() = Eigen::Vector3d(table_move.to[0], table_move.to[1], table_move.to[2]);
-    T_new.linear() =
-        Eigen::AngleAxisd(table_move.to[3] * M_PI / 180, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+    T_new.linear() = Eigen::AngleAxisd(table_move.to[3] * M_PI / 180, Eigen::Vector3d::UnitZ())
+                         .toRotationMatrix();
     const Eigen::Vector3d P2_new = T_new * (T_old.inverse() * P2);
     size_t n1 = 0, n2 = 0;
     auto frame = std::make_shared<core::RgbdFrame>();

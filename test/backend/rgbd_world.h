@@ -85,8 +85,7 @@ class RgbdWorld
         // Object A (moved): a 0.5 m cube against the y = -4 wall; 10 landmarks on its front.
         a_ = static_cast<int>(boxes.size());
         boxes.push_back({{-1.75, -4.0, 0}, {-1.25, -3.5, 0.5}});
-        for (int i = 0; i < 10; ++i)
-            add({-1.7 + 0.4 * u(rng_), -3.5, 0.05 + 0.4 * u(rng_)}, a_);
+        for (int i = 0; i < 10; ++i) add({-1.7 + 0.4 * u(rng_), -3.5, 0.05 + 0.4 * u(rng_)}, a_);
         // Object B (removed): a 0.4 m cube against the y = +4 wall; 5 landmarks on its front.
         b_ = static_cast<int>(boxes.size());
         boxes.push_back({{-1.2, 3.6, 0}, {-0.8, 4.0, 0.4}});
@@ -156,7 +155,8 @@ class RgbdWorld
             const Eigen::Vector3d pc = backend::pointInSensor(x_true, lms[j].p, T_rc);
             if (pc.z() < 0.3 || pc.z() > 7.0) continue;
             const double uu = f->fx * pc.x() / pc.z() + f->cx, vv = f->fy * pc.y() / pc.z() + f->cy;
-            const int ui = static_cast<int>(std::lround(uu)), vi = static_cast<int>(std::lround(vv));
+            const int ui = static_cast<int>(std::lround(uu)),
+                      vi = static_cast<int>(std::lround(vv));
             if (ui < 0 || vi < 0 || ui >= cfg.width || vi >= cfg.height) continue;
             if (std::abs(f->depthAt(ui, vi) - pc.z()) > 0.03 + 0.01 * pc.z())
             {

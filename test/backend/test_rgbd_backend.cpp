@@ -144,13 +144,14 @@ Result run(const rgbdsim::WorldConfig& wc, const BackendParams& p, uint32_t seed
     }
     if (std::getenv("DEKF_DEBUG"))
         for (int t : changed_mapped)
-            if (!out_true.count(t)) std::printf("changed %d (object %d) without outgoing\n", t, w.lms[t].object);
+            if (!out_true.count(t))
+                std::printf("changed %d (object %d) without outgoing\n", t, w.lms[t].object);
     res.out_events = out_ids.size();
     res.in_events = in_ids.size();
     res.out_recall = changed_mapped.empty() ? 0 : double(out_true.size()) / changed_mapped.size();
     res.in_recall = moved_mapped.empty() ? 0 : double(in_true.size()) / moved_mapped.size();
-    res.out_precision = out_ids.empty() ? 0 : double(out_ids.size() - res.false_out_static) /
-                                                   out_ids.size();
+    res.out_precision =
+        out_ids.empty() ? 0 : double(out_ids.size() - res.false_out_static) / out_ids.size();
     res.in_precision = in_ids.empty() ? 0 : double(in_ok) / in_ids.size();
     res.occluded_tracks = occluded_long.size();
     res.pruned = be.prunedLandmarks();
@@ -276,8 +277,8 @@ TEST(RgbdBackend, LandmarkEstimatesCarryOldPlaceAndSteps)
 
 TEST(RgbdBackend, SnippetLoadsAndBadValuesThrow)
 {
-    const auto cfg = core::Config::fromFile(std::string(DEKF_SOURCE_DIR) +
-                                            "/config/backend_rgbd_snippet.ini");
+    const auto cfg =
+        core::Config::fromFile(std::string(DEKF_SOURCE_DIR) + "/config/backend_rgbd_snippet.ini");
     BackendParams p;
     p.load(cfg, "backend");
     EXPECT_EQ(p.association, "descriptor");

@@ -412,9 +412,9 @@ TEST(SurfParams, LoadsEveryKeyAndRejectsBadValuesNamingThem)
     EXPECT_EQ(p.interpolation_moves, 2);
     EXPECT_NO_THROW(cfg.checkAllUsed());
 
-    for (const std::string bad : {"octaves = 0", "layers = 12", "hessian_threshold = -1",
-                                  "max_keypoints = -5", "initial_step = 3",
-                                  "interpolation_moves = 5"})
+    for (const std::string bad :
+         {"octaves = 0", "layers = 12", "hessian_threshold = -1", "max_keypoints = -5",
+          "initial_step = 3", "interpolation_moves = 5"})
     {
         const auto c = core::Config::fromText("[surf]\n" + bad + "\n", "bad.ini");
         try

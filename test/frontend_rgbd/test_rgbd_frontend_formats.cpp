@@ -169,9 +169,8 @@ TEST(RgbdFrontendFormats, RealMrptSample)
             ASSERT_LE(o.z[2], 3.5);
             ASSERT_GT(o.R.determinant(), 0);
         }
-        std::cout << s.source << ": " << s.observations.size() << " observations, "
-                  << s.rgbd->width << "x" << s.rgbd->height
-                  << (s.rgbd->hasColour() ? " colour" : " grey") << "\n";
+        std::cout << s.source << ": " << s.observations.size() << " observations, " << s.rgbd->width
+                  << "x" << s.rgbd->height << (s.rgbd->hasColour() ? " colour" : " grey") << "\n";
     }
     EXPECT_GE(with_features * 2, steps.size() + 1);  // most frames
 
@@ -205,9 +204,13 @@ TEST(RgbdFrontendFormats, BadInputsNameFileAndRecord)
             auto f = makeFrontend(frontendConfig({"frontend.prefetch=" + prefetch}));
             f->open(cut);
             core::Step s;
-            const std::string e = errorOf([&] {
-                while (f->next(s)) {}
-            });
+            const std::string e = errorOf(
+                [&]
+                {
+                    while (f->next(s))
+                    {
+                    }
+                });
             EXPECT_NE(e.find("cut.rawlog record"), std::string::npos) << e;
             // Asking again repeats the error (the reading thread has stopped).
             EXPECT_THROW(f->next(s), std::runtime_error);

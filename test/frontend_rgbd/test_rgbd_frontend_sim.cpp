@@ -112,8 +112,8 @@ TEST(RgbdFrontendSim, WheelOdometryReproducesTheTruePath)
     }
     // The whole lap (about 9 m and four 90-degree turns) within 3 cm.
     EXPECT_LT(max_err, 0.03);
-    const double travelled = std::hypot(gt.robot[20].p.x() - gt.robot[0].p.x(),
-                                        gt.robot[20].p.y() - gt.robot[0].p.y());
+    const double travelled =
+        std::hypot(gt.robot[20].p.x() - gt.robot[0].p.x(), gt.robot[20].p.y() - gt.robot[0].p.y());
     EXPECT_GT(travelled, 1.0);  // the check covers real motion
 
     // odometry = pose: increments of the integrated odometry pose, with params covariance.
@@ -200,7 +200,8 @@ TEST(RgbdFrontendSim, ExternalImagesGiveTheSameObservations)
         std::sort(pngs.begin(), pngs.end());
         ASSERT_EQ(pngs.size(), a.size());
         std::filesystem::rename(pngs[2], pngs[2] + ".bak");
-        const std::string e = [&] {
+        const std::string e = [&]
+        {
             try
             {
                 runAll(ex);

@@ -48,8 +48,7 @@ mrpt::obs::CObservation3DRangeScan makeScan(bool registered)
     o.cameraParams.cx(39.5);
     o.cameraParams.cy(29.5);
     o.cameraParamsIntensity = o.cameraParams;
-    o.relativePoseIntensityWRTDepth =
-        mrpt::poses::CPose3D(0, 0, 0, -M_PI / 2, 0, -M_PI / 2);
+    o.relativePoseIntensityWRTDepth = mrpt::poses::CPose3D(0, 0, 0, -M_PI / 2, 0, -M_PI / 2);
     if (!registered)
     {
         o.cameraParamsIntensity.ncols = 100;

@@ -62,8 +62,8 @@ double num(const std::string& js, const std::string& key)
 
 std::string tempDir(const std::string& name)
 {
-    const std::string d =
-        std::string(DEKF_BIN_DIR) + "/../test_out/pipeline/" + name + "_" + std::to_string(getpid());
+    const std::string d = std::string(DEKF_BIN_DIR) + "/../test_out/pipeline/" + name + "_" +
+                          std::to_string(getpid());
     fs::remove_all(d);
     fs::create_directories(d);
     return d;
@@ -158,15 +158,16 @@ TEST(Outputs, ReadableByTheirTools)
     r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/rgbd.ini --rawlog " + rawlog +
            " --out " + out + " --quiet");
     ASSERT_EQ(r.code, 0) << r.out;
-    for (const char* f : {"map_static.pcd", "map_static.ply", "map_static.bt", "map_static.ot",
-                          "trajectory.tum", "landmarks.csv", "events.csv", "summary.json",
-                          "render_topdown.png", "render_3d.png"})
+    for (const char* f :
+         {"map_static.pcd", "map_static.ply", "map_static.bt", "map_static.ot", "trajectory.tum",
+          "landmarks.csv", "events.csv", "summary.json", "render_topdown.png", "render_3d.png"})
         EXPECT_TRUE(fs::exists(out + "/" + f)) << f;
 
     octomap::OcTree tree(0.1);
     ASSERT_TRUE(tree.readBinary(out + "/map_static.bt"));
     EXPECT_GT(tree.getNumLeafNodes(), 1000u);
-    std::unique_ptr<octomap::AbstractOcTree> ot(octomap::AbstractOcTree::read(out + "/map_static.ot"));
+    std::unique_ptr<octomap::AbstractOcTree> ot(
+        octomap::AbstractOcTree::read(out + "/map_static.ot"));
     ASSERT_TRUE(ot);
     EXPECT_EQ(ot->getTreeType(), "ColorOcTree");
 

@@ -213,9 +213,10 @@ std::vector<BatchRow> BatchRunner::run(const std::string& config_path,
     {
         size_t ok = 0;
         for (const auto& r : rows) ok += r.ok ? 1 : 0;
-        std::printf("dekf-slam: batch of %zu rawlogs (%zu jobs): %zu ok, %zu failed; table in "
-                    "%s/batch_summary.csv and .md\n",
-                    n, nthreads, ok, n - ok, out_dir.c_str());
+        std::printf(
+            "dekf-slam: batch of %zu rawlogs (%zu jobs): %zu ok, %zu failed; table in "
+            "%s/batch_summary.csv and .md\n",
+            n, nthreads, ok, n - ok, out_dir.c_str());
     }
     return rows;
 }
@@ -233,8 +234,8 @@ void BatchRunner::writeSummary(const std::vector<BatchRow>& rows, const std::str
     for (const auto& r : rows)
     {
         const auto& f = r.figures;
-        csv << csvQuote(r.rawlog) << "," << csvQuote(r.out_dir) << ","
-            << (r.ok ? "ok" : "error") << "," << (r.ok ? std::to_string(f.frames) : "") << ","
+        csv << csvQuote(r.rawlog) << "," << csvQuote(r.out_dir) << "," << (r.ok ? "ok" : "error")
+            << "," << (r.ok ? std::to_string(f.frames) : "") << ","
             << (r.ok ? num(f.fps, "%.2f") : "") << "," << csvQuote(f.policy) << ","
             << num(f.ate_rmse_m) << "," << num(f.landmark_error_mean_m) << ","
             << num(f.map_contamination, "%.5f") << "," << num(f.ingoing_precision, "%.3f") << ","
@@ -248,9 +249,8 @@ void BatchRunner::writeSummary(const std::vector<BatchRow>& rows, const std::str
            << dash(r.ok ? num(f.fps, "%.1f") : "") << " | " << dash(f.policy) << " | "
            << dash(num(f.ate_rmse_m)) << " | " << dash(num(f.landmark_error_mean_m)) << " | "
            << dash(num(f.map_contamination, "%.5f")) << " | "
-           << dash(num(f.ingoing_precision, "%.2f")) << " / "
-           << dash(num(f.ingoing_recall, "%.2f")) << " | "
-           << dash(num(f.outgoing_precision, "%.2f")) << " / "
+           << dash(num(f.ingoing_precision, "%.2f")) << " / " << dash(num(f.ingoing_recall, "%.2f"))
+           << " | " << dash(num(f.outgoing_precision, "%.2f")) << " / "
            << dash(num(f.outgoing_recall, "%.2f")) << " |\n";
     }
     core::writeFileAtomic(out_dir + "/batch_summary.csv", csv.str());

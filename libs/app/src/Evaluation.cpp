@@ -49,7 +49,8 @@ void EvaluationParams::load(const core::Config& cfg, const std::string& s)
     core::checkNonNegative(cfg, s, "rgbd_view_margin_px", rgbd_view_margin_px);
     core::checkNonNegative(cfg, s, "rgbd_min_view_depth_m", rgbd_min_view_depth_m);
     if (!(rgbd_max_view_depth_m > rgbd_min_view_depth_m))
-        cfg.fail(s, "rgbd_max_view_depth_m", "violates rgbd_max_view_depth_m > rgbd_min_view_depth_m");
+        cfg.fail(s, "rgbd_max_view_depth_m",
+                 "violates rgbd_max_view_depth_m > rgbd_min_view_depth_m");
     core::checkRange(cfg, s, "rgbd_min_label_share", rgbd_min_label_share, 0, 1);
     if (rgbd_landmark_min_observations < 1)
         cfg.fail(s, "rgbd_landmark_min_observations",

@@ -33,7 +33,8 @@ Eigen::Isometry3d objectFrame(double x, double y, double base_z, double yaw_deg)
 {
     Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
     T.translation() = Eigen::Vector3d(x, y, base_z);
-    T.linear() = Eigen::AngleAxisd(yaw_deg * M_PI / 180, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+    T.linear() =
+        Eigen::AngleAxisd(yaw_deg * M_PI / 180, Eigen::Vector3d::UnitZ()).toRotationMatrix();
     return T;
 }
 
@@ -124,14 +125,12 @@ ContaminationCount countContamination(const std::vector<Eigen::Vector3f>& points
     return c;
 }
 
-RgbdDetection evaluateRgbdDetections(const std::map<core::LandmarkId, LandmarkTruthTrack>& tracks,
-                                     const std::vector<sim::GtMove>& moves,
-                                     const std::vector<MoveVisibility>& visibility,
-                                     const std::vector<core::StateEvent>& events,
-                                     const std::vector<size_t>& step_frame,
-                                     int min_visible_frames,
-                                     const std::function<bool(core::LandmarkId, size_t)>&
-                                         ingoing_at_new_place)
+RgbdDetection evaluateRgbdDetections(
+    const std::map<core::LandmarkId, LandmarkTruthTrack>& tracks,
+    const std::vector<sim::GtMove>& moves, const std::vector<MoveVisibility>& visibility,
+    const std::vector<core::StateEvent>& events, const std::vector<size_t>& step_frame,
+    int min_visible_frames,
+    const std::function<bool(core::LandmarkId, size_t)>& ingoing_at_new_place)
 {
     if (visibility.size() != moves.size())
         throw std::invalid_argument("evaluateRgbdDetections: one visibility per move expected");
@@ -600,8 +599,8 @@ RgbdEvaluation RgbdEvaluator::finish(const std::vector<StepRecord>& steps,
                 {
                     // A point this near a wall, the floor or the ceiling is that static surface
                     // (e.g. the wall behind a removed panel), like the floor band under a box.
-                    const double room_d = std::min(p.cwiseAbs().minCoeff(),
-                                                   (room_hi - p).cwiseAbs().minCoeff());
+                    const double room_d =
+                        std::min(p.cwiseAbs().minCoeff(), (room_hi - p).cwiseAbs().minCoeff());
                     if (room_d < band) return false;
                     scene->setObjectPose(oi, op);
                     return scene->distanceToSurface(p, label) <= margin;
@@ -613,8 +612,8 @@ RgbdEvaluation RgbdEvaluator::finish(const std::vector<StepRecord>& steps,
     std::vector<Eigen::Vector3f> pts;
     pts.reserve(map.xyz.size());
     for (const auto& p : map.xyz) pts.push_back(anchor(p.cast<double>()).cast<float>());
-    ev.contamination = countContamination(pts, volumes, p_.contamination_margin_m,
-                                          p_.contamination_floor_band_m);
+    ev.contamination =
+        countContamination(pts, volumes, p_.contamination_margin_m, p_.contamination_floor_band_m);
     for (size_t k = 0; k < volumes.size(); ++k)
         ev.contamination_by_place.emplace_back(volume_names[k], ev.contamination.per_volume[k]);
     scene_version_ = static_cast<size_t>(-1);  // the refine tests moved objects
@@ -639,8 +638,9 @@ void RgbdEvaluator::writeTracks(const std::string& path) const
             if (t.label >= sim::label::kFirstObject)
             {
                 const auto f = final_box.find(t.label);
-                p = f != final_box.end() && f->second.present ? Eigen::Vector3d(boxFrame(f->second) * p)
-                                                              : Eigen::Vector3d::Constant(kNaN);
+                p = f != final_box.end() && f->second.present
+                        ? Eigen::Vector3d(boxFrame(f->second) * p)
+                        : Eigen::Vector3d::Constant(kNaN);
             }
         }
         const auto nm = gt_.label_names.find(t.label);

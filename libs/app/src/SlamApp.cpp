@@ -234,7 +234,8 @@ double sumMatching(const core::StageSeconds& st, const std::vector<std::string>&
 
 /// plot_error.png (robot position error and landmark count over time) and plot_states.png
 /// (cumulative state-change events by new state); gnuplot, small PNGs.
-std::vector<std::string> writePlots(const std::string& dir, const RunResult& r, const Evaluation& ev)
+std::vector<std::string> writePlots(const std::string& dir, const RunResult& r,
+                                    const Evaluation& ev)
 {
     std::vector<std::string> written;
     if (!core::gnuplotAvailable() || r.steps.empty()) return written;
@@ -245,8 +246,8 @@ std::vector<std::string> writePlots(const std::string& dir, const RunResult& r, 
         char b[128];
         for (size_t i = 0; i < r.steps.size(); ++i)
         {
-            const double e = i < ev.robot_error_per_step.size() ? ev.robot_error_per_step[i]
-                                                                 : std::nan("");
+            const double e =
+                i < ev.robot_error_per_step.size() ? ev.robot_error_per_step[i] : std::nan("");
             std::snprintf(b, sizeof(b), "%.6f %.6g %zu\n", r.steps[i].t - t0, e,
                           i < r.landmark_count.size() ? r.landmark_count[i] : size_t{0});
             d << b;
@@ -256,7 +257,8 @@ std::vector<std::string> writePlots(const std::string& dir, const RunResult& r, 
         gp << "set terminal pngcairo noenhanced size 800,560 font ',9'\nset output '" << dir
            << "/plot_error.png'\nset datafile missing 'nan'\nset multiplot layout 2,1\n"
            << "set grid\nset xlabel 'time since the first step [s]'\n"
-           << "set title 'robot position error vs ground truth (not aligned; RGB-D: first pose anchored)'\n"
+           << "set title 'robot position error vs ground truth (not aligned; RGB-D: first pose "
+              "anchored)'\n"
            << "set ylabel 'error [m]'\nplot '" << dir
            << "/plot_error.dat' using 1:2 with lines lw 1.5 notitle\n"
            << "set title 'landmarks with a filter'\nset ylabel 'landmarks'\nplot '" << dir
@@ -395,8 +397,8 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
     res.landmarks = backend->landmarks();
     res.stats = backend->stats();
     // Sub-stage split of the measured stage times (names reported by the stages).
-    res.features_s = std::min(res.frontend_s, sumMatching(frontend->stageSeconds(),
-                                                          {"feature", "depth", "descriptor"}));
+    res.features_s = std::min(
+        res.frontend_s, sumMatching(frontend->stageSeconds(), {"feature", "depth", "descriptor"}));
     res.ingest_s = res.frontend_s - res.features_s;
     res.association_s =
         std::min(res.backend_s, sumMatching(backend->stageSeconds(), {"assoc", "match"}));
@@ -421,7 +423,8 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
     {
         // The RGB-D map starts at the origin, the simulated world elsewhere: robot errors over
         // time are taken after anchoring the first pose (ATE and RPE do not depend on it).
-        const auto anchor = firstPoseAnchor(res.steps, gt->robot, pl.eval_params.max_time_difference_s);
+        const auto anchor =
+            firstPoseAnchor(res.steps, gt->robot, pl.eval_params.max_time_difference_s);
         ev = evaluate(anchoredSteps(res.steps, anchor), res.landmarks, res.events, *gt,
                       pl.eval_params);
         for (auto& p : gt_in_map) p = anchor.inverse(p);
@@ -447,11 +450,13 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
         extra.set("evaluation", "rgbd")
             .set("ground_truth_scene", rv.has_scene)
             .set("map_contamination_points", rv.contamination.inside)
-            .set("map_contamination_by_place", [&] {
-                core::JsonObject o;
-                for (const auto& [name, n] : rv.contamination_by_place) o.set(name, n);
-                return o;
-            }())
+            .set("map_contamination_by_place",
+                 [&]
+                 {
+                     core::JsonObject o;
+                     for (const auto& [name, n] : rv.contamination_by_place) o.set(name, n);
+                     return o;
+                 }())
             .set("landmark_error_median_m", rv.landmark_error_median_m)
             .set("landmarks_few_observations", rv.landmarks_few_observations)
             .set("landmarks_on_removed_objects", rv.landmarks_on_removed)
@@ -523,7 +528,8 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
     struct rusage ru
     {
     };
-    if (getrusage(RUSAGE_SELF, &ru) == 0) res.peak_rss_mb = static_cast<double>(ru.ru_maxrss) / 1024.0;
+    if (getrusage(RUSAGE_SELF, &ru) == 0)
+        res.peak_rss_mb = static_cast<double>(ru.ru_maxrss) / 1024.0;
 
     core::JsonObject j = summaryJson(res, ev, gt ? gt->origin : "");
     if (have_extra) j.set("rgbd_evaluation", extra);
@@ -550,8 +556,7 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
     if (!quiet)
     {
         std::printf("dekf-slam: %zu frames in %.3f s (%.1f fps, %s), outputs in %s\n",
-                    res.steps.size(), res.runtime_s, fig.fps, res.policy.c_str(),
-                    out_dir.c_str());
+                    res.steps.size(), res.runtime_s, fig.fps, res.policy.c_str(), out_dir.c_str());
         if (ev)
             std::printf("  robot error mean %.3f m, ATE %.3f m, landmark error %.3f m, NEES %.2f\n",
                         ev->robot_error_mean_m, ev->ate_rmse_m, ev->landmark_error_mean_m,
@@ -567,7 +572,8 @@ int SlamApp::main(int argc, const char* const* argv)
 {
     try
     {
-        core::CommandLine cl("dekf-slam", "Runs the dekf pipeline over one or several MRPT rawlogs.");
+        core::CommandLine cl("dekf-slam",
+                             "Runs the dekf pipeline over one or several MRPT rawlogs.");
         cl.addOption("config", "FILE.ini", "pipeline configuration", true);
         cl.addOption("rawlog", "FILE.rawlog",
                      "input rawlog; repeat it or give a quoted glob ('dir/*.rawlog') for a batch",
@@ -605,8 +611,8 @@ int SlamApp::main(int argc, const char* const* argv)
         {
             for (const auto& r : rows)
                 if (!r.ok) std::cerr << "dekf-slam: error: " << r.rawlog << ": " << r.error << "\n";
-            std::cerr << "dekf-slam: " << failed << " of " << rows.size()
-                      << " runs failed (see " << cl.get("out") << "/batch_summary.csv)\n";
+            std::cerr << "dekf-slam: " << failed << " of " << rows.size() << " runs failed (see "
+                      << cl.get("out") << "/batch_summary.csv)\n";
             return 1;
         }
         return 0;

@@ -45,8 +45,7 @@ Policy policyFromString(const std::string& s)
 void BackendParams::load(const core::Config& cfg, const std::string& section)
 {
     policy = cfg.getChoice(section, "policy", policy, {"dynamic", "as_new", "ignore", "naive"});
-    association =
-        cfg.getChoice(section, "association", association, {"nn", "jcbb", "descriptor"});
+    association = cfg.getChoice(section, "association", association, {"nn", "jcbb", "descriptor"});
     DEKF_LOAD(cfg, section, *this, gate_probability);
     DEKF_LOAD(cfg, section, *this, new_landmark_probability);
     DEKF_LOAD(cfg, section, *this, evidence_steps);
@@ -92,7 +91,8 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
         cfg.fail(section, "descriptors_per_landmark", "violates descriptors_per_landmark >= 1");
     core::checkNonNegative(cfg, section, "descriptor_new_view_distance",
                            descriptor_new_view_distance);
-    if (ingoing_min_group < 1) cfg.fail(section, "ingoing_min_group", "violates ingoing_min_group >= 1");
+    if (ingoing_min_group < 1)
+        cfg.fail(section, "ingoing_min_group", "violates ingoing_min_group >= 1");
     if (!(ingoing_group_extent_m > 0))
         cfg.fail(section, "ingoing_group_extent_m", "violates ingoing_group_extent_m > 0");
     if (!(ingoing_group_tolerance_m > 0))
@@ -105,14 +105,14 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
         cfg.fail(section, "guided_radius_m", "violates guided_radius_m >= 0");
     if (!(ingoing_agreement_m > 0))
         cfg.fail(section, "ingoing_agreement_m", "violates ingoing_agreement_m > 0");
-    for (const auto& [key, v] : {std::pair<const char*, int>{"max_updates_per_step",
-                                                            max_updates_per_step},
-                                 {"max_new_per_step", max_new_per_step},
-                                 {"max_landmarks", max_landmarks},
-                                 {"prune_min_observations", prune_min_observations},
-                                 {"forget_lost_steps", forget_lost_steps},
-                                 {"depth_window_px", depth_window_px},
-                                 {"outgoing_weak_steps", outgoing_weak_steps}})
+    for (const auto& [key, v] :
+         {std::pair<const char*, int>{"max_updates_per_step", max_updates_per_step},
+          {"max_new_per_step", max_new_per_step},
+          {"max_landmarks", max_landmarks},
+          {"prune_min_observations", prune_min_observations},
+          {"forget_lost_steps", forget_lost_steps},
+          {"depth_window_px", depth_window_px},
+          {"outgoing_weak_steps", outgoing_weak_steps}})
         if (v < 0) cfg.fail(section, key, std::string("violates ") + key + " >= 0");
     if (prune_window_steps < 1)
         cfg.fail(section, "prune_window_steps", "violates prune_window_steps >= 1");
@@ -295,7 +295,7 @@ bool DynamicEkfBackend::updateIndividual(Record& r, const core::LandmarkObservat
 }
 
 bool DynamicEkfBackend::ingoingGroupConfirms(LandmarkId id, const Eigen::VectorXd& p_old,
-                                              const Eigen::VectorXd& p_new, size_t step)
+                                             const Eigen::VectorXd& p_new, size_t step)
 {
     if (params_.static_floor_band_m > 0 && dim_ == 3 && p_old[2] < params_.static_floor_band_m)
         return false;  // room structure (floor) does not move
@@ -537,10 +537,9 @@ std::vector<LandmarkId> DynamicEkfBackend::associateByDescriptor(const core::Ste
                                      "association = descriptor)");
         if (dd < 0) dd = static_cast<Eigen::Index>(z.descriptor.size());
         if (static_cast<Eigen::Index>(z.descriptor.size()) != dd)
-            throw std::runtime_error(step.source + ": observation " + std::to_string(i) +
-                                     " has a descriptor of size " +
-                                     std::to_string(z.descriptor.size()) + ", expected " +
-                                     std::to_string(dd));
+            throw std::runtime_error(
+                step.source + ": observation " + std::to_string(i) + " has a descriptor of size " +
+                std::to_string(z.descriptor.size()) + ", expected " + std::to_string(dd));
         for (float v : z.descriptor)
             if (!std::isfinite(v))
                 throw std::runtime_error(step.source + ": observation " + std::to_string(i) +
@@ -562,9 +561,9 @@ std::vector<LandmarkId> DynamicEkfBackend::associateByDescriptor(const core::Ste
         for (const auto& d : r.desc)
         {
             if (static_cast<Eigen::Index>(d.size()) != dd)
-                throw std::runtime_error(step.source + ": descriptor size " +
-                                         std::to_string(dd) + " differs from the map's (" +
-                                         std::to_string(d.size()) + ")");
+                throw std::runtime_error(step.source + ": descriptor size " + std::to_string(dd) +
+                                         " differs from the map's (" + std::to_string(d.size()) +
+                                         ")");
             D.row(row++) = Eigen::Map<const Eigen::RowVectorXf>(d.data(), dd);
             row_lm.push_back(static_cast<int>(owner_id.size()));
         }
@@ -632,9 +631,11 @@ std::vector<LandmarkId> DynamicEkfBackend::associateByDescriptor(const core::Ste
                     if (d <= dmax) near.push_back({d, k, static_cast<int>(o)});
                 }
             }
-            std::sort(near.begin(), near.end(), [](const Cand& a, const Cand& b) {
-                return a.d < b.d || (a.d == b.d && (a.obs < b.obs || (a.obs == b.obs && a.lm < b.lm)));
-            });
+            std::sort(near.begin(), near.end(),
+                      [](const Cand& a, const Cand& b) {
+                          return a.d < b.d ||
+                                 (a.d == b.d && (a.obs < b.obs || (a.obs == b.obs && a.lm < b.lm)));
+                      });
             for (const auto& c : near)
             {
                 if (guided_done[c.obs] || lm_taken[static_cast<size_t>(c.lm)]) continue;
@@ -651,7 +652,8 @@ std::vector<LandmarkId> DynamicEkfBackend::associateByDescriptor(const core::Ste
             double b1 = std::numeric_limits<double>::infinity(), b2 = b1;
             int l1 = -1, cur = -1;
             double cur_min = b1;
-            auto flush = [&] {
+            auto flush = [&]
+            {
                 if (cur < 0) return;
                 if (cur_min < b1)
                     b2 = b1, b1 = cur_min, l1 = cur;
@@ -667,7 +669,8 @@ std::vector<LandmarkId> DynamicEkfBackend::associateByDescriptor(const core::Ste
                     cur = lm;
                     cur_min = std::numeric_limits<double>::infinity();
                 }
-                cur_min = std::min(cur_min, static_cast<double>(G(static_cast<Eigen::Index>(k), j)));
+                cur_min =
+                    std::min(cur_min, static_cast<double>(G(static_cast<Eigen::Index>(k), j)));
             }
             flush();
             const double d1 = std::sqrt(std::max(0.0, b1));
@@ -684,9 +687,9 @@ std::vector<LandmarkId> DynamicEkfBackend::associateByDescriptor(const core::Ste
         }
     }
     // One observation per landmark: greedy by distance.
-    std::sort(cands.begin(), cands.end(), [](const Cand& a, const Cand& b) {
-        return a.d < b.d || (a.d == b.d && a.obs < b.obs);
-    });
+    std::sort(cands.begin(), cands.end(),
+              [](const Cand& a, const Cand& b)
+              { return a.d < b.d || (a.d == b.d && a.obs < b.obs); });
     std::vector<bool> used(owner_id.size(), false);
     for (size_t o = 0; o < owner_id.size(); ++o)
         for (size_t i = 0; i < M; ++i)
@@ -786,7 +789,8 @@ std::vector<size_t> DynamicEkfBackend::spreadSelect(const core::Step& step,
         }
         cells[static_cast<size_t>(c)].push_back(i);
     }
-    auto stronger = [&](size_t a, size_t b) {
+    auto stronger = [&](size_t a, size_t b)
+    {
         const double ra = step.observations[a].response, rb = step.observations[b].response;
         return ra > rb || (ra == rb && a < b);
     };
@@ -811,8 +815,8 @@ int DynamicEkfBackend::rgbdEvidence(const Eigen::VectorXd& l, const Eigen::Matri
 {
     const core::RgbdFrame& f = *step.rgbd;
     Mat3 H_x, H_l;
-    const Vec3 p = pointInSensor(main_.robotMean(), Vec3(l[0], l[1], l[2]), f.T_robot_camera,
-                                 &H_x, &H_l);
+    const Vec3 p =
+        pointInSensor(main_.robotMean(), Vec3(l[0], l[1], l[2]), f.T_robot_camera, &H_x, &H_l);
     if (!(p.z() > 1e-3)) return -1;
     Mat3 S = H_x * main_.robotCov() * H_x.transpose() + H_l * P_l * H_l.transpose();
     if (R.rows() == 3 && R.cols() == 3) S += R;
@@ -898,9 +902,8 @@ void DynamicEkfBackend::process(const core::Step& step)
         }
     }
     // Descriptor mode: observations without ID associated by appearance (docs/backend.md).
-    const bool desc_mode =
-        any_without && (association_ == Association::Descriptor ||
-                        (any_desc && model_ == core::ObservationModel::Point3D));
+    const bool desc_mode = any_without && (association_ == Association::Descriptor ||
+                                           (any_desc && model_ == core::ObservationModel::Point3D));
     std::vector<double> mdist;
     if (desc_mode)
     {
@@ -960,9 +963,8 @@ void DynamicEkfBackend::process(const core::Step& step)
         {
             // Descriptor matches can be wrong: a lost landmark is found again only when the
             // matched observations agree in position over evidence_steps steps.
-            if (z.descriptor.empty() ||
-                (agreeingEvidence(r, z, step) >= params_.evidence_steps &&
-                 ingoingGroupConfirms(id, r.last_p, r.ev_p, step.index)))
+            if (z.descriptor.empty() || (agreeingEvidence(r, z, step) >= params_.evidence_steps &&
+                                         ingoingGroupConfirms(id, r.last_p, r.ev_p, step.index)))
                 refound.emplace_back(id, i);
             else
                 assoc_[i] = core::kNoId;
@@ -1086,10 +1088,10 @@ void DynamicEkfBackend::process(const core::Step& step)
         (has_confirmed_ &&
          step.index - last_confirmed_step_ <= static_cast<size_t>(params_.pose_confirmation_steps));
     has_confirmed_ = has_confirmed_ || !accepted.empty();
-    const bool rgbd_vis = step.rgbd && model_ == core::ObservationModel::Point3D &&
-                          step.rgbd->width > 0 && step.rgbd->height > 0 &&
-                          step.rgbd->depth_m.size() ==
-                              static_cast<size_t>(step.rgbd->width) * step.rgbd->height;
+    const bool rgbd_vis =
+        step.rgbd && model_ == core::ObservationModel::Point3D && step.rgbd->width > 0 &&
+        step.rgbd->height > 0 &&
+        step.rgbd->depth_m.size() == static_cast<size_t>(step.rgbd->width) * step.rgbd->height;
     if (policy_ != Policy::Naive && pose_confirmed)
     {
         for (auto& [id, r] : records_)
@@ -1264,12 +1266,11 @@ void DynamicEkfBackend::process(const core::Step& step)
         {
             Record& r = it->second;
             const bool weak = params_.prune_min_observations > 0 && r.key >= 0 &&
-                              r.cls == LandmarkClass::Static &&
-                              step.index - r.first_step >= win &&
+                              r.cls == LandmarkClass::Static && step.index - r.first_step >= win &&
                               r.n_acc < static_cast<size_t>(params_.prune_min_observations);
-            const bool forgotten = params_.forget_lost_steps > 0 && r.key < 0 && !r.has_filter &&
-                                   step.index - r.last_seen >
-                                       static_cast<size_t>(params_.forget_lost_steps);
+            const bool forgotten =
+                params_.forget_lost_steps > 0 && r.key < 0 && !r.has_filter &&
+                step.index - r.last_seen > static_cast<size_t>(params_.forget_lost_steps);
             if (weak)
             {
                 main_.removeLandmark(r.key);

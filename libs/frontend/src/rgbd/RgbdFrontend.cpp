@@ -168,8 +168,7 @@ std::string loadExternalIntensity(CObservation3DRangeScan& scan, const std::stri
 {
     if (!scan.hasIntensityImage || !scan.intensityImage.isExternallyStored()) return "";
     if (!mrpt::system::directoryExists(images_dir))
-        return "stores its images externally, but the folder '" + images_dir +
-               "' does not exist";
+        return "stores its images externally, but the folder '" + images_dir + "' does not exist";
     const std::string path = externalImagePath(scan.intensityImage, images_dir);
     mrpt::img::CImage img;
     if (!mrpt::system::fileExists(path) || !img.loadFromFile(path))
@@ -182,7 +181,8 @@ std::string loadExternalIntensity(CObservation3DRangeScan& scan, const std::stri
 /// thread, which tries again and reports them with the record).
 void preload(const mrpt::serialization::CSerializable::Ptr& obj, const std::string& images_dir)
 {
-    auto one = [&](const mrpt::obs::CObservation::Ptr& o) {
+    auto one = [&](const mrpt::obs::CObservation::Ptr& o)
+    {
         auto scan = std::dynamic_pointer_cast<CObservation3DRangeScan>(o);
         if (!scan) return;
         try
@@ -298,8 +298,10 @@ mrpt::serialization::CSerializable::Ptr RgbdFrontend::readNext(std::string& wher
         }
         where = it.where;
         fraction_read_ = it.fraction;
-        if (it.obj) ++records_read_;
-        else fraction_read_ = 1.0;
+        if (it.obj)
+            ++records_read_;
+        else
+            fraction_read_ = 1.0;
         return it.obj;
     }
     mrpt::serialization::CSerializable::Ptr obj;
@@ -354,7 +356,8 @@ void RgbdFrontend::open(const std::string& path)
     images_dir_ = dir + mrpt::system::extractFileName(path) + "_Images";
     mrpt::img::CImage::setImagesPathBase(images_dir_);
     if (params_.threads > 0) cv::setNumThreads(params_.threads);
-    if (params_.prefetch) prefetcher_ = std::make_unique<Prefetcher>(std::move(reader_), images_dir_);
+    if (params_.prefetch)
+        prefetcher_ = std::make_unique<Prefetcher>(std::move(reader_), images_dir_);
 }
 
 std::vector<core::Motion> RgbdFrontend::takeMotions(const std::string& where)
@@ -474,8 +477,8 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
     }
     catch (const std::exception& e)
     {
-        bad(where, what + ": cannot load its external data from '" + images_dir_ +
-                       "': " + e.what());
+        bad(where,
+            what + ": cannot load its external data from '" + images_dir_ + "': " + e.what());
     }
     if (!obs.hasRangeImage || obs.rangeImage.rows() == 0 || obs.rangeImage.cols() == 0)
         bad(where, what + " has no range image");
@@ -497,10 +500,10 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
     if (!(ki.fx() > 0) || !(ki.fy() > 0) || !std::isfinite(ki.cx()) || !std::isfinite(ki.cy()))
         bad(where, what + ": intensity camera intrinsics are not valid (fx, fy > 0)");
     if (ki.ncols > 0 && ki.nrows > 0 && (int(ki.ncols) != w || int(ki.nrows) != h))
-        MRPT_LOG_THROTTLE_WARN_STREAM(
-            10.0, where << ": intensity image is " << w << "x" << h
-                        << " but cameraParamsIntensity says " << ki.ncols << "x" << ki.nrows
-                        << "; using the intrinsics as given");
+        MRPT_LOG_THROTTLE_WARN_STREAM(10.0, where << ": intensity image is " << w << "x" << h
+                                                  << " but cameraParamsIntensity says " << ki.ncols
+                                                  << "x" << ki.nrows
+                                                  << "; using the intrinsics as given");
 
     auto frame = std::make_shared<core::RgbdFrame>();
     frame->width = w;
@@ -517,8 +520,8 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
     else if (img.depth() == CV_32F)
         img.convertTo(img8, CV_8U, 255.0);
     else if (img.depth() != CV_8U)
-        bad(where, what + ": intensity image of unsupported pixel type " +
-                       std::to_string(img.type()));
+        bad(where,
+            what + ": intensity image of unsupported pixel type " + std::to_string(img.type()));
     cv::Mat grey;
     if (img8.channels() == 1)
         grey = img8;
@@ -527,8 +530,8 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
     else if (img8.channels() == 4)
         cv::cvtColor(img8, grey, cv::COLOR_BGRA2GRAY);
     else
-        bad(where, what + ": intensity image with " + std::to_string(img8.channels()) +
-                       " channels");
+        bad(where,
+            what + ": intensity image with " + std::to_string(img8.channels()) + " channels");
     if (img8.channels() >= 3)
     {
         frame->bgr.resize(static_cast<size_t>(w) * h * 3);
@@ -587,16 +590,18 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
     if (!sub_kps.empty())
         kept = selectDistinct(sub_kps, sub_desc, norm, cv::Mat(), selection_, nullptr);
     // Strongest first (ties by keypoint order), capped.
-    std::stable_sort(kept.begin(), kept.end(), [&](int a, int b) {
-        return sub_kps[static_cast<size_t>(a)].response > sub_kps[static_cast<size_t>(b)].response;
-    });
+    std::stable_sort(kept.begin(), kept.end(),
+                     [&](int a, int b) {
+                         return sub_kps[static_cast<size_t>(a)].response >
+                                sub_kps[static_cast<size_t>(b)].response;
+                     });
 
     counts_.detected = kps.size();
     counts_.with_depth = with_depth.size();
     counts_.distinct = kept.size();
-    counts_.kept = std::min(kept.size(), params_.max_features > 0
-                                             ? static_cast<size_t>(params_.max_features)
-                                             : kept.size());
+    counts_.kept =
+        std::min(kept.size(), params_.max_features > 0 ? static_cast<size_t>(params_.max_features)
+                                                       : kept.size());
     MRPT_LOG_DEBUG_STREAM(where << ": keypoints " << counts_.detected << ", with depth "
                                 << counts_.with_depth << ", distinct " << counts_.distinct
                                 << ", kept " << counts_.kept);
@@ -644,8 +649,8 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
         lo.response = k.response;
         lo.size_px = k.size;
         if (!lo.z.allFinite() || !lo.R.allFinite())
-            bad(where, what + ": non-finite 3-D point at pixel (" + std::to_string(k.pt.x) +
-                           ", " + std::to_string(k.pt.y) + ")");
+            bad(where, what + ": non-finite 3-D point at pixel (" + std::to_string(k.pt.x) + ", " +
+                           std::to_string(k.pt.y) + ")");
         step.observations.push_back(std::move(lo));
     }
     step.rgbd = std::move(frame);
@@ -670,9 +675,8 @@ bool rgbdFrontendRegistered()
 
 namespace
 {
-const core::Registrar<core::Frontend> kRegister(core::frontendRegistry(), "rgbd", [] {
-    return std::make_unique<RgbdFrontend>();
-});
+const core::Registrar<core::Frontend> kRegister(core::frontendRegistry(), "rgbd",
+                                                [] { return std::make_unique<RgbdFrontend>(); });
 }
 
 }  // namespace dekf::frontend

@@ -486,8 +486,8 @@ void simulateRgbd(const dekf::core::Config& cfg, const std::string& out_rawlog_p
     sim.run(out_rawlog_path);
     // The scenario in effect (all of its keys were read by RgbdScenario::load above), for the
     // evaluation's ray casts (dekf::app::RgbdEvaluator).
-    core::writeFileAtomic(RgbdOutputPaths::fromRawlog(out_rawlog_path).gt_scene_ini,
-                          "; dekf-simulate rgbd: scenario in effect (for the evaluation)\n" +
-                              cfg.effective());
+    core::writeFileAtomic(
+        RgbdOutputPaths::fromRawlog(out_rawlog_path).gt_scene_ini,
+        "; dekf-simulate rgbd: scenario in effect (for the evaluation)\n" + cfg.effective());
 }
 }  // namespace dekf::sim

@@ -57,7 +57,7 @@ struct LandmarkTruthTrack
     size_t n_on_label = 0;  ///< observations whose true ray hit `label`
     /// RMS distance of the true points from their mean (0 with fewer than 2).
     double spread() const;
-    size_t n_total = 0;     ///< observations associated with the landmark
+    size_t n_total = 0;  ///< observations associated with the landmark
 };
 
 /// Per move (row of gt_moves.csv), frames after it in which the change could be seen.
@@ -90,14 +90,12 @@ struct RgbdDetection
 ///  - with `ingoing_at_new_place` (landmark, move index), an ingoing event is correct only when
 ///    it also says the landmark's estimate lies at the object's new place (a wrong descriptor
 ///    match with a landmark of the moved object is not a detection).
-RgbdDetection evaluateRgbdDetections(const std::map<core::LandmarkId, LandmarkTruthTrack>& tracks,
-                                     const std::vector<sim::GtMove>& moves,
-                                     const std::vector<MoveVisibility>& visibility,
-                                     const std::vector<core::StateEvent>& events,
-                                     const std::vector<size_t>& step_frame,
-                                     int min_visible_frames,
-                                     const std::function<bool(core::LandmarkId, size_t)>&
-                                         ingoing_at_new_place = {});
+RgbdDetection evaluateRgbdDetections(
+    const std::map<core::LandmarkId, LandmarkTruthTrack>& tracks,
+    const std::vector<sim::GtMove>& moves, const std::vector<MoveVisibility>& visibility,
+    const std::vector<core::StateEvent>& events, const std::vector<size_t>& step_frame,
+    int min_visible_frames,
+    const std::function<bool(core::LandmarkId, size_t)>& ingoing_at_new_place = {});
 
 /// A changed object's true volume (at its old or at its new place).
 struct ChangedVolume
@@ -113,7 +111,7 @@ struct ContaminationCount
     size_t points = 0;
     size_t inside = 0;
     std::vector<size_t> per_volume;  ///< points counted for each volume (the first that holds it)
-    double fraction() const;  ///< inside / points, NaN without points
+    double fraction() const;         ///< inside / points, NaN without points
 };
 
 /// Share of `points` inside any of `volumes`: inside the box grown by `margin_m`, and not in

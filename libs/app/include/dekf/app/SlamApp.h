@@ -39,9 +39,9 @@ struct RunResult
     /// association + filter = backend_s, mapping_s = the mapping stage's update(), export_s =
     /// writing every output (run files, map products, renders, plots).
     double ingest_s = 0, features_s = 0, association_s = 0, filter_s = 0, export_s = 0;
-    double evaluation_s = 0;  ///< ground-truth evaluation (not part of runtime_s)
-    double peak_rss_mb = 0;   ///< process peak resident set size (getrusage ru_maxrss)
-    size_t map_points = 0;    ///< points of the mapping stage's static map
+    double evaluation_s = 0;             ///< ground-truth evaluation (not part of runtime_s)
+    double peak_rss_mb = 0;              ///< process peak resident set size (getrusage ru_maxrss)
+    size_t map_points = 0;               ///< points of the mapping stage's static map
     std::vector<size_t> landmark_count;  ///< landmarks with a filter after each step
 };
 

@@ -257,8 +257,8 @@ class DynamicEkfBackend : public core::Backend
     /// Occlusion-aware expected-set test for RGB-D: -1 outside the view or the reliable range,
     /// 0 occluded or no depth (no evidence), 1 expected and the surface is still there (weak
     /// evidence), 2 expected and the depth around its pixel is farther (strong evidence).
-    int rgbdEvidence(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l,
-                     const Eigen::MatrixXd& R, const core::Step& step) const;
+    int rgbdEvidence(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l, const Eigen::MatrixXd& R,
+                     const core::Step& step) const;
     size_t filterLandmarks() const;
 
     BackendParams params_;

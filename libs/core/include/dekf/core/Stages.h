@@ -74,7 +74,6 @@ struct LandmarkEstimate
     size_t last_seen_step = 0;  ///< step of the latest associated observation
 };
 
-
 /// A change of landmark state, for events.csv and the detection metrics.
 struct StateEvent
 {

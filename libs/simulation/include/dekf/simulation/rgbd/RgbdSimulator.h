@@ -35,8 +35,8 @@ struct RgbdOutputPaths
     /// <stem>.gt_scene.ini: the scenario in effect (every key with its value), so that an
     /// evaluation can rebuild the scene (RgbdScenario::load) and ray-cast it.
     std::string gt_scene_ini;
-    std::string labels_dir;        ///< <stem>_gt_labels/: 16-bit PNG object-id image per frame
-    std::string images_dir;        ///< <stem>_Images/: colour PNGs (external image storage only)
+    std::string labels_dir;  ///< <stem>_gt_labels/: 16-bit PNG object-id image per frame
+    std::string images_dir;  ///< <stem>_Images/: colour PNGs (external image storage only)
     static RgbdOutputPaths fromRawlog(const std::string& rawlog_path);
 };
 

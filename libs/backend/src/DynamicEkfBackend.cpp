@@ -583,6 +583,7 @@ std::vector<LandmarkId> DynamicEkfBackend::associateByDescriptor(const core::Ste
         int lm;
     };
     std::vector<Cand> cands;
+    std::vector<bool> lm_taken(owner_id.size(), false);  // landmarks of the guided stage
     const double ratio = params_.descriptor_ratio, dmax = params_.descriptor_max_distance;
     if (rows > 0)
     {
@@ -593,7 +594,6 @@ std::vector<LandmarkId> DynamicEkfBackend::associateByDescriptor(const core::Ste
         G.rowwise() += dn;
         // Guided stage (guided_radius_m > 0): near located landmarks first.
         std::vector<bool> guided_done(qi.size(), false);
-        std::vector<bool> lm_taken(owner_id.size(), false);
         if (params_.guided_radius_m > 0)
         {
             std::vector<Eigen::VectorXd> lp(owner_id.size());
@@ -690,10 +690,7 @@ std::vector<LandmarkId> DynamicEkfBackend::associateByDescriptor(const core::Ste
     std::sort(cands.begin(), cands.end(),
               [](const Cand& a, const Cand& b)
               { return a.d < b.d || (a.d == b.d && a.obs < b.obs); });
-    std::vector<bool> used(owner_id.size(), false);
-    for (size_t o = 0; o < owner_id.size(); ++o)
-        for (size_t i = 0; i < M; ++i)
-            if (ids[i] == owner_id[o]) used[o] = true;  // taken in the guided stage
+    std::vector<bool> used = lm_taken;  // landmarks taken in the guided stage stay taken
     for (const auto& c : cands)
     {
         if (used[static_cast<size_t>(c.lm)])

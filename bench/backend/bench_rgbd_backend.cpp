@@ -1,14 +1,16 @@
 // Issue 5: time per frame of the RGB-D backend (descriptor association, gate, occlusion-aware
 // outgoing, capped update, landmark management) on the synthetic 3-D world of the tests
 // (test/backend/rgbd_world.h): a camera circling in a room with N point landmarks on the walls
-// and random 64-d unit descriptors, 70 % detection, 20 clutter features per frame, settings of
-// config/backend_rgbd_snippet.ini. Steps 0..299 build the map (not timed); 300..599 are
-// timed (object A moves at step 434). CPU time per iteration / 300 = CPU ms per frame.
+// and random 64-d unit descriptors, 70 % detection, 20 clutter features per frame, the [backend]
+// settings of config/rgbd.ini (max_updates_per_step from the arguments). Steps 0..299 build the
+// map (not timed); 300..599 are timed (object A moves at step 434). CPU time per iteration / 300
+// = CPU ms per frame.
 // Run: build/bin/bench_rgbd_backend
 #include "rgbd_world.h"
 
 #include <benchmark/benchmark.h>
 #include <dekf/backend/DynamicEkfBackend.h>
+#include <dekf/core/Config.h>
 
 #include <map>
 #include <memory>
@@ -39,20 +41,18 @@ const std::vector<core::Step>& steps(int n_world)
     return v;
 }
 
+/// The shipped [backend] section of config/rgbd.ini, with the benchmark's overrides.
 backend::BackendParams params(int max_updates)
 {
+    static const auto cfg =
+        core::Config::fromFile(std::string(DEKF_SOURCE_DIR) + "/config/rgbd.ini");
     backend::BackendParams p;
-    p.association = "descriptor";
-    p.pose_confirmation_steps = 30;
-    p.dynamic_retire_steps = 150;
-    p.max_updates_per_step = max_updates;
-    p.max_new_per_step = 20;
-    p.max_landmarks = 400;
-    p.prune_min_observations = 3;
-    p.prune_window_steps = 15;
-    p.forget_lost_steps = 600;
+    p.load(cfg, "backend");
+    // The world's start pose (rgbd_world.h: on the circle of radius 2.5 m, heading +y).
     p.initial_x_m = 2.5;
     p.initial_theta_deg = 90;
+    // The benchmark's second argument (the shipped value is 40).
+    p.max_updates_per_step = max_updates;
     return p;
 }
 

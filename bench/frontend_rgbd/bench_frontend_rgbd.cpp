@@ -1,7 +1,7 @@
 /// Speed of the "rgbd" frontend (issue 5) on the synthetic test room at QVGA and VGA.
 ///   bench_frontend_rgbd [--benchmark_filter=VGA] [--benchmark_min_time=...]
 /// Simulates one lap of config/sim/rgbd_test.ini (no events, no label images) at each size into
-/// the temp dir first, then runs the frontend over it with config/frontend_rgbd_snippet.ini
+/// the temp dir first, then runs the frontend over it with config/rgbd.ini
 /// (threads from DEKF_BENCH_THREADS, default 2;
 /// DEKF_BENCH_PREFETCH=false switches the read-ahead thread off). Counters: ms per frame of each
 /// stage.
@@ -76,7 +76,7 @@ void BM_RgbdFrontend(benchmark::State& st)
 {
     const std::string& path = rawlog(static_cast<int>(st.range(0)));
     const auto cfg = core::Config::fromFile(
-        source("config/frontend_rgbd_snippet.ini"),
+        source("config/rgbd.ini"),
         {"frontend.threads=" + std::to_string(threads()), "frontend.prefetch=" + prefetch()});
     frontend::RgbdFrontend fe;
     fe.configure(cfg, "frontend");
@@ -128,7 +128,7 @@ void BM_DepthPart(benchmark::State& st)
 {
     const int width = static_cast<int>(st.range(0));
     const auto scan = firstScan(width);
-    const auto cfg = core::Config::fromFile(source("config/frontend_rgbd_snippet.ini"));
+    const auto cfg = core::Config::fromFile(source("config/rgbd.ini"));
     const auto dp = frontend::DepthParams::load(cfg, "depth");
     const auto sp = frontend::SelectionParams::load(cfg, "selection");
     const int h = width * 3 / 4;

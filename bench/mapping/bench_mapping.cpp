@@ -31,6 +31,7 @@ void keyframes(benchmark::State& state, int w, int h, bool dynamic)
     p.keyframe_every_n_frames = 1;
     p.depth_stride_px = static_cast<int>(state.range(0));
     p.octomap_ray_stride = static_cast<int>(state.range(1));
+    p.async = false;  // the time of the keyframe processing itself, in the timed loop
     map.setParams(p);
     FakeBackend be;
     if (dynamic)

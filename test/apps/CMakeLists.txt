@@ -2,12 +2,12 @@ add_library(dekf_test_plugin SHARED test_plugin.cpp)
 target_link_libraries(dekf_test_plugin PRIVATE dekf_core)
 dekf_set_warnings(dekf_test_plugin)
 
-dekf_add_test(test_apps SOURCES test_apps.cpp DEPS dekf_core mrpt::obs mrpt::io mrpt::serialization LABEL integration)
+dekf_add_test(test_apps SOURCES test_apps.cpp DEPS dekf_core dekf_test_support mrpt::obs mrpt::io mrpt::serialization LABEL integration)
 # The CLI tests run the apps and load the plugin.
 add_dependencies(test_apps dekf-slam dekf-simulate dekf-experiment dekf_test_plugin)
 
 # Issue 5: batch runs of dekf-slam (several rawlogs, parallel jobs, summary table).
-dekf_add_test(test_batch SOURCES test_batch.cpp DEPS dekf_core LABEL integration)
+dekf_add_test(test_batch SOURCES test_batch.cpp DEPS dekf_core dekf_test_support LABEL integration)
 add_dependencies(test_batch dekf-slam dekf-simulate)
 # Issue 5: the RGB-D ground-truth evaluation (contamination, landmark truth, detections).
 if(TARGET dekf_simulation_rgbd)

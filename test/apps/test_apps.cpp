@@ -1,4 +1,6 @@
 // Issue 2: the apps' command lines, configuration checks, bad input and MRPT interoperability.
+#include "TestSupport.h"
+
 #include <dekf/core/Config.h>
 #include <dekf/core/GroundTruth.h>
 #include <dekf/core/Trajectory.h>
@@ -9,7 +11,6 @@
 #include <mrpt/obs/CObservationBearingRange.h>
 #include <mrpt/obs/CSensoryFrame.h>
 #include <mrpt/serialization/CArchive.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
 #include <cmath>
@@ -30,29 +31,8 @@ const std::string kBin = DEKF_BIN_DIR;
 const std::string kSrc = DEKF_SOURCE_DIR;
 const std::string kOut = std::string(DEKF_BIN_DIR) + "/../test_out/apps";
 
-struct Result
-{
-    int code = -1;
-    std::string out;  // stdout and stderr
-};
-
-Result sh(const std::string& cmd)
-{
-    Result r;
-    FILE* p = popen((cmd + " 2>&1 < /dev/null").c_str(), "r");
-    char buf[4096];
-    size_t n;
-    while ((n = fread(buf, 1, sizeof(buf), p)) > 0) r.out.append(buf, n);
-    const int st = pclose(p);
-    r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-    return r;
-}
-
-std::string readFile(const std::string& path)
-{
-    std::ifstream f(path, std::ios::binary);
-    return std::string((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
-}
+using dekf::test::readFile;
+using dekf::test::sh;
 
 std::string dir(const std::string& name)
 {
@@ -386,9 +366,9 @@ TEST(MrptInterop, RunsSimulLandmarksRawlogWithItsGroundTruth)
     const std::string js = readFile(d + "/out/summary.json");
     auto num = [&](const std::string& key)
     {
-        const auto p = js.find("\"" + key + "\": ");
-        EXPECT_NE(p, std::string::npos) << key;
-        return std::stod(js.substr(p + key.size() + 4));
+        const double v = dekf::test::summaryNumber(js, key);
+        EXPECT_FALSE(std::isnan(v)) << key;
+        return v;
     };
     EXPECT_EQ(num("frames"), 300);
     EXPECT_LT(num("robot_error_mean_m"), 0.15);

@@ -1,7 +1,8 @@
 // Issue 5 (batch use): several rawlogs in one dekf-slam call, N runs in parallel, each into its
 // own folder, one summary table; a failing run does not stop the others.
+#include "TestSupport.h"
+
 #include <gtest/gtest.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
 #include <cstdio>
@@ -18,29 +19,8 @@ namespace
 const std::string kBin = DEKF_BIN_DIR;
 const std::string kSrc = DEKF_SOURCE_DIR;
 
-struct Result
-{
-    int code = -1;
-    std::string out;
-};
-
-Result sh(const std::string& cmd)
-{
-    Result r;
-    FILE* p = popen((cmd + " 2>&1 < /dev/null").c_str(), "r");
-    char buf[4096];
-    size_t n;
-    while ((n = fread(buf, 1, sizeof(buf), p)) > 0) r.out.append(buf, n);
-    const int st = pclose(p);
-    r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-    return r;
-}
-
-std::string readFile(const std::string& path)
-{
-    std::ifstream f(path, std::ios::binary);
-    return std::string((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
-}
+using dekf::test::readFile;
+using dekf::test::sh;
 
 std::vector<std::string> lines(const std::string& text)
 {

@@ -217,3 +217,29 @@ TEST(EkfSlam, BatchAddEqualsOneAtATime)
     EXPECT_THROW(b.addLandmarks(batch, core::ObservationModel::RangeBearing2D, {}),
                  std::logic_error);
 }
+
+TEST(EkfSlam, BatchRemoveEqualsOneAtATime)
+{
+    EkfSlam a(2), b(2);
+    const Mat3 P0 = Eigen::Vector3d(0.04, 0.03, 0.01).asDiagonal();
+    a.reset(Vec3(0.5, -1, 0.2), P0);
+    b.reset(Vec3(0.5, -1, 0.2), P0);
+    for (int k = 0; k < 6; ++k)
+    {
+        const auto o = rb(2.5 + 0.5 * k, -0.7 + 0.25 * k);
+        a.addLandmark(k, core::ObservationModel::RangeBearing2D, o.z, o.R, {});
+        b.addLandmark(k, core::ObservationModel::RangeBearing2D, o.z, o.R, {});
+    }
+    a.predictIncrement(Vec3(0.3, 0.0, 0.02), Eigen::Vector3d(1e-3, 1e-3, 1e-4).asDiagonal());
+    b.predictIncrement(Vec3(0.3, 0.0, 0.02), Eigen::Vector3d(1e-3, 1e-3, 1e-4).asDiagonal());
+    for (EkfSlam::Key k : {4, 1, 2}) a.removeLandmark(k);
+    b.removeLandmarks({4, 1, 2});  // any order
+    ASSERT_EQ(a.stateSize(), b.stateSize());
+    EXPECT_EQ(a.x(), b.x());
+    EXPECT_EQ(a.P(), b.P());
+    EXPECT_EQ(a.keys(), b.keys());
+    EXPECT_EQ(b.slotOf(5), 2u);
+    EXPECT_THROW(b.slotOf(4), std::out_of_range);
+    b.removeLandmarks({});
+    EXPECT_EQ(a.stateSize(), b.stateSize());
+}

@@ -3,6 +3,7 @@
 #include "rgbd_world.h"
 
 #include <dekf/backend/DynamicEkfBackend.h>
+#include <dekf/core/Config.h>
 #include <gtest/gtest.h>
 
 #include <cstdio>
@@ -21,24 +22,22 @@ namespace
 constexpr size_t kChangeStep = 434;
 constexpr int kSteps = 700;
 
+const std::string kRgbdIni = std::string(DEKF_SOURCE_DIR) + "/config/rgbd.ini";
+
+/// The shipped [backend] section of config/rgbd.ini, with the overrides this world needs.
 BackendParams rgbdParams()
 {
-    // The values of config/backend_rgbd_snippet.ini (retire sooner: the run is short).
+    const auto cfg = core::Config::fromFile(kRgbdIni);
     BackendParams p;
-    p.policy = "dynamic";
-    p.association = "descriptor";
-    p.evidence_steps = 3;
-    p.outgoing_evidence_steps = 5;
-    p.pose_confirmation_steps = 30;
-    p.dynamic_retire_steps = 60;
-    p.max_updates_per_step = 40;
-    p.max_new_per_step = 20;
-    p.max_landmarks = 400;
-    p.prune_min_observations = 3;
-    p.prune_window_steps = 15;
-    p.forget_lost_steps = 600;
+    p.load(cfg, "backend");
+    // The world's start pose (rgbd_world.h: on the circle of radius 2.5 m, heading +y); the
+    // rawlogs of the pipeline start at the origin instead.
     p.initial_x_m = 2.5;
     p.initial_theta_deg = 90;
+    // Retire sooner than the shipped 150 frames: object A leaves the view at step 434 and the run
+    // ends at 700, so with 150 no individual filter would be retired inside the run and the
+    // retirement check (filters_after_peak_min < peak_filters) could not be tested.
+    p.dynamic_retire_steps = 60;
     return p;
 }
 
@@ -240,6 +239,7 @@ TEST(RgbdBackend, PruningOffKeepsClutter)
     wc.clutter_per_step = 2;
     auto p = rgbdParams();
     p.prune_min_observations = 0;
+    p.quality_min_ratio = 0;  // both removal rules off (the quality rule also removes clutter)
     const Result r = run(wc, p, 5);
     EXPECT_EQ(r.pruned, 0u);
     EXPECT_GT(r.max_filter_landmarks, 250u);  // every clutter feature stays in the filter
@@ -275,12 +275,14 @@ TEST(RgbdBackend, LandmarkEstimatesCarryOldPlaceAndSteps)
     EXPECT_GT(st.at("filter"), 0.0);
 }
 
-TEST(RgbdBackend, SnippetLoadsAndBadValuesThrow)
+TEST(RgbdBackend, ShippedConfigLoadsAndBadValuesThrow)
 {
-    const auto cfg =
-        core::Config::fromFile(std::string(DEKF_SOURCE_DIR) + "/config/backend_rgbd_snippet.ini");
+    const auto cfg = core::Config::fromFile(kRgbdIni);
     BackendParams p;
     p.load(cfg, "backend");
+    for (const auto& s : cfg.sections())  // the other stages' sections are not read here
+        if (s != "backend") cfg.markSectionUsed(s);
+    EXPECT_NO_THROW(cfg.checkAllUsed());  // every [backend] key is a BackendParams member
     EXPECT_EQ(p.association, "descriptor");
     EXPECT_GT(p.max_updates_per_step, 0);
     const auto bad = core::Config::fromText("[backend]\ndescriptor_ratio = 1.5\n");

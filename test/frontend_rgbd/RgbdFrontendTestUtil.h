@@ -70,10 +70,16 @@ inline std::string simulate(const std::string& dir, std::vector<std::string> ext
     return rawlog;
 }
 
-/// Frontend config: the shipped snippet, with overrides.
+/// Frontend config: the shipped config/rgbd.ini, with overrides. The other stages' sections are
+/// marked used, so checkAllUsed() checks the frontend's ([frontend], [surf], [depth],
+/// [selection]).
 inline core::Config frontendConfig(const std::vector<std::string>& overrides = {})
 {
-    return core::Config::fromFile(sourcePath("config/frontend_rgbd_snippet.ini"), overrides);
+    auto cfg = core::Config::fromFile(sourcePath("config/rgbd.ini"), overrides);
+    for (const auto& s : cfg.sections())
+        if (s != "frontend" && s != "surf" && s != "depth" && s != "selection")
+            cfg.markSectionUsed(s);
+    return cfg;
 }
 
 inline std::unique_ptr<RgbdFrontend> makeFrontend(const core::Config& cfg)

@@ -151,7 +151,7 @@ TEST(RgbdFrontendFormats, RealMrptSample)
 {
     const std::string path = std::string(DEKF_SHARED_DATA_DIR) + "/mrpt/tests_rgbd.rawlog";
     if (!std::filesystem::exists(path)) GTEST_SKIP() << path << " absent";
-    // The sample is a Kinect frame: the reliable range of the snippet applies.
+    // The sample is a Kinect frame: the reliable range of config/rgbd.ini applies.
     const auto steps = runAll(path);
     ASSERT_GE(steps.size(), 1u);
     size_t with_features = 0;

@@ -12,14 +12,23 @@ namespace dekf::frontend
 {
 namespace
 {
-const std::string kSnippet = std::string(DEKF_SOURCE_DIR) + "/config/frontend_rgbd_snippet.ini";
+/// The shipped config/rgbd.ini, with overrides. The other stages' sections are marked used, so
+/// checkAllUsed() checks the frontend's ([frontend], [surf], [depth], [selection]).
+core::Config frontendConfig(const std::vector<std::string>& overrides = {})
+{
+    auto cfg = core::Config::fromFile(std::string(DEKF_SOURCE_DIR) + "/config/rgbd.ini", overrides);
+    for (const auto& s : cfg.sections())
+        if (s != "frontend" && s != "surf" && s != "depth" && s != "selection")
+            cfg.markSectionUsed(s);
+    return cfg;
+}
 
 std::string configError(const std::vector<std::string>& overrides)
 {
     try
     {
         RgbdFrontend f;
-        f.configure(core::Config::fromFile(kSnippet, overrides), "frontend");
+        f.configure(frontendConfig(overrides), "frontend");
     }
     catch (const core::ConfigError& e)
     {
@@ -64,9 +73,9 @@ mrpt::obs::CObservation3DRangeScan makeScan(bool registered)
 }
 }  // namespace
 
-TEST(RgbdFrontendConfig, SnippetUsesEveryKey)
+TEST(RgbdFrontendConfig, ShippedConfigUsesEveryKey)
 {
-    const auto cfg = core::Config::fromFile(kSnippet);
+    const auto cfg = frontendConfig();
     RgbdFrontend f;
     f.configure(cfg, "frontend");
     EXPECT_NO_THROW(cfg.checkAllUsed());
@@ -91,7 +100,7 @@ TEST(RgbdFrontendConfig, BadValuesNameTheKey)
 
 TEST(RgbdFrontendConfig, UnknownKeyIsReported)
 {
-    const auto cfg = core::Config::fromFile(kSnippet, {"frontend.max_feature=10"});
+    const auto cfg = frontendConfig({"frontend.max_feature=10"});
     RgbdFrontend f;
     f.configure(cfg, "frontend");
     try

@@ -1,5 +1,6 @@
 // Static dense map "static_map" (issue 5, Mapping): surface accuracy, free space, dynamic
-// object exclusion at the old and new place, removal of an object that turns dynamic late.
+// object exclusion at the old and new place, removal of an object that turns dynamic late;
+// the worker thread ([mapping] async): same map as without, failures, shutdown.
 #include <dekf/mapping/StaticMap.h>
 #include <gtest/gtest.h>
 #include <octomap/OcTree.h>
@@ -326,14 +327,188 @@ TEST(StaticMap, SameInputSameMap)
     }
 }
 
+// ---------------------------------------------------------------------------------------------
+// Worker thread ([mapping] async): same result, bounded queue, failures, shutdown.
+namespace
+{
+/// The dynamic-box run of DynamicBoxIsKeptOutAtOldAndNewPlace (removal at both places and
+/// frame segmentation), with `p`; returns the written map.
+core::MapPoints runDynamicBox(const StaticMapParams& p, StaticMap::Stats* st = nullptr)
+{
+    Scene at_a, at_b;
+    at_b.box.lo = {1.9, 0.5, 0.0};
+    at_b.box.hi = {2.3, 1.0, 0.45};
+    StaticMap map;
+    map.setParams(p);
+    FakeBackend be;
+    for (int k = 0; k < kFrames; ++k)
+    {
+        auto l = landmark(
+            kBoxId,
+            k < kFrames / 2 ? Eigen::Vector3d(2.6, 0.0, 0.3) : Eigen::Vector3d(1.9, 0.75, 0.25),
+            k >= kFrames / 2);
+        l.has_old_place = k >= kFrames / 2;
+        l.p_old = {2.6, 0.0, 0.3};
+        feed(map, be, k < kFrames / 2 ? at_a : at_b, k, kFrames, {l}, k >= kFrames / 2);
+    }
+    map.write(freshDir("async"));
+    if (st) *st = map.stats();
+    return map.staticPoints();
+}
+}  // namespace
+
+TEST(StaticMap, WorkerThreadGivesTheSameMap)
+{
+    StaticMapParams sync;
+    sync.async = false;
+    StaticMap::Stats s_sync, s_async, s_q1;
+    const auto a = runDynamicBox(sync, &s_sync);
+    StaticMapParams async;
+    ASSERT_TRUE(async.async);  // the default
+    const auto b = runDynamicBox(async, &s_async);
+    async.async_max_queued_keyframes = 1;  // update() waits for the worker at every keyframe
+    const auto c = runDynamicBox(async, &s_q1);
+    ASSERT_GT(a.xyz.size(), 10000u);
+    ASSERT_EQ(a.xyz.size(), b.xyz.size());
+    ASSERT_EQ(a.xyz.size(), c.xyz.size());
+    for (size_t i = 0; i < a.xyz.size(); ++i)
+    {
+        ASSERT_EQ(a.xyz[i], b.xyz[i]) << i;
+        ASSERT_EQ(a.bgr[i], b.bgr[i]) << i;
+        ASSERT_EQ(a.xyz[i], c.xyz[i]) << i;
+    }
+    for (const auto* s : {&s_async, &s_q1})
+    {
+        EXPECT_EQ(s->frames, s_sync.frames);
+        EXPECT_EQ(s->keyframes, s_sync.keyframes);
+        EXPECT_EQ(s->voxels, s_sync.voxels);
+        EXPECT_EQ(s->points_integrated, s_sync.points_integrated);
+        EXPECT_EQ(s->points_excluded, s_sync.points_excluded);
+        EXPECT_EQ(s->voxels_removed, s_sync.voxels_removed);
+    }
+    EXPECT_GT(s_sync.voxels_removed, 0u);
+    EXPECT_GT(s_sync.points_excluded, 0u);
+}
+
+TEST(StaticMap, WorkerReportsItsTimeAndQueriesWait)
+{
+    Scene sc;
+    StaticMap map;
+    FakeBackend be;
+    for (int k = 0; k < 8; ++k) feed(map, be, sc, k, 8, {}, false);
+    // A query right after update() sees every queued keyframe.
+    const auto st = map.stats();
+    EXPECT_EQ(st.frames, 8u);
+    EXPECT_GE(st.keyframes, 4u);
+    EXPECT_GT(map.currentPoints().xyz.size(), 5000u);
+    const auto sec = map.stageSeconds();
+    for (const char* k :
+         {"integration", "segmentation", "export", "map_insert", "map_octomap", "map_planes",
+          "map_segment", "map_remove", "map_change", "map_worker_cpu", "map_queue_wait"})
+        EXPECT_TRUE(sec.count(k)) << k;
+    EXPECT_GT(sec.at("map_worker_cpu"), 0.0);
+    EXPECT_GT(sec.at("map_octomap"), 0.0);
+}
+
+TEST(StaticMap, WorkerFailureIsThrownByTheNextCall)
+{
+    for (const bool async : {true, false})
+    {
+        Scene sc;
+        StaticMap map;
+        StaticMapParams p;
+        p.async = async;
+        p.keyframe_every_n_frames = 1;
+        map.setParams(p);
+        map.failAtKeyframeForTest(3, "injected failure");
+        FakeBackend be;
+        std::string what;
+        int thrown_at = -1;
+        for (int k = 0; k < 12 && thrown_at < 0; ++k)
+        {
+            try
+            {
+                feed(map, be, sc, k, 12, {}, false);
+            }
+            catch (const std::runtime_error& e)
+            {
+                what = e.what();
+                thrown_at = k;
+            }
+        }
+        if (thrown_at < 0)
+        {
+            // the queue may still hold the failing keyframe: write() throws it
+            try
+            {
+                map.write(freshDir("fail"));
+            }
+            catch (const std::runtime_error& e)
+            {
+                what = e.what();
+            }
+        }
+        EXPECT_NE(what.find("injected failure"), std::string::npos) << async << ": " << what;
+        // the step that failed: keyframe 3 is frame 2
+        EXPECT_NE(what.find("synthetic frame 2"), std::string::npos) << async << ": " << what;
+        if (!async)
+        {
+            EXPECT_EQ(thrown_at, 2);
+        }
+        // sticky: the map is incomplete, nothing is written
+        const std::string dir = freshDir("fail");
+        EXPECT_THROW(map.write(dir), std::runtime_error);
+        EXPECT_FALSE(std::filesystem::exists(dir + "/map_static.pcd"));
+        EXPECT_THROW(feed(map, be, sc, 0, 12, {}, false), std::runtime_error);
+        // setParams starts afresh
+        map.setParams(p);
+        EXPECT_NO_THROW(feed(map, be, sc, 0, 12, {}, false));
+    }
+}
+
+TEST(StaticMap, WorkerStopsWhenTheRunIsAborted)
+{
+    // Keyframes still queued when the map is destroyed (an exception elsewhere ends the run):
+    // the destructor joins the worker without processing them all, and does not hang.
+    Scene sc;
+    std::vector<std::shared_ptr<core::RgbdFrame>> frames;
+    for (int k = 0; k < 6; ++k)
+        frames.push_back(renderFrame(sc, poseAt(k, 6), kW, kH, 7u + static_cast<uint32_t>(k)));
+    try
+    {
+        StaticMap map;
+        StaticMapParams p;
+        p.keyframe_every_n_frames = 1;
+        map.setParams(p);
+        FakeBackend be;
+        for (int k = 0; k < 6; ++k)
+        {
+            core::Step step;
+            step.index = static_cast<size_t>(k);
+            step.rgbd = frames[static_cast<size_t>(k)];
+            be.robot_est.x = poseAt(k, 6);
+            map.update(step, be);
+        }
+        throw std::runtime_error("aborted");
+    }
+    catch (const std::runtime_error& e)
+    {
+        EXPECT_STREQ(e.what(), "aborted");
+    }
+    StaticMap idle;  // never used: no thread to join
+}
+
 TEST(StaticMap, ConfigAndBadInput)
 {
-    const std::string ini = std::string(DEKF_SOURCE_DIR) + "/config/mapping_snippet.ini";
+    // The shipped pipeline config's [mapping] section.
+    const std::string ini = std::string(DEKF_SOURCE_DIR) + "/config/rgbd.ini";
     auto cfg = core::Config::fromFile(ini);
     auto mp = core::mappingRegistry().create("static_map", "test");
     mp->configure(cfg, "mapping");
+    for (const auto& sec : cfg.sections())  // the other stages' sections are not read here
+        if (sec != "mapping") cfg.markSectionUsed(sec);
     EXPECT_NO_THROW(cfg.checkAllUsed());
-    // every key of the snippet is a member
+    // every key of [mapping] is a member
     StaticMapParams defaults;
     auto* sm = dynamic_cast<StaticMap*>(mp.get());
     ASSERT_NE(sm, nullptr);
@@ -481,7 +656,8 @@ TEST(StaticMap, ChangeDetectionKeysAreValidated)
     const std::string ini = std::string(DEKF_SOURCE_DIR) + "/config/rgbd.ini";
     for (const std::string bad :
          {"mapping.change_min_keyframes=0", "mapping.appear_free_max_probability=0.7",
-          "mapping.vanish_margin_m=0", "mapping.appear_margin_cells=9"})
+          "mapping.vanish_margin_m=0", "mapping.appear_margin_cells=9", "mapping.async=maybe",
+          "mapping.async_max_queued_keyframes=0"})
     {
         auto cfg = core::Config::fromFile(ini, {bad});
         StaticMap m;

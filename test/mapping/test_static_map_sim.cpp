@@ -1,6 +1,7 @@
 // Static map on the simulated room (issue 5, Mapping; scene of issue 4): integration with the
 // true poses, the moved objects' landmarks reported dynamic by a fake backend (seeds from the
-// ground-truth label images), map contamination with and without exclusion.
+// ground-truth label images), map contamination with and without exclusion; the worker thread
+// (async) gives the same map as processing in update().
 #include <dekf/mapping/StaticMap.h>
 #include <dekf/simulation/rgbd/RgbdGroundTruth.h>
 #include <dekf/simulation/rgbd/RgbdSimulator.h>
@@ -241,11 +242,13 @@ TEST(StaticMapSim, ContaminationWithAndWithoutExclusion)
     }
     ASSERT_FALSE(moved.empty());
 
-    auto run = [&](bool exclude)
+    StaticMap::Stats stats_async, stats_sync;
+    auto run = [&](bool exclude, bool async)
     {
         StaticMap map;
         StaticMapParams p;
         p.exclude_dynamic = exclude;
+        p.async = async;
         map.setParams(p);
         mapping::test::FakeBackend be;
         for (size_t k = 0; k < frames.size(); ++k)
@@ -289,10 +292,11 @@ TEST(StaticMapSim, ContaminationWithAndWithoutExclusion)
             }
             map.update(step, be);
         }
-        const auto out = dir / (exclude ? "with" : "without");
+        const auto out = dir / ((exclude ? "with" : "without") + std::string(async ? "" : "_sync"));
         std::filesystem::create_directories(out);
         map.write(out.string());
         const auto st = map.stats();
+        if (exclude) (async ? stats_async : stats_sync) = st;
         const auto sec = map.stageSeconds();
         std::printf(
             "exclude=%d: %zu keyframes, %zu points, %zu voxels removed, %zu points excluded, "
@@ -301,8 +305,24 @@ TEST(StaticMapSim, ContaminationWithAndWithoutExclusion)
             st.points_excluded, sec.at("integration"), sec.at("segmentation"), sec.at("export"));
         return map.staticPoints();
     };
-    const auto with = run(true);
-    const auto without = run(false);
+    const auto with = run(true, true);
+    const auto without = run(false, true);
+    // The worker thread changes nothing: the same map, bit for bit, as processing in update().
+    const auto with_sync = run(true, false);
+    ASSERT_EQ(with_sync.xyz.size(), with.xyz.size());
+    for (size_t i = 0; i < with.xyz.size(); ++i)
+    {
+        ASSERT_EQ(with_sync.xyz[i], with.xyz[i]) << i;
+        ASSERT_EQ(with_sync.bgr[i], with.bgr[i]) << i;
+    }
+    EXPECT_EQ(stats_sync.keyframes, stats_async.keyframes);
+    EXPECT_EQ(stats_sync.voxels, stats_async.voxels);
+    EXPECT_EQ(stats_sync.points_integrated, stats_async.points_integrated);
+    EXPECT_EQ(stats_sync.points_excluded, stats_async.points_excluded);
+    EXPECT_EQ(stats_sync.voxels_removed, stats_async.voxels_removed);
+    EXPECT_EQ(stats_sync.voxels_changed, stats_async.voxels_changed);
+    EXPECT_EQ(stats_sync.voxels_vanished, stats_async.voxels_vanished);
+    EXPECT_GT(stats_async.voxels_removed, 0u);
     size_t in_with = 0, in_without = 0;
     const double c_with = contamination(with, moved, &in_with);
     const double c_without = contamination(without, moved, &in_without);

@@ -3,7 +3,7 @@ if(TARGET dekf_frontend_rgbd AND TARGET dekf_static_map)
   find_package(octomap REQUIRED)
   dekf_add_test(test_pipeline_rgbd
     SOURCES test_pipeline_rgbd.cpp
-    DEPS dekf_core ${OpenCV_LIBS} ${OCTOMAP_LIBRARIES}
+    DEPS dekf_core dekf_test_support ${OpenCV_LIBS} ${OCTOMAP_LIBRARIES}
     LABEL integration)
   target_include_directories(test_pipeline_rgbd PRIVATE ${OpenCV_INCLUDE_DIRS} ${OCTOMAP_INCLUDE_DIRS})
   add_dependencies(test_pipeline_rgbd dekf-slam dekf-simulate)

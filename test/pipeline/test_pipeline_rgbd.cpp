@@ -1,11 +1,12 @@
 // Issue 5: the RGB-D pipeline end to end on the default demo scene (config/sim/rgbd_demo.ini)
 // and on the real MRPT rawlog: accuracy, change detection, map contamination, and that every
 // output is readable by its own ecosystem's tools.
+#include "TestSupport.h"
+
 #include <dekf/core/Trajectory.h>
 #include <gtest/gtest.h>
 #include <octomap/ColorOcTree.h>
 #include <octomap/OcTree.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
 #include <cmath>
@@ -25,40 +26,11 @@ const std::string kBin = DEKF_BIN_DIR;
 const std::string kSrc = DEKF_SOURCE_DIR;
 const std::string kShared = DEKF_SHARED_DATA_DIR;
 
-struct Result
-{
-    int code = -1;
-    std::string out;
-};
-
-Result sh(const std::string& cmd)
-{
-    Result r;
-    FILE* p = popen((cmd + " 2>&1 < /dev/null").c_str(), "r");
-    char buf[4096];
-    size_t n;
-    while ((n = fread(buf, 1, sizeof(buf), p)) > 0) r.out.append(buf, n);
-    const int st = pclose(p);
-    r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-    return r;
-}
-
-std::string readFile(const std::string& path)
-{
-    std::ifstream f(path, std::ios::binary);
-    return std::string((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
-}
+using dekf::test::readFile;
+using dekf::test::sh;
 
 /// A number of summary.json; NaN when absent or not a number.
-double num(const std::string& js, const std::string& key)
-{
-    const auto p = js.find("\"" + key + "\": ");
-    if (p == std::string::npos) return std::nan("");
-    const char* s = js.c_str() + p + key.size() + 4;
-    char* end = nullptr;
-    const double v = std::strtod(s, &end);
-    return end == s ? std::nan("") : v;
-}
+constexpr auto& num = dekf::test::summaryNumber;
 
 std::string tempDir(const std::string& name)
 {
@@ -145,6 +117,38 @@ TEST_P(DemoScene, DynamicMeetsTargetsNaiveIsWorse)
 
 INSTANTIATE_TEST_SUITE_P(Seeds, DemoScene, ::testing::Values(1, 2, 3));
 
+// The larger room of issue 4 (config/sim/rgbd_room.ini, 7 m x 6 m, 648 VGA frames): the map
+// must keep growing where the robot goes under the 400-landmark bound (before the need-driven
+// creation and eviction of docs/backend.md it filled in 2 s and the run drifted to 0.41 m ATE).
+TEST(RoomScene, LargerRoomStaysAccurate)
+{
+    const std::string d = tempDir("room_seed1");
+    const std::string rawlog = d + "/room.rawlog";
+    auto r = sh(kBin + "/dekf-simulate --config " + kSrc + "/config/sim/rgbd_room.ini --out " +
+                rawlog + " --seed 1 --quiet");
+    ASSERT_EQ(r.code, 0) << r.out;
+    r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/rgbd.ini --rawlog " + rawlog +
+           " --out " + d + "/dynamic --quiet");
+    ASSERT_EQ(r.code, 0) << r.out;
+    const Figures f = readFigures(d + "/dynamic");
+    std::printf(
+        "room seed 1: ATE %.4f m, landmark %.4f m, contamination %.4f, in P/R %.2f/%.2f, "
+        "out P/R %.2f/%.2f, %zu landmarks evaluated\n",
+        f.ate, f.landmark, f.contamination, f.in_p, f.in_r, f.out_p, f.out_r,
+        f.landmarks_evaluated);
+    EXPECT_LE(f.ate, 0.05);
+    EXPECT_LE(f.landmark, 0.05);
+    EXPECT_GE(f.landmarks_evaluated, 200u);
+    EXPECT_GE(f.out_p, 0.9);
+    EXPECT_LE(f.contamination, 0.01);
+    // Outgoing recall is 2 of 3 here (printed): the removed wall panel is 3 cm thick, so its
+    // place shows the wall at the same depth within the depth margin (no depth evidence).
+    EXPECT_GE(f.out_r, 0.6);
+    const std::string steps = readFile(d + "/dynamic/steps.csv");
+    EXPECT_EQ(steps.rfind("step,time,x,y,theta_deg,", 0), 0u);
+    fs::remove_all(d);
+}
+
 // Each output file read by its own ecosystem's tools: .bt and .ot by liboctomap, PNG by
 // OpenCV, TUM by the project's evaluator; the PCD is read by PCL in test/mapping.
 TEST(Outputs, ReadableByTheirTools)
@@ -158,9 +162,9 @@ TEST(Outputs, ReadableByTheirTools)
     r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/rgbd.ini --rawlog " + rawlog +
            " --out " + out + " --quiet");
     ASSERT_EQ(r.code, 0) << r.out;
-    for (const char* f :
-         {"map_static.pcd", "map_static.ply", "map_static.bt", "map_static.ot", "trajectory.tum",
-          "landmarks.csv", "events.csv", "summary.json", "render_topdown.png", "render_3d.png"})
+    for (const char* f : {"map_static.pcd", "map_static.ply", "map_static.bt", "map_static.ot",
+                          "trajectory.tum", "landmarks.csv", "events.csv", "steps.csv",
+                          "summary.json", "render_topdown.png", "render_3d.png"})
         EXPECT_TRUE(fs::exists(out + "/" + f)) << f;
 
     octomap::OcTree tree(0.1);

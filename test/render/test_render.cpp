@@ -344,13 +344,15 @@ TEST(Render, BadParamsNameSectionKeyValue)
     EXPECT_NE(errorOf([&] { q.load(cfg2); }).find("width_px"), std::string::npos);
 }
 
-TEST(Render, ShippedSnippetLoadsAndEqualsDefaults)
+TEST(Render, ShippedConfigLoadsAndEqualsDefaults)
 {
     const auto cfg =
-        dekf::core::Config::fromFile(std::string(DEKF_SOURCE_DIR) + "/config/render_snippet.ini");
+        dekf::core::Config::fromFile(std::string(DEKF_SOURCE_DIR) + "/config/rgbd.ini");
     RenderParams p;
     p.load(cfg);
-    EXPECT_NO_THROW(cfg.checkAllUsed());
+    for (const auto& sec : cfg.sections())  // the other stages' sections are not read here
+        if (sec != "render") cfg.markSectionUsed(sec);
+    EXPECT_NO_THROW(cfg.checkAllUsed());  // every [render] key is a RenderParams member
     const RenderParams d;
     EXPECT_EQ(p.width_px, d.width_px);
     EXPECT_EQ(p.height_px, d.height_px);

@@ -40,6 +40,12 @@ void EvaluationParams::load(const core::Config& cfg, const std::string& s)
     DEKF_LOAD(cfg, s, *this, rgbd_min_view_depth_m);
     DEKF_LOAD(cfg, s, *this, rgbd_max_view_depth_m);
     DEKF_LOAD(cfg, s, *this, rgbd_min_label_share);
+    DEKF_LOAD(cfg, s, *this, rgbd_min_reobservable_landmarks);
+    DEKF_LOAD(cfg, s, *this, rgbd_reidentify_angle_deg);
+    if (rgbd_min_reobservable_landmarks < 0)
+        cfg.fail(s, "rgbd_min_reobservable_landmarks",
+                 "violates rgbd_min_reobservable_landmarks >= 0");
+    core::checkRange(cfg, s, "rgbd_reidentify_angle_deg", rgbd_reidentify_angle_deg, 0, 180);
     DEKF_LOAD(cfg, s, *this, rgbd_landmark_min_observations);
     DEKF_LOAD(cfg, s, *this, contamination_margin_m);
     DEKF_LOAD(cfg, s, *this, contamination_floor_band_m);

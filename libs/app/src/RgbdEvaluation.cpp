@@ -130,7 +130,7 @@ RgbdDetection evaluateRgbdDetections(
     const std::vector<sim::GtMove>& moves, const std::vector<MoveVisibility>& visibility,
     const std::vector<core::StateEvent>& events, const std::vector<size_t>& step_frame,
     int min_visible_frames,
-    const std::function<bool(core::LandmarkId, size_t)>& ingoing_at_new_place)
+    const std::function<bool(core::LandmarkId, size_t)>& ingoing_at_new_place, int min_reobservable)
 {
     if (visibility.size() != moves.size())
         throw std::invalid_argument("evaluateRgbdDetections: one visibility per move expected");
@@ -188,7 +188,11 @@ RgbdDetection evaluateRgbdDetections(
             if (found_out[j]) ++d.outgoing.found;
         }
         if (m.action == "move" &&
-            visibility[j].new_place_frames >= static_cast<size_t>(min_visible_frames))
+            visibility[j].new_place_frames >= static_cast<size_t>(min_visible_frames) &&
+            visibility[j].reobservable_landmarks < static_cast<size_t>(min_reobservable))
+            ++d.ingoing_not_reobservable;
+        else if (m.action == "move" &&
+                 visibility[j].new_place_frames >= static_cast<size_t>(min_visible_frames))
         {
             ++d.ingoing.expected;
             if (found_in[j]) ++d.ingoing.found;
@@ -369,8 +373,17 @@ void RgbdEvaluator::observe(const core::Step& step, const std::vector<core::Land
             const auto& op = scene_->objectPose(oi);
             local = objectFrame(op.x, op.y, op.base_z, op.yaw * 180 / M_PI).inverse() * p_true;
         }
+        Eigen::Vector3d view = (cp.p - p_true).normalized();
+        if (tr.label >= sim::label::kFirstObject)
+        {
+            const size_t oi = tr.label - sim::label::kFirstObject;
+            const auto& op = scene_->objectPose(oi);
+            view =
+                objectFrame(op.x, op.y, op.base_z, op.yaw * 180 / M_PI).linear().transpose() * view;
+        }
         tr.sum_local += local;
         tr.sum_sq_local += local.squaredNorm();
+        tr.sum_view_local += view;
         ++tr.n_on_label;
     }
 }
@@ -467,6 +480,55 @@ std::vector<MoveVisibility> RgbdEvaluator::visibility(size_t last_frame)
                 ++vis[j].new_place_frames;
         }
     }
+
+    // Ingoing, by landmark: each landmark of a moved object, carried to the new place, must be
+    // in view, unoccluded (the true ray hits it) and seen within the re-identification angle of
+    // the directions it was mapped from, in N frames.
+    if (scene_)
+    {
+        const double cos_max = std::cos(p_.rgbd_reidentify_angle_deg * M_PI / 180);
+        for (size_t j = 0; j < moves.size(); ++j)
+        {
+            const auto& m = moves[j];
+            if (m.action != "move") continue;
+            size_t end = last_frame;
+            for (const auto& k : moves)
+                if (k.object_id == m.object_id && k.frame > m.frame)
+                    end = std::min(end, k.frame - 1);
+            const Eigen::Isometry3d T_new = objectFrame(m.to[0], m.to[1], m.to[2], m.to[3]);
+            for (const auto& [id, tr] : tracks_)
+            {
+                if (tr.label != m.object_id || tr.first_frame >= m.frame || tr.n_on_label == 0)
+                    continue;
+                const Eigen::Vector3d pw = T_new * (tr.sum_local / double(tr.n_on_label));
+                const Eigen::Vector3d vw = T_new.linear() * tr.sum_view_local.normalized();
+                size_t seen = 0;
+                for (size_t f = m.frame; f <= end && f < gt_.camera.size() && seen < N; ++f)
+                {
+                    const auto& cp = gt_.camera[f];
+                    const Eigen::Matrix3d R = cp.q.toRotationMatrix();
+                    const Eigen::Vector3d pc = R.transpose() * (pw - cp.p);
+                    if (pc.z() < p_.rgbd_min_view_depth_m || pc.z() > p_.rgbd_max_view_depth_m)
+                        continue;
+                    const double u = cam_.fx * pc.x() / pc.z() + cam_.cx;
+                    const double v = cam_.fy * pc.y() / pc.z() + cam_.cy;
+                    const double mg = p_.rgbd_view_margin_px;
+                    if (u < mg || v < mg || u > cam_.width - 1 - mg || v > cam_.height - 1 - mg)
+                        continue;
+                    const Eigen::Vector3d to_cam = cp.p - pw;
+                    if (to_cam.normalized().dot(vw) < cos_max) continue;
+                    setSceneAt(gt_.frames[f].time_s);
+                    sim::SurfaceHit hit;
+                    const Eigen::Vector3d dir = -to_cam.normalized();
+                    if (!scene_->castRay(cp.p, dir, hit) || hit.label != m.object_id ||
+                        std::abs(static_cast<double>(hit.t) - to_cam.norm()) > 0.03)
+                        continue;
+                    ++seen;
+                }
+                if (seen >= N) ++vis[j].reobservable_landmarks;
+            }
+        }
+    }
     return vis;
 }
 
@@ -561,7 +623,8 @@ RgbdEvaluation RgbdEvaluator::finish(const std::vector<StepRecord>& steps,
         return boxAt(dims.at(m.object_id), m.to).contains(it->second, p_.ingoing_place_margin_m);
     };
     ev.detection = evaluateRgbdDetections(tracks_, gt_.moves, vis, events, step_frame_,
-                                          p_.rgbd_min_visible_frames, at_new_place);
+                                          p_.rgbd_min_visible_frames, at_new_place,
+                                          p_.rgbd_min_reobservable_landmarks);
 
     // Map contamination: static-map points inside a changed object's true volume, at its old
     // or at its new place.

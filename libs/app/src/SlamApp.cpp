@@ -90,6 +90,35 @@ void writeRunFiles(const RunResult& r, const std::string& dir)
         ev << b;
     }
     core::writeFileAtomic(dir + "/events.csv", ev.str());
+
+    // Per-step diagnostics: what the backend did with each frame's observations.
+    if (!r.step_stats.empty() && r.step_stats.size() == r.steps.size())
+    {
+        std::ostringstream st;
+        st << "step,time,x,y,theta_deg,std_xy_m,std_theta_deg,observations,matched,used,gated,"
+              "created,static_landmarks,dynamic_landmarks\n";
+        core::BackendStats prev;
+        for (size_t k = 0; k < r.steps.size(); ++k)
+        {
+            const auto& s = r.steps[k];
+            const auto& c = r.step_stats[k];
+            const auto& P = s.robot.P;
+            const double sxy = P.rows() >= 2 ? std::sqrt(std::max(0.0, P(0, 0) + P(1, 1))) : 0.0;
+            const double sth = P.rows() >= 3 ? std::sqrt(std::max(0.0, P(2, 2))) : 0.0;
+            std::snprintf(b, sizeof(b),
+                          "%zu,%.6f,%.6f,%.6f,%.4f,%.6f,%.4f,%zu,%zu,%zu,%zu,%zu,%zu,%zu\n",
+                          s.index, s.t, s.robot.x[0], s.robot.x[1], s.robot.x[2] * 180.0 / M_PI,
+                          sxy, sth * 180.0 / M_PI, c.observations_seen - prev.observations_seen,
+                          c.observations_matched - prev.observations_matched,
+                          c.observations_used - prev.observations_used,
+                          c.observations_gated - prev.observations_gated,
+                          c.landmarks_created - prev.landmarks_created, c.static_landmarks,
+                          c.dynamic_landmarks);
+            st << b;
+            prev = c;
+        }
+        core::writeFileAtomic(dir + "/steps.csv", st.str());
+    }
 }
 
 core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>& ev,
@@ -110,10 +139,14 @@ core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>
         .set("association_s", r.association_s)
         .set("filter_s", r.filter_s)
         .set("export_s", r.export_s)
-        .set("evaluation_s", r.evaluation_s);
+        .set("evaluation_s", r.evaluation_s)
+        .set("mapping_worker_s", r.mapping_worker_s);
     j.set("stage_times", stages);
     j.set("peak_rss_mb", r.peak_rss_mb);
     j.set("map_points", r.map_points);
+    j.set("landmarks_created", r.stats.landmarks_created);
+    j.set("landmarks_pruned", r.stats.landmarks_pruned);
+    j.set("landmarks_evicted", r.stats.landmarks_evicted);
     core::JsonObject cov;
     cov.set("static_landmarks", r.stats.static_landmarks)
         .set("dynamic_landmarks", r.stats.dynamic_landmarks)
@@ -375,6 +408,7 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
         for (auto& e : backend->takeEvents()) res.events.push_back(e);
         const auto st = backend->stats();
         res.landmark_count.push_back(st.static_landmarks + st.dynamic_landmarks);
+        res.step_stats.push_back(st);
 #ifdef DEKF_HAVE_RGBD_SIM
         if (rgbd)
         {
@@ -410,6 +444,7 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
     mapping->write(out_dir);
     const core::MapPoints map = mapping->staticPoints();
     res.map_points = map.xyz.size();
+    res.mapping_worker_s = sumMatching(mapping->stageSeconds(), {"map_worker_cpu"});
     res.export_s += since(tx);
 
     const auto te = Clock::now();
@@ -466,6 +501,7 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
             .set("moved_objects", rv.detection.moved_objects)
             .set("moved_landmarks_outgoing", rv.detection.moved_landmarks_outgoing)
             .set("moved_landmarks_ingoing", rv.detection.moved_landmarks_ingoing)
+            .set("ingoing_not_reobservable", rv.detection.ingoing_not_reobservable)
             .set("ingoing_found", rv.detection.ingoing.found)
             .set("outgoing_found", rv.detection.outgoing.found)
             .set("anchor_offset_m", rv.anchor_offset_m);

@@ -68,6 +68,7 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
     DEKF_LOAD(cfg, section, *this, ingoing_agreement_m);
     DEKF_LOAD(cfg, section, *this, guided_radius_m);
     DEKF_LOAD(cfg, section, *this, ingoing_min_group);
+    DEKF_LOAD(cfg, section, *this, ingoing_old_place_check);
     DEKF_LOAD(cfg, section, *this, ingoing_group_extent_m);
     DEKF_LOAD(cfg, section, *this, ingoing_group_tolerance_m);
     DEKF_LOAD(cfg, section, *this, ingoing_group_window_steps);
@@ -75,6 +76,17 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
     DEKF_LOAD(cfg, section, *this, max_updates_per_step);
     DEKF_LOAD(cfg, section, *this, max_new_per_step);
     DEKF_LOAD(cfg, section, *this, max_landmarks);
+    DEKF_LOAD(cfg, section, *this, target_matched_per_step);
+    DEKF_LOAD(cfg, section, *this, evict_when_full);
+    DEKF_LOAD(cfg, section, *this, quality_min_ratio);
+    DEKF_LOAD(cfg, section, *this, expected_view_angle_deg);
+    DEKF_LOAD(cfg, section, *this, depth_min_valid_fraction);
+    core::checkRange(cfg, section, "depth_min_valid_fraction", depth_min_valid_fraction, 0, 1);
+    core::checkRange(cfg, section, "expected_view_angle_deg", expected_view_angle_deg, 0, 180);
+    DEKF_LOAD(cfg, section, *this, quality_min_attempts);
+    core::checkRange(cfg, section, "quality_min_ratio", quality_min_ratio, 0, 1);
+    if (quality_min_attempts < 1)
+        cfg.fail(section, "quality_min_attempts", "violates quality_min_attempts >= 1");
     DEKF_LOAD(cfg, section, *this, prune_min_observations);
     DEKF_LOAD(cfg, section, *this, prune_window_steps);
     DEKF_LOAD(cfg, section, *this, forget_lost_steps);
@@ -109,6 +121,7 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
          {std::pair<const char*, int>{"max_updates_per_step", max_updates_per_step},
           {"max_new_per_step", max_new_per_step},
           {"max_landmarks", max_landmarks},
+          {"target_matched_per_step", target_matched_per_step},
           {"prune_min_observations", prune_min_observations},
           {"forget_lost_steps", forget_lost_steps},
           {"depth_window_px", depth_window_px},
@@ -304,17 +317,24 @@ bool DynamicEkfBackend::ingoingGroupConfirms(LandmarkId id, const Eigen::VectorX
     for (auto it = pending_moves_.begin(); it != pending_moves_.end();)
         it = step - it->second.step > win ? pending_moves_.erase(it) : std::next(it);
     pending_moves_[id] = PendingMove{p_old, p_new, step};
-    int partners = 0;
+    // A rigid body keeps every mutual distance: the group is a clique of pairwise consistent
+    // moves (greedy, in id order: deterministic), not a set of pairs with this landmark only.
+    const auto consistent = [&](const PendingMove& a, const PendingMove& b)
+    {
+        const double d_old = (a.p_old - b.p_old).norm();
+        return d_old <= params_.ingoing_group_extent_m &&
+               std::abs((a.p_new - b.p_new).norm() - d_old) <= params_.ingoing_group_tolerance_m;
+    };
+    const PendingMove& self = pending_moves_.at(id);
+    std::vector<const PendingMove*> group{&self};
     for (const auto& [other, pm] : pending_moves_)
     {
         if (other == id) continue;
-        const double d_old = (pm.p_old - p_old).norm();
-        if (d_old > params_.ingoing_group_extent_m) continue;
-        if (std::abs((pm.p_new - p_new).norm() - d_old) > params_.ingoing_group_tolerance_m)
-            continue;
-        ++partners;
+        bool ok = true;
+        for (const PendingMove* g : group) ok = ok && consistent(*g, pm);
+        if (ok) group.push_back(&pm);
     }
-    return partners + 1 >= params_.ingoing_min_group;
+    return static_cast<int>(group.size()) >= params_.ingoing_min_group;
 }
 
 void DynamicEkfBackend::declareIngoing(Record& r, const core::LandmarkObservation& z,
@@ -346,6 +366,12 @@ void DynamicEkfBackend::declareOutgoing(Record& r, const core::Step& step)
 {
     if (r.key >= 0)
         removeFromMain(r);
+    else if (r.parked)
+    {
+        r.parked = false;
+        r.has_old_place = true;
+        r.p_old = r.last_p;
+    }
     else if (r.has_filter)
     {
         r.last_p = r.xf.tail(dim_);
@@ -845,13 +871,54 @@ int DynamicEkfBackend::rgbdEvidence(const Eigen::VectorXd& l, const Eigen::Matri
             const float z = f.depthAt(x, y);
             if (z > 0 && std::isfinite(z)) d[n++] = z;
         }
-    if (n == 0) return 0;  // no depth: no evidence either way
+    // Too little depth (a surface seen at a grazing angle loses its depth, and what is left
+    // of the window is the background): no evidence either way.
+    if (n == 0 || n < params_.depth_min_valid_fraction * n_max) return 0;
     std::nth_element(d, d + n / 2, d + n);
     const double med = d[n / 2];
     const double margin = params_.depth_margin_sigma * sd + params_.depth_margin_m;
     if (med < p.z() - margin) return 0;  // occluded by a nearer surface
     if (med > p.z() + margin) return 2;  // the surface around its pixel is farther: gone
     return 1;                            // the surface is still there: a missed detection
+}
+
+namespace
+{
+/// World position of the sensor for the planar robot pose x = (x, y, theta).
+Eigen::Vector3d sensorPosition(const Eigen::VectorXd& x, const mrpt::poses::CPose3D& T_rs)
+{
+    const double c = std::cos(x[2]), s = std::sin(x[2]);
+    return {x[0] + c * T_rs.x() - s * T_rs.y(), x[1] + s * T_rs.x() + c * T_rs.y(), T_rs.z()};
+}
+}  // namespace
+
+size_t DynamicEkfBackend::evictForRoom(size_t count, const std::set<LandmarkId>& seen,
+                                       const core::Step& step)
+{
+    // Fewest accepted observations first (a landmark found again many times is worth its
+    // place), then the oldest last sighting, then id: deterministic.
+    std::vector<std::tuple<size_t, size_t, LandmarkId>> cand;
+    const size_t min_age = static_cast<size_t>(params_.prune_window_steps);
+    for (const auto& [id, r] : records_)
+        if (r.key >= 0 && r.cls == LandmarkClass::Static && !seen.count(id) &&
+            step.index - r.last_seen >= min_age)
+            cand.emplace_back(r.n_acc, r.last_seen, id);
+    std::sort(cand.begin(), cand.end());
+    const size_t n = std::min(count, cand.size());
+    std::vector<EkfSlam::Key> keys;
+    for (size_t k = 0; k < n; ++k)
+    {
+        Record& r = records_.at(std::get<2>(cand[k]));
+        r.last_p = main_.landmarkMean(r.key);
+        r.last_P = main_.landmarkCov(r.key);
+        keys.push_back(r.key);
+        r.key = -1;
+        r.parked = true;
+        r.miss = 0;
+    }
+    main_.removeLandmarks(keys);
+    evicted_ += n;
+    return n;
 }
 
 size_t DynamicEkfBackend::filterLandmarks() const
@@ -879,6 +946,7 @@ void DynamicEkfBackend::process(const core::Step& step)
     main_.checkHealth("after prediction");
     const size_t M = step.observations.size();
     assoc_.assign(step.sensed ? M : 0, core::kNoId);
+    if (step.sensed) stats_.observations_seen += M;
     if (!step.sensed)
     {
         t_filter_s_ += std::chrono::duration<double>(Clock::now() - t0).count();
@@ -924,6 +992,7 @@ void DynamicEkfBackend::process(const core::Step& step)
     std::vector<std::pair<LandmarkId, size_t>> dyn_obs;  // dynamic landmarks
     std::vector<std::pair<LandmarkId, size_t>> ingoing;  // static -> moved
     std::vector<std::pair<LandmarkId, size_t>> refound;  // lost -> observed again
+    std::vector<std::pair<LandmarkId, size_t>> unpark;   // parked -> back into the filter
     std::vector<size_t> new_cand;                        // descriptor mode: unmatched
     std::set<LandmarkId> seen;
     std::vector<StaticObs> statics;  // observations of landmarks in the main filter
@@ -946,6 +1015,7 @@ void DynamicEkfBackend::process(const core::Step& step)
             continue;
         }
         Record& r = it->second;
+        ++stats_.observations_matched;
         r.last_seen = step.index;
         r.last_R = z.R;
         r.miss = 0;
@@ -954,6 +1024,23 @@ void DynamicEkfBackend::process(const core::Step& step)
         if (r.ignored)
         {
             assoc_[i] = core::kNoId;
+            continue;
+        }
+        if (r.parked)
+        {
+            // Found again: back into the main filter when within the gate of its parked place
+            // (robot, parked and observation covariances); otherwise no evidence either way.
+            Mat3 H_x, H_l;
+            const Vec3 zp =
+                pointInSensor(main_.robotMean(), Vec3(r.last_p[0], r.last_p[1], r.last_p[2]),
+                              step.T_robot_sensor, &H_x, &H_l);
+            Mat3 S = H_x * main_.robotCov() * H_x.transpose() + H_l * r.last_P * H_l.transpose();
+            if (z.R.rows() == 3 && z.R.cols() == 3) S += z.R;
+            const Vec3 nu = Vec3(z.z[0], z.z[1], z.z[2]) - zp;
+            if (model_ == core::ObservationModel::Point3D && nu.dot(S.llt().solve(nu)) <= gate2_[3])
+                unpark.emplace_back(id, i);
+            else
+                assoc_[i] = core::kNoId;
             continue;
         }
         if (r.lost)
@@ -976,6 +1063,10 @@ void DynamicEkfBackend::process(const core::Step& step)
             StaticObs{id, i, main_.predict(r.key, model_, step.T_robot_sensor, z.R), {}});
     }
 
+    const bool rgbd_vis =
+        step.rgbd && model_ == core::ObservationModel::Point3D && step.rgbd->width > 0 &&
+        step.rgbd->height > 0 &&
+        step.rgbd->depth_m.size() == static_cast<size_t>(step.rgbd->width) * step.rgbd->height;
     // Decide which observations of static landmarks update the main filter (see the header:
     // the individual gate, and the relative-consistency core that tells a robot error, shared
     // by all landmarks in view, from a landmark that moved).
@@ -989,6 +1080,7 @@ void DynamicEkfBackend::process(const core::Step& step)
         pass[k] = d2 <= gate2_[dim_];
         n_pass += pass[k];
     }
+    const size_t n_matched_ok = n_pass + dyn_obs.size() + refound.size();
     // Cap on the observations of the update (and of the core test): passing and failing ones
     // each chosen by response, spread over the image. The others are seen but left out.
     std::vector<bool> active(statics.size(), true);
@@ -1055,6 +1147,14 @@ void DynamicEkfBackend::process(const core::Step& step)
         {
             r.mismatch = 0;
             ++r.n_acc;
+            if (rgbd_vis)
+            {
+                ++r.attempts;
+                ++r.hits;
+                r.view_sum += (sensorPosition(main_.robotMean(), step.T_robot_sensor) -
+                               main_.landmarkMean(r.key).head<3>())
+                                  .normalized();
+            }
             if (desc_mode && !z.descriptor.empty()) learnDescriptor(r, z.descriptor, mdist[so.obs]);
             accepted.push_back(EkfSlam::Measurement{std::move(so.pred), std::move(so.nu), z.R});
             if (r.state != LandmarkState::Existing) setState(r, LandmarkState::Existing, step);
@@ -1065,6 +1165,14 @@ void DynamicEkfBackend::process(const core::Step& step)
         if (!evidence) continue;
         if (!z.descriptor.empty() && r.n_acc < static_cast<size_t>(params_.prune_min_observations))
             continue;  // not confirmed yet: possibly created from a wrong match
+        if (rgbd_vis && params_.ingoing_old_place_check &&
+            rgbdEvidence(main_.landmarkMean(r.key), main_.landmarkCov(r.key), r.last_R, step) == 1)
+        {
+            // Its old place is in view and still shows its surface: the landmark is still
+            // there, this observation is of a look-alike (no move evidence).
+            r.mismatch = 0;
+            continue;
+        }
         const int count = z.descriptor.empty() ? ++r.mismatch : agreeingEvidence(r, z, step);
         if (count >= params_.evidence_steps &&
             (!desc_mode ||
@@ -1085,26 +1193,37 @@ void DynamicEkfBackend::process(const core::Step& step)
         (has_confirmed_ &&
          step.index - last_confirmed_step_ <= static_cast<size_t>(params_.pose_confirmation_steps));
     has_confirmed_ = has_confirmed_ || !accepted.empty();
-    const bool rgbd_vis =
-        step.rgbd && model_ == core::ObservationModel::Point3D && step.rgbd->width > 0 &&
-        step.rgbd->height > 0 &&
-        step.rgbd->depth_m.size() == static_cast<size_t>(step.rgbd->width) * step.rgbd->height;
     if (policy_ != Policy::Naive && pose_confirmed)
     {
         for (auto& [id, r] : records_)
         {
             if (seen.count(id) || r.ignored || r.lost) continue;
-            if (r.key < 0 && !r.has_filter) continue;
+            if (r.key < 0 && !r.has_filter && !(r.parked && rgbd_vis)) continue;
             if (rgbd_vis)
             {
                 // Occlusion-aware expected set (docs/backend.md): only a landmark whose pixel
                 // now shows a farther surface counts as strong evidence of its absence.
-                const Eigen::VectorXd l = r.key >= 0 ? main_.landmarkMean(r.key) : r.xf.tail(dim_);
+                const Eigen::VectorXd l = r.key >= 0 ? main_.landmarkMean(r.key)
+                                          : r.parked ? r.last_p
+                                                     : Eigen::VectorXd(r.xf.tail(dim_));
                 const Eigen::MatrixXd Pl =
-                    r.key >= 0 ? main_.landmarkCov(r.key) : r.Pf.bottomRightCorner(dim_, dim_);
+                    r.key >= 0 ? main_.landmarkCov(r.key)
+                    : r.parked ? r.last_P
+                               : Eigen::MatrixXd(r.Pf.bottomRightCorner(dim_, dim_));
+                if (params_.expected_view_angle_deg < 180 && r.view_sum.squaredNorm() > 0)
+                {
+                    const Eigen::Vector3d to_sensor =
+                        sensorPosition(main_.robotMean(), step.T_robot_sensor) - l.head<3>();
+                    if (to_sensor.normalized().dot(r.view_sum.normalized()) <
+                        std::cos(params_.expected_view_angle_deg * M_PI / 180))
+                        continue;  // seen from elsewhere now: not expected, no evidence
+                }
+                const int ev = rgbdEvidence(l, Pl, r.last_R, step);
+                if (ev == 1 && r.key >= 0) ++r.attempts;  // in view, surface there, not found
                 if (params_.static_floor_band_m > 0 && l[2] < params_.static_floor_band_m)
                     continue;  // room structure (floor): not a candidate for a move
-                const int ev = rgbdEvidence(l, Pl, r.last_R, step);
+                if (r.n_acc < static_cast<size_t>(params_.prune_min_observations))
+                    continue;  // not confirmed yet: a landmark seen once cannot be said to move
                 if (ev < 0)
                 {
                     r.miss = 0;
@@ -1164,7 +1283,22 @@ void DynamicEkfBackend::process(const core::Step& step)
     }
 
     for (size_t k = 0; k < statics.size(); ++k)
-        if (!active[k]) assoc_[statics[k].obs] = core::kNoId;  // seen, left out by the cap
+        if (!active[k])
+        {
+            assoc_[statics[k].obs] = core::kNoId;  // seen, left out by the cap
+            // Left out by the cap but accepted by the gate: it still confirms the landmark
+            // (pruning counts acceptances by the gate, not updates).
+            if (pass[k] && policy_ != Policy::Naive)
+            {
+                Record& r = records_.at(statics[k].id);
+                ++r.n_acc;
+                if (rgbd_vis)
+                {
+                    ++r.attempts;
+                    ++r.hits;
+                }
+            }
+        }
     for (const auto& [id, i] : ingoing)
     {
         declareIngoing(records_.at(id), step.observations[i], step);
@@ -1183,6 +1317,13 @@ void DynamicEkfBackend::process(const core::Step& step)
             if (desc_mode && !z.descriptor.empty()) learnDescriptor(r, z.descriptor, mdist[i]);
         }
     }
+    for (const auto& [id, i] : unpark)
+    {
+        Record& r = records_.at(id);
+        r.parked = false;
+        ++r.n_acc;
+        addToMain(r, step.observations[i], step);
+    }
     for (const auto& [id, i] : refound)
     {
         Record& r = records_.at(id);
@@ -1197,16 +1338,25 @@ void DynamicEkfBackend::process(const core::Step& step)
     }
     if (desc_mode && !new_cand.empty())
     {
-        // New landmarks: bounded per step and by the map size, strongest and spread first.
-        size_t room = std::numeric_limits<size_t>::max();
-        if (params_.max_landmarks > 0)
+        // New landmarks: as many as the step needs (target_matched_per_step), bounded per step
+        // and by the map size, strongest and spread first.
+        size_t want = new_cand.size();
+        if (params_.target_matched_per_step > 0)
         {
-            const size_t n = filterLandmarks();
-            const size_t cap_l = static_cast<size_t>(params_.max_landmarks);
-            room = n >= cap_l ? 0 : cap_l - n;
+            const size_t target = static_cast<size_t>(params_.target_matched_per_step);
+            want = n_matched_ok >= target ? 0 : std::min(want, target - n_matched_ok);
         }
         if (params_.max_new_per_step > 0)
-            room = std::min(room, static_cast<size_t>(params_.max_new_per_step));
+            want = std::min(want, static_cast<size_t>(params_.max_new_per_step));
+        size_t room = want;
+        if (params_.max_landmarks > 0 && want > 0)
+        {
+            const size_t cap_l = static_cast<size_t>(params_.max_landmarks);
+            size_t n = filterLandmarks();
+            if (params_.evict_when_full && n + want > cap_l)
+                n -= evictForRoom(n + want - cap_l, seen, step);
+            room = n >= cap_l ? 0 : std::min(want, cap_l - n);
+        }
         for (size_t i : spreadSelect(step, new_cand, room))
         {
             fresh.emplace_back(next_internal_id_++, i);
@@ -1214,6 +1364,7 @@ void DynamicEkfBackend::process(const core::Step& step)
         }
     }
     std::vector<EkfSlam::NewLandmark> to_add;
+    stats_.landmarks_created += fresh.size();
     for (const auto& [id, i] : fresh)
     {
         Record r;
@@ -1254,23 +1405,30 @@ void DynamicEkfBackend::process(const core::Step& step)
                 r.lost = true;
             }
     }
-    if (params_.prune_min_observations > 0 || params_.forget_lost_steps > 0)
+    if (params_.prune_min_observations > 0 || params_.forget_lost_steps > 0 ||
+        params_.quality_min_ratio > 0)
     {
         // Weak landmarks (seen fewer than N times in the M steps after creation) leave the
         // main filter (marginalised) and are forgotten; so are long-lost ones.
         const size_t win = static_cast<size_t>(params_.prune_window_steps);
+        std::vector<EkfSlam::Key> weak_keys;
         for (auto it = records_.begin(); it != records_.end();)
         {
             Record& r = it->second;
-            const bool weak = params_.prune_min_observations > 0 && r.key >= 0 &&
-                              r.cls == LandmarkClass::Static && step.index - r.first_step >= win &&
-                              r.n_acc < static_cast<size_t>(params_.prune_min_observations);
+            const bool weak =
+                r.key >= 0 && r.cls == LandmarkClass::Static &&
+                ((params_.prune_min_observations > 0 && step.index - r.first_step >= win &&
+                  r.n_acc < static_cast<size_t>(params_.prune_min_observations)) ||
+                 (params_.quality_min_ratio > 0 &&
+                  r.attempts >= static_cast<size_t>(params_.quality_min_attempts) &&
+                  static_cast<double>(r.hits) <
+                      params_.quality_min_ratio * static_cast<double>(r.attempts)));
             const bool forgotten =
                 params_.forget_lost_steps > 0 && r.key < 0 && !r.has_filter &&
                 step.index - r.last_seen > static_cast<size_t>(params_.forget_lost_steps);
             if (weak)
             {
-                main_.removeLandmark(r.key);
+                weak_keys.push_back(r.key);
                 ++pruned_;
             }
             if (weak || forgotten)
@@ -1278,6 +1436,14 @@ void DynamicEkfBackend::process(const core::Step& step)
             else
                 ++it;
         }
+        main_.removeLandmarks(weak_keys);
+    }
+    if (params_.evict_when_full && params_.max_landmarks > 0)
+    {
+        // Landmarks found again may have pushed the map over its bound.
+        const size_t cap_l = static_cast<size_t>(params_.max_landmarks);
+        const size_t n = filterLandmarks();
+        if (n > cap_l) evictForRoom(n - cap_l, seen, step);
     }
     main_.checkHealth("after landmark management");
     t_assoc_s_ += t_assoc;
@@ -1318,7 +1484,7 @@ std::vector<core::LandmarkEstimate> DynamicEkfBackend::landmarks() const
         {
             p = r.last_p;
             P = r.last_P;
-            e.located = false;
+            e.located = r.parked;  // a parked landmark is a (frozen) map point
         }
         if (p.size() == 0) continue;
         e.first_step = r.first_step;
@@ -1342,6 +1508,8 @@ std::vector<core::StateEvent> DynamicEkfBackend::takeEvents()
 core::BackendStats DynamicEkfBackend::stats() const
 {
     core::BackendStats s = stats_;
+    s.landmarks_pruned = pruned_;
+    s.landmarks_evicted = evicted_;
     s.static_landmarks = main_.numLandmarks();
     s.dynamic_landmarks = 0;
     for (const auto& [id, r] : records_)

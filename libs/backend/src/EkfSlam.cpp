@@ -133,6 +133,37 @@ void EkfSlam::removeLandmark(Key k)
     for (size_t i = s; i < keys_.size(); ++i) slot_[keys_[i]] = i;
 }
 
+void EkfSlam::removeLandmarks(const std::vector<Key>& keys)
+{
+    if (keys.empty()) return;
+    if (keys.size() == 1) return removeLandmark(keys.front());
+    std::vector<bool> drop(keys_.size(), false);
+    for (Key k : keys) drop[slotOf(k)] = true;
+    std::vector<Eigen::Index> idx;  // state indices kept, in order
+    for (Eigen::Index i = 0; i < kPoseDim; ++i) idx.push_back(i);
+    std::vector<Key> kept;
+    for (size_t s = 0; s < keys_.size(); ++s)
+    {
+        if (drop[s]) continue;
+        kept.push_back(keys_[s]);
+        const Eigen::Index off = landmarkOffset(s);
+        for (Eigen::Index d = 0; d < dim_; ++d) idx.push_back(off + d);
+    }
+    const Eigen::Index m = static_cast<Eigen::Index>(idx.size());
+    Eigen::VectorXd x(m);
+    Eigen::MatrixXd P(m, m);
+    for (Eigen::Index c = 0; c < m; ++c)
+    {
+        x[c] = x_[idx[c]];
+        for (Eigen::Index r = 0; r < m; ++r) P(r, c) = P_(idx[r], idx[c]);
+    }
+    x_.swap(x);
+    P_.swap(P);
+    keys_.swap(kept);
+    slot_.clear();
+    for (size_t i = 0; i < keys_.size(); ++i) slot_[keys_[i]] = i;
+}
+
 EkfSlam::Prediction EkfSlam::predict(Key k, core::ObservationModel model,
                                      const mrpt::poses::CPose3D& T_rs,
                                      const Eigen::MatrixXd& R) const

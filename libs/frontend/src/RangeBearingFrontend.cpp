@@ -46,8 +46,6 @@ void RangeBearingParams::load(const core::Config& cfg, const std::string& s)
     core::checkNonNegative(cfg, s, "wheel_std_per_sqrt_m", wheel_std_per_sqrt_m);
 }
 
-RangeBearingConverter::RangeBearingConverter(RangeBearingParams p) : p_(std::move(p)) {}
-
 namespace
 {
 bool finite3(const Eigen::Matrix3d& m)
@@ -61,9 +59,11 @@ bool finite3(const Eigen::Matrix3d& m)
 }
 }  // namespace
 
-void RangeBearingConverter::addIncrement(const mrpt::poses::CPose2D& inc,
-                                         const std::optional<Eigen::Matrix3d>& cov,
-                                         const std::string& where)
+OdometryConverter::OdometryConverter(RangeBearingParams p) : p_(std::move(p)) {}
+
+core::Motion OdometryConverter::increment(const mrpt::poses::CPose2D& inc,
+                                          const std::optional<Eigen::Matrix3d>& cov,
+                                          const std::string& where) const
 {
     core::Motion m;
     m.kind = core::Motion::Kind::PoseIncrement;
@@ -86,11 +86,11 @@ void RangeBearingConverter::addIncrement(const mrpt::poses::CPose2D& inc,
         m.cov = Eigen::Vector3d(sxy * sxy, sxy * sxy, sphi * sphi).asDiagonal();
     }
     m.has_cov = true;
-    pending_.push_back(m);
+    return m;
 }
 
-void RangeBearingConverter::addWheels(double ticks_left, double ticks_right,
-                                      const std::string& where)
+core::Motion OdometryConverter::wheels(double ticks_left, double ticks_right,
+                                       const std::string& where) const
 {
     core::Motion m;
     m.kind = core::Motion::Kind::WheelTravel;
@@ -102,7 +102,66 @@ void RangeBearingConverter::addWheels(double ticks_left, double ticks_right,
     const double floor = 1e-12;
     m.wheel_cov << k2 * std::abs(m.ds_right_m) + floor, 0, 0, k2 * std::abs(m.ds_left_m) + floor;
     m.wheel_base_m = p_.wheel_base_m;
-    pending_.push_back(m);
+    return m;
+}
+
+core::Motion OdometryConverter::fromMovement(const mrpt::obs::CActionRobotMovement2D& mv,
+                                             const std::string& where) const
+{
+    const bool enc = mv.hasEncodersInfo && (p_.odometry == "encoders" || p_.odometry == "auto");
+    if (p_.odometry == "encoders" && !mv.hasEncodersInfo)
+        bad(where, "[frontend] odometry = encoders but the action has no encoder ticks");
+    if (enc) return wheels(mv.encoderLeftTicks, mv.encoderRightTicks, where);
+    if (!mv.poseChange) bad(where, "CActionRobotMovement2D without poseChange");
+    mrpt::poses::CPose2D mean;
+    mrpt::math::CMatrixDouble33 C;
+    mv.poseChange->getCovarianceAndMean(C, mean);
+    Eigen::Matrix3d cov;
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) cov(r, c) = C(r, c);
+    return increment(mean, cov, where);
+}
+
+std::vector<core::Motion> OdometryConverter::fromActions(const mrpt::obs::CActionCollection& acts,
+                                                         const std::string& where) const
+{
+    std::vector<core::Motion> out;
+    for (size_t i = 0; i < acts.size(); ++i)
+    {
+        const auto* mv = dynamic_cast<const mrpt::obs::CActionRobotMovement2D*>(&acts.get(i));
+        if (mv) out.push_back(fromMovement(*mv, where));
+    }
+    return out;
+}
+
+std::optional<core::Motion> OdometryConverter::fromOdometry(
+    const mrpt::obs::CObservationOdometry& o, const std::string& where)
+{
+    const bool enc = o.hasEncodersInfo && (p_.odometry == "encoders" || p_.odometry == "auto");
+    if (p_.odometry == "encoders" && !o.hasEncodersInfo)
+        bad(where, "[frontend] odometry = encoders but CObservationOdometry has no ticks");
+    if (!std::isfinite(o.odometry.x()) || !std::isfinite(o.odometry.y()) ||
+        !std::isfinite(o.odometry.phi()))
+        bad(where, "odometry pose is not finite");
+    std::optional<core::Motion> m;
+    if (enc)
+    {
+        const std::pair<int32_t, int32_t> t{o.encoderLeftTicks, o.encoderRightTicks};
+        if (last_ticks_)
+            m = wheels(static_cast<double>(t.first - last_ticks_->first),
+                       static_cast<double>(t.second - last_ticks_->second), where);
+        last_ticks_ = t;
+    }
+    else if (last_pose_)
+    {
+        m = increment(o.odometry - *last_pose_, std::nullopt, where);
+    }
+    last_pose_ = o.odometry;
+    return m;
+}
+
+RangeBearingConverter::RangeBearingConverter(RangeBearingParams p) : p_(std::move(p)), odometry_(p_)
+{
 }
 
 void RangeBearingConverter::makeStep(const CObservationBearingRange& o, const std::string& where,
@@ -172,29 +231,7 @@ bool RangeBearingConverter::push(const mrpt::serialization::CSerializable::Ptr& 
     using namespace mrpt::obs;
     if (auto acts = std::dynamic_pointer_cast<CActionCollection>(obj))
     {
-        for (size_t i = 0; i < acts->size(); ++i)
-        {
-            auto a = acts->get(i);
-            auto mv = std::dynamic_pointer_cast<CActionRobotMovement2D>(a);
-            if (!mv) continue;  // other actions (3D movements) carry nothing for a planar robot
-            const bool enc =
-                mv->hasEncodersInfo && (p_.odometry == "encoders" || p_.odometry == "auto");
-            if (p_.odometry == "encoders" && !mv->hasEncodersInfo)
-                bad(where, "[frontend] odometry = encoders but the action has no encoder ticks");
-            if (enc)
-            {
-                addWheels(mv->encoderLeftTicks, mv->encoderRightTicks, where);
-                continue;
-            }
-            if (!mv->poseChange) bad(where, "CActionRobotMovement2D without poseChange");
-            mrpt::poses::CPose2D mean;
-            mrpt::math::CMatrixDouble33 C;
-            mv->poseChange->getCovarianceAndMean(C, mean);
-            Eigen::Matrix3d cov;
-            for (int r = 0; r < 3; ++r)
-                for (int c = 0; c < 3; ++c) cov(r, c) = C(r, c);
-            addIncrement(mean, cov, where);
-        }
+        for (auto& m : odometry_.fromActions(*acts, where)) pending_.push_back(std::move(m));
         return false;
     }
     if (auto sf = std::dynamic_pointer_cast<CSensoryFrame>(obj))
@@ -210,26 +247,7 @@ bool RangeBearingConverter::push(const mrpt::serialization::CSerializable::Ptr& 
     }
     if (auto odo = std::dynamic_pointer_cast<CObservationOdometry>(obj))
     {
-        const bool enc =
-            odo->hasEncodersInfo && (p_.odometry == "encoders" || p_.odometry == "auto");
-        if (p_.odometry == "encoders" && !odo->hasEncodersInfo)
-            bad(where, "[frontend] odometry = encoders but CObservationOdometry has no ticks");
-        if (!std::isfinite(odo->odometry.x()) || !std::isfinite(odo->odometry.y()) ||
-            !std::isfinite(odo->odometry.phi()))
-            bad(where, "odometry pose is not finite");
-        if (enc)
-        {
-            const std::pair<int32_t, int32_t> t{odo->encoderLeftTicks, odo->encoderRightTicks};
-            if (last_ticks_)
-                addWheels(static_cast<double>(t.first - last_ticks_->first),
-                          static_cast<double>(t.second - last_ticks_->second), where);
-            last_ticks_ = t;
-        }
-        else
-        {
-            if (last_odo_pose_) addIncrement(odo->odometry - *last_odo_pose_, std::nullopt, where);
-        }
-        last_odo_pose_ = odo->odometry;
+        if (auto m = odometry_.fromOdometry(*odo, where)) pending_.push_back(std::move(*m));
         return false;
     }
     if (auto br = std::dynamic_pointer_cast<CObservationBearingRange>(obj))

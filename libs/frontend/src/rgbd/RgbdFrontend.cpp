@@ -6,7 +6,6 @@
 #include <dekf/core/Config.h>
 #include <mrpt/img/CImage.h>
 #include <mrpt/obs/CActionCollection.h>
-#include <mrpt/obs/CObservationBearingRange.h>
 #include <mrpt/obs/CObservationOdometry.h>
 #include <mrpt/obs/CSensoryFrame.h>
 #include <mrpt/system/filesystem.h>
@@ -62,10 +61,9 @@ void RgbdFrontendParams::load(const core::Config& cfg, const std::string& s)
         cfg.fail(s, "detector", "unknown detector (registered: " + known + ")");
     }
 
-    // The odometry keys and checks of the range-bearing frontend (same names, same meaning).
+    // The odometry keys and checks of the range-bearing frontend (same names, same meaning;
+    // its observation keys are not used: OdometryConverter reads only these).
     auto& o = odometry;
-    o.fov = "params";    // the converter only turns odometry into motions here
-    o.noise = "params";  // (its observation keys are not used)
     o.odometry = cfg.getChoice(s, "odometry", o.odometry, {"auto", "pose", "encoders"});
     o.odometry_noise =
         cfg.getChoice(s, "odometry_noise", o.odometry_noise, {"auto", "source", "params"});
@@ -341,7 +339,8 @@ void RgbdFrontend::open(const std::string& path)
     path_ = path;
     records_read_ = 0;
     fraction_read_ = 0;
-    odo_ = std::make_unique<RangeBearingConverter>(params_.odometry);
+    odo_ = std::make_unique<OdometryConverter>(params_.odometry);
+    motions_.clear();
     queue_.clear();
     labels_seen_.clear();
     steps_ = scans_seen_ = 0;
@@ -360,14 +359,11 @@ void RgbdFrontend::open(const std::string& path)
         prefetcher_ = std::make_unique<Prefetcher>(std::move(reader_), images_dir_);
 }
 
-std::vector<core::Motion> RgbdFrontend::takeMotions(const std::string& where)
+std::vector<core::Motion> RgbdFrontend::takeMotions()
 {
-    // The converter keeps the odometry since its last step; an empty bearing-range observation
-    // closes that step and hands the motions over.
-    static const auto kFlush = std::make_shared<mrpt::obs::CObservationBearingRange>();
-    core::Step s;
-    odo_->push(kFlush, where, s);
-    return std::move(s.motions);
+    std::vector<core::Motion> m;
+    m.swap(motions_);
+    return m;
 }
 
 void RgbdFrontend::pushObservation(const mrpt::obs::CObservation::Ptr& obs,
@@ -380,7 +376,7 @@ void RgbdFrontend::pushObservation(const mrpt::obs::CObservation::Ptr& obs,
         Pending p;
         p.obs = scan;
         p.where = where;
-        p.motions = takeMotions(where);
+        p.motions = takeMotions();
         if (scans_seen_++ == 0 && !p.motions.empty())
         {
             MRPT_LOG_INFO_STREAM(where << ": " << p.motions.size()
@@ -391,10 +387,9 @@ void RgbdFrontend::pushObservation(const mrpt::obs::CObservation::Ptr& obs,
         queue_.push_back(std::move(p));
         return;
     }
-    if (std::dynamic_pointer_cast<mrpt::obs::CObservationOdometry>(obs))
+    if (auto odo = std::dynamic_pointer_cast<mrpt::obs::CObservationOdometry>(obs))
     {
-        core::Step unused;
-        odo_->push(obs, where, unused);
+        if (auto m = odo_->fromOdometry(*odo, where)) motions_.push_back(std::move(*m));
     }
     // Other sensors are not used by this frontend.
 }
@@ -403,10 +398,9 @@ void RgbdFrontend::pushObject(const mrpt::serialization::CSerializable::Ptr& obj
                               const std::string& where)
 {
     using namespace mrpt::obs;
-    if (std::dynamic_pointer_cast<CActionCollection>(obj))
+    if (auto acts = std::dynamic_pointer_cast<CActionCollection>(obj))
     {
-        core::Step unused;
-        odo_->push(obj, where, unused);
+        for (auto& m : odo_->fromActions(*acts, where)) motions_.push_back(std::move(m));
         return;
     }
     if (auto sf = std::dynamic_pointer_cast<CSensoryFrame>(obj))

@@ -8,16 +8,20 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <cstdio>
+#include <ctime>
 #include <deque>
 #include <filesystem>
 #include <fstream>
 #include <limits>
 #include <map>
+#include <mutex>
 #include <random>
 #include <set>
 #include <sstream>
 #include <stdexcept>
+#include <thread>
 #include <unordered_map>
 
 #include "PclExport.h"
@@ -65,6 +69,8 @@ void StaticMapParams::load(const core::Config& cfg, const std::string& s)
     DEKF_LOAD(cfg, s, *this, change_max_depth_m);
     DEKF_LOAD(cfg, s, *this, change_min_keyframes);
     DEKF_LOAD(cfg, s, *this, change_min_cluster_voxels);
+    DEKF_LOAD(cfg, s, *this, async);
+    DEKF_LOAD(cfg, s, *this, async_max_queued_keyframes);
     validate(cfg, s);
 }
 
@@ -106,6 +112,7 @@ void StaticMapParams::validate(const core::Config& cfg, const std::string& s) co
     checkPositive(cfg, s, "change_max_depth_m", change_max_depth_m);
     checkRange(cfg, s, "change_min_keyframes", change_min_keyframes, 1, 250);
     checkRange(cfg, s, "change_min_cluster_voxels", change_min_cluster_voxels, 1, 1e6);
+    checkRange(cfg, s, "async_max_queued_keyframes", async_max_queued_keyframes, 1, 64);
     if (map_link_m < voxel_size_m)
         cfg.fail(s, "map_link_m",
                  "violates map_link_m >= voxel_size_m (" + std::to_string(voxel_size_m) + ")");
@@ -136,6 +143,13 @@ uint64_t packKey(int64_t x, int64_t y, int64_t z)
     return (static_cast<uint64_t>((x + kKeyOffset) & kKeyMask) << (2 * kKeyBits)) |
            (static_cast<uint64_t>((y + kKeyOffset) & kKeyMask) << kKeyBits) |
            static_cast<uint64_t>((z + kKeyOffset) & kKeyMask);
+}
+
+VoxelIndex unpackKey(uint64_t k)
+{
+    return {static_cast<int64_t>((k >> (2 * kKeyBits)) & kKeyMask) - kKeyOffset,
+            static_cast<int64_t>((k >> kKeyBits) & kKeyMask) - kKeyOffset,
+            static_cast<int64_t>(k & kKeyMask) - kKeyOffset};
 }
 
 /// Accumulated depth points of one voxel.
@@ -173,6 +187,17 @@ struct MapCand
     bool member;
 };
 
+/// The extent bound of a region grown in the voxel map: within radius of a seed point (and in
+/// the seeds' box grown by the radius, a cheap test first).
+struct SeedBall
+{
+    SeedBall(const std::vector<Eigen::Vector3f>& seed_points, double radius_m);
+    bool contains(const Eigen::Vector3f& c) const;
+    std::vector<Eigen::Vector3f> points;
+    float r2;
+    Eigen::Vector3f lo, hi;
+};
+
 /// The decimated points of one keyframe.
 struct FrameGrid
 {
@@ -185,16 +210,96 @@ struct FrameGrid
 };
 }  // namespace
 
+namespace
+{
+/// What the processing of a keyframe needs, taken in update() (a snapshot: the worker never
+/// touches the backend or the step).
+struct KeyframeJob
+{
+    std::shared_ptr<const core::RgbdFrame> frame;
+    mrpt::poses::CPose3D T_world_camera;
+    size_t step_index = 0;  ///< seeds the plane RANSAC
+    std::string source;     ///< names the step in errors
+    /// The dynamic landmarks of the estimate, in the backend's order.
+    std::vector<core::LandmarkEstimate> dynamic;
+    /// Pixels (u, v) of the step's observations associated with a dynamic landmark, in order.
+    std::vector<std::pair<double, double>> dynamic_px;
+};
+
+/// CPU seconds of the calling thread.
+double threadCpuSeconds()
+{
+    timespec ts{};
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+    return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+}  // namespace
+
 struct StaticMap::Impl
 {
     StaticMapParams p;
     std::unordered_map<uint64_t, Voxel> voxels;
     std::unique_ptr<octomap::OcTree> octree;
     std::vector<StructurePlane> planes;
-    std::vector<core::LandmarkEstimate> last_landmarks;
+    // ---- Caller's side (update(), write(), queries; never touched by the worker).
+    /// The dynamic landmarks of the latest estimate: what write() applies (final exclusions).
+    std::vector<core::LandmarkEstimate> last_dynamic;
     bool have_keyframe = false;
     mrpt::poses::CPose3D last_keyframe_pose;
     size_t frames_since_keyframe = 0;
+    size_t frames = 0;
+    core::MapPoints final_points;
+    bool written = false;
+    /// Seconds the caller waited for the worker (full queue in update(), drain in write()).
+    double t_queue_wait = 0;
+
+    // ---- The queue of keyframes (async): one worker thread processes them in order.
+    std::thread worker;
+    mutable std::mutex mtx;
+    mutable std::condition_variable cv_job, cv_done;
+    std::deque<KeyframeJob> queue;
+    bool busy = false, stop = false;
+    /// The first failure of the keyframe processing (sticky until reset): thrown by update()
+    /// and write(). Later keyframes are dropped.
+    std::string error;
+    /// CPU seconds of the keyframe processing (worker thread, or caller when not async).
+    double t_worker_cpu = 0;
+    size_t fail_at_keyframe = 0;
+    std::string fail_message;
+
+    ~Impl() { stopWorker(); }
+    void submit(KeyframeJob&& job);
+    void workerLoop();
+    /// Processes one keyframe; throws runtime_error naming the step.
+    void runJob(const KeyframeJob& job);
+    /// Waits until the queue is empty and the worker idle.
+    void drain() const
+    {
+        std::unique_lock<std::mutex> lk(mtx);
+        cv_done.wait(lk, [&] { return queue.empty() && !busy; });
+    }
+    void throwIfFailed() const
+    {
+        std::lock_guard<std::mutex> lk(mtx);
+        if (!error.empty()) throw std::runtime_error(error);
+    }
+    /// Ends the worker (the keyframe in progress is finished, queued ones are dropped).
+    void stopWorker()
+    {
+        {
+            std::lock_guard<std::mutex> lk(mtx);
+            stop = true;
+            queue.clear();
+        }
+        cv_job.notify_all();
+        if (worker.joinable()) worker.join();
+        std::lock_guard<std::mutex> lk(mtx);
+        stop = false;
+        busy = false;
+    }
+
+    // ---- The map (the worker's side while keyframes are queued).
+    void processKeyframe(const KeyframeJob& job);
     /// Appeared: voxels that reached change_min_keyframes, not yet in a large enough cluster;
     /// and the seeds of accepted clusters (grown again in write()). Ordered: deterministic.
     std::set<uint64_t> pending_seeds, change_seeds;
@@ -224,12 +329,21 @@ struct StaticMap::Impl
     }
     Stats stats;
     double t_integration = 0, t_segmentation = 0, t_export = 0;
-    core::MapPoints final_points;
-    bool written = false;
+    /// Sub-stages: decimated grid and voxel insertion, plane detection, frame segmentation,
+    /// removal from the voxel map (dynamic landmarks' places).
+    double t_insert = 0, t_planes = 0, t_segment = 0, t_remove = 0;
+    /// Part of t_insert spent growing appeared objects (also in stats.change_seconds).
+    double t_appeared = 0;
     mrpt::system::COutputLogger* log = nullptr;
 
+    /// Clears map and queue state (the worker must be stopped).
     void reset()
     {
+        error.clear();
+        frames = 0;
+        last_dynamic.clear();
+        written = false;
+        final_points = {};
         voxels.clear();
         blocks.clear();
         octree = std::make_unique<octomap::OcTree>(p.octomap_resolution_m);
@@ -288,15 +402,13 @@ struct StaticMap::Impl
     void detectPlanes(const FrameGrid& g, size_t frame_index);
     void mergePlane(const StructurePlane& pl);
     void segmentFrame(const core::RgbdFrame& f, const mrpt::poses::CPose3D& T_wc,
-                      const core::Step& step, const core::Backend& backend,
-                      const std::vector<core::LandmarkEstimate>& lms, FrameGrid& g) const;
+                      const KeyframeJob& job, FrameGrid& g) const;
     void integrate(const core::RgbdFrame& f, const mrpt::poses::CPose3D& T_wc, FrameGrid& g);
     size_t removeMappedObjects(const std::vector<core::LandmarkEstimate>& lms);
     /// Region growing in the voxel map from seed voxels (seed_points bound the extent); returns
     /// the member keys, sorted.
-    void growInMap(const std::vector<uint64_t>& seed_keys,
-                   const std::vector<Eigen::Vector3f>& seed_points,
-                   std::vector<MapCand>& cands) const;
+    void growInMap(const std::vector<uint64_t>& seed_keys, const SeedBall& ball,
+                   std::vector<MapCand>& members) const;
     /// Appeared evidence of a point: its OctoMap cell confidently free, no occupied neighbour.
     bool inAppearedCell(
         const Eigen::Vector3f& q,
@@ -476,10 +588,9 @@ void StaticMap::Impl::detectPlanes(const FrameGrid& g, size_t frame_index)
 }
 
 void StaticMap::Impl::segmentFrame(const core::RgbdFrame& f, const mrpt::poses::CPose3D& T_wc,
-                                   const core::Step& step, const core::Backend& backend,
-                                   const std::vector<core::LandmarkEstimate>& lms,
-                                   FrameGrid& g) const
+                                   const KeyframeJob& job, FrameGrid& g) const
 {
+    const auto& lms = job.dynamic;
     const int s = p.depth_stride_px;
     // Seeds: grid cells with a surface, and the 3-D places they stand for.
     std::vector<size_t> seed_cells;
@@ -490,14 +601,10 @@ void StaticMap::Impl::segmentFrame(const core::RgbdFrame& f, const mrpt::poses::
     if (dyn.empty()) return;
 
     // (a) pixels of this frame's observations associated with a dynamic landmark
-    const auto assoc = backend.associations();
-    for (size_t k = 0; k < assoc.size() && k < step.observations.size(); ++k)
+    for (const auto& [u_px, v_px] : job.dynamic_px)
     {
-        if (assoc[k] == core::kNoId || !dyn.count(assoc[k])) continue;
-        const auto& o = step.observations[k];
-        if (!std::isfinite(o.u_px) || !std::isfinite(o.v_px)) continue;
-        const int gx0 = static_cast<int>(std::lround(o.u_px / s));
-        const int gy0 = static_cast<int>(std::lround(o.v_px / s));
+        const int gx0 = static_cast<int>(std::lround(u_px / s));
+        const int gy0 = static_cast<int>(std::lround(v_px / s));
         // nearest valid cell within one cell
         size_t best = std::numeric_limits<size_t>::max();
         int best_d2 = 100;
@@ -674,6 +781,7 @@ void StaticMap::Impl::integrate(const core::RgbdFrame& f, const mrpt::poses::CPo
     {
         const auto t_app = Clock::now();
         excludeAppeared(false);
+        t_appeared += secondsSince(t_app);
         stats.change_seconds += secondsSince(t_app);
     }
     const auto t_oct = Clock::now();
@@ -725,85 +833,88 @@ void StaticMap::Impl::insertRays(const octomap::Pointcloud& cloud, const octomap
     for (const auto& k : occupied) octree->updateNode(k, true, true);
 }
 
-void StaticMap::Impl::growInMap(const std::vector<uint64_t>& seed_keys,
-                                const std::vector<Eigen::Vector3f>& seed_points,
-                                std::vector<MapCand>& cands) const
+SeedBall::SeedBall(const std::vector<Eigen::Vector3f>& seed_points, double radius_m)
+    : points(seed_points), r2(static_cast<float>(radius_m * radius_m))
 {
-    // Candidates: voxels within segment_max_radius_m of a seed, indexed by link-sized cells.
-    const float r2 = static_cast<float>(p.segment_max_radius_m * p.segment_max_radius_m);
-    const double cell = p.map_link_m;
-    using Cand = MapCand;
-    cands.clear();
-    // Bounding box of the seeds grown by the radius: a cheap test before the distances.
-    Eigen::Vector3f lo = Eigen::Vector3f::Constant(std::numeric_limits<float>::max());
-    Eigen::Vector3f hi = -lo;
-    for (const auto& sp : seed_points)
+    lo = Eigen::Vector3f::Constant(std::numeric_limits<float>::max());
+    hi = -lo;
+    for (const auto& sp : points)
     {
         lo = lo.cwiseMin(sp);
         hi = hi.cwiseMax(sp);
     }
-    lo.array() -= static_cast<float>(p.segment_max_radius_m);
-    hi.array() += static_cast<float>(p.segment_max_radius_m);
-    std::map<uint64_t, size_t> cand_of_key;
-    for (const auto& kv : voxels)
-    {
-        const Eigen::Vector3f c = kv.second.centroid();
-        if ((c.array() < lo.array()).any() || (c.array() > hi.array()).any()) continue;
-        bool near = false;
-        for (const auto& sp : seed_points)
-            if ((c - sp).squaredNorm() <= r2)
+    lo.array() -= static_cast<float>(radius_m);
+    hi.array() += static_cast<float>(radius_m);
+}
+
+bool SeedBall::contains(const Eigen::Vector3f& c) const
+{
+    if ((c.array() < lo.array()).any() || (c.array() > hi.array()).any()) return false;
+    for (const auto& sp : points)
+        if ((c - sp).squaredNorm() <= r2) return true;
+    return false;
+}
+
+void StaticMap::Impl::growInMap(const std::vector<uint64_t>& seed_keys, const SeedBall& ball,
+                                std::vector<MapCand>& members) const
+{
+    // Candidates: voxels within segment_max_radius_m of a seed point. Growth from the seed
+    // voxels over centroids closer than map_link_m, structure voxels terminal. The neighbours of
+    // a voxel are looked up in the voxel map at the index offsets whose voxel boxes are closer
+    // than the link, so the cost follows the region grown, not the map size (the region is the
+    // same as over all candidates: reachability does not depend on the visiting order).
+    members.clear();
+    const float link2 = static_cast<float>(p.map_link_m * p.map_link_m);
+    const int reach = static_cast<int>(std::floor(p.map_link_m / p.voxel_size_m)) + 1;
+    std::vector<VoxelIndex> offsets;
+    for (int dz = -reach; dz <= reach; ++dz)
+        for (int dy = -reach; dy <= reach; ++dy)
+            for (int dx = -reach; dx <= reach; ++dx)
             {
-                near = true;
-                break;
+                auto gap = [&](int d) { return std::max(0, std::abs(d) - 1) * p.voxel_size_m; };
+                const double g2 = gap(dx) * gap(dx) + gap(dy) * gap(dy) + gap(dz) * gap(dz);
+                if (g2 <= p.map_link_m * p.map_link_m && (dx || dy || dz))
+                    offsets.push_back({dx, dy, dz});
             }
-        if (near) cands.push_back({kv.first, c, isStructure(c), false});
-    }
-    // Sort so that the result does not depend on the hash map's order.
-    std::sort(cands.begin(), cands.end(),
-              [](const Cand& a, const Cand& b) { return a.key < b.key; });
-    std::map<uint64_t, std::vector<size_t>> grid;
-    auto cellKey = [&](const Eigen::Vector3f& c, int dx, int dy, int dz)
-    {
-        return packKey(static_cast<int64_t>(std::floor(c.x() / cell)) + dx,
-                       static_cast<int64_t>(std::floor(c.y() / cell)) + dy,
-                       static_cast<int64_t>(std::floor(c.z() / cell)) + dz);
-    };
-    for (size_t i = 0; i < cands.size(); ++i)
-    {
-        grid[cellKey(cands[i].c, 0, 0, 0)].push_back(i);
-        cand_of_key[cands[i].key] = i;
-    }
+    std::unordered_map<uint64_t, uint8_t> seen;  // 1 = member, 0 = outside the balls
     std::deque<size_t> queue;
+    auto take = [&](uint64_t key, const Eigen::Vector3f& c)
+    {
+        const bool structure = isStructure(c);
+        members.push_back({key, c, structure, true});
+        if (!structure) queue.push_back(members.size() - 1);
+    };
     for (uint64_t k : seed_keys)
     {
-        const auto it = cand_of_key.find(k);
-        if (it == cand_of_key.end()) continue;
-        Cand& c = cands[it->second];
-        if (c.member) continue;
-        c.member = true;
-        if (!c.structure) queue.push_back(it->second);
+        const auto it = voxels.find(k);
+        if (it == voxels.end() || seen.count(k)) continue;
+        const Eigen::Vector3f c = it->second.centroid();
+        if (!ball.contains(c)) continue;
+        seen[k] = 1;
+        take(k, c);
     }
-    const float link2 = static_cast<float>(p.map_link_m * p.map_link_m);
     while (!queue.empty())
     {
         const size_t i = queue.front();
         queue.pop_front();
-        const Eigen::Vector3f ci = cands[i].c;
-        for (int dz = -1; dz <= 1; ++dz)
-            for (int dy = -1; dy <= 1; ++dy)
-                for (int dx = -1; dx <= 1; ++dx)
-                {
-                    const auto it = grid.find(cellKey(ci, dx, dy, dz));
-                    if (it == grid.end()) continue;
-                    for (size_t j : it->second)
-                    {
-                        Cand& cj = cands[j];
-                        if (cj.member || (cj.c - ci).squaredNorm() > link2) continue;
-                        cj.member = true;
-                        if (!cj.structure) queue.push_back(j);
-                    }
-                }
+        const Eigen::Vector3f ci = members[i].c;
+        const VoxelIndex vi = unpackKey(members[i].key);
+        for (const auto& o : offsets)
+        {
+            const uint64_t nk = packKey(vi.x + o.x, vi.y + o.y, vi.z + o.z);
+            const auto it = voxels.find(nk);
+            if (it == voxels.end()) continue;
+            if (seen.count(nk)) continue;  // a member, or outside the seeds' balls
+            const Eigen::Vector3f cj = it->second.centroid();
+            if ((cj - ci).squaredNorm() > link2) continue;
+            const bool candidate = ball.contains(cj);
+            seen.emplace(nk, candidate ? 1 : 0);
+            if (candidate) take(nk, cj);
+        }
     }
+    // Sorted, so that the result does not depend on the visiting order.
+    std::sort(members.begin(), members.end(),
+              [](const MapCand& a, const MapCand& b) { return a.key < b.key; });
 }
 
 bool StaticMap::Impl::inAppearedCell(
@@ -895,7 +1006,7 @@ size_t StaticMap::Impl::excludeAppeared(bool all)
     std::vector<Eigen::Vector3f> seed_points;
     for (const auto& kv : coarse) seed_points.push_back(kv.second);
     std::vector<MapCand> cands;
-    growInMap(seed_keys, seed_points, cands);
+    growInMap(seed_keys, SeedBall(seed_points, p.segment_max_radius_m), cands);
     // The members stay in the voxel map (so that the object's later points land in excluded
     // voxels) but are never exported; the OctoMap keeps what ray casting gives.
     size_t n = 0;
@@ -1028,8 +1139,10 @@ size_t StaticMap::Impl::removeMappedObjects(const std::vector<core::LandmarkEsti
     }
     if (seed_keys.empty()) return 0;
     std::vector<MapCand> cands;
-    growInMap(seed_keys, seed_points, cands);
-    // Remove the members; their octree cells become free unless a remaining voxel is inside.
+    const SeedBall ball(seed_points, p.segment_max_radius_m);
+    growInMap(seed_keys, ball, cands);
+    // Remove the members; their octree cells become free unless a remaining voxel of the grown
+    // region's extent (a candidate that was not taken) has its centroid inside.
     std::map<octomap::OcTreeKey, bool,
              bool (*)(const octomap::OcTreeKey&, const octomap::OcTreeKey&)>
         cells([](const octomap::OcTreeKey& a, const octomap::OcTreeKey& b)
@@ -1037,22 +1150,37 @@ size_t StaticMap::Impl::removeMappedObjects(const std::vector<core::LandmarkEsti
     size_t removed = 0;
     for (const auto& c : cands)
     {
-        if (!c.member) continue;
         eraseVoxel(c.key);
         ++removed;
         octomap::OcTreeKey ok;
         if (octree->coordToKeyChecked(octomap::point3d(c.c.x(), c.c.y(), c.c.z()), ok))
             cells[ok] = true;
     }
-    for (const auto& c : cands)
+    const double res = octree->getResolution();
+    const double inv = 1.0 / p.voxel_size_m;
+    for (auto& kv : cells)
     {
-        if (c.member) continue;
-        octomap::OcTreeKey ok;
-        if (octree->coordToKeyChecked(octomap::point3d(c.c.x(), c.c.y(), c.c.z()), ok))
+        // the voxels that may hold a centroid in this cell (one voxel of margin for rounding)
+        const octomap::point3d ctr = octree->keyToCoord(kv.first);
+        int64_t lo[3], hi[3];
+        for (int a = 0; a < 3; ++a)
         {
-            const auto it = cells.find(ok);
-            if (it != cells.end()) it->second = false;
+            lo[a] = static_cast<int64_t>(std::floor((ctr(a) - 0.5 * res) * inv)) - 1;
+            hi[a] = static_cast<int64_t>(std::floor((ctr(a) + 0.5 * res) * inv)) + 1;
         }
+        for (int64_t z = lo[2]; z <= hi[2] && kv.second; ++z)
+            for (int64_t y = lo[1]; y <= hi[1] && kv.second; ++y)
+                for (int64_t x = lo[0]; x <= hi[0] && kv.second; ++x)
+                {
+                    const auto it = voxels.find(packKey(x, y, z));
+                    if (it == voxels.end()) continue;
+                    const Eigen::Vector3f c = it->second.centroid();
+                    if (!ball.contains(c)) continue;
+                    octomap::OcTreeKey ok;
+                    if (octree->coordToKeyChecked(octomap::point3d(c.x(), c.y(), c.z()), ok) &&
+                        ok == kv.first)
+                        kv.second = false;
+                }
     }
     // Free, but not confidently free: the removal is no observation of empty space, so it gives
     // no appeared evidence (the surface still there) and no vanished drop; rays through the cell
@@ -1092,15 +1220,132 @@ core::MapPoints StaticMap::Impl::points() const
 // --------------------------------------------------------------------------------------------
 // StaticMap
 // --------------------------------------------------------------------------------------------
+// --------------------------------------------------------------------------------------------
+// Keyframe queue (docs/mapping.md "Worker thread")
+// --------------------------------------------------------------------------------------------
+void StaticMap::Impl::processKeyframe(const KeyframeJob& job)
+{
+    ++stats.keyframes;
+    if (fail_at_keyframe != 0 && stats.keyframes == fail_at_keyframe)
+        throw std::runtime_error(fail_message);
+    const core::RgbdFrame& f = *job.frame;
+    const mrpt::poses::CPose3D& T_world_camera = job.T_world_camera;
+
+    auto t0 = Clock::now();
+    FrameGrid g;
+    buildGrid(f, T_world_camera, g);
+    t_integration += secondsSince(t0);
+    t_insert += secondsSince(t0);
+
+    t0 = Clock::now();
+    detectPlanes(g, job.step_index);
+    for (size_t i = 0; i < g.depth.size(); ++i)
+        if (g.depth[i] > 0) g.structure[i] = isStructure(g.p_world[i]) ? 1 : 0;
+    t_planes += secondsSince(t0);
+    if (p.exclude_dynamic)
+    {
+        const auto t1 = Clock::now();
+        segmentFrame(f, T_world_camera, job, g);
+        const auto t2 = Clock::now();
+        removeMappedObjects(job.dynamic);
+        t_segment += std::chrono::duration<double>(t2 - t1).count();
+        t_remove += secondsSince(t2);
+    }
+    t_segmentation += secondsSince(t0);
+
+    t0 = Clock::now();
+    if (p.exclude_dynamic && p.detect_vanished &&
+        stats.keyframes % static_cast<size_t>(p.vanish_every_n_keyframes) == 0)
+        seeThrough(f, T_world_camera, g);
+    stats.change_seconds += secondsSince(t0);
+    t_segmentation += secondsSince(t0);
+
+    t0 = Clock::now();
+    integrate(f, T_world_camera, g);
+    t_integration += secondsSince(t0);
+    t_insert += secondsSince(t0);
+}
+
+void StaticMap::Impl::runJob(const KeyframeJob& job)
+{
+    const double c0 = threadCpuSeconds();
+    std::string what;
+    try
+    {
+        processKeyframe(job);
+    }
+    catch (const std::exception& e)
+    {
+        what = e.what();
+    }
+    catch (...)
+    {
+        what = "unknown exception";
+    }
+    std::lock_guard<std::mutex> lk(mtx);
+    t_worker_cpu += threadCpuSeconds() - c0;
+    if (!what.empty() && error.empty())
+    {
+        error = "static_map: keyframe of " + job.source + ": " + what;
+        queue.clear();  // the map is incomplete: nothing more is integrated
+    }
+}
+
+void StaticMap::Impl::workerLoop()
+{
+    std::unique_lock<std::mutex> lk(mtx);
+    for (;;)
+    {
+        cv_job.wait(lk, [&] { return stop || !queue.empty(); });
+        if (stop) break;
+        KeyframeJob job = std::move(queue.front());
+        queue.pop_front();
+        busy = true;
+        lk.unlock();
+        cv_done.notify_all();  // room in the queue
+        runJob(job);
+        job = {};  // the frame is released outside the lock
+        lk.lock();
+        busy = false;
+        cv_done.notify_all();
+    }
+    busy = false;
+    cv_done.notify_all();
+}
+
+void StaticMap::Impl::submit(KeyframeJob&& job)
+{
+    if (!p.async)
+    {
+        runJob(job);
+        throwIfFailed();
+        return;
+    }
+    if (!worker.joinable()) worker = std::thread([this] { workerLoop(); });
+    std::unique_lock<std::mutex> lk(mtx);
+    const auto t0 = Clock::now();
+    const size_t max_queued = static_cast<size_t>(p.async_max_queued_keyframes);
+    cv_done.wait(lk, [&] { return queue.size() < max_queued || !error.empty(); });
+    t_queue_wait += secondsSince(t0);
+    if (!error.empty()) throw std::runtime_error(error);
+    queue.push_back(std::move(job));
+    lk.unlock();
+    cv_job.notify_one();
+}
+
+// --------------------------------------------------------------------------------------------
+// StaticMap
+// --------------------------------------------------------------------------------------------
 StaticMap::StaticMap() : impl_(std::make_unique<Impl>())
 {
     impl_->log = this;
     impl_->reset();
 }
-StaticMap::~StaticMap() = default;
+StaticMap::~StaticMap() = default;  // ~Impl joins the worker
 
 void StaticMap::configure(const core::Config& cfg, const std::string& section)
 {
+    impl_->stopWorker();
     impl_->p.load(cfg, section);
     impl_->reset();
 }
@@ -1116,6 +1361,7 @@ void StaticMap::setParams(const StaticMapParams& p)
     {
         throw std::invalid_argument(e.what());
     }
+    impl_->stopWorker();
     impl_->p = p;
     impl_->reset();
 }
@@ -1125,12 +1371,23 @@ const StaticMapParams& StaticMap::params() const
     return impl_->p;
 }
 
+void StaticMap::failAtKeyframeForTest(size_t keyframe, const std::string& message)
+{
+    impl_->drain();
+    impl_->fail_at_keyframe = keyframe;
+    impl_->fail_message = message;
+}
+
 void StaticMap::update(const core::Step& step, const core::Backend& backend)
 {
     auto& m = *impl_;
-    ++m.stats.frames;
-    // The latest estimate is what write() applies (final exclusions).
-    m.last_landmarks = backend.landmarks();
+    m.throwIfFailed();
+    ++m.frames;
+    // The latest estimate is what write() applies (final exclusions); only the dynamic
+    // landmarks are used.
+    m.last_dynamic.clear();
+    for (auto& l : backend.landmarks())
+        if (l.cls == core::LandmarkClass::Dynamic) m.last_dynamic.push_back(std::move(l));
     m.written = false;
     if (!step.rgbd) return;
     const core::RgbdFrame& f = *step.rgbd;
@@ -1152,35 +1409,28 @@ void StaticMap::update(const core::Step& step, const core::Backend& backend)
     m.have_keyframe = true;
     m.last_keyframe_pose = T_world_camera;
     m.frames_since_keyframe = 0;
-    ++m.stats.keyframes;
-    m.written = false;
 
-    auto t0 = Clock::now();
-    FrameGrid g;
-    m.buildGrid(f, T_world_camera, g);
-    m.t_integration += secondsSince(t0);
-
-    t0 = Clock::now();
-    m.detectPlanes(g, step.index);
-    for (size_t i = 0; i < g.depth.size(); ++i)
-        if (g.depth[i] > 0) g.structure[i] = m.isStructure(g.p_world[i]) ? 1 : 0;
-    if (m.p.exclude_dynamic)
+    // The snapshot of what the keyframe needs.
+    KeyframeJob job;
+    job.frame = step.rgbd;
+    job.T_world_camera = T_world_camera;
+    job.step_index = step.index;
+    job.source = step.source;
+    if (m.p.exclude_dynamic && !m.last_dynamic.empty())
     {
-        m.segmentFrame(f, T_world_camera, step, backend, m.last_landmarks, g);
-        m.removeMappedObjects(m.last_landmarks);
+        job.dynamic = m.last_dynamic;
+        std::set<core::LandmarkId> ids;
+        for (const auto& l : job.dynamic) ids.insert(l.id);
+        const auto assoc = backend.associations();
+        for (size_t k = 0; k < assoc.size() && k < step.observations.size(); ++k)
+        {
+            if (assoc[k] == core::kNoId || !ids.count(assoc[k])) continue;
+            const auto& o = step.observations[k];
+            if (!std::isfinite(o.u_px) || !std::isfinite(o.v_px)) continue;
+            job.dynamic_px.emplace_back(o.u_px, o.v_px);
+        }
     }
-    m.t_segmentation += secondsSince(t0);
-
-    t0 = Clock::now();
-    if (m.p.exclude_dynamic && m.p.detect_vanished &&
-        m.stats.keyframes % static_cast<size_t>(m.p.vanish_every_n_keyframes) == 0)
-        m.seeThrough(f, T_world_camera, g);
-    m.stats.change_seconds += secondsSince(t0);
-    m.t_segmentation += secondsSince(t0);
-
-    t0 = Clock::now();
-    m.integrate(f, T_world_camera, g);
-    m.t_integration += secondsSince(t0);
+    m.submit(std::move(job));
 }
 
 namespace
@@ -1214,9 +1464,13 @@ std::vector<std::string> StaticMap::write(const std::string& out_dir)
 {
     auto& m = *impl_;
     auto t0 = Clock::now();
+    m.drain();
+    m.throwIfFailed();
+    m.t_queue_wait += secondsSince(t0);
+    t0 = Clock::now();
     if (m.p.exclude_dynamic)
     {
-        m.removeMappedObjects(m.last_landmarks);
+        m.removeMappedObjects(m.last_dynamic);
         if (m.p.detect_appeared) m.excludeAppeared(true);
         if (m.p.detect_vanished) m.dropVanished();
     }
@@ -1282,36 +1536,50 @@ std::vector<std::string> StaticMap::write(const std::string& out_dir)
                               << " hi=" << pl.hi.transpose() << " support=" << pl.support);
     MRPT_LOG_INFO_STREAM("static map: "
                          << m.final_points.xyz.size() << " points, " << m.octree->getNumLeafNodes()
-                         << " octree leaves, " << m.stats.keyframes << " keyframes of "
-                         << m.stats.frames << " frames, " << m.stats.voxels_removed
-                         << " voxels removed as dynamic, " << m.stats.voxels_changed
-                         << " as appeared (" << m.change_seeds.size() << " seeds), "
-                         << m.stats.voxels_vanished << " as vanished; change detection "
-                         << m.stats.change_seconds << " s");
+                         << " octree leaves, " << m.stats.keyframes << " keyframes of " << m.frames
+                         << " frames, " << m.stats.voxels_removed << " voxels removed as dynamic, "
+                         << m.stats.voxels_changed << " as appeared (" << m.change_seeds.size()
+                         << " seeds), " << m.stats.voxels_vanished
+                         << " as vanished; change detection " << m.stats.change_seconds << " s");
     return {"map_static.pcd", "map_static.ply", "map_static.bt", "map_static.ot"};
 }
 
 core::MapPoints StaticMap::staticPoints() const
 {
+    impl_->drain();
     if (impl_->written) return impl_->final_points;
     return {};
 }
 
 core::MapPoints StaticMap::currentPoints() const
 {
+    impl_->drain();
     return impl_->points();
 }
 
 core::StageSeconds StaticMap::stageSeconds() const
 {
-    return {{"integration", impl_->t_integration},
-            {"segmentation", impl_->t_segmentation},
-            {"export", impl_->t_export}};
+    const auto& m = *impl_;
+    m.drain();
+    std::lock_guard<std::mutex> lk(m.mtx);
+    return {{"integration", m.t_integration},
+            {"segmentation", m.t_segmentation},
+            {"export", m.t_export},
+            {"map_insert", m.t_insert - m.stats.octomap_seconds - m.t_appeared},
+            {"map_octomap", m.stats.octomap_seconds},
+            {"map_planes", m.t_planes},
+            {"map_segment", m.t_segment},
+            {"map_remove", m.t_remove},
+            {"map_change", m.stats.change_seconds},
+            {"map_worker_cpu", m.t_worker_cpu},
+            {"map_queue_wait", m.t_queue_wait}};
 }
 
 StaticMap::Stats StaticMap::stats() const
 {
+    impl_->drain();
     Stats s = impl_->stats;
+    s.frames = impl_->frames;
     s.voxels = impl_->voxels.size();
     s.structure_planes = impl_->planes.size();
     return s;

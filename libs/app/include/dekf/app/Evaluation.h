@@ -50,6 +50,11 @@ struct EvaluationParams
     double rgbd_max_view_depth_m = 4.0;
     /// Object "seen at its new place": its label covers at least this share of the label image.
     double rgbd_min_label_share = 0.01;
+    /// Ingoing is expected only for a moved object with at least rgbd_min_reobservable_landmarks
+    /// of its mapped landmarks re-observable at the new place (MoveVisibility): a landmark
+    /// seen from the far side, or only at grazing angles, cannot be recognised by appearance.
+    int rgbd_min_reobservable_landmarks = 3;
+    double rgbd_reidentify_angle_deg = 35.0;
     /// Static landmarks with fewer observations on their surface are not evaluated.
     int rgbd_landmark_min_observations = 2;
     /// Map contamination: a moved object's volume is grown by this margin...

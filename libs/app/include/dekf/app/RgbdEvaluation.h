@@ -58,6 +58,9 @@ struct LandmarkTruthTrack
     /// RMS distance of the true points from their mean (0 with fewer than 2).
     double spread() const;
     size_t n_total = 0;  ///< observations associated with the landmark
+    /// Sum of the unit vectors from the true point towards the camera, in the same frame as
+    /// sum_local, over the observations on `label` (the directions it was seen from).
+    Eigen::Vector3d sum_view_local = Eigen::Vector3d::Zero();
 };
 
 /// Per move (row of gt_moves.csv), frames after it in which the change could be seen.
@@ -65,6 +68,10 @@ struct MoveVisibility
 {
     size_t old_place_frames = 0;  ///< old box centre projected inside the image and depth range
     size_t new_place_frames = 0;  ///< object's label on >= rgbd_min_label_share of the pixels
+    /// Landmarks of the object mapped before the move that are re-observable at the new place
+    /// in >= rgbd_min_visible_frames frames: in the image and depth range, not occluded, and
+    /// seen within rgbd_reidentify_angle_deg of the mean direction they were mapped from.
+    size_t reobservable_landmarks = 0;
 };
 
 /// Change-detection figures of an RGB-D run.
@@ -75,6 +82,9 @@ struct RgbdDetection
     size_t moved_landmarks = 0;  ///< landmarks on an object first observed before its change
     size_t moved_landmarks_outgoing = 0;  ///< ... of them with a correct outgoing event
     size_t moved_landmarks_ingoing = 0;   ///< ... of them with a correct ingoing event
+    /// Moves seen at the new place but with too few re-observable landmarks (no ingoing
+    /// expected; MoveVisibility::reobservable_landmarks).
+    size_t ingoing_not_reobservable = 0;
 };
 
 /// Change detection from the landmark tracks, the moves, their visibility (same order as
@@ -86,7 +96,8 @@ struct RgbdDetection
 ///  - outgoing expected for a move/removal whose object had a landmark first observed before
 ///    F and whose old place was in view for >= min_visible_frames frames after F; found if one
 ///    of those landmarks got a correct outgoing event at a frame in [F, next change of the
-///    object); ingoing likewise for moves with the object seen at its new place;
+///    object); ingoing likewise for moves with the object seen at its new place and at least
+///    `min_reobservable` of its mapped landmarks re-observable there;
 ///  - with `ingoing_at_new_place` (landmark, move index), an ingoing event is correct only when
 ///    it also says the landmark's estimate lies at the object's new place (a wrong descriptor
 ///    match with a landmark of the moved object is not a detection).
@@ -95,7 +106,8 @@ RgbdDetection evaluateRgbdDetections(
     const std::vector<sim::GtMove>& moves, const std::vector<MoveVisibility>& visibility,
     const std::vector<core::StateEvent>& events, const std::vector<size_t>& step_frame,
     int min_visible_frames,
-    const std::function<bool(core::LandmarkId, size_t)>& ingoing_at_new_place = {});
+    const std::function<bool(core::LandmarkId, size_t)>& ingoing_at_new_place = {},
+    int min_reobservable = 0);
 
 /// A changed object's true volume (at its old or at its new place).
 struct ChangedVolume

@@ -39,13 +39,18 @@ struct RunResult
     /// association + filter = backend_s, mapping_s = the mapping stage's update(), export_s =
     /// writing every output (run files, map products, renders, plots).
     double ingest_s = 0, features_s = 0, association_s = 0, filter_s = 0, export_s = 0;
-    double evaluation_s = 0;             ///< ground-truth evaluation (not part of runtime_s)
+    double evaluation_s = 0;  ///< ground-truth evaluation (not part of runtime_s)
+    /// CPU time of the mapping stage's own worker thread, when it has one (static_map with
+    /// async = true: mapping_s is then only the hand-over in the main loop).
+    double mapping_worker_s = 0;
     double peak_rss_mb = 0;              ///< process peak resident set size (getrusage ru_maxrss)
     size_t map_points = 0;               ///< points of the mapping stage's static map
     std::vector<size_t> landmark_count;  ///< landmarks with a filter after each step
+    /// Backend statistics after each step (steps.csv); may be empty.
+    std::vector<core::BackendStats> step_stats;
 };
 
-/// Writes trajectory.tum, landmarks.csv and events.csv into `dir`.
+/// Writes trajectory.tum, landmarks.csv, events.csv and (with step_stats) steps.csv into `dir`.
 void writeRunFiles(const RunResult& r, const std::string& dir);
 /// Summary fields common to dekf-slam and dekf-experiment.
 core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>& ev,

@@ -23,6 +23,7 @@
 
 #include <map>
 #include <optional>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -107,6 +108,10 @@ struct BackendParams
     /// ingoing_group_tolerance_m at the new places (evidence of the last
     /// ingoing_group_window_steps steps). 1: each landmark on its own.
     int ingoing_min_group = 1;
+    /// Steps with an RGB-D frame: a gate failure is no move evidence while the landmark's old
+    /// place is in view and its depth still shows the landmark's surface (a look-alike was
+    /// matched, the landmark did not move).
+    bool ingoing_old_place_check = false;
     double ingoing_group_extent_m = 1.5;
     double ingoing_group_tolerance_m = 0.05;
     int ingoing_group_window_steps = 10;
@@ -119,8 +124,33 @@ struct BackendParams
     /// Cap on the landmarks added per step (0: no cap); spread and response as above.
     int max_new_per_step = 0;
     /// Bound on the landmarks with a filter (main filter plus individual ones); when full, no
-    /// new landmarks (0: no bound).
+    /// new landmarks unless evict_when_full (0: no bound).
     int max_landmarks = 0;
+    /// Descriptor mode: new landmarks are created only while fewer than this many observations
+    /// of the step match a known landmark (and pass the gate), and only as many as are missing
+    /// (within max_new_per_step): the map grows where the robot needs landmarks, not at the
+    /// detector's rate. 0: off (every unmatched observation is a candidate).
+    int target_matched_per_step = 0;
+    /// With max_landmarks reached and landmarks needed: the static landmarks with the fewest
+    /// accepted observations (then unseen for the longest; at least prune_window_steps) leave
+    /// the main filter to make room. They stay in the map as parked points (position and
+    /// covariance frozen): found again within the gate they re-enter the filter, and their
+    /// places are still checked for outgoing evidence; forget_lost_steps forgets them.
+    /// false: no new landmarks when full.
+    bool evict_when_full = false;
+    /// Steps with an RGB-D frame: a static landmark found (matched within the gate) in fewer
+    /// than quality_min_ratio of the steps in which its place was in view with its surface
+    /// still there, after quality_min_attempts such steps, is unreliable (an occlusion corner,
+    /// a texture seen at a grazing angle) and leaves the main filter. 0: off.
+    double quality_min_ratio = 0.0;
+    /// Steps with an RGB-D frame: a landmark is expected in view (outgoing and quality
+    /// evidence) only when the sensor sees it within this angle of the mean direction it was
+    /// accepted from (appearance and depth edges change with the viewpoint). 180: off.
+    double expected_view_angle_deg = 180.0;
+    /// Occlusion-aware expected set: a depth window with fewer valid pixels than this share
+    /// gives no evidence (grazing surfaces lose their depth; the rest is background). 0: any.
+    double depth_min_valid_fraction = 0.0;
+    int quality_min_attempts = 10;
     /// Pruning: a static landmark accepted by the gate fewer than prune_min_observations times
     /// within prune_window_steps steps after its creation is removed (marginalised). 0: off.
     /// With descriptors, a landmark also needs that many accepted observations before a gate
@@ -166,6 +196,8 @@ class DynamicEkfBackend : public core::Backend
     const EkfSlam& mainFilter() const { return main_; }
     /// Landmarks removed by pruning so far.
     size_t prunedLandmarks() const { return pruned_; }
+    /// Landmarks removed to make room under max_landmarks (evict_when_full).
+    size_t evictedLandmarks() const { return evicted_; }
     /// Individual filters (dynamic landmarks currently tracked).
     size_t individualFilters() const
     {
@@ -201,8 +233,18 @@ class DynamicEkfBackend : public core::Backend
         /// Descriptor association: kept views (rows) and how often each one was the nearest.
         std::vector<std::vector<float>> desc;
         std::vector<int> desc_uses;
-        int weak_miss = 0;     ///< consecutive misses with the depth agreeing (RGB-D)
-        size_t n_acc = 0;      ///< observations accepted by a gate (pruning, confirmation)
+        int weak_miss = 0;  ///< consecutive misses with the depth agreeing (RGB-D)
+        size_t n_acc = 0;   ///< observations accepted by a gate (pruning, confirmation)
+        /// Match quality (RGB-D): steps in which it was expected with its surface in view
+        /// (matched or not), and those in which an observation matched it within the gate.
+        size_t attempts = 0, hits = 0;
+        /// Evicted from the main filter by the map bound but kept as a fixed map point
+        /// (last_p, last_P): re-enters the filter when found again within the gate, and its
+        /// place is still checked for outgoing evidence.
+        bool parked = false;
+        /// Sum of the unit vectors from the landmark towards the sensor over its accepted
+        /// observations (world frame): the directions it is known to be visible from.
+        Eigen::Vector3d view_sum = Eigen::Vector3d::Zero();
         Eigen::VectorXd ev_p;  ///< running mean of the gate-failing observations (world)
     };
 
@@ -260,6 +302,10 @@ class DynamicEkfBackend : public core::Backend
     int rgbdEvidence(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l, const Eigen::MatrixXd& R,
                      const core::Step& step) const;
     size_t filterLandmarks() const;
+    /// Removes up to `count` static landmarks unseen for the longest time (evict_when_full);
+    /// returns how many were removed.
+    size_t evictForRoom(size_t count, const std::set<core::LandmarkId>& seen,
+                        const core::Step& step);
 
     BackendParams params_;
     Policy policy_ = Policy::Dynamic;
@@ -279,6 +325,7 @@ class DynamicEkfBackend : public core::Backend
     std::vector<core::LandmarkId> assoc_;
     double t_assoc_s_ = 0, t_filter_s_ = 0;
     size_t pruned_ = 0;
+    size_t evicted_ = 0;
 };
 
 }  // namespace dekf::backend

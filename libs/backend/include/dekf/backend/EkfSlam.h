@@ -66,6 +66,9 @@ class EkfSlam
                       const mrpt::poses::CPose3D& T_robot_sensor);
     /// Removes a landmark by marginalisation (its rows and columns are deleted).
     void removeLandmark(Key k);
+    /// Removes several landmarks with one copy of the covariance (same result as removing
+    /// them one at a time).
+    void removeLandmarks(const std::vector<Key>& keys);
 
     /// Predicted observation of landmark k with Jacobians and innovation covariance S.
     struct Prediction

@@ -101,6 +101,14 @@ struct BackendStats
     size_t traditional_covariance_side = 0;  ///< N(l_s + l_d) Dim(l) + Dim(x)
     size_t observations_used = 0;
     size_t observations_gated = 0;
+    /// Cumulative counts for the per-step diagnostics (steps.csv): observations received,
+    /// observations associated with a known landmark, landmarks created.
+    size_t observations_seen = 0;
+    size_t observations_matched = 0;
+    size_t landmarks_created = 0;
+    /// Landmarks removed by pruning (weak) and by eviction (map bound), cumulative.
+    size_t landmarks_pruned = 0;
+    size_t landmarks_evicted = 0;
 };
 
 /// The estimator.

@@ -7,12 +7,17 @@
 
 #include <dekf/core/Stages.h>
 #include <dekf/frontend/RawlogReader.h>
+#include <mrpt/obs/CActionCollection.h>
+#include <mrpt/obs/CActionRobotMovement2D.h>
 #include <mrpt/obs/CObservationBearingRange.h>
+#include <mrpt/obs/CObservationOdometry.h>
 #include <mrpt/poses/CPose2D.h>
 
 #include <memory>
 #include <optional>
 #include <string>
+#include <utility>
+#include <vector>
 
 namespace dekf::frontend
 {
@@ -47,6 +52,42 @@ struct RangeBearingParams
     void load(const core::Config& cfg, const std::string& section);
 };
 
+/// Odometry records into motions, with the odometry keys of RangeBearingParams (`odometry`,
+/// `odometry_noise`, `odo_std_*`, `ticks_per_m`, `wheel_base_m`, `wheel_std_per_sqrt_m`).
+/// A `CActionRobotMovement2D` is one increment; a `CObservationOdometry` carries the cumulative
+/// pose and encoder ticks, so its motion is the difference to the previous one (this class keeps
+/// that pose and those ticks). Shared by the range-bearing and RGB-D frontends. Bad input throws
+/// RawlogError naming `where`.
+class OdometryConverter
+{
+   public:
+    explicit OdometryConverter(RangeBearingParams p = {});
+
+    /// The motion of one action: wheel travel from its encoder ticks (`odometry = encoders`, or
+    /// `auto` when it has ticks), else its pose increment with its Gaussian covariance.
+    core::Motion fromMovement(const mrpt::obs::CActionRobotMovement2D& a,
+                              const std::string& where) const;
+    /// The motions of the CActionRobotMovement2D's of an action collection, in order (other
+    /// actions, such as 3-D movements, carry nothing for a planar robot and are skipped).
+    std::vector<core::Motion> fromActions(const mrpt::obs::CActionCollection& acts,
+                                          const std::string& where) const;
+    /// The motion since the previous `CObservationOdometry` (wheel travel from the tick
+    /// difference, or the pose increment with the `odo_std_*` noise); none for the first one.
+    /// Remembers this observation's pose and ticks for the next call.
+    std::optional<core::Motion> fromOdometry(const mrpt::obs::CObservationOdometry& o,
+                                             const std::string& where);
+
+   private:
+    core::Motion increment(const mrpt::poses::CPose2D& inc,
+                           const std::optional<Eigen::Matrix3d>& cov,
+                           const std::string& where) const;
+    core::Motion wheels(double ticks_left, double ticks_right, const std::string& where) const;
+
+    RangeBearingParams p_;
+    std::optional<mrpt::poses::CPose2D> last_pose_;
+    std::optional<std::pair<int32_t, int32_t>> last_ticks_;  // left, right
+};
+
 /// Turns MRPT objects into Steps; shared by the file frontend and in-memory simulations.
 class RangeBearingConverter
 {
@@ -60,16 +101,12 @@ class RangeBearingConverter
     size_t ignoredObservations() const { return ignored_; }
 
    private:
-    void addIncrement(const mrpt::poses::CPose2D& inc, const std::optional<Eigen::Matrix3d>& cov,
-                      const std::string& where);
-    void addWheels(double ticks_left, double ticks_right, const std::string& where);
     void makeStep(const mrpt::obs::CObservationBearingRange& o, const std::string& where,
                   core::Step& step);
 
     RangeBearingParams p_;
-    std::vector<core::Motion> pending_;
-    std::optional<mrpt::poses::CPose2D> last_odo_pose_;
-    std::optional<std::pair<int32_t, int32_t>> last_ticks_;  // left, right
+    OdometryConverter odometry_;
+    std::vector<core::Motion> pending_;  ///< odometry since the last step
     size_t steps_ = 0;
     size_t ignored_ = 0;
 };

@@ -4,8 +4,9 @@
 /// poses, on keyframes, kept as a voxel map (centroid, colour, count per voxel) plus an OctoMap
 /// with ray-cast insertion (free space carved). The points of objects that carry dynamic
 /// landmarks are segmented (depth-continuous region growing in the image, region growing in the
-/// voxel map for what is already mapped, room structure kept out) and kept out of both.
-/// docs/mapping.md describes the method and the INI keys.
+/// voxel map for what is already mapped, room structure kept out) and kept out of both. The
+/// keyframes are processed in order by a worker thread of the stage (`async`), from a snapshot
+/// taken in update(). docs/mapping.md describes the method and the INI keys.
 ///
 /// INI section [mapping] (StaticMapParams::load). No PCL or OctoMap types in this header.
 
@@ -103,6 +104,13 @@ struct StaticMapParams
     /// ... and only in a cluster (voxels within 2 voxel steps) of at least this many seeds.
     int change_min_cluster_voxels = 40;
 
+    /// Process the keyframes in a worker thread (docs/mapping.md "Worker thread"): update()
+    /// takes a snapshot of the keyframe's input and queues it; the result is the same as with
+    /// false (the keyframes are processed in order, by one thread).
+    bool async = true;
+    /// Bound of the queue (memory: a frame each); a full queue makes update() wait.
+    int async_max_queued_keyframes = 4;
+
     void load(const core::Config& cfg, const std::string& section = "mapping");
     /// Throws core::ConfigError "section.key = value violates ..." (cfg names the file).
     void validate(const core::Config& cfg, const std::string& section = "mapping") const;
@@ -119,11 +127,22 @@ class StaticMap : public core::Mapping
     void setParams(const StaticMapParams& p);
     const StaticMapParams& params() const;
 
+    /// Keyframe test and input checks here; the keyframe itself is processed in the worker
+    /// (async) or here. Throws the worker's failure of an earlier keyframe.
     void update(const core::Step& step, const core::Backend& backend) override;
-    /// Writes map_static.{pcd,ply,bt,ot} atomically (temporary name, then rename).
+    /// Waits for the queued keyframes, then writes map_static.{pcd,ply,bt,ot} atomically
+    /// (temporary name, then rename). Throws the worker's failure.
     std::vector<std::string> write(const std::string& out_dir) override;
+    /// The queries below wait for the queued keyframes first.
     core::MapPoints staticPoints() const override;
+    /// integration, segmentation, export; sub-stages map_insert, map_octomap, map_planes,
+    /// map_segment, map_remove, map_change (wall seconds in the keyframe processing);
+    /// map_worker_cpu (CPU seconds of the keyframe processing, in the worker when async);
+    /// map_queue_wait (seconds the caller waited for the worker: full queue, drain in write()).
     core::StageSeconds stageSeconds() const override;
+    /// Tests: the processing of keyframe number `keyframe` (1-based) throws
+    /// std::runtime_error(message) (0 = never).
+    void failAtKeyframeForTest(size_t keyframe, const std::string& message);
 
     /// Counters for tests and logs.
     struct Stats

@@ -106,7 +106,8 @@ class RgbdFrontend : public core::Frontend
     };
     void pushObject(const mrpt::serialization::CSerializable::Ptr& obj, const std::string& where);
     void pushObservation(const mrpt::obs::CObservation::Ptr& obs, const std::string& where);
-    std::vector<core::Motion> takeMotions(const std::string& where);
+    /// The odometry since the last RGB-D frame (handed over to that frame's step).
+    std::vector<core::Motion> takeMotions();
     void makeStep(Pending& p, core::Step& step);
 
     RgbdFrontendParams params_;
@@ -118,7 +119,8 @@ class RgbdFrontend : public core::Frontend
     std::string path_;
     size_t records_read_ = 0;
     double fraction_read_ = 0;
-    std::unique_ptr<RangeBearingConverter> odo_;
+    std::unique_ptr<OdometryConverter> odo_;
+    std::vector<core::Motion> motions_;  ///< odometry since the last RGB-D frame
     std::deque<Pending> queue_;
     std::string images_dir_;
     std::set<std::string> labels_seen_;

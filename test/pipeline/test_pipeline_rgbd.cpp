@@ -106,9 +106,10 @@ TEST_P(DemoScene, DynamicMeetsTargetsNaiveIsWorse)
     EXPECT_GE(dy.out_p, 0.9);
     EXPECT_GT(dy.map_points, 10000u);
     EXPECT_LE(dy.contamination, 0.01);
-    // Not met (issue 5 stays open): the moved objects are not found again at their new places
-    // by their landmarks (ingoing recall 0: they show other faces there; printed above, not
-    // asserted). The map keeps them out by geometric change detection instead (docs/mapping.md).
+    // Ingoing (printed, not asserted: issue 5 stays open): on this scene no moved object has 3
+    // landmarks re-observable at its new place (other faces, grazing views; the evaluation's
+    // rgbd_min_reobservable_landmarks), so none is expected and none is found. The map keeps
+    // the objects out by geometric change detection (docs/mapping.md).
     // naive: measurably worse in ATE. Its contamination is reported, not compared: its map is
     // smeared by the wrong updates, so fewer of its points fall inside the objects' volumes.
     EXPECT_GT(nv.ate, 5 * dy.ate);

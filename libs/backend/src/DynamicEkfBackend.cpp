@@ -287,9 +287,11 @@ bool DynamicEkfBackend::updateIndividual(Record& r, const core::LandmarkObservat
     {
         ++stats_.observations_gated;
         const int count = z.descriptor.empty() ? ++r.mismatch : agreeingEvidence(r, z, step);
-        if (count >= params_.evidence_steps &&
-            (z.descriptor.empty() ||
-             ingoingGroupConfirms(r.id, r.xf.tail(dim_), r.ev_p, step.index)))
+        // Every agreeing observation joins the pending moves (a partner of a rigid group need
+        // not have reached evidence_steps itself); the landmark itself must have.
+        const bool group =
+            z.descriptor.empty() || ingoingGroupConfirms(r.id, r.xf.tail(dim_), r.ev_p, step.index);
+        if (count >= params_.evidence_steps && group)
         {
             // Moved again: restart its filter at the new place.
             initIndividual(r, z, step);
@@ -1047,8 +1049,10 @@ void DynamicEkfBackend::process(const core::Step& step)
         {
             // Descriptor matches can be wrong: a lost landmark is found again only when the
             // matched observations agree in position over evidence_steps steps.
-            if (z.descriptor.empty() || (agreeingEvidence(r, z, step) >= params_.evidence_steps &&
-                                         ingoingGroupConfirms(id, r.last_p, r.ev_p, step.index)))
+            const int count = z.descriptor.empty() ? 0 : agreeingEvidence(r, z, step);
+            const bool group =
+                !z.descriptor.empty() && ingoingGroupConfirms(id, r.last_p, r.ev_p, step.index);
+            if (z.descriptor.empty() || (count >= params_.evidence_steps && group))
                 refound.emplace_back(id, i);
             else
                 assoc_[i] = core::kNoId;
@@ -1174,10 +1178,9 @@ void DynamicEkfBackend::process(const core::Step& step)
             continue;
         }
         const int count = z.descriptor.empty() ? ++r.mismatch : agreeingEvidence(r, z, step);
-        if (count >= params_.evidence_steps &&
-            (!desc_mode ||
-             ingoingGroupConfirms(so.id, main_.landmarkMean(r.key), r.ev_p, step.index)))
-            ingoing.emplace_back(so.id, so.obs);
+        const bool group = !desc_mode || ingoingGroupConfirms(so.id, main_.landmarkMean(r.key),
+                                                              r.ev_p, step.index);
+        if (count >= params_.evidence_steps && group) ingoing.emplace_back(so.id, so.obs);
     }
     stats_.observations_used += accepted.size();
     main_.update(accepted);

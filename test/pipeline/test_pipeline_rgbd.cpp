@@ -110,9 +110,9 @@ TEST_P(DemoScene, DynamicMeetsTargetsNaiveIsWorse)
     // landmarks re-observable at its new place (other faces, grazing views; the evaluation's
     // rgbd_min_reobservable_landmarks), so none is expected and none is found. The map keeps
     // the objects out by geometric change detection (docs/mapping.md).
-    // naive: measurably worse in ATE. Its contamination is reported, not compared: its map is
-    // smeared by the wrong updates, so fewer of its points fall inside the objects' volumes.
+    // naive: measurably worse in ATE and in map contamination (1.4x to 1.9x on seeds 1-3).
     EXPECT_GT(nv.ate, 5 * dy.ate);
+    EXPECT_GT(nv.contamination, 1.2 * dy.contamination);
     fs::remove_all(d);
 }
 

@@ -37,5 +37,5 @@ PY
 echo
 echo "Outputs in $out:"
 echo "  $(basename "$rawlog") and its ground truth beside it"
-echo "  dynamic/ and naive/: trajectory.tum, landmarks.csv, events.csv, summary.json,"
+echo "  dynamic/ and naive/: trajectory.tum, landmarks.csv, events.csv, steps.csv, summary.json,"
 echo "  map_static.{pcd,ply,bt,ot}, render_topdown.png, render_3d.png, plot_error.png, plot_states.png"

@@ -79,10 +79,8 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
     DEKF_LOAD(cfg, section, *this, target_matched_per_step);
     DEKF_LOAD(cfg, section, *this, evict_when_full);
     DEKF_LOAD(cfg, section, *this, quality_min_ratio);
-    DEKF_LOAD(cfg, section, *this, expected_view_angle_deg);
     DEKF_LOAD(cfg, section, *this, depth_min_valid_fraction);
     core::checkRange(cfg, section, "depth_min_valid_fraction", depth_min_valid_fraction, 0, 1);
-    core::checkRange(cfg, section, "expected_view_angle_deg", expected_view_angle_deg, 0, 180);
     DEKF_LOAD(cfg, section, *this, quality_min_attempts);
     core::checkRange(cfg, section, "quality_min_ratio", quality_min_ratio, 0, 1);
     if (quality_min_attempts < 1)
@@ -835,16 +833,25 @@ std::vector<size_t> DynamicEkfBackend::spreadSelect(const core::Step& step,
     return out;
 }
 
+Vec3 DynamicEkfBackend::pointPrediction(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l,
+                                        const Eigen::MatrixXd& R,
+                                        const mrpt::poses::CPose3D& T_robot_sensor, Mat3& S) const
+{
+    Mat3 H_x, H_l;
+    const Vec3 p =
+        pointInSensor(main_.robotMean(), Vec3(l[0], l[1], l[2]), T_robot_sensor, &H_x, &H_l);
+    S = H_x * main_.robotCov() * H_x.transpose() + H_l * P_l * H_l.transpose();
+    if (R.rows() == 3 && R.cols() == 3) S += R;
+    return p;
+}
+
 int DynamicEkfBackend::rgbdEvidence(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l,
                                     const Eigen::MatrixXd& R, const core::Step& step) const
 {
     const core::RgbdFrame& f = *step.rgbd;
-    Mat3 H_x, H_l;
-    const Vec3 p =
-        pointInSensor(main_.robotMean(), Vec3(l[0], l[1], l[2]), f.T_robot_camera, &H_x, &H_l);
+    Mat3 S;
+    const Vec3 p = pointPrediction(l, P_l, R, f.T_robot_camera, S);
     if (!(p.z() > 1e-3)) return -1;
-    Mat3 S = H_x * main_.robotCov() * H_x.transpose() + H_l * P_l * H_l.transpose();
-    if (R.rows() == 3 && R.cols() == 3) S += R;
     const double k = params_.visibility.sigma_margin;
     const double sd = std::sqrt(std::max(0.0, S(2, 2)));
     const double rm = params_.visibility.range_margin_m;
@@ -883,16 +890,6 @@ int DynamicEkfBackend::rgbdEvidence(const Eigen::VectorXd& l, const Eigen::Matri
     if (med > p.z() + margin) return 2;  // the surface around its pixel is farther: gone
     return 1;                            // the surface is still there: a missed detection
 }
-
-namespace
-{
-/// World position of the sensor for the planar robot pose x = (x, y, theta).
-Eigen::Vector3d sensorPosition(const Eigen::VectorXd& x, const mrpt::poses::CPose3D& T_rs)
-{
-    const double c = std::cos(x[2]), s = std::sin(x[2]);
-    return {x[0] + c * T_rs.x() - s * T_rs.y(), x[1] + s * T_rs.x() + c * T_rs.y(), T_rs.z()};
-}
-}  // namespace
 
 size_t DynamicEkfBackend::evictForRoom(size_t count, const std::set<LandmarkId>& seen,
                                        const core::Step& step)
@@ -1032,12 +1029,8 @@ void DynamicEkfBackend::process(const core::Step& step)
         {
             // Found again: back into the main filter when within the gate of its parked place
             // (robot, parked and observation covariances); otherwise no evidence either way.
-            Mat3 H_x, H_l;
-            const Vec3 zp =
-                pointInSensor(main_.robotMean(), Vec3(r.last_p[0], r.last_p[1], r.last_p[2]),
-                              step.T_robot_sensor, &H_x, &H_l);
-            Mat3 S = H_x * main_.robotCov() * H_x.transpose() + H_l * r.last_P * H_l.transpose();
-            if (z.R.rows() == 3 && z.R.cols() == 3) S += z.R;
+            Mat3 S;
+            const Vec3 zp = pointPrediction(r.last_p, r.last_P, z.R, step.T_robot_sensor, S);
             const Vec3 nu = Vec3(z.z[0], z.z[1], z.z[2]) - zp;
             if (model_ == core::ObservationModel::Point3D && nu.dot(S.llt().solve(nu)) <= gate2_[3])
                 unpark.emplace_back(id, i);
@@ -1071,6 +1064,13 @@ void DynamicEkfBackend::process(const core::Step& step)
         step.rgbd && model_ == core::ObservationModel::Point3D && step.rgbd->width > 0 &&
         step.rgbd->height > 0 &&
         step.rgbd->depth_m.size() == static_cast<size_t>(step.rgbd->width) * step.rgbd->height;
+    // An observation within the gate confirms its landmark (pruning), and with a depth image
+    // counts as found for the match quality.
+    const auto confirmedByGate = [rgbd_vis](Record& r)
+    {
+        ++r.n_acc;
+        if (rgbd_vis) ++r.attempts, ++r.hits;
+    };
     // Decide which observations of static landmarks update the main filter (see the header:
     // the individual gate, and the relative-consistency core that tells a robot error, shared
     // by all landmarks in view, from a landmark that moved).
@@ -1150,15 +1150,7 @@ void DynamicEkfBackend::process(const core::Step& step)
         if (accept)
         {
             r.mismatch = 0;
-            ++r.n_acc;
-            if (rgbd_vis)
-            {
-                ++r.attempts;
-                ++r.hits;
-                r.view_sum += (sensorPosition(main_.robotMean(), step.T_robot_sensor) -
-                               main_.landmarkMean(r.key).head<3>())
-                                  .normalized();
-            }
+            confirmedByGate(r);
             if (desc_mode && !z.descriptor.empty()) learnDescriptor(r, z.descriptor, mdist[so.obs]);
             accepted.push_back(EkfSlam::Measurement{std::move(so.pred), std::move(so.nu), z.R});
             if (r.state != LandmarkState::Existing) setState(r, LandmarkState::Existing, step);
@@ -1213,14 +1205,6 @@ void DynamicEkfBackend::process(const core::Step& step)
                     r.key >= 0 ? main_.landmarkCov(r.key)
                     : r.parked ? r.last_P
                                : Eigen::MatrixXd(r.Pf.bottomRightCorner(dim_, dim_));
-                if (params_.expected_view_angle_deg < 180 && r.view_sum.squaredNorm() > 0)
-                {
-                    const Eigen::Vector3d to_sensor =
-                        sensorPosition(main_.robotMean(), step.T_robot_sensor) - l.head<3>();
-                    if (to_sensor.normalized().dot(r.view_sum.normalized()) <
-                        std::cos(params_.expected_view_angle_deg * M_PI / 180))
-                        continue;  // seen from elsewhere now: not expected, no evidence
-                }
                 const int ev = rgbdEvidence(l, Pl, r.last_R, step);
                 if (ev == 1 && r.key >= 0) ++r.attempts;  // in view, surface there, not found
                 if (params_.static_floor_band_m > 0 && l[2] < params_.static_floor_band_m)
@@ -1291,16 +1275,7 @@ void DynamicEkfBackend::process(const core::Step& step)
             assoc_[statics[k].obs] = core::kNoId;  // seen, left out by the cap
             // Left out by the cap but accepted by the gate: it still confirms the landmark
             // (pruning counts acceptances by the gate, not updates).
-            if (pass[k] && policy_ != Policy::Naive)
-            {
-                Record& r = records_.at(statics[k].id);
-                ++r.n_acc;
-                if (rgbd_vis)
-                {
-                    ++r.attempts;
-                    ++r.hits;
-                }
-            }
+            if (pass[k] && policy_ != Policy::Naive) confirmedByGate(records_.at(statics[k].id));
         }
     for (const auto& [id, i] : ingoing)
     {

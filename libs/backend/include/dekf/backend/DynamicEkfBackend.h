@@ -143,10 +143,6 @@ struct BackendParams
     /// still there, after quality_min_attempts such steps, is unreliable (an occlusion corner,
     /// a texture seen at a grazing angle) and leaves the main filter. 0: off.
     double quality_min_ratio = 0.0;
-    /// Steps with an RGB-D frame: a landmark is expected in view (outgoing and quality
-    /// evidence) only when the sensor sees it within this angle of the mean direction it was
-    /// accepted from (appearance and depth edges change with the viewpoint). 180: off.
-    double expected_view_angle_deg = 180.0;
     /// Occlusion-aware expected set: a depth window with fewer valid pixels than this share
     /// gives no evidence (grazing surfaces lose their depth; the rest is background). 0: any.
     double depth_min_valid_fraction = 0.0;
@@ -242,9 +238,6 @@ class DynamicEkfBackend : public core::Backend
         /// (last_p, last_P): re-enters the filter when found again within the gate, and its
         /// place is still checked for outgoing evidence.
         bool parked = false;
-        /// Sum of the unit vectors from the landmark towards the sensor over its accepted
-        /// observations (world frame): the directions it is known to be visible from.
-        Eigen::Vector3d view_sum = Eigen::Vector3d::Zero();
         Eigen::VectorXd ev_p;  ///< running mean of the gate-failing observations (world)
     };
 
@@ -296,6 +289,12 @@ class DynamicEkfBackend : public core::Backend
     /// Indices (into `cand`, observation indices) chosen by response, spread over the image.
     std::vector<size_t> spreadSelect(const core::Step& step, const std::vector<size_t>& cand,
                                      size_t cap) const;
+    /// A fixed world point l (covariance P_l) seen from the current robot estimate through
+    /// T_robot_sensor: the predicted sensor-frame point, and in S its covariance (robot, point,
+    /// and R when R is 3 x 3).
+    Vec3 pointPrediction(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l,
+                         const Eigen::MatrixXd& R, const mrpt::poses::CPose3D& T_robot_sensor,
+                         Mat3& S) const;
     /// Occlusion-aware expected-set test for RGB-D: -1 outside the view or the reliable range,
     /// 0 occluded or no depth (no evidence), 1 expected and the surface is still there (weak
     /// evidence), 2 expected and the depth around its pixel is farther (strong evidence).

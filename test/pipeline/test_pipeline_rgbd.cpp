@@ -41,6 +41,21 @@ std::string tempDir(const std::string& name)
     return d;
 }
 
+/// dekf-simulate of a config under config/sim/ into `rawlog`.
+dekf::test::ShResult simulate(const std::string& sim_ini, const std::string& rawlog, int seed)
+{
+    return sh(kBin + "/dekf-simulate --config " + kSrc + "/config/sim/" + sim_ini + " --out " +
+              rawlog + " --seed " + std::to_string(seed) + " --quiet");
+}
+
+/// dekf-slam with config/rgbd.ini (and `extra` options) over `rawlog` into `out`.
+dekf::test::ShResult slam(const std::string& rawlog, const std::string& out,
+                          const std::string& extra = "")
+{
+    return sh(kBin + "/dekf-slam --config " + kSrc + "/config/rgbd.ini --rawlog " + rawlog +
+              " --out " + out + extra + " --quiet");
+}
+
 /// Figures of one run, read from its summary.json.
 struct Figures
 {
@@ -77,15 +92,13 @@ TEST_P(DemoScene, DynamicMeetsTargetsNaiveIsWorse)
     const int seed = GetParam();
     const std::string d = tempDir("demo_seed" + std::to_string(seed));
     const std::string rawlog = d + "/room.rawlog";
-    auto r = sh(kBin + "/dekf-simulate --config " + kSrc + "/config/sim/rgbd_demo.ini --out " +
-                rawlog + " --seed " + std::to_string(seed) + " --quiet");
+    auto r = simulate("rgbd_demo.ini", rawlog, seed);
     ASSERT_EQ(r.code, 0) << r.out;
 
     std::map<std::string, Figures> fig;
     for (const std::string policy : {"dynamic", "naive"})
     {
-        r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/rgbd.ini --rawlog " + rawlog +
-               " --out " + d + "/" + policy + " --set backend.policy=" + policy + " --quiet");
+        r = slam(rawlog, d + "/" + policy, " --set backend.policy=" + policy);
         ASSERT_EQ(r.code, 0) << policy << ": " << r.out;
         fig[policy] = readFigures(d + "/" + policy);
     }
@@ -125,11 +138,9 @@ TEST(RoomScene, LargerRoomStaysAccurate)
 {
     const std::string d = tempDir("room_seed1");
     const std::string rawlog = d + "/room.rawlog";
-    auto r = sh(kBin + "/dekf-simulate --config " + kSrc + "/config/sim/rgbd_room.ini --out " +
-                rawlog + " --seed 1 --quiet");
+    auto r = simulate("rgbd_room.ini", rawlog, 1);
     ASSERT_EQ(r.code, 0) << r.out;
-    r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/rgbd.ini --rawlog " + rawlog +
-           " --out " + d + "/dynamic --quiet");
+    r = slam(rawlog, d + "/dynamic");
     ASSERT_EQ(r.code, 0) << r.out;
     const Figures f = readFigures(d + "/dynamic");
     std::printf(
@@ -156,12 +167,10 @@ TEST(Outputs, ReadableByTheirTools)
 {
     const std::string d = tempDir("outputs");
     const std::string rawlog = d + "/room.rawlog";
-    auto r = sh(kBin + "/dekf-simulate --config " + kSrc + "/config/sim/rgbd_test.ini --out " +
-                rawlog + " --seed 7 --quiet");
+    auto r = simulate("rgbd_test.ini", rawlog, 7);
     ASSERT_EQ(r.code, 0) << r.out;
     const std::string out = d + "/out";
-    r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/rgbd.ini --rawlog " + rawlog +
-           " --out " + out + " --quiet");
+    r = slam(rawlog, out);
     ASSERT_EQ(r.code, 0) << r.out;
     for (const char* f : {"map_static.pcd", "map_static.ply", "map_static.bt", "map_static.ot",
                           "trajectory.tum", "landmarks.csv", "events.csv", "steps.csv",
@@ -194,8 +203,7 @@ TEST(RealRawlog, TestsRgbdRuns)
     const std::string path = kShared + "/mrpt/tests_rgbd.rawlog";
     if (!fs::exists(path)) GTEST_SKIP() << "no " << path;
     const std::string d = tempDir("real");
-    const auto r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/rgbd.ini --rawlog " + path +
-                      " --out " + d + " --quiet");
+    const auto r = slam(path, d);
     ASSERT_EQ(r.code, 0) << r.out;
     const std::string js = readFile(d + "/summary.json");
     EXPECT_EQ(num(js, "frames"), 1.0);

@@ -46,6 +46,7 @@ struct Result
     double max_err_m = 0, rms_err_m = 0, final_err_m = 0;
     double out_recall = 0, out_precision = 0, in_recall = 0, in_precision = 0;
     size_t out_events = 0, in_events = 0, false_out_static = 0, false_in_static = 0;
+    size_t restored = 0;  ///< outgoing landmarks that returned to the map as static (existing)
     size_t occluded_tracks = 0, occluded_false_out = 0;
     size_t max_filter_landmarks = 0, pruned = 0;
     size_t peak_filters = 0, filters_after_peak_min = 1000;
@@ -84,6 +85,8 @@ Result run(const rgbdsim::WorldConfig& wc, const BackendParams& p, uint32_t seed
         {
             if (e.to == LandmarkState::Outgoing) out_ids.insert(e.id);
             if (e.to == LandmarkState::Ingoing) in_ids.insert(e.id);
+            if (e.from == LandmarkState::Outgoing && e.to == LandmarkState::Existing)
+                ++res.restored;
             if (std::getenv("DEKF_DEBUG") && e.to != LandmarkState::New &&
                 e.to != LandmarkState::Existing)
                 std::printf("event step %zu id %lld -> %s truth %d obj %d\n", k,
@@ -204,6 +207,10 @@ TEST(RgbdBackend, WithoutDepthImageOccludedLandmarksTurnOutgoing)
     rgbdsim::WorldConfig wc;
     const Result r = run(wc, rgbdParams(), 1, /*strip_rgbd=*/true);
     EXPECT_GT(r.false_out_static, 0u);
+    // Seen again at their old place when the pillar no longer hides them, they return to the
+    // map as static landmarks instead of being declared moved (ingoing).
+    EXPECT_GT(r.restored, 0u);
+    EXPECT_LE(r.false_in_static, 1u);
 }
 
 TEST(RgbdBackend, WrongDescriptorMatchesDoNotBreakTheFilter)
@@ -289,6 +296,10 @@ TEST(RgbdBackend, ShippedConfigLoadsAndBadValuesThrow)
     EXPECT_THROW(p.load(bad, "backend"), core::ConfigError);
     const auto bad2 = core::Config::fromText("[backend]\nmax_landmarks = -1\n");
     EXPECT_THROW(p.load(bad2, "backend"), core::ConfigError);
+    const auto bad3 = core::Config::fromText("[backend]\nrefound_min_group = -1\n");
+    EXPECT_THROW(p.load(bad3, "backend"), core::ConfigError);
+    const auto bad4 = core::Config::fromText("[backend]\noutgoing_weak_min_hit_ratio = 1.5\n");
+    EXPECT_THROW(p.load(bad4, "backend"), core::ConfigError);
 }
 
 TEST(RgbdBackend, ObservationWithoutDescriptorOrIdThrows)

@@ -61,7 +61,7 @@ struct Figures
 {
     double ate = 0, landmark = 0, contamination = 0, in_p = 0, in_r = 0, out_p = 0, out_r = 0,
            fps = 0;
-    size_t landmarks_evaluated = 0, map_points = 0;
+    size_t landmarks_evaluated = 0, map_points = 0, in_expected = 0, out_expected = 0;
 };
 
 Figures readFigures(const std::string& out)
@@ -78,6 +78,8 @@ Figures readFigures(const std::string& out)
     f.fps = num(js, "fps");
     f.landmarks_evaluated = static_cast<size_t>(num(js, "landmarks_evaluated"));
     f.map_points = static_cast<size_t>(num(js, "map_points"));
+    f.in_expected = static_cast<size_t>(num(js, "ingoing_expected"));
+    f.out_expected = static_cast<size_t>(num(js, "outgoing_expected"));
     return f;
 }
 
@@ -111,19 +113,21 @@ TEST_P(DemoScene, DynamicMeetsTargetsNaiveIsWorse)
         seed, dy.ate, dy.landmark, dy.contamination, dy.in_p, dy.in_r, dy.out_p, dy.out_r, dy.fps,
         nv.ate, nv.landmark, nv.contamination, nv.in_p, nv.in_r, nv.out_p, nv.out_r, nv.fps);
 
-    // The issue's targets that are met.
+    // The issue's targets. The crate is carried to a place where the robot sees its mapped side
+    // again, so ingoing is expected (the evaluation counts a move as expected only when its
+    // landmarks are re-observable): recall and precision cannot pass vacuously.
     EXPECT_LE(dy.ate, 0.05);
     EXPECT_LE(dy.landmark, 0.05);
     EXPECT_GE(dy.landmarks_evaluated, 50u);
+    EXPECT_GE(dy.out_expected, 1u);
     EXPECT_GE(dy.out_r, 0.9);
     EXPECT_GE(dy.out_p, 0.9);
+    EXPECT_GE(dy.in_expected, 1u);
+    EXPECT_GE(dy.in_r, 0.9);
+    EXPECT_GE(dy.in_p, 0.9);
     EXPECT_GT(dy.map_points, 10000u);
     EXPECT_LE(dy.contamination, 0.01);
-    // Ingoing (printed, not asserted: issue 5 stays open): on this scene no moved object has 3
-    // landmarks re-observable at its new place (other faces, grazing views; the evaluation's
-    // rgbd_min_reobservable_landmarks), so none is expected and none is found. The map keeps
-    // the objects out by geometric change detection (docs/mapping.md).
-    // naive: measurably worse in ATE and in map contamination (1.4x to 1.9x on seeds 1-3).
+    // naive: measurably worse in ATE and in map contamination (1.2x to 1.8x on seeds 1-3).
     EXPECT_GT(nv.ate, 5 * dy.ate);
     EXPECT_GT(nv.contamination, 1.2 * dy.contamination);
     fs::remove_all(d);

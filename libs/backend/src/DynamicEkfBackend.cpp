@@ -68,6 +68,8 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
     DEKF_LOAD(cfg, section, *this, ingoing_agreement_m);
     DEKF_LOAD(cfg, section, *this, guided_radius_m);
     DEKF_LOAD(cfg, section, *this, ingoing_min_group);
+    DEKF_LOAD(cfg, section, *this, refound_evidence_steps);
+    DEKF_LOAD(cfg, section, *this, refound_min_group);
     DEKF_LOAD(cfg, section, *this, ingoing_old_place_check);
     DEKF_LOAD(cfg, section, *this, ingoing_group_extent_m);
     DEKF_LOAD(cfg, section, *this, ingoing_group_tolerance_m);
@@ -93,6 +95,10 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
     DEKF_LOAD(cfg, section, *this, depth_margin_sigma);
     DEKF_LOAD(cfg, section, *this, depth_margin_m);
     DEKF_LOAD(cfg, section, *this, outgoing_weak_steps);
+    DEKF_LOAD(cfg, section, *this, outgoing_weak_min_hit_ratio);
+    if (!(outgoing_weak_min_hit_ratio >= 0 && outgoing_weak_min_hit_ratio <= 1))
+        cfg.fail(section, "outgoing_weak_min_hit_ratio",
+                 "violates 0 <= outgoing_weak_min_hit_ratio <= 1");
     if (!(descriptor_ratio > 0 && descriptor_ratio <= 1))
         cfg.fail(section, "descriptor_ratio", "violates 0 < descriptor_ratio <= 1");
     if (!(descriptor_max_distance > 0))
@@ -103,6 +109,10 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
                            descriptor_new_view_distance);
     if (ingoing_min_group < 1)
         cfg.fail(section, "ingoing_min_group", "violates ingoing_min_group >= 1");
+    if (refound_evidence_steps < 0)
+        cfg.fail(section, "refound_evidence_steps", "violates refound_evidence_steps >= 0");
+    if (refound_min_group < 0)
+        cfg.fail(section, "refound_min_group", "violates refound_min_group >= 0");
     if (!(ingoing_group_extent_m > 0))
         cfg.fail(section, "ingoing_group_extent_m", "violates ingoing_group_extent_m > 0");
     if (!(ingoing_group_tolerance_m > 0))
@@ -288,7 +298,8 @@ bool DynamicEkfBackend::updateIndividual(Record& r, const core::LandmarkObservat
         // Every agreeing observation joins the pending moves (a partner of a rigid group need
         // not have reached evidence_steps itself); the landmark itself must have.
         const bool group =
-            z.descriptor.empty() || ingoingGroupConfirms(r.id, r.xf.tail(dim_), r.ev_p, step.index);
+            z.descriptor.empty() || ingoingGroupConfirms(r.id, r.xf.tail(dim_), r.ev_p, step.index,
+                                                         params_.ingoing_min_group);
         if (count >= params_.evidence_steps && group)
         {
             // Moved again: restart its filter at the new place.
@@ -308,11 +319,12 @@ bool DynamicEkfBackend::updateIndividual(Record& r, const core::LandmarkObservat
 }
 
 bool DynamicEkfBackend::ingoingGroupConfirms(LandmarkId id, const Eigen::VectorXd& p_old,
-                                             const Eigen::VectorXd& p_new, size_t step)
+                                             const Eigen::VectorXd& p_new, size_t step,
+                                             int min_group)
 {
     if (params_.static_floor_band_m > 0 && dim_ == 3 && p_old[2] < params_.static_floor_band_m)
         return false;  // room structure (floor) does not move
-    if (params_.ingoing_min_group <= 1) return true;
+    if (min_group <= 1) return true;
     const size_t win = static_cast<size_t>(params_.ingoing_group_window_steps);
     for (auto it = pending_moves_.begin(); it != pending_moves_.end();)
         it = step - it->second.step > win ? pending_moves_.erase(it) : std::next(it);
@@ -334,7 +346,7 @@ bool DynamicEkfBackend::ingoingGroupConfirms(LandmarkId id, const Eigen::VectorX
         for (const PendingMove* g : group) ok = ok && consistent(*g, pm);
         if (ok) group.push_back(&pm);
     }
-    return static_cast<int>(group.size()) >= params_.ingoing_min_group;
+    return static_cast<int>(group.size()) >= min_group;
 }
 
 void DynamicEkfBackend::declareIngoing(Record& r, const core::LandmarkObservation& z,
@@ -1043,9 +1055,13 @@ void DynamicEkfBackend::process(const core::Step& step)
             // Descriptor matches can be wrong: a lost landmark is found again only when the
             // matched observations agree in position over evidence_steps steps.
             const int count = z.descriptor.empty() ? 0 : agreeingEvidence(r, z, step);
-            const bool group =
-                !z.descriptor.empty() && ingoingGroupConfirms(id, r.last_p, r.ev_p, step.index);
-            if (z.descriptor.empty() || (count >= params_.evidence_steps && group))
+            const int need = params_.refound_evidence_steps > 0 ? params_.refound_evidence_steps
+                                                                : params_.evidence_steps;
+            const int min_group = params_.refound_min_group > 0 ? params_.refound_min_group
+                                                                : params_.ingoing_min_group;
+            const bool group = !z.descriptor.empty() &&
+                               ingoingGroupConfirms(id, r.last_p, r.ev_p, step.index, min_group);
+            if (z.descriptor.empty() || (count >= need && group))
                 refound.emplace_back(id, i);
             else
                 assoc_[i] = core::kNoId;
@@ -1170,8 +1186,9 @@ void DynamicEkfBackend::process(const core::Step& step)
             continue;
         }
         const int count = z.descriptor.empty() ? ++r.mismatch : agreeingEvidence(r, z, step);
-        const bool group = !desc_mode || ingoingGroupConfirms(so.id, main_.landmarkMean(r.key),
-                                                              r.ev_p, step.index);
+        const bool group =
+            !desc_mode || ingoingGroupConfirms(so.id, main_.landmarkMean(r.key), r.ev_p, step.index,
+                                               params_.ingoing_min_group);
         if (count >= params_.evidence_steps && group) ingoing.emplace_back(so.id, so.obs);
     }
     stats_.observations_used += accepted.size();
@@ -1218,13 +1235,24 @@ void DynamicEkfBackend::process(const core::Step& step)
                     continue;
                 }
                 if (ev == 0) continue;  // occluded or no depth: no evidence either way
+                if (r.weak_miss == 0)
+                {
+                    // Streak begins: judge the track record before this miss.
+                    const size_t att = r.attempts - (ev == 1 && r.key >= 0 ? 1 : 0);
+                    r.weak_reliable =
+                        att >= static_cast<size_t>(params_.quality_min_attempts) &&
+                        static_cast<double>(r.hits) >=
+                            params_.outgoing_weak_min_hit_ratio * static_cast<double>(att);
+                }
                 ++r.weak_miss;
                 if (ev == 2)
                     ++r.miss;
                 else
                     r.miss = 0;
                 if (r.miss >= params_.outgoing_evidence_steps ||
-                    (params_.outgoing_weak_steps > 0 && r.weak_miss >= params_.outgoing_weak_steps))
+                    (params_.outgoing_weak_steps > 0 &&
+                     r.weak_miss >= params_.outgoing_weak_steps &&
+                     (params_.outgoing_weak_min_hit_ratio <= 0 || r.weak_reliable)))
                 {
                     r.weak_miss = 0;
                     declareOutgoing(r, step);
@@ -1305,6 +1333,24 @@ void DynamicEkfBackend::process(const core::Step& step)
     for (const auto& [id, i] : refound)
     {
         Record& r = records_.at(id);
+        const auto& z = step.observations[i];
+        if (!z.descriptor.empty() && model_ == core::ObservationModel::Point3D &&
+            r.last_P.rows() == 3)
+        {
+            // Found again at its old place (within the gate of its last estimate): it was
+            // missed, not moved. Back into the main filter as a static landmark.
+            Mat3 S;
+            const Vec3 zp = pointPrediction(r.last_p, r.last_P, z.R, step.T_robot_sensor, S);
+            const Vec3 nu = Vec3(z.z[0], z.z[1], z.z[2]) - zp;
+            if (nu.dot(S.llt().solve(nu)) <= gate2_[3])
+            {
+                r.cls = LandmarkClass::Static;
+                r.has_old_place = false;
+                addToMain(r, z, step);
+                setState(r, LandmarkState::Existing, step);
+                continue;
+            }
+        }
         if (policy_ == Policy::Dynamic)
         {
             r.cls = LandmarkClass::Dynamic;

@@ -112,6 +112,12 @@ struct BackendParams
     /// place is in view and its depth still shows the landmark's surface (a look-alike was
     /// matched, the landmark did not move).
     bool ingoing_old_place_check = false;
+    /// Descriptor mode, landmarks already declared outgoing (their old place was seen empty):
+    /// found again elsewhere after this many agreeing matched observations (0: evidence_steps)
+    /// and with refound_min_group - 1 rigid partners (0: ingoing_min_group). The outgoing
+    /// verdict is evidence of its own, so the bar may be lower than for a static landmark.
+    int refound_evidence_steps = 0;
+    int refound_min_group = 0;
     double ingoing_group_extent_m = 1.5;
     double ingoing_group_tolerance_m = 0.05;
     int ingoing_group_window_steps = 10;
@@ -167,6 +173,10 @@ struct BackendParams
     /// outgoing (0: such weak misses never do; outgoing then needs the depth to be farther
     /// for outgoing_evidence_steps steps).
     int outgoing_weak_steps = 0;
+    /// Weak misses count only for a landmark that was reliably found before the streak: at
+    /// least quality_min_attempts steps that showed its place, found in at least this share of
+    /// them (a poster taken off a wall leaves the wall's depth: only appearance tells). 0: any.
+    double outgoing_weak_min_hit_ratio = 0.0;
 
     void load(const core::Config& cfg, const std::string& section);
 };
@@ -229,8 +239,9 @@ class DynamicEkfBackend : public core::Backend
         /// Descriptor association: kept views (rows) and how often each one was the nearest.
         std::vector<std::vector<float>> desc;
         std::vector<int> desc_uses;
-        int weak_miss = 0;  ///< consecutive misses with the depth agreeing (RGB-D)
-        size_t n_acc = 0;   ///< observations accepted by a gate (pruning, confirmation)
+        int weak_miss = 0;           ///< consecutive misses with the depth agreeing (RGB-D)
+        bool weak_reliable = false;  ///< reliably found when the weak-miss streak began
+        size_t n_acc = 0;            ///< observations accepted by a gate (pruning, confirmation)
         /// Match quality (RGB-D): steps in which it was expected with its surface in view
         /// (matched or not), and those in which an observation matched it within the gate.
         size_t attempts = 0, hits = 0;
@@ -262,7 +273,7 @@ class DynamicEkfBackend : public core::Backend
     /// Group test of ingoing evidence (ingoing_min_group): true when landmark `id`, seen at
     /// `p_new` with its old place `p_old`, has enough rigid partners among recent evidence.
     bool ingoingGroupConfirms(core::LandmarkId id, const Eigen::VectorXd& p_old,
-                              const Eigen::VectorXd& p_new, size_t step);
+                              const Eigen::VectorXd& p_new, size_t step, int min_group);
     struct PendingMove
     {
         Eigen::VectorXd p_old, p_new;

@@ -300,6 +300,8 @@ TEST(RgbdBackend, ShippedConfigLoadsAndBadValuesThrow)
     EXPECT_THROW(p.load(bad3, "backend"), core::ConfigError);
     const auto bad4 = core::Config::fromText("[backend]\noutgoing_weak_min_hit_ratio = 1.5\n");
     EXPECT_THROW(p.load(bad4, "backend"), core::ConfigError);
+    const auto bad5 = core::Config::fromText("[backend]\noutgoing_weak_view_distance_m = -0.1\n");
+    EXPECT_THROW(p.load(bad5, "backend"), core::ConfigError);
 }
 
 TEST(RgbdBackend, ObservationWithoutDescriptorOrIdThrows)

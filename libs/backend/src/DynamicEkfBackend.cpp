@@ -96,6 +96,10 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
     DEKF_LOAD(cfg, section, *this, depth_margin_m);
     DEKF_LOAD(cfg, section, *this, outgoing_weak_steps);
     DEKF_LOAD(cfg, section, *this, outgoing_weak_min_hit_ratio);
+    DEKF_LOAD(cfg, section, *this, outgoing_weak_view_distance_m);
+    if (!(outgoing_weak_view_distance_m >= 0))
+        cfg.fail(section, "outgoing_weak_view_distance_m",
+                 "violates outgoing_weak_view_distance_m >= 0");
     if (!(outgoing_weak_min_hit_ratio >= 0 && outgoing_weak_min_hit_ratio <= 1))
         cfg.fail(section, "outgoing_weak_min_hit_ratio",
                  "violates 0 <= outgoing_weak_min_hit_ratio <= 1");
@@ -1082,10 +1086,26 @@ void DynamicEkfBackend::process(const core::Step& step)
         step.rgbd->depth_m.size() == static_cast<size_t>(step.rgbd->width) * step.rgbd->height;
     // An observation within the gate confirms its landmark (pruning), and with a depth image
     // counts as found for the match quality.
-    const auto confirmedByGate = [rgbd_vis](Record& r)
+    // Camera position in the world (the weak outgoing test's views).
+    Eigen::Vector3d cam_w = Eigen::Vector3d::Zero();
+    {
+        const Vec3 x = main_.robotMean();
+        const double c = std::cos(x[2]), sn = std::sin(x[2]);
+        const auto& T = step.T_robot_sensor;
+        cam_w << x[0] + c * T.x() - sn * T.y(), x[1] + sn * T.x() + c * T.y(), T.z();
+    }
+    const double view_d =
+        params_.outgoing_weak_steps > 0 ? params_.outgoing_weak_view_distance_m : 0.0;
+    const auto confirmedByGate = [rgbd_vis, view_d, &cam_w](Record& r)
     {
         ++r.n_acc;
         if (rgbd_vis) ++r.attempts, ++r.hits;
+        if (!rgbd_vis || !(view_d > 0)) return;
+        for (const auto& v : r.hit_views)
+            if ((v - cam_w).norm() < view_d) return;
+        constexpr size_t kWeakViews = 16;
+        if (r.hit_views.size() >= kWeakViews) r.hit_views.erase(r.hit_views.begin());
+        r.hit_views.push_back(cam_w);
     };
     // Decide which observations of static landmarks update the main filter (see the header:
     // the individual gate, and the relative-consistency core that tells a robot error, shared
@@ -1235,6 +1255,14 @@ void DynamicEkfBackend::process(const core::Step& step)
                     continue;
                 }
                 if (ev == 0) continue;  // occluded or no depth: no evidence either way
+                if (ev == 1 && view_d > 0 &&
+                    std::none_of(r.hit_views.begin(), r.hit_views.end(),
+                                 [&](const Eigen::Vector3d& v)
+                                 { return (v - cam_w).norm() < view_d; }))
+                {
+                    r.miss = 0;  // a new view: a miss may be the viewpoint, no evidence
+                    continue;
+                }
                 if (r.weak_miss == 0)
                 {
                     // Streak begins: judge the track record before this miss.

@@ -177,6 +177,10 @@ struct BackendParams
     /// least quality_min_attempts steps that showed its place, found in at least this share of
     /// them (a poster taken off a wall leaves the wall's depth: only appearance tells). 0: any.
     double outgoing_weak_min_hit_ratio = 0.0;
+    /// Weak misses count only from a camera position within this distance of one from which
+    /// the landmark was found before (the same view: a miss there is not a viewpoint effect),
+    /// metres. 0: from anywhere.
+    double outgoing_weak_view_distance_m = 0.0;
 
     void load(const core::Config& cfg, const std::string& section);
 };
@@ -241,7 +245,10 @@ class DynamicEkfBackend : public core::Backend
         std::vector<int> desc_uses;
         int weak_miss = 0;           ///< consecutive misses with the depth agreeing (RGB-D)
         bool weak_reliable = false;  ///< reliably found when the weak-miss streak began
-        size_t n_acc = 0;            ///< observations accepted by a gate (pruning, confirmation)
+        /// Camera positions (world) it was found from, at least outgoing_weak_view_distance_m
+        /// apart, the latest kWeakViews (outgoing_weak_view_distance_m > 0 only).
+        std::vector<Eigen::Vector3d> hit_views;
+        size_t n_acc = 0;  ///< observations accepted by a gate (pruning, confirmation)
         /// Match quality (RGB-D): steps in which it was expected with its surface in view
         /// (matched or not), and those in which an observation matched it within the gate.
         size_t attempts = 0, hits = 0;

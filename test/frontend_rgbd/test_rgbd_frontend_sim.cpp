@@ -157,6 +157,29 @@ TEST(RgbdFrontendSim, RgbdFrameHoldsRawDepthAndColour)
     // Fov from the intrinsics (rgbd_test.ini: fx = 262.5 at 320 px: about 63 deg).
     EXPECT_NEAR(s.fov.fov_h_rad, 2 * std::atan(160.0 / fr.fx), 0.01);
     EXPECT_DOUBLE_EQ(s.fov.max_range_m, 3.5);
+    // The frame describes points in the observations' descriptor space (backend appearance
+    // test): at an observation's own keypoint the same descriptor; elsewhere a different one.
+    ASSERT_TRUE(static_cast<bool>(fr.describe));
+    ASSERT_GE(s.observations.size(), 10u);
+    std::vector<core::RgbdFrame::ImagePoint> pts;
+    for (size_t i = 0; i < 10; ++i)
+        pts.push_back({s.observations[i].u_px, s.observations[i].v_px, s.observations[i].size_px});
+    pts.push_back({s.observations[0].u_px + 4 * s.observations[0].size_px, s.observations[0].v_px,
+                   s.observations[0].size_px});
+    const auto d = fr.describe(pts);
+    ASSERT_EQ(d.size(), pts.size());
+    const auto l2 = [](const std::vector<float>& a, const std::vector<float>& b)
+    {
+        double s2 = 0;
+        for (size_t j = 0; j < a.size(); ++j) s2 += (a[j] - b[j]) * (a[j] - b[j]);
+        return std::sqrt(s2);
+    };
+    for (size_t i = 0; i < 10; ++i)
+    {
+        ASSERT_EQ(d[i].size(), s.observations[i].descriptor.size()) << i;
+        EXPECT_LT(l2(d[i], s.observations[i].descriptor), 0.02) << i;
+    }
+    EXPECT_GT(l2(d[10], s.observations[0].descriptor), 0.1);
     // Stage times and progress.
     const auto t = f->stageSeconds();
     EXPECT_EQ(t.size(), 3u);

@@ -157,9 +157,9 @@ TEST(RoomScene, LargerRoomStaysAccurate)
     EXPECT_GE(f.landmarks_evaluated, 200u);
     EXPECT_GE(f.out_p, 0.9);
     EXPECT_LE(f.contamination, 0.01);
-    // Outgoing recall is 2 of 3 here (printed): the removed wall panel is 3 cm thick, so its
-    // place shows the wall at the same depth within the depth margin (no depth evidence).
-    EXPECT_GE(f.out_r, 0.6);
+    // All three changes found, the removed 3 cm wall panel too: its place shows the wall at the
+    // same depth (no depth evidence), only the appearance test at its pixels tells.
+    EXPECT_GE(f.out_r, 0.9);
     const std::string steps = readFile(d + "/dynamic/steps.csv");
     EXPECT_EQ(steps.rfind("step,time,x,y,theta_deg,", 0), 0u);
     fs::remove_all(d);

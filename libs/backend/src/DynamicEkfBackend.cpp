@@ -97,6 +97,7 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
     DEKF_LOAD(cfg, section, *this, outgoing_weak_steps);
     DEKF_LOAD(cfg, section, *this, outgoing_weak_min_hit_ratio);
     DEKF_LOAD(cfg, section, *this, outgoing_weak_view_distance_m);
+    DEKF_LOAD(cfg, section, *this, outgoing_weak_appearance);
     if (!(outgoing_weak_view_distance_m >= 0))
         cfg.fail(section, "outgoing_weak_view_distance_m",
                  "violates outgoing_weak_view_distance_m >= 0");
@@ -862,7 +863,8 @@ Vec3 DynamicEkfBackend::pointPrediction(const Eigen::VectorXd& l, const Eigen::M
 }
 
 int DynamicEkfBackend::rgbdEvidence(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l,
-                                    const Eigen::MatrixXd& R, const core::Step& step) const
+                                    const Eigen::MatrixXd& R, const core::Step& step,
+                                    Vec3* uvz) const
 {
     const core::RgbdFrame& f = *step.rgbd;
     Mat3 S;
@@ -878,6 +880,7 @@ int DynamicEkfBackend::rgbdEvidence(const Eigen::VectorXd& l, const Eigen::Matri
     const double sv = f.fy * std::sqrt(std::max(0.0, S(1, 1))) / p.z();
     const double mu = params_.image_margin_px + k * su, mv = params_.image_margin_px + k * sv;
     if (!(u >= mu && u <= f.width - 1 - mu && v >= mv && v <= f.height - 1 - mv)) return -1;
+    if (uvz) *uvz = Vec3(u, v, p.z());
     const int ui = static_cast<int>(std::lround(u)), vi = static_cast<int>(std::lround(v));
     const int wdw = params_.depth_window_px;
     float buf[256];
@@ -1187,6 +1190,7 @@ void DynamicEkfBackend::process(const core::Step& step)
         {
             r.mismatch = 0;
             confirmedByGate(r);
+            if (z.size_px > 0 && z.z.size() == 3) r.size_depth = z.size_px * z.z[2];
             if (desc_mode && !z.descriptor.empty()) learnDescriptor(r, z.descriptor, mdist[so.obs]);
             accepted.push_back(EkfSlam::Measurement{std::move(so.pred), std::move(so.nu), z.R});
             if (r.state != LandmarkState::Existing) setState(r, LandmarkState::Existing, step);
@@ -1225,6 +1229,34 @@ void DynamicEkfBackend::process(const core::Step& step)
         (has_confirmed_ &&
          step.index - last_confirmed_step_ <= static_cast<size_t>(params_.pose_confirmation_steps));
     has_confirmed_ = has_confirmed_ || !accepted.empty();
+    // A miss of a landmark expected in view (evidence 1: its surface is there, 2: the depth is
+    // farther); outgoing after outgoing_evidence_steps strong or outgoing_weak_steps weak ones.
+    const auto countMiss = [&](Record& r, int ev)
+    {
+        if (r.weak_miss == 0)
+        {
+            // Streak begins: judge the track record before this miss.
+            const size_t att = r.attempts - (ev == 1 && r.key >= 0 ? 1 : 0);
+            r.weak_reliable = att >= static_cast<size_t>(params_.quality_min_attempts) &&
+                              static_cast<double>(r.hits) >=
+                                  params_.outgoing_weak_min_hit_ratio * static_cast<double>(att);
+        }
+        ++r.weak_miss;
+        if (ev == 2)
+            ++r.miss;
+        else
+            r.miss = 0;
+        if (r.miss >= params_.outgoing_evidence_steps ||
+            (params_.outgoing_weak_steps > 0 && r.weak_miss >= params_.outgoing_weak_steps &&
+             (params_.outgoing_weak_min_hit_ratio <= 0 || r.weak_reliable)))
+        {
+            r.weak_miss = 0;
+            declareOutgoing(r, step);
+        }
+    };
+    const bool want_look = params_.outgoing_weak_steps > 0 && params_.outgoing_weak_appearance;
+    const bool can_look = want_look && rgbd_vis && static_cast<bool>(step.rgbd->describe);
+    std::vector<std::pair<LandmarkId, core::RgbdFrame::ImagePoint>> looks;
     if (policy_ != Policy::Naive && pose_confirmed)
     {
         for (auto& [id, r] : records_)
@@ -1242,7 +1274,8 @@ void DynamicEkfBackend::process(const core::Step& step)
                     r.key >= 0 ? main_.landmarkCov(r.key)
                     : r.parked ? r.last_P
                                : Eigen::MatrixXd(r.Pf.bottomRightCorner(dim_, dim_));
-                const int ev = rgbdEvidence(l, Pl, r.last_R, step);
+                Vec3 uvz;
+                const int ev = rgbdEvidence(l, Pl, r.last_R, step, &uvz);
                 if (ev == 1 && r.key >= 0) ++r.attempts;  // in view, surface there, not found
                 if (params_.static_floor_band_m > 0 && l[2] < params_.static_floor_band_m)
                     continue;  // room structure (floor): not a candidate for a move
@@ -1263,28 +1296,16 @@ void DynamicEkfBackend::process(const core::Step& step)
                     r.miss = 0;  // a new view: a miss may be the viewpoint, no evidence
                     continue;
                 }
-                if (r.weak_miss == 0)
+                if (ev == 1 && want_look)
                 {
-                    // Streak begins: judge the track record before this miss.
-                    const size_t att = r.attempts - (ev == 1 && r.key >= 0 ? 1 : 0);
-                    r.weak_reliable =
-                        att >= static_cast<size_t>(params_.quality_min_attempts) &&
-                        static_cast<double>(r.hits) >=
-                            params_.outgoing_weak_min_hit_ratio * static_cast<double>(att);
-                }
-                ++r.weak_miss;
-                if (ev == 2)
-                    ++r.miss;
-                else
+                    // Decided after the loop, with one descriptor batch for the frame; without
+                    // an appearance test a weak miss is no evidence.
                     r.miss = 0;
-                if (r.miss >= params_.outgoing_evidence_steps ||
-                    (params_.outgoing_weak_steps > 0 &&
-                     r.weak_miss >= params_.outgoing_weak_steps &&
-                     (params_.outgoing_weak_min_hit_ratio <= 0 || r.weak_reliable)))
-                {
-                    r.weak_miss = 0;
-                    declareOutgoing(r, step);
+                    if (can_look && r.size_depth > 0 && !r.desc.empty())
+                        looks.push_back({id, {uvz[0], uvz[1], r.size_depth / uvz[2]}});
+                    continue;
                 }
+                countMiss(r, ev);
                 continue;
             }
             // Cheap test on the mean first: most of the map is far outside the sensor's view.
@@ -1325,6 +1346,34 @@ void DynamicEkfBackend::process(const core::Step& step)
         }
     }
 
+    if (!looks.empty())
+    {
+        // Appearance test of the weak misses: the image at the pixel still looks like the
+        // landmark (a detector that did not fire) is no evidence; otherwise it is a miss.
+        std::vector<core::RgbdFrame::ImagePoint> pts;
+        for (const auto& lk : looks) pts.push_back(lk.second);
+        const auto d = step.rgbd->describe(pts);
+        for (size_t k = 0; k < looks.size(); ++k)
+        {
+            Record& r = records_.at(looks[k].first);
+            double best = std::numeric_limits<double>::infinity();
+            if (k < d.size())
+                for (const auto& v : r.desc)
+                    if (v.size() == d[k].size())
+                    {
+                        double s2 = 0;
+                        for (size_t j = 0; j < v.size(); ++j)
+                            s2 += (static_cast<double>(v[j]) - d[k][j]) *
+                                  (static_cast<double>(v[j]) - d[k][j]);
+                        best = std::min(best, std::sqrt(s2));
+                    }
+            if (k >= d.size() || d[k].empty()) continue;  // not describable: no evidence
+            if (best <= params_.descriptor_max_distance)
+                r.weak_miss = 0;  // still looks like it
+            else
+                countMiss(r, 1);
+        }
+    }
     for (size_t k = 0; k < statics.size(); ++k)
         if (!active[k])
         {
@@ -1426,6 +1475,8 @@ void DynamicEkfBackend::process(const core::Step& step)
         r.first_step = step.index;
         r.last_seen = step.index;
         r.last_R = step.observations[i].R;
+        if (step.observations[i].size_px > 0 && step.observations[i].z.size() == 3)
+            r.size_depth = step.observations[i].size_px * step.observations[i].z[2];
         r.key = next_key_++;
         r.cls = LandmarkClass::Static;
         if (!step.observations[i].descriptor.empty())

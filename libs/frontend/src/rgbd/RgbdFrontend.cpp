@@ -543,6 +543,29 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
     cv::Mat desc;
     detector_->detectAndCompute(grey, kps, desc);
     const int norm = detector_->defaultNorm();
+    if (params_.detector == "surf")
+    {
+        // Our SURF is const and thread-safe after construction: the backend may describe points
+        // of this frame (appearance test) while the next frame is detected.
+        cv::Ptr<cv::Feature2D> f2d = detector_->feature2d();
+        const cv::Mat g = grey.clone();
+        frame->describe = [f2d, g](const std::vector<core::RgbdFrame::ImagePoint>& pts)
+        {
+            std::vector<cv::KeyPoint> q;
+            q.reserve(pts.size());
+            for (const auto& pt : pts)
+                q.emplace_back(
+                    cv::Point2f(static_cast<float>(pt.u_px), static_cast<float>(pt.v_px)),
+                    static_cast<float>(pt.size_px), -1.0f);
+            cv::Mat d;
+            if (!q.empty()) f2d->compute(g, q, d);
+            std::vector<std::vector<float>> out(pts.size());
+            if (d.rows == static_cast<int>(pts.size()) && d.type() == CV_32F)
+                for (int i = 0; i < d.rows; ++i)
+                    out[static_cast<size_t>(i)].assign(d.ptr<float>(i), d.ptr<float>(i) + d.cols);
+            return out;
+        };
+    }
     features_s_ += secondsSince(t0);
 
     // ---- depth: raw depth for the frame, smoothed and gated copy for the keypoints, robust

@@ -181,6 +181,11 @@ struct BackendParams
     /// the landmark was found before (the same view: a miss there is not a viewpoint effect),
     /// metres. 0: from anywhere.
     double outgoing_weak_view_distance_m = 0.0;
+    /// Weak misses count only when the image at the landmark's pixel no longer looks like it:
+    /// the frontend's descriptor there (at the landmark's scale) is farther than
+    /// descriptor_max_distance from all its views (a detector that did not fire is no
+    /// evidence). Needs a frontend that describes points (RgbdFrame::describe: our SURF).
+    bool outgoing_weak_appearance = false;
 
     void load(const core::Config& cfg, const std::string& section);
 };
@@ -248,6 +253,9 @@ class DynamicEkfBackend : public core::Backend
         /// Camera positions (world) it was found from, at least outgoing_weak_view_distance_m
         /// apart, the latest kWeakViews (outgoing_weak_view_distance_m > 0 only).
         std::vector<Eigen::Vector3d> hit_views;
+        /// Keypoint size x depth of its last accepted observation (pixels x metres): its
+        /// keypoint size at another depth, for the appearance test.
+        double size_depth = 0;
         size_t n_acc = 0;  ///< observations accepted by a gate (pruning, confirmation)
         /// Match quality (RGB-D): steps in which it was expected with its surface in view
         /// (matched or not), and those in which an observation matched it within the gate.
@@ -316,8 +324,9 @@ class DynamicEkfBackend : public core::Backend
     /// Occlusion-aware expected-set test for RGB-D: -1 outside the view or the reliable range,
     /// 0 occluded or no depth (no evidence), 1 expected and the surface is still there (weak
     /// evidence), 2 expected and the depth around its pixel is farther (strong evidence).
+    /// `uvz`, when given, receives the predicted pixel and depth (evidence 0, 1 and 2).
     int rgbdEvidence(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l, const Eigen::MatrixXd& R,
-                     const core::Step& step) const;
+                     const core::Step& step, Vec3* uvz = nullptr) const;
     size_t filterLandmarks() const;
     /// Removes up to `count` static landmarks unseen for the longest time (evict_when_full);
     /// returns how many were removed.

@@ -8,6 +8,7 @@
 #include <Eigen/Core>
 #include <cmath>
 #include <cstdint>
+#include <functional>
 #include <limits>
 #include <memory>
 #include <string>
@@ -83,6 +84,16 @@ struct RgbdFrame
         return depth_m[static_cast<size_t>(v) * width + u];
     }
     bool hasColour() const { return !bgr.empty(); }
+
+    /// A point of this image to describe: pixel and detector keypoint size, pixels.
+    struct ImagePoint
+    {
+        double u_px = 0, v_px = 0, size_px = 0;
+    };
+    /// The frontend's descriptors at given points of this image, in the observations'
+    /// descriptor space: one per point, empty where none can be computed. Unset when the
+    /// frontend offers none. Callable from another thread than the frontend's.
+    std::function<std::vector<std::vector<float>>(const std::vector<ImagePoint>&)> describe;
 };
 
 /// Where the sensor sees: used for the expected set Z^e_t (method.md section 3).

@@ -98,12 +98,10 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
     DEKF_LOAD(cfg, section, *this, outgoing_weak_min_hit_ratio);
     DEKF_LOAD(cfg, section, *this, outgoing_weak_view_distance_m);
     DEKF_LOAD(cfg, section, *this, outgoing_weak_appearance);
-    if (!(outgoing_weak_view_distance_m >= 0))
-        cfg.fail(section, "outgoing_weak_view_distance_m",
-                 "violates outgoing_weak_view_distance_m >= 0");
-    if (!(outgoing_weak_min_hit_ratio >= 0 && outgoing_weak_min_hit_ratio <= 1))
-        cfg.fail(section, "outgoing_weak_min_hit_ratio",
-                 "violates 0 <= outgoing_weak_min_hit_ratio <= 1");
+    core::checkNonNegative(cfg, section, "outgoing_weak_view_distance_m",
+                           outgoing_weak_view_distance_m);
+    core::checkRange(cfg, section, "outgoing_weak_min_hit_ratio", outgoing_weak_min_hit_ratio, 0,
+                     1);
     if (!(descriptor_ratio > 0 && descriptor_ratio <= 1))
         cfg.fail(section, "descriptor_ratio", "violates 0 < descriptor_ratio <= 1");
     if (!(descriptor_max_distance > 0))
@@ -124,10 +122,8 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
         cfg.fail(section, "ingoing_group_tolerance_m", "violates ingoing_group_tolerance_m > 0");
     if (ingoing_group_window_steps < 0)
         cfg.fail(section, "ingoing_group_window_steps", "violates ingoing_group_window_steps >= 0");
-    if (!(static_floor_band_m >= 0))
-        cfg.fail(section, "static_floor_band_m", "violates static_floor_band_m >= 0");
-    if (!(guided_radius_m >= 0))
-        cfg.fail(section, "guided_radius_m", "violates guided_radius_m >= 0");
+    core::checkNonNegative(cfg, section, "static_floor_band_m", static_floor_band_m);
+    core::checkNonNegative(cfg, section, "guided_radius_m", guided_radius_m);
     if (!(ingoing_agreement_m > 0))
         cfg.fail(section, "ingoing_agreement_m", "violates ingoing_agreement_m > 0");
     for (const auto& [key, v] :

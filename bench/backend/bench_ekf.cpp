@@ -109,6 +109,86 @@ void BM_StepMainFilter(benchmark::State& state, const char* policy)
 }
 }  // namespace
 
+/// The main filter's own operations at the RGB-D room's size (3-D points, max_landmarks 400,
+/// 40 measurements per step): one joint update, and the per-step map changes (a batch of 20
+/// landmarks added and 20 others removed, or a single one in and out), at constant size.
+struct Main3D
+{
+    backend::EkfSlam f{3};
+    mrpt::poses::CPose3D T_rs{0.1, 0.0, 0.5, -M_PI / 2, 0, -M_PI / 2};
+    Eigen::Matrix3d R = Eigen::Vector3d(4e-4, 4e-4, 9e-4).asDiagonal();
+    std::mt19937 rng{3};
+    backend::EkfSlam::Key next = 0;
+
+    explicit Main3D(int n_landmarks)
+    {
+        f.reset(Eigen::Vector3d(0, 0, 0), Eigen::Vector3d(1e-4, 1e-4, 1e-5).asDiagonal());
+        f.addLandmarks(batch(n_landmarks), core::ObservationModel::Point3D, T_rs);
+    }
+    std::vector<backend::EkfSlam::NewLandmark> batch(int k)
+    {
+        std::uniform_real_distribution<double> u(0, 1);
+        std::vector<backend::EkfSlam::NewLandmark> b;
+        for (int a = 0; a < k; ++a)
+            b.push_back(
+                {next++,
+                 Eigen::Vector3d(-0.8 + 1.6 * u(rng), -0.6 + 1.2 * u(rng), 0.8 + 2.5 * u(rng)), R});
+        return b;
+    }
+    std::vector<backend::EkfSlam::Key> spread(size_t k) const
+    {
+        std::vector<backend::EkfSlam::Key> keys;
+        const auto& all = f.keys();
+        for (size_t i = 0; i < k; ++i) keys.push_back(all[(i * 37 + 5) % all.size()]);
+        std::sort(keys.begin(), keys.end());
+        keys.erase(std::unique(keys.begin(), keys.end()), keys.end());
+        return keys;
+    }
+};
+
+void BM_Main3DUpdate(benchmark::State& state)
+{
+    Main3D m(static_cast<int>(state.range(0)));
+    std::normal_distribution<double> nz(0, 1);
+    for (auto _ : state)
+    {
+        m.f.predictIncrement(Eigen::Vector3d(0.01, 0, 0.002),
+                             Eigen::Vector3d(1e-6, 1e-6, 1e-7).asDiagonal());
+        std::vector<backend::EkfSlam::Measurement> ms;
+        for (auto k : m.spread(40))
+        {
+            auto p = m.f.predict(k, core::ObservationModel::Point3D, m.T_rs, m.R);
+            ms.push_back(
+                {p, Eigen::Vector3d(0.01 * nz(m.rng), 0.01 * nz(m.rng), 0.02 * nz(m.rng)), m.R});
+        }
+        m.f.update(ms);
+    }
+    state.counters["state"] = static_cast<double>(m.f.stateSize());
+}
+
+void BM_Main3DAddRemove(benchmark::State& state)
+{
+    Main3D m(static_cast<int>(state.range(0)));
+    const int k = static_cast<int>(state.range(1));
+    for (auto _ : state)
+    {
+        if (k == 1)
+        {
+            m.f.removeLandmark(m.f.keys()[m.f.numLandmarks() / 2]);
+            const auto b = m.batch(1);
+            m.f.addLandmark(b[0].key, core::ObservationModel::Point3D, b[0].z, b[0].R, m.T_rs);
+        }
+        else
+        {
+            m.f.removeLandmarks(m.spread(static_cast<size_t>(k)));
+            m.f.addLandmarks(m.batch(k), core::ObservationModel::Point3D, m.T_rs);
+        }
+    }
+    state.counters["state"] = static_cast<double>(m.f.stateSize());
+}
+BENCHMARK(BM_Main3DUpdate)->Arg(400)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Main3DAddRemove)->Args({400, 1})->Args({400, 20})->Unit(benchmark::kMillisecond);
+
 /// The map sizes of the issue, for both policies.
 void mapSizes(benchmark::internal::Benchmark* b)
 {

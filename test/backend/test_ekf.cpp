@@ -243,3 +243,161 @@ TEST(EkfSlam, BatchRemoveEqualsOneAtATime)
     b.removeLandmarks({});
     EXPECT_EQ(a.stateSize(), b.stateSize());
 }
+
+// The covariance lives in a buffer with spare capacity (EkfSlam.h): adding writes only the new
+// rows and columns, removing compacts in place. Over several buffer growths, with random adds,
+// removals (first, middle, last and runs of slots) and joint updates, the filter must equal a
+// dense textbook EKF, the kept block must not move (exactly), and removal must be exact
+// selection of rows and columns.
+TEST(EkfSlam, InPlaceStorageMatchesDenseReference)
+{
+    using M = core::ObservationModel;
+    const mrpt::poses::CPose3D T_rs(0.1, 0.0, 0.5, -M_PI / 2, 0, -M_PI / 2);  // optical frame
+    std::mt19937 rng(7);
+    std::uniform_real_distribution<double> u(0, 1);
+    std::normal_distribution<double> nz(0, 1);
+    EkfSlam f(3);
+    const Mat3 P0 = Eigen::Vector3d(0.01, 0.02, 0.003).asDiagonal();
+    f.reset(Vec3(0.2, -0.1, 0.3), P0);
+    const Eigen::Index cap0 = f.capacity();
+    Eigen::VectorXd x_ref = f.x();
+    Eigen::MatrixXd P_ref = P0;
+    std::vector<EkfSlam::Key> keys_ref;
+    const Eigen::Matrix3d R = Eigen::Vector3d(4e-4, 4e-4, 9e-4).asDiagonal();
+    EkfSlam::Key next = 0;
+    auto near = [](const Eigen::MatrixXd& a, const Eigen::MatrixXd& b)
+    { return (a - b).cwiseAbs().maxCoeff() <= 1e-9 * std::max(1.0, b.cwiseAbs().maxCoeff()); };
+    for (int round = 0; round < 14; ++round)
+    {
+        // Add a batch (or one) of landmarks.
+        const int k = round % 3 == 2 ? 1 : 25;
+        std::vector<EkfSlam::NewLandmark> batch;
+        for (int a = 0; a < k; ++a)
+        {
+            const Eigen::Vector3d z(-0.8 + 1.6 * u(rng), -0.6 + 1.2 * u(rng), 0.8 + 2.5 * u(rng));
+            batch.push_back({next++, z, R});
+        }
+        const Eigen::MatrixXd P_before = f.P();
+        const Eigen::Index n = P_ref.rows();
+        Eigen::MatrixXd G(3 * k, n);
+        G.setZero();
+        Eigen::MatrixXd noise = Eigen::MatrixXd::Zero(3 * k, 3 * k);
+        Eigen::VectorXd l_new(3 * k);
+        for (int a = 0; a < k; ++a)
+        {
+            Eigen::MatrixXd G_x, G_z;
+            l_new.segment(3 * a, 3) =
+                inverseObservation(M::Point3D, x_ref.head<3>(), batch[a].z, T_rs, &G_x, &G_z);
+            G.block(3 * a, 0, 3, 3) = G_x;
+            noise.block(3 * a, 3 * a, 3, 3) = G_z * R * G_z.transpose();
+        }
+        if (k == 1)
+            f.addLandmark(batch[0].key, M::Point3D, batch[0].z, R, T_rs);
+        else
+            f.addLandmarks(batch, M::Point3D, T_rs);
+        Eigen::MatrixXd P_grown(n + 3 * k, n + 3 * k);
+        P_grown.topLeftCorner(n, n) = P_ref;
+        P_grown.bottomLeftCorner(3 * k, n) = G * P_ref;
+        P_grown.topRightCorner(n, 3 * k) = (G * P_ref).transpose();
+        P_grown.bottomRightCorner(3 * k, 3 * k) = G * P_ref * G.transpose() + noise;
+        P_ref = P_grown;
+        x_ref.conservativeResize(n + 3 * k);
+        x_ref.tail(3 * k) = l_new;
+        for (const auto& b : batch) keys_ref.push_back(b.key);
+        ASSERT_EQ(f.stateSize(), P_ref.rows());
+        EXPECT_EQ(Eigen::MatrixXd(f.P().topLeftCorner(n, n)), P_before) << "round " << round;
+        EXPECT_TRUE(near(f.P(), P_ref)) << "round " << round;
+        EXPECT_TRUE(near(f.x(), x_ref)) << "round " << round;
+
+        // Predict and update with every landmark in front of the camera (dense reference).
+        const Vec3 u_odo(0.05, 0.01, 0.02);
+        const Mat3 Q_u = Eigen::Vector3d(1e-4, 1e-4, 1e-5).asDiagonal();
+        f.predictIncrement(u_odo, Q_u);
+        Mat3 F_x, F_u;
+        x_ref.head<3>() = composePose(x_ref.head<3>(), u_odo, &F_x, &F_u);
+        P_ref.topRows(3) = (F_x * P_ref.topRows(3)).eval();  // F P F^T, F = diag(F_x, I)
+        P_ref.leftCols(3) = (P_ref.leftCols(3) * F_x.transpose()).eval();
+        P_ref.topLeftCorner<3, 3>() += F_u * Q_u * F_u.transpose();
+        std::vector<EkfSlam::Measurement> ms;
+        Eigen::MatrixXd H(0, P_ref.rows());
+        Eigen::VectorXd nu_all(0);
+        for (size_t s = 0; s < keys_ref.size() && ms.size() < 30; s += 2)
+        {
+            auto p = f.predict(keys_ref[s], M::Point3D, T_rs, R);
+            if (p.z_hat[2] < 0.3) continue;
+            const Eigen::Vector3d nu(0.02 * nz(rng), 0.02 * nz(rng), 0.03 * nz(rng));
+            H.conservativeResize(H.rows() + 3, Eigen::NoChange);
+            H.bottomRows(3).setZero();
+            H.bottomRows(3).leftCols(3) = p.H_x;
+            H.bottomRows(3).middleCols(f.landmarkOffset(s), 3) = p.H_l;
+            nu_all.conservativeResize(nu_all.size() + 3);
+            nu_all.tail(3) = nu;
+            ms.push_back({p, nu, R});
+        }
+        ASSERT_FALSE(ms.empty());
+        f.update(ms);
+        const Eigen::Index m = H.rows();
+        Eigen::MatrixXd R_all = Eigen::MatrixXd::Zero(m, m);
+        for (Eigen::Index i = 0; i < m; i += 3) R_all.block(i, i, 3, 3) = R;
+        const Eigen::MatrixXd S = H * P_ref * H.transpose() + R_all;
+        const Eigen::MatrixXd K = P_ref * H.transpose() * S.inverse();
+        x_ref += K * nu_all;
+        x_ref[2] = wrapAngle(x_ref[2]);
+        P_ref = P_ref - K * S * K.transpose();
+        P_ref = (0.5 * (P_ref + P_ref.transpose())).eval();
+        EXPECT_TRUE(near(f.P(), P_ref)) << "round " << round;
+        EXPECT_TRUE(near(f.x(), x_ref)) << "round " << round;
+        EXPECT_EQ(f.P(), f.P().transpose()) << "round " << round;
+        ASSERT_NO_THROW(f.checkHealth("test"));
+
+        // Remove: the first landmark, a run in the middle, the last one (some rounds), or one.
+        std::vector<size_t> drop_slots;
+        const size_t L = keys_ref.size();
+        if (round % 4 == 3)
+            drop_slots = {L / 2};
+        else
+        {
+            drop_slots = {0, L / 3, L / 3 + 1, L / 3 + 2, L / 2 + 3};
+            if (round % 2 == 0) drop_slots.push_back(L - 1);
+        }
+        std::vector<EkfSlam::Key> drop_keys;
+        std::vector<bool> drop(L, false);
+        for (size_t s : drop_slots) drop[s] = true, drop_keys.push_back(keys_ref[s]);
+        std::vector<Eigen::Index> idx = {0, 1, 2};
+        std::vector<EkfSlam::Key> kept;
+        for (size_t s = 0; s < L; ++s)
+            if (!drop[s])
+            {
+                kept.push_back(keys_ref[s]);
+                for (Eigen::Index d = 0; d < 3; ++d) idx.push_back(f.landmarkOffset(s) + d);
+            }
+        const Eigen::MatrixXd P_full = f.P();
+        const Eigen::VectorXd x_full = f.x();
+        if (drop_keys.size() == 1)
+            f.removeLandmark(drop_keys[0]);
+        else
+            f.removeLandmarks(drop_keys);
+        const Eigen::Index m2 = static_cast<Eigen::Index>(idx.size());
+        ASSERT_EQ(f.stateSize(), m2);
+        Eigen::MatrixXd P_sel(m2, m2);
+        Eigen::VectorXd x_sel(m2);
+        for (Eigen::Index c = 0; c < m2; ++c)
+        {
+            x_sel[c] = x_full[idx[c]];
+            for (Eigen::Index r = 0; r < m2; ++r) P_sel(r, c) = P_full(idx[r], idx[c]);
+        }
+        EXPECT_EQ(Eigen::MatrixXd(f.P()), P_sel) << "round " << round;
+        EXPECT_EQ(f.x(), x_sel) << "round " << round;
+        EXPECT_EQ(f.keys(), kept);
+        for (size_t s = 0; s < kept.size(); ++s) EXPECT_EQ(f.slotOf(kept[s]), s);
+        keys_ref = kept;
+        x_ref = x_sel;
+        P_ref = P_sel;
+    }
+    EXPECT_GT(f.numLandmarks(), 150u);
+    EXPECT_GT(f.capacity(), cap0);  // grew at least once
+    // reset keeps the buffer but starts over.
+    f.reset(Vec3::Zero(), P0);
+    EXPECT_EQ(f.stateSize(), 3);
+    EXPECT_EQ(Eigen::MatrixXd(f.P()), Eigen::MatrixXd(P0));
+}

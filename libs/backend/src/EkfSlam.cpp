@@ -1,7 +1,9 @@
 #include <dekf/backend/EkfSlam.h>
 
 #include <Eigen/Cholesky>
+#include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <string>
 
 namespace dekf::backend
@@ -12,12 +14,50 @@ EkfSlam::EkfSlam(int landmark_dim) : dim_(landmark_dim)
     reset(Vec3::Zero(), Mat3::Zero());
 }
 
+namespace
+{
+/// Initial buffer: the robot and 64 landmarks.
+constexpr Eigen::Index kInitialLandmarkCapacity = 64;
+
+/// Upper triangle <- lower triangle, in square tiles so that the transposed reads stay in
+/// cache (a plain column-by-column copy reads a row per column: one cache line per element).
+void mirrorLower(Eigen::Block<Eigen::MatrixXd> P)
+{
+    constexpr Eigen::Index kTile = 32;
+    const Eigen::Index n = P.rows();
+    for (Eigen::Index j0 = 0; j0 < n; j0 += kTile)
+    {
+        const Eigen::Index nj = std::min(kTile, n - j0);
+        for (Eigen::Index i0 = 0; i0 < j0; i0 += kTile)  // tiles strictly above the diagonal
+        {
+            const Eigen::Index ni = std::min(kTile, n - i0);
+            P.block(i0, j0, ni, nj) = P.block(j0, i0, nj, ni).transpose();
+        }
+        for (Eigen::Index j = j0 + 1; j < j0 + nj; ++j)  // diagonal tile
+            for (Eigen::Index i = j0; i < j; ++i) P(i, j) = P(j, i);
+    }
+}
+}  // namespace
+
 void EkfSlam::reset(const Vec3& x0, const Mat3& P0)
 {
     x_ = x0;
-    P_ = P0;
+    const Eigen::Index cap = kPoseDim + kInitialLandmarkCapacity * dim_;
+    if (Pbuf_.rows() < cap) Pbuf_.resize(cap, cap);
+    Pw() = P0;
+    upper_valid_ = true;
     keys_.clear();
     slot_.clear();
+}
+
+void EkfSlam::reserveState(Eigen::Index n)
+{
+    const Eigen::Index cap = Pbuf_.rows();
+    if (n <= cap) return;
+    const Eigen::Index m = x_.size();
+    Eigen::MatrixXd grown(std::max(n, cap + cap / 2), std::max(n, cap + cap / 2));
+    grown.topLeftCorner(m, m) = Pbuf_.topLeftCorner(m, m);
+    Pbuf_.swap(grown);
 }
 
 size_t EkfSlam::slotOf(Key k) const
@@ -28,17 +68,49 @@ size_t EkfSlam::slotOf(Key k) const
     return it->second;
 }
 
+EkfSlam::CovView EkfSlam::P() const
+{
+    if (!upper_valid_)
+    {
+        mirrorLower(Pbuf_.topLeftCorner(x_.size(), x_.size()));
+        upper_valid_ = true;
+    }
+    return static_cast<const Eigen::MatrixXd&>(Pbuf_).topLeftCorner(x_.size(), x_.size());
+}
+
+Eigen::MatrixXd EkfSlam::robotColumns() const
+{
+    Eigen::MatrixXd C = Pbuf_.topLeftCorner(x_.size(), kPoseDim);
+    C.topRows<kPoseDim>() = robotCov();
+    return C;
+}
+
+void EkfSlam::landmarkColumnsTimes(Eigen::Index off, const Eigen::MatrixXd& A,
+                                   Eigen::Ref<Eigen::MatrixXd> out) const
+{
+    // Column block of P: above the landmark's rows it is the transposed row block (lower
+    // triangle), then the symmetric diagonal block, then the column block below it.
+    const Eigen::Index n = x_.size();
+    const Eigen::Index below = n - off - dim_;
+    out.topRows(off).noalias() = Pbuf_.block(off, 0, dim_, off).transpose() * A.transpose();
+    const Eigen::MatrixXd P_ll = Pbuf_.block(off, off, dim_, dim_).selfadjointView<Eigen::Lower>();
+    out.middleRows(off, dim_).noalias() = P_ll * A.transpose();
+    if (below > 0)
+        out.bottomRows(below).noalias() = Pbuf_.block(off + dim_, off, below, dim_) * A.transpose();
+}
+
 void EkfSlam::predictRobot(const Vec3& x_new, const Mat3& F_x, const Mat3& Q)
 {
-    // P_rr <- F P_rr F^T + Q ; P_rl <- F P_rl (landmarks are static: identity motion).
+    // P_rr <- F P_rr F^T + Q ; P_lr <- P_lr F^T (landmarks are static: identity motion).
     const Eigen::Index n = x_.size();
-    const Mat3 P_rr = P_.topLeftCorner<kPoseDim, kPoseDim>();
-    P_.topLeftCorner<kPoseDim, kPoseDim>() = F_x * P_rr * F_x.transpose() + Q;
+    auto P = Pw();
+    const Mat3 P_rr = robotCov();
+    P.topLeftCorner<kPoseDim, kPoseDim>() = F_x * P_rr * F_x.transpose() + Q;
     if (n > kPoseDim)
     {
-        const Eigen::MatrixXd P_rl = F_x * P_.topRightCorner(kPoseDim, n - kPoseDim);
-        P_.topRightCorner(kPoseDim, n - kPoseDim) = P_rl;
-        P_.bottomLeftCorner(n - kPoseDim, kPoseDim) = P_rl.transpose();
+        const Eigen::MatrixXd P_lr = P.bottomLeftCorner(n - kPoseDim, kPoseDim) * F_x.transpose();
+        P.bottomLeftCorner(n - kPoseDim, kPoseDim) = P_lr;
+        upper_valid_ = false;
     }
     x_.head<kPoseDim>() = x_new;
 }
@@ -82,7 +154,7 @@ void EkfSlam::addLandmarks(const std::vector<NewLandmark>& lms, core::Observatio
     }
     // All new landmarks hang off the same robot pose: P_li* = G_x,i P_r*, and between two new
     // ones P_li,lj = G_x,i P_rr G_x,j^T (+ G_z R G_z^T on the diagonal), exactly what adding them
-    // one at a time gives, with one reallocation of P instead of one per landmark.
+    // one at a time gives, in one pass.
     const Eigen::Index n = x_.size();
     const Eigen::Index k = static_cast<Eigen::Index>(lms.size()) * dim_;
     Eigen::MatrixXd G_x_all(k, kPoseDim);
@@ -96,14 +168,12 @@ void EkfSlam::addLandmarks(const std::vector<NewLandmark>& lms, core::Observatio
         G_x_all.middleRows(o, dim_) = G_x;
         noise.block(o, o, dim_, dim_) = G_z * lms[a].R * G_z.transpose();
     }
-    const Eigen::MatrixXd P_lx = G_x_all * P_.topRows(kPoseDim);  // k x n
-    Eigen::MatrixXd P_new(n + k, n + k);
-    P_new.topLeftCorner(n, n) = P_;
-    P_new.bottomLeftCorner(k, n) = P_lx;
-    P_new.topRightCorner(n, k) = P_lx.transpose();
-    P_new.bottomRightCorner(k, k) =
-        G_x_all * P_.topLeftCorner<kPoseDim, kPoseDim>() * G_x_all.transpose() + noise;
-    P_.swap(P_new);
+    // Only the new rows (lower triangle) are written; the old n x n block stays where it is.
+    reserveState(n + k);
+    const Eigen::MatrixXd P_lx = G_x_all * robotColumns().transpose();  // k x n
+    Pbuf_.block(n, 0, k, n) = P_lx;
+    Pbuf_.block(n, n, k, k) = G_x_all * robotCov() * G_x_all.transpose() + noise;
+    upper_valid_ = false;
     x_.conservativeResize(n + k);
     x_.tail(k) = l_all;
     for (const auto& lm : lms)
@@ -115,50 +185,63 @@ void EkfSlam::addLandmarks(const std::vector<NewLandmark>& lms, core::Observatio
 
 void EkfSlam::removeLandmark(Key k)
 {
-    const size_t s = slotOf(k);
-    const Eigen::Index off = landmarkOffset(s);
-    const Eigen::Index n = x_.size();
-    const Eigen::Index tail = n - off - dim_;
-    // Shift the rows/columns after the landmark up and left (marginalisation).
-    if (tail > 0)
-    {
-        x_.segment(off, tail) = x_.tail(tail).eval();
-        P_.block(off, 0, tail, n) = P_.bottomRows(tail).eval();
-        P_.block(0, off, n, tail) = P_.rightCols(tail).eval();
-    }
-    x_.conservativeResize(n - dim_);
-    P_.conservativeResize(n - dim_, n - dim_);
-    keys_.erase(keys_.begin() + static_cast<std::ptrdiff_t>(s));
-    slot_.erase(k);
-    for (size_t i = s; i < keys_.size(); ++i) slot_[keys_[i]] = i;
+    std::vector<bool> drop(keys_.size(), false);
+    drop[slotOf(k)] = true;
+    compact(drop);
 }
 
 void EkfSlam::removeLandmarks(const std::vector<Key>& keys)
 {
     if (keys.empty()) return;
-    if (keys.size() == 1) return removeLandmark(keys.front());
     std::vector<bool> drop(keys_.size(), false);
     for (Key k : keys) drop[slotOf(k)] = true;
-    std::vector<Eigen::Index> idx;  // state indices kept, in order
-    for (Eigen::Index i = 0; i < kPoseDim; ++i) idx.push_back(i);
+    compact(drop);
+}
+
+void EkfSlam::compact(const std::vector<bool>& drop)
+{
+    // Runs of kept state indices: [src, src + len) moves to [dst, dst + len), dst <= src.
+    struct Run
+    {
+        Eigen::Index src, dst, len;
+    };
+    std::vector<Run> runs{{0, 0, kPoseDim}};
     std::vector<Key> kept;
+    Eigen::Index m = kPoseDim;
     for (size_t s = 0; s < keys_.size(); ++s)
     {
         if (drop[s]) continue;
         kept.push_back(keys_[s]);
         const Eigen::Index off = landmarkOffset(s);
-        for (Eigen::Index d = 0; d < dim_; ++d) idx.push_back(off + d);
+        Run& last = runs.back();
+        if (last.src + last.len == off)
+            last.len += dim_;
+        else
+            runs.push_back({off, m, dim_});
+        m += dim_;
     }
-    const Eigen::Index m = static_cast<Eigen::Index>(idx.size());
-    Eigen::VectorXd x(m);
-    Eigen::MatrixXd P(m, m);
-    for (Eigen::Index c = 0; c < m; ++c)
+    // Marginalisation = deleting rows and columns, here of the lower triangle. In place:
+    // destination column j is filled from source column c >= j, and every column's kept rows
+    // (those from j down) move up; a source is never overwritten before it is read (columns go
+    // left to right, rows move towards the top).
+    double* const base = Pbuf_.data();
+    const Eigen::Index ld = Pbuf_.rows();
+    auto moveRows = [&](Eigen::Index dst_col, Eigen::Index src_col)
     {
-        x[c] = x_[idx[c]];
-        for (Eigen::Index r = 0; r < m; ++r) P(r, c) = P_(idx[r], idx[c]);
-    }
-    x_.swap(x);
-    P_.swap(P);
+        for (const Run& r : runs)
+        {
+            const Eigen::Index skip = std::max<Eigen::Index>(0, dst_col - r.dst);
+            if (skip >= r.len || (r.src == r.dst && dst_col == src_col)) continue;
+            std::memmove(base + dst_col * ld + r.dst + skip, base + src_col * ld + r.src + skip,
+                         static_cast<size_t>(r.len - skip) * sizeof(double));
+        }
+    };
+    for (const Run& cr : runs)
+        for (Eigen::Index c = 0; c < cr.len; ++c) moveRows(cr.dst + c, cr.src + c);
+    for (const Run& r : runs)
+        if (r.src != r.dst) x_.segment(r.dst, r.len) = x_.segment(r.src, r.len).eval();
+    x_.conservativeResize(m);
+    upper_valid_ = false;
     keys_.swap(kept);
     slot_.clear();
     for (size_t i = 0; i < keys_.size(); ++i) slot_[keys_[i]] = i;
@@ -172,9 +255,9 @@ EkfSlam::Prediction EkfSlam::predict(Key k, core::ObservationModel model,
     p.key = k;
     const Eigen::Index off = landmarkOffset(slotOf(k));
     p.z_hat = predictObservation(model, robotMean(), x_.segment(off, dim_), T_rs, &p.H_x, &p.H_l);
-    const auto P_rr = P_.topLeftCorner<kPoseDim, kPoseDim>();
-    const auto P_rl = P_.block(0, off, kPoseDim, dim_);
-    const auto P_ll = P_.block(off, off, dim_, dim_);
+    const Mat3 P_rr = robotCov();
+    const auto P_rl = Pbuf_.block(off, 0, dim_, kPoseDim).transpose();
+    const Eigen::MatrixXd P_ll = Pbuf_.block(off, off, dim_, dim_).selfadjointView<Eigen::Lower>();
     const Eigen::MatrixXd cross = p.H_x * P_rl * p.H_l.transpose();
     p.S = p.H_x * P_rr * p.H_x.transpose() + cross + cross.transpose() +
           p.H_l * P_ll * p.H_l.transpose() + R;
@@ -193,13 +276,17 @@ void EkfSlam::update(const std::vector<Measurement>& ms)
     Eigen::MatrixXd R = Eigen::MatrixXd::Zero(m, m);
     std::vector<Eigen::Index> offs;
     Eigen::Index row = 0;
+    const Eigen::MatrixXd P_xr = robotColumns();
+    Eigen::MatrixXd PHt_l(n, kPoseDim);
     for (const auto& me : ms)
     {
         const Eigen::Index d = me.nu.size();
         const Eigen::Index off = landmarkOffset(slotOf(me.pred.key));
         offs.push_back(off);
-        PHt.middleCols(row, d).noalias() = P_.leftCols(kPoseDim) * me.pred.H_x.transpose();
-        PHt.middleCols(row, d).noalias() += P_.middleCols(off, dim_) * me.pred.H_l.transpose();
+        PHt.middleCols(row, d).noalias() = P_xr * me.pred.H_x.transpose();
+        auto PHt_l_d = PHt_l.leftCols(d);
+        landmarkColumnsTimes(off, me.pred.H_l, PHt_l_d);
+        PHt.middleCols(row, d) += PHt_l_d;
         nu.segment(row, d) = me.nu;
         R.block(row, row, d, d) = me.R;
         row += d;
@@ -220,14 +307,14 @@ void EkfSlam::update(const std::vector<Measurement>& ms)
     if (llt.info() != Eigen::Success)
         throw NumericalError("EkfSlam::update: innovation covariance S is not positive definite");
     // With S = L L^T and W = P H^T L^-T: x += W L^-1 nu, P -= W W^T. The rank-m update touches
-    // the lower triangle only (half the work of P -= K S K^T); the upper one is mirrored after,
-    // so P stays exactly symmetric.
+    // the lower triangle only (half the work of P -= K S K^T); P() mirrors it when asked, so P
+    // stays exactly symmetric.
     const Eigen::MatrixXd Wt = llt.matrixL().solve(PHt.transpose());  // m x n
     const Eigen::VectorXd Linv_nu = llt.matrixL().solve(nu);
     x_.noalias() += Wt.transpose() * Linv_nu;
     x_[2] = wrapAngle(x_[2]);
-    P_.selfadjointView<Eigen::Lower>().rankUpdate(Wt.transpose(), -1.0);
-    P_.triangularView<Eigen::StrictlyUpper>() = P_.transpose();
+    Pw().selfadjointView<Eigen::Lower>().rankUpdate(Wt.transpose(), -1.0);
+    upper_valid_ = false;
 }
 
 Eigen::VectorXd EkfSlam::landmarkMean(Key k) const
@@ -238,7 +325,7 @@ Eigen::VectorXd EkfSlam::landmarkMean(Key k) const
 Eigen::MatrixXd EkfSlam::landmarkCov(Key k) const
 {
     const Eigen::Index off = landmarkOffset(slotOf(k));
-    return P_.block(off, off, dim_, dim_);
+    return Pbuf_.block(off, off, dim_, dim_).selfadjointView<Eigen::Lower>();
 }
 
 void EkfSlam::checkHealth(const char* where) const
@@ -248,9 +335,9 @@ void EkfSlam::checkHealth(const char* where) const
         if (!std::isfinite(x_[i]))
             throw NumericalError(std::string(where) + ": state x[" + std::to_string(i) +
                                  "] is not finite");
-        if (!(P_(i, i) >= 0) || !std::isfinite(P_(i, i)))
+        if (!(Pbuf_(i, i) >= 0) || !std::isfinite(Pbuf_(i, i)))
             throw NumericalError(std::string(where) + ": covariance P(" + std::to_string(i) + "," +
-                                 std::to_string(i) + ") = " + std::to_string(P_(i, i)) +
+                                 std::to_string(i) + ") = " + std::to_string(Pbuf_(i, i)) +
                                  " is negative or not finite");
     }
 }

@@ -7,6 +7,13 @@
 ///
 /// Landmarks are addressed by a caller-chosen Key; landmarkOffset(slot) gives their rows.
 /// Covariance updates are symmetrised after each step and checked for negative diagonals.
+///
+/// P lives in the top-left corner of a larger buffer (spare capacity, grown by half when full
+/// and never shrunk), so adding landmarks writes only their new rows and columns and removing
+/// them compacts in place: no n x n reallocation or copy per step. Internally only the lower
+/// triangle is kept up to date (the update is a rank-m update of the lower triangle); P()
+/// mirrors it into the upper one when asked and returns a view into the buffer, valid until
+/// the next call that changes the filter.
 
 #include <dekf/backend/Models.h>
 #include <dekf/core/Types.h>
@@ -93,11 +100,18 @@ class EkfSlam
     void update(const std::vector<Measurement>& ms);
 
     Vec3 robotMean() const { return x_.head<kPoseDim>(); }
-    Mat3 robotCov() const { return P_.topLeftCorner<kPoseDim, kPoseDim>(); }
+    Mat3 robotCov() const
+    {
+        return Pbuf_.topLeftCorner<kPoseDim, kPoseDim>().selfadjointView<Eigen::Lower>();
+    }
     Eigen::VectorXd landmarkMean(Key k) const;
     Eigen::MatrixXd landmarkCov(Key k) const;
     const Eigen::VectorXd& x() const { return x_; }
-    const Eigen::MatrixXd& P() const { return P_; }
+    using CovView = Eigen::Block<const Eigen::MatrixXd>;
+    /// stateSize() x stateSize() covariance, exactly symmetric (a view, see the file comment).
+    CovView P() const;
+    /// Rows and columns held by the covariance buffer (>= stateSize()).
+    Eigen::Index capacity() const { return Pbuf_.rows(); }
 
     /// Throws NumericalError naming the index and value on a non-finite state or a negative
     /// covariance diagonal.
@@ -105,10 +119,24 @@ class EkfSlam
 
    private:
     void predictRobot(const Vec3& x_new, const Mat3& F_x, const Mat3& Q);
+    Eigen::Block<Eigen::MatrixXd> Pw() { return Pbuf_.topLeftCorner(x_.size(), x_.size()); }
+    /// Robot block and robot-landmark cross covariance, P(0:n, 0:kPoseDim), from the lower
+    /// triangle.
+    Eigen::MatrixXd robotColumns() const;
+    /// P(0:n, off:off+dim) * A^T (A: d x dim) from the lower triangle.
+    void landmarkColumnsTimes(Eigen::Index off, const Eigen::MatrixXd& A,
+                              Eigen::Ref<Eigen::MatrixXd> out) const;
+    /// Grows the buffer (keeping P) so that it holds n rows and columns.
+    void reserveState(Eigen::Index n);
+    /// Keeps the landmarks whose slot is not marked in `drop`, in order (in place).
+    void compact(const std::vector<bool>& drop);
 
     int dim_;
     Eigen::VectorXd x_;
-    Eigen::MatrixXd P_;
+    /// capacity x capacity; P is its top-left stateSize() corner, lower triangle valid (the
+    /// strict upper one too while upper_valid_).
+    mutable Eigen::MatrixXd Pbuf_;
+    mutable bool upper_valid_ = true;
     std::vector<Key> keys_;
     std::unordered_map<Key, size_t> slot_;
 };

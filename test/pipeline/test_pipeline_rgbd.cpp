@@ -138,19 +138,26 @@ INSTANTIATE_TEST_SUITE_P(Seeds, DemoScene, ::testing::Values(1, 2, 3));
 // The larger room of issue 4 (config/sim/rgbd_room.ini, 7 m x 6 m, 648 VGA frames): the map
 // must keep growing where the robot goes under the 400-landmark bound (before the need-driven
 // creation and eviction of docs/backend.md it filled in 2 s and the run drifted to 0.41 m ATE).
-TEST(RoomScene, LargerRoomStaysAccurate)
+// Its two moves put the objects where the sides the robot mapped are not seen again, so no
+// ingoing is expected there (printed; the demo scene asserts ingoing).
+class RoomScene : public ::testing::TestWithParam<int>
 {
-    const std::string d = tempDir("room_seed1");
+};
+
+TEST_P(RoomScene, LargerRoomStaysAccurate)
+{
+    const int seed = GetParam();
+    const std::string d = tempDir("room_seed" + std::to_string(seed));
     const std::string rawlog = d + "/room.rawlog";
-    auto r = simulate("rgbd_room.ini", rawlog, 1);
+    auto r = simulate("rgbd_room.ini", rawlog, seed);
     ASSERT_EQ(r.code, 0) << r.out;
     r = slam(rawlog, d + "/dynamic");
     ASSERT_EQ(r.code, 0) << r.out;
     const Figures f = readFigures(d + "/dynamic");
     std::printf(
-        "room seed 1: ATE %.4f m, landmark %.4f m, contamination %.4f, in P/R %.2f/%.2f, "
+        "room seed %d: ATE %.4f m, landmark %.4f m, contamination %.4f, in P/R %.2f/%.2f, "
         "out P/R %.2f/%.2f, %zu landmarks evaluated\n",
-        f.ate, f.landmark, f.contamination, f.in_p, f.in_r, f.out_p, f.out_r,
+        seed, f.ate, f.landmark, f.contamination, f.in_p, f.in_r, f.out_p, f.out_r,
         f.landmarks_evaluated);
     EXPECT_LE(f.ate, 0.05);
     EXPECT_LE(f.landmark, 0.05);
@@ -159,11 +166,14 @@ TEST(RoomScene, LargerRoomStaysAccurate)
     EXPECT_LE(f.contamination, 0.01);
     // All three changes found, the removed 3 cm wall panel too: its place shows the wall at the
     // same depth (no depth evidence), only the appearance test at its pixels tells.
+    EXPECT_GE(f.out_expected, 3u);
     EXPECT_GE(f.out_r, 0.9);
     const std::string steps = readFile(d + "/dynamic/steps.csv");
     EXPECT_EQ(steps.rfind("step,time,x,y,theta_deg,", 0), 0u);
     fs::remove_all(d);
 }
+
+INSTANTIATE_TEST_SUITE_P(Seeds, RoomScene, ::testing::Values(1, 2, 3));
 
 // Each output file read by its own ecosystem's tools: .bt and .ot by liboctomap, PNG by
 // OpenCV, TUM by the project's evaluator; the PCD is read by PCL in test/mapping.

@@ -19,7 +19,9 @@ StepRecord makeStepRecord(const core::Step& step, const core::RobotEstimate& rob
     rec.model = step.model;
     rec.fov = step.fov;
     rec.T_robot_sensor = step.T_robot_sensor;
-    for (const auto& o : step.observations) rec.observed.push_back(o.id);
+    // Only IDs the rawlog carries (RGB-D observations have none: nothing to keep per frame).
+    for (const auto& o : step.observations)
+        if (o.id != core::kNoId) rec.observed.push_back(o.id);
     rec.robot = robot;
     return rec;
 }

@@ -631,19 +631,21 @@ std::vector<LandmarkId> DynamicEkfBackend::associateByDescriptor(const core::Ste
         Eigen::MatrixXf G = -2.0f * (Q * D.transpose());
         G.colwise() += qn;
         G.rowwise() += dn;
+        // Scanned per observation below: one contiguous column per observation (exact copy).
+        const Eigen::MatrixXf Gt = G.transpose();
         // Guided stage (guided_radius_m > 0): near located landmarks first.
         std::vector<bool> guided_done(qi.size(), false);
         if (params_.guided_radius_m > 0)
         {
             std::vector<Eigen::VectorXd> lp(owner_id.size());
-            std::vector<bool> located(owner_id.size(), false);
+            std::vector<char> located(owner_id.size(), 0);
             for (size_t o = 0; o < owner_id.size(); ++o)
             {
                 const Record& r = records_.at(owner_id[o]);
                 if (r.key >= 0)
-                    lp[o] = main_.landmarkMean(r.key), located[o] = true;
+                    lp[o] = main_.landmarkMean(r.key), located[o] = 1;
                 else if (r.has_filter)
-                    lp[o] = r.xf.tail(dim_), located[o] = true;
+                    lp[o] = r.xf.tail(dim_), located[o] = 1;
             }
             // Per observation the landmark views' minimum distance, for the near landmarks.
             std::vector<Cand> near;
@@ -654,13 +656,13 @@ std::vector<LandmarkId> DynamicEkfBackend::associateByDescriptor(const core::Ste
                     inverseObservation(model_, main_.robotMean(), step.observations[qi[k]].z,
                                        step.T_robot_sensor, nullptr, nullptr);
                 std::vector<double> dmin(owner_id.size(), std::numeric_limits<double>::infinity());
-                for (Eigen::Index j = 0; j < G.cols(); ++j)
+                for (Eigen::Index j = 0; j < Gt.rows(); ++j)
                 {
                     const int lm = row_lm[static_cast<size_t>(j)];
                     if (!located[static_cast<size_t>(lm)]) continue;
                     dmin[static_cast<size_t>(lm)] =
                         std::min(dmin[static_cast<size_t>(lm)],
-                                 static_cast<double>(G(static_cast<Eigen::Index>(k), j)));
+                                 static_cast<double>(Gt(j, static_cast<Eigen::Index>(k))));
                 }
                 for (size_t o = 0; o < owner_id.size(); ++o)
                 {
@@ -699,7 +701,7 @@ std::vector<LandmarkId> DynamicEkfBackend::associateByDescriptor(const core::Ste
                 else if (cur_min < b2)
                     b2 = cur_min;
             };
-            for (Eigen::Index j = 0; j < G.cols(); ++j)
+            for (Eigen::Index j = 0; j < Gt.rows(); ++j)
             {
                 const int lm = row_lm[static_cast<size_t>(j)];
                 if (lm != cur)
@@ -709,7 +711,7 @@ std::vector<LandmarkId> DynamicEkfBackend::associateByDescriptor(const core::Ste
                     cur_min = std::numeric_limits<double>::infinity();
                 }
                 cur_min =
-                    std::min(cur_min, static_cast<double>(G(static_cast<Eigen::Index>(k), j)));
+                    std::min(cur_min, static_cast<double>(Gt(j, static_cast<Eigen::Index>(k))));
             }
             flush();
             const double d1 = std::sqrt(std::max(0.0, b1));

@@ -768,20 +768,9 @@ void DynamicEkfBackend::learnDescriptor(Record& r, const std::vector<float>& d, 
 {
     if (d.empty()) return;
     size_t best = 0;
-    double best_d = std::numeric_limits<double>::infinity();
-    for (size_t k = 0; k < r.desc.size(); ++k)
-    {
-        if (r.desc[k].size() != d.size()) continue;
-        double s = 0;
-        for (size_t j = 0; j < d.size(); ++j)
-        {
-            const double e = static_cast<double>(r.desc[k][j]) - d[j];
-            s += e * e;
-        }
-        if (s < best_d) best_d = s, best = k;
-    }
+    const double best_d = nearestViewDistance(r, d, &best);
     if (!r.desc.empty() && std::isfinite(best_d)) ++r.desc_uses[best];
-    if (std::sqrt(best_d) <= params_.descriptor_new_view_distance) return;  // view known
+    if (best_d <= params_.descriptor_new_view_distance) return;  // view known
     if (r.desc.size() < static_cast<size_t>(params_.descriptors_per_landmark))
     {
         r.desc.push_back(d);
@@ -858,6 +847,45 @@ Vec3 DynamicEkfBackend::pointPrediction(const Eigen::VectorXd& l, const Eigen::M
     S = H_x * main_.robotCov() * H_x.transpose() + H_l * P_l * H_l.transpose();
     if (R.rows() == 3 && R.cols() == 3) S += R;
     return p;
+}
+
+bool DynamicEkfBackend::withinFrozenGate(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l,
+                                         const core::LandmarkObservation& z,
+                                         const mrpt::poses::CPose3D& T_robot_sensor) const
+{
+    if (model_ != core::ObservationModel::Point3D) return false;
+    Mat3 S;
+    const Vec3 zp = pointPrediction(l, P_l, z.R, T_robot_sensor, S);
+    const Vec3 nu = Vec3(z.z[0], z.z[1], z.z[2]) - zp;
+    return nu.dot(S.llt().solve(nu)) <= gate2_[3];
+}
+
+double DynamicEkfBackend::nearestViewDistance(const Record& r, const std::vector<float>& d,
+                                              size_t* index)
+{
+    double best = std::numeric_limits<double>::infinity();
+    for (size_t k = 0; k < r.desc.size(); ++k)
+    {
+        if (r.desc[k].size() != d.size()) continue;
+        double s = 0;
+        for (size_t j = 0; j < d.size(); ++j)
+        {
+            const double e = static_cast<double>(r.desc[k][j]) - d[j];
+            s += e * e;
+        }
+        if (s < best)
+        {
+            best = s;
+            if (index) *index = k;
+        }
+    }
+    return std::sqrt(best);
+}
+
+bool DynamicEkfBackend::nearHitView(const Record& r, const Eigen::Vector3d& cam_w, double dist)
+{
+    return std::any_of(r.hit_views.begin(), r.hit_views.end(),
+                       [&](const Eigen::Vector3d& v) { return (v - cam_w).norm() < dist; });
 }
 
 int DynamicEkfBackend::rgbdEvidence(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l,
@@ -1046,10 +1074,7 @@ void DynamicEkfBackend::process(const core::Step& step)
         {
             // Found again: back into the main filter when within the gate of its parked place
             // (robot, parked and observation covariances); otherwise no evidence either way.
-            Mat3 S;
-            const Vec3 zp = pointPrediction(r.last_p, r.last_P, z.R, step.T_robot_sensor, S);
-            const Vec3 nu = Vec3(z.z[0], z.z[1], z.z[2]) - zp;
-            if (model_ == core::ObservationModel::Point3D && nu.dot(S.llt().solve(nu)) <= gate2_[3])
+            if (withinFrozenGate(r.last_p, r.last_P, z, step.T_robot_sensor))
                 unpark.emplace_back(id, i);
             else
                 assoc_[i] = core::kNoId;
@@ -1088,22 +1113,21 @@ void DynamicEkfBackend::process(const core::Step& step)
     // An observation within the gate confirms its landmark (pruning), and with a depth image
     // counts as found for the match quality.
     // Camera position in the world (the weak outgoing test's views).
+    const double view_d =
+        params_.outgoing_weak_steps > 0 ? params_.outgoing_weak_view_distance_m : 0.0;
     Eigen::Vector3d cam_w = Eigen::Vector3d::Zero();
+    if (view_d > 0)
     {
         const Vec3 x = main_.robotMean();
         const double c = std::cos(x[2]), sn = std::sin(x[2]);
         const auto& T = step.T_robot_sensor;
         cam_w << x[0] + c * T.x() - sn * T.y(), x[1] + sn * T.x() + c * T.y(), T.z();
     }
-    const double view_d =
-        params_.outgoing_weak_steps > 0 ? params_.outgoing_weak_view_distance_m : 0.0;
     const auto confirmedByGate = [rgbd_vis, view_d, &cam_w](Record& r)
     {
         ++r.n_acc;
         if (rgbd_vis) ++r.attempts, ++r.hits;
-        if (!rgbd_vis || !(view_d > 0)) return;
-        for (const auto& v : r.hit_views)
-            if ((v - cam_w).norm() < view_d) return;
+        if (!rgbd_vis || !(view_d > 0) || nearHitView(r, cam_w, view_d)) return;
         constexpr size_t kWeakViews = 16;
         if (r.hit_views.size() >= kWeakViews) r.hit_views.erase(r.hit_views.begin());
         r.hit_views.push_back(cam_w);
@@ -1286,10 +1310,7 @@ void DynamicEkfBackend::process(const core::Step& step)
                     continue;
                 }
                 if (ev == 0) continue;  // occluded or no depth: no evidence either way
-                if (ev == 1 && view_d > 0 &&
-                    std::none_of(r.hit_views.begin(), r.hit_views.end(),
-                                 [&](const Eigen::Vector3d& v)
-                                 { return (v - cam_w).norm() < view_d; }))
+                if (ev == 1 && view_d > 0 && !nearHitView(r, cam_w, view_d))
                 {
                     r.miss = 0;  // a new view: a miss may be the viewpoint, no evidence
                     continue;
@@ -1353,20 +1374,9 @@ void DynamicEkfBackend::process(const core::Step& step)
         const auto d = step.rgbd->describe(pts);
         for (size_t k = 0; k < looks.size(); ++k)
         {
-            Record& r = records_.at(looks[k].first);
-            double best = std::numeric_limits<double>::infinity();
-            if (k < d.size())
-                for (const auto& v : r.desc)
-                    if (v.size() == d[k].size())
-                    {
-                        double s2 = 0;
-                        for (size_t j = 0; j < v.size(); ++j)
-                            s2 += (static_cast<double>(v[j]) - d[k][j]) *
-                                  (static_cast<double>(v[j]) - d[k][j]);
-                        best = std::min(best, std::sqrt(s2));
-                    }
             if (k >= d.size() || d[k].empty()) continue;  // not describable: no evidence
-            if (best <= params_.descriptor_max_distance)
+            Record& r = records_.at(looks[k].first);
+            if (nearestViewDistance(r, d[k]) <= params_.descriptor_max_distance)
                 r.weak_miss = 0;  // still looks like it
             else
                 countMiss(r, 1);
@@ -1409,22 +1419,15 @@ void DynamicEkfBackend::process(const core::Step& step)
     {
         Record& r = records_.at(id);
         const auto& z = step.observations[i];
-        if (!z.descriptor.empty() && model_ == core::ObservationModel::Point3D &&
-            r.last_P.rows() == 3)
+        if (!z.descriptor.empty() && r.last_P.rows() == 3 &&
+            withinFrozenGate(r.last_p, r.last_P, z, step.T_robot_sensor))
         {
             // Found again at its old place (within the gate of its last estimate): it was
             // missed, not moved. Back into the main filter as a static landmark.
-            Mat3 S;
-            const Vec3 zp = pointPrediction(r.last_p, r.last_P, z.R, step.T_robot_sensor, S);
-            const Vec3 nu = Vec3(z.z[0], z.z[1], z.z[2]) - zp;
-            if (nu.dot(S.llt().solve(nu)) <= gate2_[3])
-            {
-                r.cls = LandmarkClass::Static;
-                r.has_old_place = false;
-                addToMain(r, z, step);
-                setState(r, LandmarkState::Existing, step);
-                continue;
-            }
+            r.has_old_place = false;
+            addToMain(r, z, step);
+            setState(r, LandmarkState::Existing, step);
+            continue;
         }
         if (policy_ == Policy::Dynamic)
         {

@@ -548,7 +548,8 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
         // Our SURF is const and thread-safe after construction: the backend may describe points
         // of this frame (appearance test) while the next frame is detected.
         cv::Ptr<cv::Feature2D> f2d = detector_->feature2d();
-        const cv::Mat g = grey.clone();
+        // A grey source image is shared with the observation (unloaded later): copy only then.
+        const cv::Mat g = grey.data == img.data ? grey.clone() : grey;
         frame->describe = [f2d, g](const std::vector<core::RgbdFrame::ImagePoint>& pts)
         {
             std::vector<cv::KeyPoint> q;

@@ -324,6 +324,17 @@ class DynamicEkfBackend : public core::Backend
     /// Occlusion-aware expected-set test for RGB-D: -1 outside the view or the reliable range,
     /// 0 occluded or no depth (no evidence), 1 expected and the surface is still there (weak
     /// evidence), 2 expected and the depth around its pixel is farther (strong evidence).
+    /// Point3D: observation `z` within the chi-square gate of a frozen place (mean `l`,
+    /// covariance `P_l`; robot and observation covariance added).
+    bool withinFrozenGate(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l,
+                          const core::LandmarkObservation& z,
+                          const mrpt::poses::CPose3D& T_robot_sensor) const;
+    /// L2 distance of descriptor `d` to the nearest of the landmark's kept views (infinity when
+    /// none has its size); `index` receives that view's index.
+    static double nearestViewDistance(const Record& r, const std::vector<float>& d,
+                                      size_t* index = nullptr);
+    /// Whether camera position `cam_w` is within `dist` of one the landmark was found from.
+    static bool nearHitView(const Record& r, const Eigen::Vector3d& cam_w, double dist);
     /// `uvz`, when given, receives the predicted pixel and depth (evidence 0, 1 and 2).
     int rgbdEvidence(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l, const Eigen::MatrixXd& R,
                      const core::Step& step, Vec3* uvz = nullptr) const;

@@ -6,7 +6,7 @@ set -euo pipefail
 packages=(
   cmake g++ make pkg-config
   libmrpt-dev mrpt-apps
-  libeigen3-dev libopencv-dev
+  libeigen3-dev libopencv-dev libopencv-contrib-dev
   libpcl-dev liboctomap-dev libosmesa6-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   gnuplot-nox zlib1g-dev

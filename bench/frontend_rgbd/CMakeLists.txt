@@ -4,3 +4,16 @@ target_link_libraries(bench_frontend_rgbd PRIVATE dekf_frontend_rgbd dekf_simula
   benchmark::benchmark)
 target_compile_definitions(bench_frontend_rgbd PRIVATE DEKF_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 dekf_set_warnings(bench_frontend_rgbd)
+
+# Issue 11: visual odometry candidates (ours against OpenCV contrib's rgbd module) on a rawlog
+# with ground truth; accuracy, drift and time per frame.
+find_package(OpenCV 4 QUIET COMPONENTS core imgproc rgbd)
+if(OpenCV_rgbd_FOUND OR TARGET opencv_rgbd)
+  add_executable(vo_candidates vo_candidates.cpp)
+  target_link_libraries(vo_candidates PRIVATE dekf_frontend_rgbd opencv_rgbd opencv_imgproc)
+  target_include_directories(vo_candidates PRIVATE ${OpenCV_INCLUDE_DIRS})
+  target_compile_definitions(vo_candidates PRIVATE DEKF_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+  dekf_set_warnings(vo_candidates)
+else()
+  message(STATUS "OpenCV contrib rgbd module not found: vo_candidates not built")
+endif()

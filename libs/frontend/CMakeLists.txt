@@ -2,6 +2,7 @@
 dekf_add_library(dekf_frontend
   SOURCES
     src/RawlogReader.cpp
+    src/Odometry.cpp
     src/RangeBearingFrontend.cpp
   DEPS
     dekf_core mrpt::obs mrpt::io mrpt::serialization

@@ -3,6 +3,7 @@
 dekf_add_library(dekf_frontend_rgbd
   SOURCES
     src/rgbd/RgbdFrontend.cpp
+    src/rgbd/VisualOdometry.cpp
   DEPS
     dekf_frontend dekf_features ${OpenCV_LIBS} mrpt::obs mrpt::img mrpt::poses mrpt::system
 )

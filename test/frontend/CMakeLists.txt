@@ -25,3 +25,9 @@ dekf_add_test(test_frontend_oxford
   DEPS dekf_features
   LABEL integration)
 add_dependencies(test_frontend_features_app dekf-features)
+
+# Issue 11: the odometry track of the RGB-D frontend (interpolation, noise model, wrap-around).
+dekf_add_test(test_frontend_odometry
+  SOURCES test_odometry.cpp
+  DEPS dekf_frontend mrpt::obs
+  LABEL unit)

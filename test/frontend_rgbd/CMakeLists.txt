@@ -8,3 +8,9 @@ dekf_add_test(test_frontend_rgbd_unit
   SOURCES test_rgbd_frontend_unit.cpp
   DEPS dekf_frontend_rgbd mrpt::obs mrpt::io mrpt::serialization
   LABEL unit)
+
+# Issue 11: frame-to-frame visual odometry on synthetic matched point sets.
+dekf_add_test(test_frontend_visual_odometry
+  SOURCES test_visual_odometry.cpp
+  DEPS dekf_frontend_rgbd
+  LABEL unit)

@@ -72,12 +72,13 @@ inline std::string simulate(const std::string& dir, std::vector<std::string> ext
 
 /// Frontend config: the shipped config/rgbd.ini, with overrides. The other stages' sections are
 /// marked used, so checkAllUsed() checks the frontend's ([frontend], [surf], [depth],
-/// [selection]).
+/// [selection], [visual_odometry]).
 inline core::Config frontendConfig(const std::vector<std::string>& overrides = {})
 {
     auto cfg = core::Config::fromFile(sourcePath("config/rgbd.ini"), overrides);
     for (const auto& s : cfg.sections())
-        if (s != "frontend" && s != "surf" && s != "depth" && s != "selection")
+        if (s != "frontend" && s != "surf" && s != "depth" && s != "selection" &&
+            s != "visual_odometry")
             cfg.markSectionUsed(s);
     return cfg;
 }

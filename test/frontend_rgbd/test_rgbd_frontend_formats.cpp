@@ -114,11 +114,14 @@ TEST(RgbdFrontendFormats, SensoryFrameRawlogGivesTheSameStepsAndMotions)
     const std::string obs_only = simulate(dir);
     const std::string sf = dir + "/room_sf.rawlog";
     toSensoryFrames(obs_only, sf);
-    for (const std::string odometry : {"auto", "pose"})
+    for (const std::string odometry : {"encoders", "auto"})
     {
         SCOPED_TRACE(odometry);
-        const auto a = runAll(obs_only, {"frontend.odometry=" + odometry});
-        const auto b = runAll(sf, {"frontend.odometry=" + odometry});
+        std::vector<std::string> ov = {"frontend.motion=odometry", "frontend.odometry=" + odometry};
+        if (odometry == "encoders")
+            ov.insert(ov.end(), {"frontend.ticks_per_m=10000", "frontend.wheel_base_m=0.35"});
+        const auto a = runAll(obs_only, ov);
+        const auto b = runAll(sf, ov);
         ASSERT_EQ(a.size(), b.size());
         ASSERT_GT(a.size(), 80u);
         for (size_t k = 0; k < a.size(); ++k)
@@ -130,7 +133,7 @@ TEST(RgbdFrontendFormats, SensoryFrameRawlogGivesTheSameStepsAndMotions)
             const auto& ma = a[k].motions[0];
             const auto& mb = b[k].motions[0];
             ASSERT_EQ(ma.kind, mb.kind);
-            if (odometry == "auto")
+            if (odometry == "encoders")
             {
                 ASSERT_EQ(ma.kind, core::Motion::Kind::WheelTravel);
                 ASSERT_EQ(ma.ds_left_m, mb.ds_left_m);
@@ -140,8 +143,10 @@ TEST(RgbdFrontendFormats, SensoryFrameRawlogGivesTheSameStepsAndMotions)
             {
                 ASSERT_EQ(ma.kind, core::Motion::Kind::PoseIncrement);
                 ASSERT_LT((ma.delta - mb.delta).norm(), 1e-9) << b[k].source;
-                ASSERT_TRUE(mb.has_cov);  // the action's own Gaussian
+                // The same noise model for both formats (per metre travelled).
+                ASSERT_TRUE(mb.has_cov);
                 ASSERT_GT(mb.cov(0, 0), 0);
+                ASSERT_NEAR(ma.cov(0, 0), mb.cov(0, 0), 1e-9) << b[k].source;
             }
         }
     }
@@ -263,7 +268,7 @@ TEST(RgbdFrontendFormats, BadInputsNameFileAndRecord)
         auto o = objs;
         o[2] = odo;
         writeAll(dir + "/nan.rawlog", o);
-        const std::string e = runToError(dir + "/nan.rawlog", {"frontend.odometry=pose"});
+        const std::string e = runToError(dir + "/nan.rawlog", {"frontend.odometry=auto"});
         EXPECT_NE(e.find("nan.rawlog record 2"), std::string::npos) << e;
         EXPECT_NE(e.find("not finite"), std::string::npos) << e;
     }
@@ -275,7 +280,10 @@ TEST(RgbdFrontendFormats, BadInputsNameFileAndRecord)
         auto o = objs;
         o[2] = odo;
         writeAll(dir + "/noticks.rawlog", o);
-        const std::string e = runToError(dir + "/noticks.rawlog", {"frontend.odometry=encoders"});
+        const std::string e =
+            runToError(dir + "/noticks.rawlog",
+                       {"frontend.odometry=encoders", "frontend.ticks_per_m=10000",
+                        "frontend.wheel_base_m=0.35"});
         EXPECT_NE(e.find("noticks.rawlog record 2"), std::string::npos) << e;
     }
 }

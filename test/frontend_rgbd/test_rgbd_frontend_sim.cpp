@@ -90,15 +90,20 @@ TEST(RgbdFrontendSim, WheelOdometryReproducesTheTruePath)
         simulate(dir, {"odometry.left_scale_error=0", "odometry.right_scale_error=0",
                        "odometry.slip_sigma_per_sqrt_m=0"});
     const auto gt = sim::RgbdGroundTruth::load(rawlog);
-    const auto steps = runAll(rawlog);
+    // Encoders with this robot's calibration (rgbd_test.ini: 10000 ticks/m, 0.35 m), odometry
+    // alone.
+    const auto steps = runAll(rawlog, {"frontend.motion=odometry", "frontend.odometry=encoders",
+                                       "frontend.ticks_per_m=10000", "frontend.wheel_base_m=0.35"});
     ASSERT_GE(steps.size(), 30u);
     EXPECT_TRUE(steps[0].motions.empty());
+    EXPECT_TRUE(steps[0].motion.reported);
     // Integrate method.md eq. 8 from the true first pose.
     double x = gt.robot[0].p.x(), y = gt.robot[0].p.y(), th = gt.robot[0].yaw();
     double max_err = 0;
     for (size_t k = 1; k < steps.size(); ++k)
     {
         ASSERT_EQ(steps[k].motions.size(), 1u) << steps[k].source;
+        EXPECT_EQ(steps[k].motion.source, core::MotionSource::Odometry);
         const auto& m = steps[k].motions[0];
         ASSERT_EQ(m.kind, core::Motion::Kind::WheelTravel);
         EXPECT_DOUBLE_EQ(m.wheel_base_m, 0.35);
@@ -116,13 +121,29 @@ TEST(RgbdFrontendSim, WheelOdometryReproducesTheTruePath)
         std::hypot(gt.robot[20].p.x() - gt.robot[0].p.x(), gt.robot[20].p.y() - gt.robot[0].p.y());
     EXPECT_GT(travelled, 1.0);  // the check covers real motion
 
-    // odometry = pose: increments of the integrated odometry pose, with params covariance.
-    const auto pose_steps = runAll(rawlog, {"frontend.odometry=pose"});
+    // odometry = auto: increments of the pose the rawlog carries, with the per-metre noise.
+    const auto pose_steps = runAll(rawlog, {"frontend.motion=odometry"});
     ASSERT_EQ(pose_steps.size(), steps.size());
-    ASSERT_EQ(pose_steps[5].motions.size(), 1u);
-    EXPECT_EQ(pose_steps[5].motions[0].kind, core::Motion::Kind::PoseIncrement);
-    EXPECT_TRUE(pose_steps[5].motions[0].has_cov);
-    EXPECT_NEAR(pose_steps[5].motions[0].cov(0, 0), 0.01 * 0.01, 1e-12);
+    double px = gt.robot[0].p.x(), py = gt.robot[0].p.y(), pth = gt.robot[0].yaw();
+    double pose_err = 0;
+    for (size_t k = 1; k < pose_steps.size(); ++k)
+    {
+        ASSERT_EQ(pose_steps[k].motions.size(), 1u);
+        const auto& m = pose_steps[k].motions[0];
+        ASSERT_EQ(m.kind, core::Motion::Kind::PoseIncrement);
+        ASSERT_TRUE(m.has_cov);
+        // sigma_xy^2 = 0.03^2 d + 0.002^2 dt (config/rgbd.ini), d the path in this interval.
+        const double d = std::hypot(m.delta.x(), m.delta.y());
+        const double dt = core::toSeconds(pose_steps[k].stamp) -
+                          core::toSeconds(pose_steps[k - 1].stamp);
+        EXPECT_NEAR(m.cov(0, 0), 0.03 * 0.03 * d + 0.002 * 0.002 * dt, 1e-6 + 0.02 * m.cov(0, 0))
+            << k;
+        px += std::cos(pth) * m.delta.x() - std::sin(pth) * m.delta.y();
+        py += std::sin(pth) * m.delta.x() + std::cos(pth) * m.delta.y();
+        pth += m.delta.z();
+        pose_err = std::max(pose_err, std::hypot(px - gt.robot[k].p.x(), py - gt.robot[k].p.y()));
+    }
+    EXPECT_LT(pose_err, 0.03);
 }
 
 TEST(RgbdFrontendSim, RgbdFrameHoldsRawDepthAndColour)
@@ -182,7 +203,8 @@ TEST(RgbdFrontendSim, RgbdFrameHoldsRawDepthAndColour)
     EXPECT_GT(l2(d[10], s.observations[0].descriptor), 0.1);
     // Stage times and progress.
     const auto t = f->stageSeconds();
-    EXPECT_EQ(t.size(), 3u);
+    EXPECT_EQ(t.size(), 4u);
+    EXPECT_EQ(t.count("visual_odometry"), 1u);
     EXPECT_GT(t.at("ingest"), 0.0);
     EXPECT_GT(t.at("features"), 0.0);
     EXPECT_GT(t.at("depth"), 0.0);

@@ -81,8 +81,11 @@ TEST(RgbdFrontendConfig, ShippedConfigUsesEveryKey)
     EXPECT_NO_THROW(cfg.checkAllUsed());
     EXPECT_EQ(f.params().detector, "surf");
     EXPECT_EQ(f.params().max_features, 300);
+    EXPECT_EQ(f.params().motion, "auto");
+    // The rawlog's own odometry pose: no robot calibration is built in.
     EXPECT_EQ(f.params().odometry.odometry, "auto");
-    EXPECT_DOUBLE_EQ(f.params().odometry.wheel_base_m, 0.35);
+    EXPECT_EQ(f.params().odometry.ticks_per_m, 0.0);
+    EXPECT_EQ(f.params().odometry.wheel_base_m, 0.0);
 }
 
 TEST(RgbdFrontendConfig, BadValuesNameTheKey)
@@ -92,7 +95,25 @@ TEST(RgbdFrontendConfig, BadValuesNameTheKey)
     EXPECT_NE(e.find("detector"), std::string::npos) << e;
     EXPECT_NE(e.find("surf"), std::string::npos) << e;  // the registered names
     EXPECT_NE(configError({"frontend.odometry=gps"}).find("odometry"), std::string::npos);
-    EXPECT_NE(configError({"frontend.wheel_base_m=0"}).find("wheel_base_m"), std::string::npos);
+    EXPECT_NE(configError({"frontend.motion=gps"}).find("motion"), std::string::npos);
+    // Encoders need this robot's own calibration: both keys are required, and only then used.
+    EXPECT_NE(configError({"frontend.odometry=encoders"}).find("ticks_per_m"), std::string::npos);
+    EXPECT_NE(configError({"frontend.odometry=encoders", "frontend.ticks_per_m=8000"})
+                  .find("wheel_base_m"),
+              std::string::npos);
+    EXPECT_NE(configError({"frontend.odometry=encoders", "frontend.ticks_per_m=8000",
+                           "frontend.wheel_base_m=0"})
+                  .find("wheel_base_m"),
+              std::string::npos);
+    EXPECT_NE(configError({"frontend.wheel_base_m=0.35"}).find("only used with odometry = encoders"),
+              std::string::npos);
+    EXPECT_EQ(configError({"frontend.odometry=encoders", "frontend.ticks_per_m=8000",
+                           "frontend.wheel_base_m=0.335"}),
+              "");
+    EXPECT_NE(configError({"visual_odometry.min_inliers=2"}).find("min_inliers"),
+              std::string::npos);
+    EXPECT_NE(configError({"frontend.fusion_probability=1"}).find("fusion_probability"),
+              std::string::npos);
     EXPECT_NE(configError({"surf.octaves=0"}).find("octaves"), std::string::npos);
     EXPECT_NE(configError({"depth.max_depth_m=0.1"}).find("max_depth_m"), std::string::npos);
     EXPECT_EQ(configError({}), "");

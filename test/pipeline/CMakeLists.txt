@@ -8,3 +8,12 @@ if(TARGET dekf_frontend_rgbd AND TARGET dekf_static_map)
   target_include_directories(test_pipeline_rgbd PRIVATE ${OpenCV_INCLUDE_DIRS} ${OCTOMAP_INCLUDE_DIRS})
   add_dependencies(test_pipeline_rgbd dekf-slam dekf-simulate)
 endif()
+
+# Issue 11: another robot's odometry, and no odometry (visual odometry), with the shipped config.
+if(TARGET dekf_frontend_rgbd AND TARGET dekf_static_map)
+  dekf_add_test(test_pipeline_motion
+    SOURCES test_pipeline_motion.cpp
+    DEPS dekf_core dekf_test_support
+    LABEL integration)
+  add_dependencies(test_pipeline_motion dekf-slam dekf-simulate)
+endif()

@@ -34,6 +34,67 @@ void PipelineSpec::load(const core::Config& cfg)
     plugins = cfg.getList("pipeline", "plugins", {});
 }
 
+void MotionTally::add(const core::Step& step)
+{
+    const core::MotionReport& m = step.motion;
+    if (!m.reported) return;
+    reported = true;
+    if (m.has_chain)
+    {
+        has_chain = true;
+        max_roll_deg = std::max(max_roll_deg, std::abs(m.chain_roll_rad) * 180.0 / M_PI);
+        max_pitch_deg = std::max(max_pitch_deg, std::abs(m.chain_pitch_rad) * 180.0 / M_PI);
+        max_height_m = std::max(max_height_m, std::abs(m.chain_z_m));
+    }
+    odometry_scale_xy = m.odometry_scale_xy;
+    odometry_scale_phi = m.odometry_scale_phi;
+    odometry_phi_per_m = m.odometry_phi_per_m;
+    if (step.index == 0) return;  // the first frame has nothing to move from
+    if (m.visual_tried)
+    {
+        ++visual_tried;
+        if (!m.visual_ok) ++visual_failed;
+        visual_inliers_sum += static_cast<double>(m.visual_inliers);
+    }
+    if (m.disagreed) ++disagreements;
+    switch (m.source)
+    {
+        case core::MotionSource::Odometry:
+            ++odometry;
+            break;
+        case core::MotionSource::Visual:
+            ++visual;
+            break;
+        case core::MotionSource::Fused:
+            ++fused;
+            break;
+        case core::MotionSource::None:
+            if (none++ == 0)
+            {
+                first_none_step = step.index;
+                first_none_source = step.source;
+                first_none_reason = m.why_none;
+            }
+            break;
+    }
+}
+
+std::string MotionTally::dominantSource() const
+{
+    if (!reported) return "";
+    const std::pair<size_t, const char*> c[] = {
+        {fused, "fused"}, {visual, "visual"}, {odometry, "odometry"}};
+    size_t best = 0;
+    const char* name = "none";
+    for (const auto& [n, s] : c)
+        if (n > best)
+        {
+            best = n;
+            name = s;
+        }
+    return name;
+}
+
 void ensureWritableDir(const std::string& dir)
 {
     if (dir.empty()) throw std::runtime_error("output folder name is empty");
@@ -162,6 +223,42 @@ core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>
     j.set("landmarks_static", n_static);
     j.set("landmarks_dynamic", n_dyn);
     j.set("events", r.events.size());
+    if (r.motion.reported)
+    {
+        const MotionTally& m = r.motion;
+        j.set("motion_source", m.dominantSource());
+        j.set("frames_without_motion", m.framesWithoutMotion());
+        core::JsonObject mo;
+        mo.set("odometry", m.odometry)
+            .set("visual", m.visual)
+            .set("fused", m.fused)
+            .set("none", m.none)
+            .set("visual_tried", m.visual_tried)
+            .set("visual_failed", m.visual_failed)
+            .set("visual_inliers_mean",
+                 m.visual_tried ? m.visual_inliers_sum / static_cast<double>(m.visual_tried) : 0.0)
+            .set("disagreements", m.disagreements)
+            .set("odometry_scale_xy", m.odometry_scale_xy)
+            .set("odometry_scale_phi", m.odometry_scale_phi)
+            .set("odometry_phi_deg_per_m", m.odometry_phi_per_m * 180.0 / M_PI);
+        if (m.none > 0)
+        {
+            mo.set("first_without_motion", m.first_none_source);
+            mo.set("first_without_motion_reason", m.first_none_reason);
+        }
+        if (m.has_chain)
+        {
+            core::JsonObject pc;
+            pc.set("max_roll_deg", m.max_roll_deg)
+                .set("max_pitch_deg", m.max_pitch_deg)
+                .set("max_height_change_m", m.max_height_m)
+                .set("max_tilt_threshold_deg", MotionTally::kPlanarMaxTiltDeg)
+                .set("max_height_threshold_m", MotionTally::kPlanarMaxHeightM)
+                .set("violated", m.planarViolated());
+            mo.set("planar_check", pc);
+        }
+        j.set("motion", mo);
+    }
     if (ev)
     {
         j.set("ground_truth", gt_origin);
@@ -405,6 +502,13 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
         res.backend_s += std::chrono::duration<double>(c - b).count();
         res.mapping_s += std::chrono::duration<double>(d - c).count();
         res.steps.push_back(makeStepRecord(step, backend->robot()));
+        res.motion.add(step);
+        if (step.motion.reported && step.index > 0 &&
+            step.motion.source == core::MotionSource::None && res.motion.none == 1 && !quiet)
+            std::cerr << "dekf-slam: warning: " << step.source
+                      << ": no motion for this frame (" << step.motion.why_none
+                      << "); the pose is carried over unchanged. Frames without motion are "
+                         "counted in summary.json (frames_without_motion)\n";
         for (auto& e : backend->takeEvents()) res.events.push_back(e);
         const auto st = backend->stats();
         res.landmark_count.push_back(st.static_landmarks + st.dynamic_landmarks);
@@ -597,7 +701,31 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
             std::printf("  robot error mean %.3f m, ATE %.3f m, landmark error %.3f m, NEES %.2f\n",
                         ev->robot_error_mean_m, ev->ate_rmse_m, ev->landmark_error_mean_m,
                         ev->nees_mean);
+        const MotionTally& m = res.motion;
+        if (m.reported)
+        {
+            std::printf("  motion: %zu fused, %zu visual, %zu odometry, %zu none", m.fused, m.visual,
+                        m.odometry, m.none);
+            if (m.visual_tried)
+                std::printf("; visual odometry failed on %zu of %zu frames", m.visual_failed,
+                            m.visual_tried);
+            if (m.disagreements) std::printf(", disagreed with odometry on %zu", m.disagreements);
+            std::printf("\n");
+        }
+        if (m.planarViolated())
+            std::fprintf(stderr,
+                         "dekf-slam: warning: the sensor does not move in a plane (visual "
+                         "odometry: roll up to %.1f deg, pitch %.1f deg, height change %.2f m; "
+                         "thresholds %.0f deg, %.2f m): the planar pose model does not hold\n",
+                         m.max_roll_deg, m.max_pitch_deg, m.max_height_m,
+                         MotionTally::kPlanarMaxTiltDeg, MotionTally::kPlanarMaxHeightM);
     }
+    if (res.motion.none > 0)
+        std::fprintf(stderr,
+                     "dekf-slam: warning: %zu of %zu frames had no motion (first: %s: %s); their "
+                     "pose was carried over unchanged\n",
+                     res.motion.none, res.steps.size() > 0 ? res.steps.size() - 1 : 0,
+                     res.motion.first_none_source.c_str(), res.motion.first_none_reason.c_str());
     if (!output_errors.empty())
         throw std::runtime_error("writing the renders/plots into '" + out_dir +
                                  "' failed (the other outputs are valid): " + all_errors);

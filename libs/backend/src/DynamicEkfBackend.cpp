@@ -335,8 +335,15 @@ bool DynamicEkfBackend::ingoingGroupConfirms(LandmarkId id, const Eigen::VectorX
     const auto consistent = [&](const PendingMove& a, const PendingMove& b)
     {
         const double d_old = (a.p_old - b.p_old).norm();
-        return d_old <= params_.ingoing_group_extent_m &&
-               std::abs((a.p_new - b.p_new).norm() - d_old) <= params_.ingoing_group_tolerance_m;
+        if (!(d_old <= params_.ingoing_group_extent_m &&
+              std::abs((a.p_new - b.p_new).norm() - d_old) <= params_.ingoing_group_tolerance_m))
+            return false;
+        // Things people move in a room stay upright (carried, pushed, turned about the
+        // vertical): the height difference of two of their points is kept too. Without it a
+        // pair is constrained by its distance alone.
+        if (dim_ != 3) return true;
+        const double dz_old = a.p_old[2] - b.p_old[2], dz_new = a.p_new[2] - b.p_new[2];
+        return std::abs(dz_new - dz_old) <= params_.ingoing_group_tolerance_m;
     };
     const PendingMove& self = pending_moves_.at(id);
     std::vector<const PendingMove*> group{&self};
@@ -930,10 +937,14 @@ int DynamicEkfBackend::rgbdEvidence(const Eigen::VectorXd& l, const Eigen::Matri
     if (n == 0 || n < params_.depth_min_valid_fraction * n_max) return 0;
     std::nth_element(d, d + n / 2, d + n);
     const double med = d[n / 2];
+    const double nearest = *std::min_element(d, d + n);
     const double margin = params_.depth_margin_sigma * sd + params_.depth_margin_m;
     if (med < p.z() - margin) return 0;  // occluded by a nearer surface
-    if (med > p.z() + margin) return 2;  // the surface around its pixel is farther: gone
-    return 1;                            // the surface is still there: a missed detection
+    // Gone only when the whole window is farther: at a landmark on an edge (a shelf board, a
+    // table top) part of the window is background, and a pixel of projection error would
+    // otherwise read the background as the surface having gone.
+    if (nearest > p.z() + margin) return 2;
+    return 1;  // the surface is still there: a missed detection
 }
 
 size_t DynamicEkfBackend::evictForRoom(size_t count, const std::set<LandmarkId>& seen,

@@ -23,6 +23,22 @@ const char* toString(LandmarkState s)
     return "?";
 }
 
+const char* toString(MotionSource s)
+{
+    switch (s)
+    {
+        case MotionSource::None:
+            return "none";
+        case MotionSource::Odometry:
+            return "odometry";
+        case MotionSource::Visual:
+            return "visual";
+        case MotionSource::Fused:
+            return "fused";
+    }
+    return "?";
+}
+
 Registry<Frontend>& frontendRegistry()
 {
     // Never destroyed: plugins unregister from their static destructors, which may run

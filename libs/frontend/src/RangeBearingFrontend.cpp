@@ -48,117 +48,11 @@ void RangeBearingParams::load(const core::Config& cfg, const std::string& s)
 
 namespace
 {
-bool finite3(const Eigen::Matrix3d& m)
-{
-    return m.allFinite();
-}
-
 [[noreturn]] void bad(const std::string& where, const std::string& what)
 {
     throw RawlogError(where + ": " + what);
 }
 }  // namespace
-
-OdometryConverter::OdometryConverter(RangeBearingParams p) : p_(std::move(p)) {}
-
-core::Motion OdometryConverter::increment(const mrpt::poses::CPose2D& inc,
-                                          const std::optional<Eigen::Matrix3d>& cov,
-                                          const std::string& where) const
-{
-    core::Motion m;
-    m.kind = core::Motion::Kind::PoseIncrement;
-    m.delta = Eigen::Vector3d(inc.x(), inc.y(), inc.phi());
-    if (!m.delta.allFinite()) bad(where, "odometry increment is not finite");
-    const bool use_source =
-        p_.odometry_noise == "source" || (p_.odometry_noise == "auto" && cov.has_value());
-    if (use_source)
-    {
-        if (!cov) bad(where, "odometry has no covariance but [frontend] odometry_noise = source");
-        if (!finite3(*cov) || (*cov)(0, 0) < 0 || (*cov)(1, 1) < 0 || (*cov)(2, 2) < 0)
-            bad(where, "odometry covariance is not finite or has a negative variance");
-        m.cov = *cov;
-    }
-    else
-    {
-        const double d = std::hypot(m.delta[0], m.delta[1]);
-        const double sxy = p_.odo_std_xy_m + p_.odo_std_xy_rel * d;
-        const double sphi = (p_.odo_std_phi_deg + p_.odo_std_phi_deg_per_m * d) * M_PI / 180.0;
-        m.cov = Eigen::Vector3d(sxy * sxy, sxy * sxy, sphi * sphi).asDiagonal();
-    }
-    m.has_cov = true;
-    return m;
-}
-
-core::Motion OdometryConverter::wheels(double ticks_left, double ticks_right,
-                                       const std::string& where) const
-{
-    core::Motion m;
-    m.kind = core::Motion::Kind::WheelTravel;
-    m.ds_left_m = ticks_left / p_.ticks_per_m;
-    m.ds_right_m = ticks_right / p_.ticks_per_m;
-    if (!std::isfinite(m.ds_left_m) || !std::isfinite(m.ds_right_m))
-        bad(where, "encoder travel is not finite");
-    const double k2 = p_.wheel_std_per_sqrt_m * p_.wheel_std_per_sqrt_m;
-    const double floor = 1e-12;
-    m.wheel_cov << k2 * std::abs(m.ds_right_m) + floor, 0, 0, k2 * std::abs(m.ds_left_m) + floor;
-    m.wheel_base_m = p_.wheel_base_m;
-    return m;
-}
-
-core::Motion OdometryConverter::fromMovement(const mrpt::obs::CActionRobotMovement2D& mv,
-                                             const std::string& where) const
-{
-    const bool enc = mv.hasEncodersInfo && (p_.odometry == "encoders" || p_.odometry == "auto");
-    if (p_.odometry == "encoders" && !mv.hasEncodersInfo)
-        bad(where, "[frontend] odometry = encoders but the action has no encoder ticks");
-    if (enc) return wheels(mv.encoderLeftTicks, mv.encoderRightTicks, where);
-    if (!mv.poseChange) bad(where, "CActionRobotMovement2D without poseChange");
-    mrpt::poses::CPose2D mean;
-    mrpt::math::CMatrixDouble33 C;
-    mv.poseChange->getCovarianceAndMean(C, mean);
-    Eigen::Matrix3d cov;
-    for (int r = 0; r < 3; ++r)
-        for (int c = 0; c < 3; ++c) cov(r, c) = C(r, c);
-    return increment(mean, cov, where);
-}
-
-std::vector<core::Motion> OdometryConverter::fromActions(const mrpt::obs::CActionCollection& acts,
-                                                         const std::string& where) const
-{
-    std::vector<core::Motion> out;
-    for (size_t i = 0; i < acts.size(); ++i)
-    {
-        const auto* mv = dynamic_cast<const mrpt::obs::CActionRobotMovement2D*>(&acts.get(i));
-        if (mv) out.push_back(fromMovement(*mv, where));
-    }
-    return out;
-}
-
-std::optional<core::Motion> OdometryConverter::fromOdometry(
-    const mrpt::obs::CObservationOdometry& o, const std::string& where)
-{
-    const bool enc = o.hasEncodersInfo && (p_.odometry == "encoders" || p_.odometry == "auto");
-    if (p_.odometry == "encoders" && !o.hasEncodersInfo)
-        bad(where, "[frontend] odometry = encoders but CObservationOdometry has no ticks");
-    if (!std::isfinite(o.odometry.x()) || !std::isfinite(o.odometry.y()) ||
-        !std::isfinite(o.odometry.phi()))
-        bad(where, "odometry pose is not finite");
-    std::optional<core::Motion> m;
-    if (enc)
-    {
-        const std::pair<int32_t, int32_t> t{o.encoderLeftTicks, o.encoderRightTicks};
-        if (last_ticks_)
-            m = wheels(static_cast<double>(t.first - last_ticks_->first),
-                       static_cast<double>(t.second - last_ticks_->second), where);
-        last_ticks_ = t;
-    }
-    else if (last_pose_)
-    {
-        m = increment(o.odometry - *last_pose_, std::nullopt, where);
-    }
-    last_pose_ = o.odometry;
-    return m;
-}
 
 RangeBearingConverter::RangeBearingConverter(RangeBearingParams p) : p_(std::move(p)), odometry_(p_)
 {

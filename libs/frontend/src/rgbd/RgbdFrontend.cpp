@@ -5,7 +5,10 @@
 
 #include <dekf/core/Config.h>
 #include <mrpt/img/CImage.h>
+#include <dekf/core/Trajectory.h>
+#include <mrpt/math/wrap2pi.h>
 #include <mrpt/obs/CActionCollection.h>
+#include <mrpt/obs/CActionRobotMovement2D.h>
 #include <mrpt/obs/CObservationOdometry.h>
 #include <mrpt/obs/CSensoryFrame.h>
 #include <mrpt/system/filesystem.h>
@@ -61,26 +64,12 @@ void RgbdFrontendParams::load(const core::Config& cfg, const std::string& s)
         cfg.fail(s, "detector", "unknown detector (registered: " + known + ")");
     }
 
-    // The odometry keys and checks of the range-bearing frontend (same names, same meaning;
-    // its observation keys are not used: OdometryConverter reads only these).
-    auto& o = odometry;
-    o.odometry = cfg.getChoice(s, "odometry", o.odometry, {"auto", "pose", "encoders"});
-    o.odometry_noise =
-        cfg.getChoice(s, "odometry_noise", o.odometry_noise, {"auto", "source", "params"});
-    DEKF_LOAD(cfg, s, o, odo_std_xy_m);
-    DEKF_LOAD(cfg, s, o, odo_std_phi_deg);
-    DEKF_LOAD(cfg, s, o, odo_std_xy_rel);
-    DEKF_LOAD(cfg, s, o, odo_std_phi_deg_per_m);
-    DEKF_LOAD(cfg, s, o, ticks_per_m);
-    DEKF_LOAD(cfg, s, o, wheel_base_m);
-    DEKF_LOAD(cfg, s, o, wheel_std_per_sqrt_m);
-    core::checkNonNegative(cfg, s, "odo_std_xy_m", o.odo_std_xy_m);
-    core::checkNonNegative(cfg, s, "odo_std_phi_deg", o.odo_std_phi_deg);
-    core::checkNonNegative(cfg, s, "odo_std_xy_rel", o.odo_std_xy_rel);
-    core::checkNonNegative(cfg, s, "odo_std_phi_deg_per_m", o.odo_std_phi_deg_per_m);
-    core::checkPositive(cfg, s, "ticks_per_m", o.ticks_per_m);
-    core::checkPositive(cfg, s, "wheel_base_m", o.wheel_base_m);
-    core::checkNonNegative(cfg, s, "wheel_std_per_sqrt_m", o.wheel_std_per_sqrt_m);
+    motion = cfg.getChoice(s, "motion", motion, {"auto", "odometry", "visual", "fused"});
+    odometry.load(cfg, s);
+    DEKF_LOAD(cfg, s, *this, fusion_probability);
+    DEKF_LOAD(cfg, s, *this, odometry_calibration);
+    if (!(fusion_probability > 0 && fusion_probability < 1))
+        cfg.fail(s, "fusion_probability", "violates 0 < fusion_probability < 1");
 }
 
 void rawDepthInIntensityFrame(const CObservation3DRangeScan& obs, int width, int height,
@@ -323,6 +312,7 @@ void RgbdFrontend::configure(const core::Config& cfg, const std::string& section
     params_.load(cfg, section);
     depth_ = DepthParams::load(cfg, "depth");
     selection_ = SelectionParams::load(cfg, "selection");
+    vo_params_ = VisualOdometryParams::load(cfg, "visual_odometry");
     detector_ = createDetector(params_.detector, cfg);
     const int type = detector_->feature2d()->descriptorType();
     if (type != CV_32F && type != CV_8U)
@@ -339,14 +329,20 @@ void RgbdFrontend::open(const std::string& path)
     path_ = path;
     records_read_ = 0;
     fraction_read_ = 0;
-    odo_ = std::make_unique<OdometryConverter>(params_.odometry);
-    motions_.clear();
+    odo_ = std::make_unique<OdometryTrack>(params_.odometry);
+    vo_ = std::make_unique<VisualOdometry>(vo_params_);
+    pending_moves_.clear();
+    have_last_scan_ = false;
+    have_prev_ = false;
+    prev_vo_ = VoFrame{};
+    chain_ = Eigen::Isometry3d::Identity();
+    cal_ = Calibration{};
     queue_.clear();
     labels_seen_.clear();
     steps_ = scans_seen_ = 0;
     at_end_ = false;
     error_ = nullptr;
-    ingest_s_ = features_s_ = depth_s_ = 0;
+    ingest_s_ = features_s_ = depth_s_ = vo_s_ = 0;
     // External images live in <dir>/<stem>_Images (MRPT convention; built here because
     // CRawlog::detectImagesDirectory mangles absolute paths on MRPT 2.5.8).
     std::string dir = mrpt::system::extractFileDirectory(path);
@@ -359,13 +355,6 @@ void RgbdFrontend::open(const std::string& path)
         prefetcher_ = std::make_unique<Prefetcher>(std::move(reader_), images_dir_);
 }
 
-std::vector<core::Motion> RgbdFrontend::takeMotions()
-{
-    std::vector<core::Motion> m;
-    m.swap(motions_);
-    return m;
-}
-
 void RgbdFrontend::pushObservation(const mrpt::obs::CObservation::Ptr& obs,
                                    const std::string& where)
 {
@@ -373,25 +362,46 @@ void RgbdFrontend::pushObservation(const mrpt::obs::CObservation::Ptr& obs,
     {
         labels_seen_.insert(scan->sensorLabel);
         if (!params_.sensor_label.empty() && scan->sensorLabel != params_.sensor_label) return;
+        if (scan->timestamp == INVALID_TIMESTAMP)
+            bad(where, "CObservation3DRangeScan " + labelText(scan->sensorLabel) +
+                           " without a timestamp (needed to align odometry with the images)");
+        // Increments of an action/sensory-frame rawlog end at this frame; the ones before the
+        // first frame have no frame to start from.
+        if (!pending_moves_.empty())
+        {
+            if (have_last_scan_)
+                for (const auto& [mv, w] : pending_moves_)
+                    odo_->addMovement(mv, last_scan_stamp_, scan->timestamp, w);
+            else
+                MRPT_LOG_INFO_STREAM(where << ": " << pending_moves_.size()
+                                           << " odometry increment(s) before the first RGB-D "
+                                              "frame dropped (the first frame has no motion)");
+            pending_moves_.clear();
+        }
+        have_last_scan_ = true;
+        last_scan_stamp_ = scan->timestamp;
+        ++scans_seen_;
         Pending p;
         p.obs = scan;
         p.where = where;
-        p.motions = takeMotions();
-        if (scans_seen_++ == 0 && !p.motions.empty())
-        {
-            MRPT_LOG_INFO_STREAM(where << ": " << p.motions.size()
-                                       << " odometry increment(s) before the first RGB-D frame "
-                                          "dropped (the first frame has no motion)");
-            p.motions.clear();
-        }
         queue_.push_back(std::move(p));
         return;
     }
     if (auto odo = std::dynamic_pointer_cast<mrpt::obs::CObservationOdometry>(obs))
-    {
-        if (auto m = odo_->fromOdometry(*odo, where)) motions_.push_back(std::move(*m));
-    }
+        odo_->addOdometry(*odo, where);
     // Other sensors are not used by this frontend.
+}
+
+bool RgbdFrontend::frontFrameReady() const
+{
+    if (queue_.empty()) return false;
+    if (at_end_ || params_.motion == "visual") return true;
+    const double t = mrpt::Clock::toDouble(queue_.front().obs->timestamp);
+    if (!odo_->empty() && mrpt::Clock::toDouble(odo_->newest()) >= t - 1e-6) return true;
+    // Read ahead for the odometry record after this frame, but no further than the gap that
+    // would make it useless anyway (and a bounded number of frames, for memory).
+    const double newest_frame = mrpt::Clock::toDouble(queue_.back().obs->timestamp);
+    return newest_frame - t > params_.odometry.max_gap_s || queue_.size() >= 64;
 }
 
 void RgbdFrontend::pushObject(const mrpt::serialization::CSerializable::Ptr& obj,
@@ -400,7 +410,10 @@ void RgbdFrontend::pushObject(const mrpt::serialization::CSerializable::Ptr& obj
     using namespace mrpt::obs;
     if (auto acts = std::dynamic_pointer_cast<CActionCollection>(obj))
     {
-        for (auto& m : odo_->fromActions(*acts, where)) motions_.push_back(std::move(m));
+        const CActionCollection& ac = *acts;
+        for (size_t i = 0; i < ac.size(); ++i)
+            if (const auto* mv = dynamic_cast<const CActionRobotMovement2D*>(&ac.get(i)))
+                pending_moves_.emplace_back(*mv, where);
         return;
     }
     if (auto sf = std::dynamic_pointer_cast<CSensoryFrame>(obj))
@@ -421,7 +434,7 @@ bool RgbdFrontend::next(core::Step& step)
 {
     if (!reader_ && !prefetcher_) throw std::logic_error("RgbdFrontend::next before open");
     if (error_) std::rethrow_exception(error_);
-    while (queue_.empty() && !at_end_)
+    while (!frontFrameReady() && !at_end_)
     {
         const auto t0 = Clock::now();
         std::string where;
@@ -635,7 +648,6 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
     step.index = steps_++;
     step.stamp = obs.timestamp;
     step.source = where;
-    step.motions = std::move(p.motions);
     step.model = core::ObservationModel::Point3D;
     step.T_robot_sensor = frame->T_robot_camera;
     step.fov.min_range_m = depth_.min_depth_m;
@@ -671,9 +683,253 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
                            std::to_string(k.pt.y) + ")");
         step.observations.push_back(std::move(lo));
     }
-    step.rgbd = std::move(frame);
     depth_s_ += secondsSince(t0);
+
+    // ---- motion: odometry at this image's time, visual odometry against the previous frame.
+    t0 = Clock::now();
+    VoFrame vo_frame;
+    if (params_.motion != "odometry")
+    {
+        // Every keypoint with depth (not only the kept observations): more support for the fit.
+        vo_frame.p.reserve(sub_kps.size());
+        vo_frame.cov.reserve(sub_kps.size());
+        for (size_t a = 0; a < sub_kps.size(); ++a)
+        {
+            const FeaturePoint f = backProject(sub_kps[a].pt, depths[a], cam, depth_);
+            vo_frame.p.push_back(f.p_camera);
+            vo_frame.cov.push_back(f.cov_camera);
+        }
+        vo_frame.descriptors = sub_desc;
+        vo_frame.norm = norm;
+    }
+    Eigen::Isometry3d T_rc = Eigen::Isometry3d::Identity();
+    T_rc.matrix() = frame->T_robot_camera.getHomogeneousMatrixVal<mrpt::math::CMatrixDouble44>()
+                        .asEigen();
+    makeMotion(p, vo_frame, T_rc, step);
+    prev_vo_ = std::move(vo_frame);
+    prev_stamp_ = obs.timestamp;
+    have_prev_ = true;
+    odo_->dropBefore(obs.timestamp);
+    vo_s_ += secondsSince(t0);
+
+    step.rgbd = std::move(frame);
     obs.unload();  // external images: free them now
+}
+
+void RgbdFrontend::makeMotion(const Pending& p, const VoFrame& cur,
+                              const Eigen::Isometry3d& T_rc, core::Step& step)
+{
+    core::MotionReport& rep = step.motion;
+    rep = core::MotionReport{};
+    rep.reported = true;
+    rep.odometry_scale_xy = cal_.scale_xy;
+    rep.odometry_scale_phi = cal_.scale_phi;
+    rep.odometry_phi_per_m = cal_.phi_per_m;
+    if (!have_prev_) return;  // the first frame: nothing to move from
+
+    const std::string& mode = params_.motion;
+    const mrpt::Clock::time_point t1 = p.obs->timestamp;
+
+    // Odometry between the two images' timestamps.
+    std::optional<core::Motion> odo;
+    std::string odo_why;
+    if (mode != "visual")
+    {
+        if (odo_->samplesSeen() == 0)
+            odo_why = "the rawlog has no odometry";
+        else
+            odo = odo_->between(prev_stamp_, t1, &odo_why);
+    }
+    rep.odometry_ok = odo.has_value();
+
+    // Visual odometry against the previous frame.
+    std::optional<PlanarMotion> vis;
+    std::string vis_why;
+    if (mode != "odometry")
+    {
+        rep.visual_tried = true;
+        const VoEstimate e = vo_->estimate(prev_vo_, cur, step.index);
+        rep.visual_matches = e.matches;
+        rep.visual_inliers = e.inliers;
+        rep.visual_chi2_per_dof = e.chi2_per_dof;
+        rep.visual_ok = e.ok;
+        if (e.ok)
+        {
+            vis = planarRobotMotion(T_rc, e.T_prev_cur, e.cov);
+            rep.visual_T_prev_cur = e.T_prev_cur.matrix();
+        }
+        else
+            vis_why = "visual odometry failed: " + e.why;
+    }
+
+    // Odometry as a planar pose increment (wheel travel converted), corrected by the online
+    // calibration, for fusion and as the fallback of `fused`.
+    auto odoIncrement = [&](const core::Motion& m)
+    {
+        Eigen::Vector3d d;
+        Eigen::Matrix3d C;
+        if (m.kind == core::Motion::Kind::PoseIncrement)
+        {
+            d = m.delta;
+            C = m.cov;
+        }
+        else
+        {
+            // Midpoint integration of the wheel travel, first-order covariance.
+            const double b = m.wheel_base_m;
+            const double ds = 0.5 * (m.ds_right_m + m.ds_left_m);
+            const double dphi = (m.ds_right_m - m.ds_left_m) / b;
+            const double h = 0.5 * dphi, c = std::cos(h), sn = std::sin(h);
+            d = Eigen::Vector3d(ds * c, ds * sn, dphi);
+            Eigen::Matrix<double, 3, 2> J;  // d(x, y, phi) / d(ds_right, ds_left)
+            const double dxr = 0.5 * c - ds * sn * 0.5 / b, dxl = 0.5 * c + ds * sn * 0.5 / b;
+            const double dyr = 0.5 * sn + ds * c * 0.5 / b, dyl = 0.5 * sn - ds * c * 0.5 / b;
+            J << dxr, dxl, dyr, dyl, 1.0 / b, -1.0 / b;
+            C = J * m.wheel_cov * J.transpose();
+            C.diagonal().array() += 1e-12;
+        }
+        const double ds = std::copysign(std::hypot(d.x(), d.y()), d.x());
+        Eigen::Vector3d out(cal_.scale_xy * d.x(), cal_.scale_xy * d.y(),
+                            cal_.scale_phi * d.z() + cal_.phi_per_m * ds);
+        Eigen::Matrix3d Cs = C;
+        Cs.topLeftCorner<2, 2>() *= cal_.scale_xy * cal_.scale_xy;
+        Cs.row(2) *= cal_.scale_phi;
+        Cs.col(2) *= cal_.scale_phi;
+        return std::make_pair(out, Cs);
+    };
+    auto increment = [](const Eigen::Vector3d& d, const Eigen::Matrix3d& C)
+    {
+        core::Motion m;
+        m.kind = core::Motion::Kind::PoseIncrement;
+        m.delta = d;
+        m.cov = 0.5 * (C + C.transpose());
+        m.has_cov = true;
+        return m;
+    };
+
+    if (mode == "odometry")
+    {
+        if (odo)
+        {
+            step.motions.push_back(*odo);
+            rep.source = core::MotionSource::Odometry;
+        }
+        else
+            rep.why_none = odo_why;
+    }
+    else if (mode == "visual")
+    {
+        if (vis)
+        {
+            step.motions.push_back(increment(vis->delta, vis->cov));
+            rep.source = core::MotionSource::Visual;
+        }
+        else
+            rep.why_none = vis_why;
+    }
+    else  // fused, auto
+    {
+        if (vis && odo)
+        {
+            const auto [od, oC] = odoIncrement(*odo);
+            Eigen::Vector3d diff = vis->delta - od;
+            diff.z() = mrpt::math::wrapToPi(diff.z());
+            const Eigen::Matrix3d S = oC + vis->cov;
+            const Eigen::Matrix3d Sinv = S.inverse();
+            const double chi2 = diff.dot(Sinv * diff);
+            if (chi2 < core::chi2Quantile(params_.fusion_probability, 3))
+            {
+                // Covariance-weighted fusion, in the form that needs no inverse of either.
+                const Eigen::Matrix3d K = oC * Sinv;
+                const Eigen::Vector3d x = od + K * diff;
+                const Eigen::Matrix3d C = oC - K * oC;
+                step.motions.push_back(increment(x, C));
+                rep.source = core::MotionSource::Fused;
+            }
+            else
+            {
+                step.motions.push_back(increment(vis->delta, vis->cov));
+                rep.source = core::MotionSource::Visual;
+                rep.disagreed = true;
+            }
+            // Online calibration from frames where visual odometry is well supported.
+            if (params_.odometry_calibration &&
+                rep.visual_inliers >= 2 * static_cast<size_t>(vo_params_.min_inliers))
+            {
+                const auto [raw, rawC] = [&]
+                {
+                    const Calibration keep = cal_;
+                    cal_.scale_xy = 1;
+                    cal_.scale_phi = 1;
+                    cal_.phi_per_m = 0;
+                    auto r = odoIncrement(*odo);
+                    cal_ = keep;
+                    return r;
+                }();
+                (void)rawC;
+                const double ds = std::copysign(std::hypot(raw.x(), raw.y()), raw.x());
+                cal_.xy_num += vis->delta.head<2>().dot(raw.head<2>());
+                cal_.xy_den += raw.head<2>().squaredNorm();
+                cal_.path_m += std::abs(ds);
+                const Eigen::Vector2d a(raw.z(), ds);
+                cal_.phi_A += a * a.transpose();
+                cal_.phi_b += a * vis->delta.z();
+                cal_.turn_rad += std::abs(raw.z());
+                // Enough travel for the estimate to be well determined (named in docs).
+                constexpr double kMinPathM = 1.0, kMinTurnRad = 1.0;
+                if (cal_.path_m >= kMinPathM && cal_.xy_den > 0)
+                    cal_.scale_xy = cal_.xy_num / cal_.xy_den;
+                if (cal_.turn_rad >= kMinTurnRad && cal_.path_m >= kMinPathM &&
+                    std::abs(cal_.phi_A.determinant()) > 1e-9 * cal_.phi_A.squaredNorm())
+                {
+                    const Eigen::Vector2d x = cal_.phi_A.ldlt().solve(cal_.phi_b);
+                    if (x.allFinite())
+                    {
+                        cal_.scale_phi = x[0];
+                        cal_.phi_per_m = x[1];
+                    }
+                }
+            }
+        }
+        else if (vis)
+        {
+            step.motions.push_back(increment(vis->delta, vis->cov));
+            rep.source = core::MotionSource::Visual;
+        }
+        else if (odo)
+        {
+            const auto [od, oC] = odoIncrement(*odo);
+            step.motions.push_back(increment(od, oC));
+            rep.source = core::MotionSource::Odometry;
+        }
+        else
+            rep.why_none = vis_why + (odo_why.empty() ? "" : "; " + odo_why);
+    }
+
+    // Planar check: chain the 6-DoF robot motion (visual where available, else the planar
+    // increment used) and report roll, pitch and height since the first frame.
+    if (rep.visual_tried)
+    {
+        Eigen::Isometry3d inc = Eigen::Isometry3d::Identity();
+        if (vis)
+            inc = vis->T_robot;
+        else if (!step.motions.empty() &&
+                 step.motions.front().kind == core::Motion::Kind::PoseIncrement)
+        {
+            const auto& d = step.motions.front().delta;
+            inc.linear() = Eigen::AngleAxisd(d.z(), Eigen::Vector3d::UnitZ()).toRotationMatrix();
+            inc.translation() = Eigen::Vector3d(d.x(), d.y(), 0);
+        }
+        chain_ = chain_ * inc;
+        const Eigen::Matrix3d R = chain_.linear();
+        rep.has_chain = true;
+        rep.chain_roll_rad = std::atan2(R(2, 1), R(2, 2));
+        rep.chain_pitch_rad = std::asin(std::clamp(-R(2, 0), -1.0, 1.0));
+        rep.chain_z_m = chain_.translation().z();
+    }
+    rep.odometry_scale_xy = cal_.scale_xy;
+    rep.odometry_scale_phi = cal_.scale_phi;
+    rep.odometry_phi_per_m = cal_.phi_per_m;
 }
 
 double RgbdFrontend::fractionRead()
@@ -683,7 +939,10 @@ double RgbdFrontend::fractionRead()
 
 core::StageSeconds RgbdFrontend::stageSeconds() const
 {
-    return {{"ingest", ingest_s_}, {"features", features_s_}, {"depth", depth_s_}};
+    return {{"ingest", ingest_s_},
+            {"features", features_s_},
+            {"depth", depth_s_},
+            {"visual_odometry", vo_s_}};
 }
 
 bool rgbdFrontendRegistered()

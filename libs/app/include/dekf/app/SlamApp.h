@@ -26,8 +26,42 @@
 namespace dekf::app
 {
 /// Output of a pipeline run held in memory (also used by dekf-experiment).
+/// Where the run's motion came from (summary.json `motion_source`, `frames_without_motion`,
+/// `motion`), from the frontend's per-step MotionReport.
+struct MotionTally
+{
+    bool reported = false;  ///< the frontend reports its motion (the RGB-D frontend)
+    /// Steps after the first by source.
+    size_t odometry = 0, visual = 0, fused = 0, none = 0;
+    size_t visual_tried = 0, visual_failed = 0, disagreements = 0;
+    double visual_inliers_sum = 0;
+    /// The first step without motion and why.
+    size_t first_none_step = 0;
+    std::string first_none_source, first_none_reason;
+    /// Planar check from the visual odometry chain: largest |roll|, |pitch|, |height change|.
+    bool has_chain = false;
+    double max_roll_deg = 0, max_pitch_deg = 0, max_height_m = 0;
+    /// Online odometry calibration at the end.
+    double odometry_scale_xy = 1, odometry_scale_phi = 1, odometry_phi_per_m = 0;
+
+    void add(const core::Step& step);
+    size_t framesWithoutMotion() const { return none; }
+    /// The source of most steps ("none" when no step had motion; "" when not reported).
+    std::string dominantSource() const;
+    /// Beyond these the sensor does not move in a plane: 5 deg of tilt puts a point 3 m away
+    /// 26 cm off its planar prediction, 10 cm of height change is more than a floor's unevenness.
+    static constexpr double kPlanarMaxTiltDeg = 5.0;
+    static constexpr double kPlanarMaxHeightM = 0.10;
+    bool planarViolated() const
+    {
+        return has_chain && (max_roll_deg > kPlanarMaxTiltDeg || max_pitch_deg > kPlanarMaxTiltDeg ||
+                             max_height_m > kPlanarMaxHeightM);
+    }
+};
+
 struct RunResult
 {
+    MotionTally motion;
     std::vector<StepRecord> steps;
     std::vector<core::LandmarkEstimate> landmarks;
     std::vector<core::StateEvent> events;

@@ -105,6 +105,40 @@ struct SensorFieldOfView
     double fov_v_rad = M_PI;      ///< full vertical aperture (Point3D only)
 };
 
+/// Where a step's motion came from.
+enum class MotionSource
+{
+    None,      ///< no motion: the pose is carried over unchanged (said in summary.json)
+    Odometry,  ///< the rawlog's odometry
+    Visual,    ///< visual odometry (frame-to-frame RGB-D motion)
+    Fused      ///< odometry and visual odometry, checked against each other and fused
+};
+const char* toString(MotionSource s);
+
+/// What a frontend that reads or estimates motion says about one step's motion.
+struct MotionReport
+{
+    bool reported = false;  ///< false: the frontend does not report (the 2-D frontends)
+    MotionSource source = MotionSource::None;
+    std::string why_none;  ///< why there is no motion (source None, not the first step)
+    bool odometry_ok = false;
+    bool visual_tried = false;
+    bool visual_ok = false;
+    size_t visual_matches = 0, visual_inliers = 0;
+    double visual_chi2_per_dof = 0;
+    /// Visual odometry's 6-DoF estimate (when visual_ok): the current intensity camera's optical
+    /// frame in the previous one's, p_prev = T p_cur.
+    Eigen::Matrix4d visual_T_prev_cur = Eigen::Matrix4d::Identity();
+    /// Odometry and visual odometry disagreed beyond the fusion gate (visual odometry used).
+    bool disagreed = false;
+    /// Planar check: roll, pitch and height of the robot (sensor base) since the first frame,
+    /// from the chained 6-DoF visual odometry. A planar robot keeps them near zero.
+    bool has_chain = false;
+    double chain_roll_rad = 0, chain_pitch_rad = 0, chain_z_m = 0;
+    /// Online odometry calibration in effect (1, 1, 0 until estimated).
+    double odometry_scale_xy = 1, odometry_scale_phi = 1, odometry_phi_per_m = 0;
+};
+
 /// One processed frame: the odometry since the previous frame and what the sensor saw.
 struct Step
 {
@@ -121,6 +155,8 @@ struct Step
     std::vector<LandmarkObservation> observations;
     /// RGB-D frontends: the frame the observations come from (null for other sensors).
     std::shared_ptr<const RgbdFrame> rgbd;
+    /// Where `motions` came from (frontends that report it).
+    MotionReport motion;
 };
 
 /// Seconds since the epoch of a time point (for TUM files and reports).

@@ -1,18 +1,21 @@
 #pragma once
 /// \file RgbdFrontend.h
 /// Frontend stage "rgbd": RGB-D rawlogs (`CObservation3DRangeScan` with odometry as
-/// `CObservationOdometry` or `CActionRobotMovement2D`, observation-only or action/sensory-frame
-/// format, gz or plain, inline or external images) into Point3D steps: one step per RGB-D frame,
+/// `CObservationOdometry` or `CActionRobotMovement2D`, or without odometry; observation-only or
+/// action/sensory-frame format, gz or plain, inline or external images) into Point3D steps: one
+/// step per RGB-D frame, with its motion since the previous frame (odometry interpolated to the
+/// image's timestamp, visual odometry, or both fused: `[frontend] motion`),
 /// with the features of the configured detector (default our SURF), their depth, 3-D point in
 /// the camera's optical frame and covariance (libs/frontend/features/Depth.h), and the frame's
 /// depth and colour in the intensity grid (core::RgbdFrame). Descriptor association is the
 /// backend's job: no landmark matching happens here. INI keys: docs/frontend_rgbd.md.
 
 #include <dekf/core/Stages.h>
-#include <dekf/frontend/RangeBearingFrontend.h>
+#include <dekf/frontend/Odometry.h>
 #include <dekf/frontend/RawlogReader.h>
 #include <dekf/frontend/features/Depth.h>
 #include <dekf/frontend/features/Detectors.h>
+#include <dekf/frontend/rgbd/VisualOdometry.h>
 #include <mrpt/obs/CObservation3DRangeScan.h>
 
 #include <deque>
@@ -39,11 +42,19 @@ struct RgbdFrontendParams
     /// Read, decompress and deserialise the next records (and load external images) in a
     /// background thread while the current frame is processed. Same output either way.
     bool prefetch = true;
-    /// Odometry: `auto` (encoder ticks when present, else pose increments), `pose`, `encoders`;
-    /// its noise keys are those of the range-bearing frontend (RangeBearingParams: odometry_noise,
-    /// odo_std_xy_m, odo_std_phi_deg, odo_std_xy_rel, odo_std_phi_deg_per_m, ticks_per_m,
-    /// wheel_base_m, wheel_std_per_sqrt_m).
-    RangeBearingParams odometry;
+    /// Motion source: `auto` (= fused: odometry and visual odometry when the rawlog has
+    /// odometry, visual odometry alone when it has none, odometry alone on frames where visual
+    /// odometry fails), `odometry`, `visual`, `fused`.
+    std::string motion = "auto";
+    /// Odometry keys (`odometry`, noise per metre / radian / second, encoders): Odometry.h.
+    OdometryParams odometry;
+    /// Fused: odometry and visual odometry agree when the Mahalanobis distance of their
+    /// difference is inside this chi-square probability (3 DoF); they are then fused by their
+    /// covariances, otherwise visual odometry is used and the frame counted as a disagreement.
+    double fusion_probability = 0.999;
+    /// Fused: estimate the odometry's scale and heading errors online from the frames where
+    /// visual odometry succeeds, and correct the odometry with them (reported in summary.json).
+    bool odometry_calibration = true;
 
     void load(const core::Config& cfg, const std::string& section);
 };
@@ -76,7 +87,7 @@ class RgbdFrontend : public core::Frontend
     void open(const std::string& path) override;
     bool next(core::Step& step) override;
     double fractionRead() override;
-    /// {"ingest", "features", "depth"} seconds.
+    /// {"ingest", "features", "depth", "visual_odometry"} seconds.
     core::StageSeconds stageSeconds() const override;
 
     const RgbdFrontendParams& params() const { return params_; }
@@ -102,13 +113,15 @@ class RgbdFrontend : public core::Frontend
     {
         mrpt::obs::CObservation3DRangeScan::Ptr obs;
         std::string where;
-        std::vector<core::Motion> motions;
     };
     void pushObject(const mrpt::serialization::CSerializable::Ptr& obj, const std::string& where);
     void pushObservation(const mrpt::obs::CObservation::Ptr& obs, const std::string& where);
-    /// The odometry since the last RGB-D frame (handed over to that frame's step).
-    std::vector<core::Motion> takeMotions();
+    /// True when the odometry read so far reaches the front frame's time, or cannot any more.
+    bool frontFrameReady() const;
     void makeStep(Pending& p, core::Step& step);
+    /// The step's motion from the odometry track and visual odometry (`[frontend] motion`).
+    void makeMotion(const Pending& p, const VoFrame& cur, const Eigen::Isometry3d& T_robot_camera,
+                    core::Step& step);
 
     RgbdFrontendParams params_;
     DepthParams depth_;
@@ -119,8 +132,27 @@ class RgbdFrontend : public core::Frontend
     std::string path_;
     size_t records_read_ = 0;
     double fraction_read_ = 0;
-    std::unique_ptr<OdometryConverter> odo_;
-    std::vector<core::Motion> motions_;  ///< odometry since the last RGB-D frame
+    std::unique_ptr<OdometryTrack> odo_;
+    /// Action/sensory-frame rawlogs: increments read since the last RGB-D frame; they end at the
+    /// next frame's time.
+    std::vector<std::pair<mrpt::obs::CActionRobotMovement2D, std::string>> pending_moves_;
+    bool have_last_scan_ = false;
+    mrpt::Clock::time_point last_scan_stamp_{};
+    VisualOdometryParams vo_params_;
+    std::unique_ptr<VisualOdometry> vo_;
+    VoFrame prev_vo_;
+    bool have_prev_ = false;
+    mrpt::Clock::time_point prev_stamp_{};
+    Eigen::Isometry3d chain_ = Eigen::Isometry3d::Identity();  ///< VO robot chain (planar check)
+    /// Online odometry calibration: least-squares sums of visual against odometry increments.
+    struct Calibration
+    {
+        double xy_num = 0, xy_den = 0, path_m = 0;
+        Eigen::Matrix2d phi_A = Eigen::Matrix2d::Zero();  ///< over (dphi_odo, ds_odo)
+        Eigen::Vector2d phi_b = Eigen::Vector2d::Zero();
+        double turn_rad = 0;
+        double scale_xy = 1, scale_phi = 1, phi_per_m = 0;
+    } cal_;
     std::deque<Pending> queue_;
     std::string images_dir_;
     std::set<std::string> labels_seen_;
@@ -130,7 +162,7 @@ class RgbdFrontend : public core::Frontend
     std::exception_ptr error_;
     size_t steps_ = 0;
     size_t scans_seen_ = 0;
-    double ingest_s_ = 0, features_s_ = 0, depth_s_ = 0;
+    double ingest_s_ = 0, features_s_ = 0, depth_s_ = 0, vo_s_ = 0;
 };
 
 }  // namespace dekf::frontend

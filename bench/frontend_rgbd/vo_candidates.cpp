@@ -1,5 +1,5 @@
 /// Issue 11: the visual odometry candidates measured on the same frames.
-///   vo_candidates RAWLOG [--frames N] [--config FILE.ini] [--set section.key=value]...
+///   vo_candidates RAWLOG [--frames N] [--ours-only 1] [--config FILE.ini] [--set section.key=value]...
 /// RAWLOG is an RGB-D rawlog with `<stem>.gt_camera.tum` beside it (dekf-simulate's, or
 /// dekf-import tum's). The RGB-D frontend reads it with config/rgbd.ini and `motion = visual`
 /// (our SURF matches with depth, RANSAC and refinement); the same frames' grey and depth images
@@ -66,19 +66,22 @@ int main(int argc, char** argv)
     if (argc < 2)
     {
         std::fprintf(stderr,
-                     "usage: vo_candidates RAWLOG [--frames N] [--config FILE.ini] "
+                     "usage: vo_candidates RAWLOG [--frames N] [--ours-only 1] [--config FILE.ini] "
                      "[--set section.key=value]...\n");
         return 2;
     }
     const std::string rawlog = argv[1];
     std::string config = std::string(DEKF_SOURCE_DIR) + "/config/rgbd.ini";
     size_t max_frames = 0;
+    bool ours_only = false;
     std::vector<std::string> sets = {"frontend.motion=visual"};
     for (int i = 2; i + 1 < argc; i += 2)
     {
         const std::string a = argv[i];
         if (a == "--frames")
             max_frames = std::stoul(argv[i + 1]);
+        else if (a == "--ours-only")
+            ours_only = std::string(argv[i + 1]) != "0";
         else if (a == "--config")
             config = argv[i + 1];
         else if (a == "--set")
@@ -100,13 +103,16 @@ int main(int argc, char** argv)
         const double max_d = cfg.getDouble("depth", "max_depth_m", 3.5);
         fe.open(rawlog);
 
-        std::vector<Tally> t(5);
+        std::vector<Tally> t(ours_only ? 1 : 5);
         t[0].name = "SURF matches + RANSAC + refinement (ours)";
-        t[1].name = "cv::rgbd::RgbdOdometry";
-        t[2].name = "cv::rgbd::ICPOdometry";
-        t[3].name = "cv::rgbd::RgbdICPOdometry";
-        t[4].name = "cv::rgbd::FastICPOdometry";
-        std::vector<cv::Ptr<cv::rgbd::Odometry>> cvo(5);
+        if (!ours_only)
+        {
+            t[1].name = "cv::rgbd::RgbdOdometry";
+            t[2].name = "cv::rgbd::ICPOdometry";
+            t[3].name = "cv::rgbd::RgbdICPOdometry";
+            t[4].name = "cv::rgbd::FastICPOdometry";
+        }
+        std::vector<cv::Ptr<cv::rgbd::Odometry>> cvo(t.size());
         cv::Mat prev_grey, prev_depth;
         Eigen::Isometry3d prev_gt = Eigen::Isometry3d::Identity();
         double path_m = 0;
@@ -130,7 +136,7 @@ int main(int argc, char** argv)
             cv::Mat depth(f.height, f.width, CV_32F, const_cast<float*>(f.depth_m.data()));
             depth = depth.clone();
             const double vo_s = fe.stageSeconds().at("visual_odometry");
-            if (k == 0)
+            if (k == 0 && !ours_only)
             {
                 cv::Mat K = (cv::Mat_<double>(3, 3) << f.fx, 0, f.cx, 0, f.fy, f.cy, 0, 0, 1);
                 cvo[1] = cv::rgbd::RgbdOdometry::create(K, float(min_d), float(max_d));

@@ -37,7 +37,7 @@ s = json.load(open(sys.argv[1] + "/summary.json"))
 st = s.get("stage_times", {})
 print(f"{sys.argv[1]}: {s['frames']} frames, {s['fps']:.1f} fps, peak RSS {s.get('peak_rss_mb', float('nan')):.0f} MB")
 n = max(s["frames"], 1)
-for k in ("ingest_s", "features_s", "association_s", "filter_s", "mapping_s", "mapping_worker_s", "export_s"):
+for k in ("ingest_s", "features_s", "visual_odometry_s", "association_s", "filter_s", "mapping_s", "mapping_worker_s", "export_s"):
     if k in st:
         print(f"  {k[:-2]:<12} {st[k]:8.2f} s  {1e3 * st[k] / n:7.2f} ms/frame")
 lm = {k: s[k] for k in ("landmarks_static", "landmarks_dynamic", "landmarks_created",

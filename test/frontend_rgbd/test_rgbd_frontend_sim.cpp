@@ -303,3 +303,44 @@ TEST(RgbdFrontendSim, DeterministicAndRegistered)
 }
 
 }  // namespace dekf::frontend::test
+
+namespace dekf::frontend::test
+{
+// Issue 11: visual odometry alone (no SLAM) on the test room: every frame estimated, and the
+// chained planar increments drift little per metre travelled.
+TEST(RgbdFrontendSim, VisualOdometryAloneDriftsLittle)
+{
+    const std::string dir = freshDir("vo");
+    const std::string rawlog = simulate(dir);
+    const auto gt = sim::RgbdGroundTruth::load(rawlog);
+    const auto steps = runAll(rawlog, {"frontend.motion=visual"});
+    ASSERT_EQ(steps.size(), gt.robot.size());
+    double x = gt.robot[0].p.x(), y = gt.robot[0].p.y(), th = gt.robot[0].yaw();
+    double path = 0, max_err = 0, err = 0;
+    size_t visual = 0;
+    for (size_t k = 1; k < steps.size(); ++k)
+    {
+        const auto& m = steps[k].motion;
+        ASSERT_TRUE(m.reported);
+        ASSERT_TRUE(m.visual_tried);
+        if (m.source == core::MotionSource::Visual) ++visual;
+        ASSERT_EQ(steps[k].motions.size(), m.source == core::MotionSource::Visual ? 1u : 0u);
+        if (!steps[k].motions.empty())
+        {
+            const auto& d = steps[k].motions[0].delta;
+            x += std::cos(th) * d.x() - std::sin(th) * d.y();
+            y += std::sin(th) * d.x() + std::cos(th) * d.y();
+            th += d.z();
+        }
+        path += (gt.robot[k].p - gt.robot[k - 1].p).head<2>().norm();
+        err = std::hypot(x - gt.robot[k].p.x(), y - gt.robot[k].p.y());
+        max_err = std::max(max_err, err);
+    }
+    std::printf("visual odometry alone: %zu of %zu frames, %.2f m path, final error %.3f m "
+                "(%.2f %% of the path), largest %.3f m\n",
+                visual, steps.size() - 1, path, err, 100 * err / path, max_err);
+    EXPECT_EQ(visual, steps.size() - 1);
+    EXPECT_GT(path, 8.0);
+    EXPECT_LT(err / path, 0.01);
+}
+}  // namespace dekf::frontend::test

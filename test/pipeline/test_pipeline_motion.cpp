@@ -11,6 +11,7 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <ostream>
 #include <string>
 
 namespace fs = std::filesystem;
@@ -55,16 +56,16 @@ dekf::test::ShResult slam(const std::string& rawlog, const std::string& out,
               " --out " + out + extra + " --quiet");
 }
 
-struct Run
+struct RunFigures
 {
     double ate = 0, wrong = 0, frames = 0, without_motion = 0;
     std::string source;
     std::string js;
 };
 
-Run read(const std::string& out)
+RunFigures read(const std::string& out)
 {
-    Run r;
+    RunFigures r;
     r.js = readFile(out + "/summary.json");
     r.ate = num(r.js, "ate_rmse_m");
     r.wrong = num(r.js, "ingoing_wrong") + num(r.js, "outgoing_wrong");
@@ -98,6 +99,11 @@ struct Robot
     }
 };
 
+void PrintTo(const Robot& r, std::ostream* os)
+{
+    *os << r.name;
+}
+
 class OtherRobot : public ::testing::TestWithParam<Robot>
 {
 };
@@ -116,7 +122,7 @@ TEST_P(OtherRobot, ShippedConfigNeedsNoCalibrationAndNoOdometry)
     ASSERT_EQ(r.code, 0) << r.out;
     r = slam(bad, d + "/bad");
     ASSERT_EQ(r.code, 0) << r.out;
-    const Run g = read(d + "/good"), b = read(d + "/bad");
+    const RunFigures g = read(d + "/good"), b = read(d + "/bad");
 
     // Observation-only copy, as MRPT's own tool makes it, in its own folder beside the same
     // ground-truth files (same stem).
@@ -132,7 +138,7 @@ TEST_P(OtherRobot, ShippedConfigNeedsNoCalibrationAndNoOdometry)
     }
     r = slam(obs, d + "/visual");
     ASSERT_EQ(r.code, 0) << r.out;
-    const Run v = read(d + "/visual");
+    const RunFigures v = read(d + "/visual");
 
     std::printf(
         "%s (seed %d): ATE calibrated %.4f m (%g wrong events), miscalibrated %.4f m (%g wrong), "
@@ -160,7 +166,7 @@ TEST_P(OtherRobot, ShippedConfigNeedsNoCalibrationAndNoOdometry)
     r = slam(obs, d + "/frozen", " --set frontend.motion=odometry");
     ASSERT_EQ(r.code, 0) << r.out;
     EXPECT_NE(r.out.find("had no motion"), std::string::npos) << r.out;
-    const Run f = read(d + "/frozen");
+    const RunFigures f = read(d + "/frozen");
     EXPECT_EQ(f.without_motion, f.frames - 1);
     EXPECT_EQ(f.source, "none");
     EXPECT_NE(f.js.find("the rawlog has no odometry"), std::string::npos);

@@ -40,8 +40,9 @@ void ExperimentParams::load(const core::Config& cfg, const std::string& s)
             cfg.fail(s, "moved_counts", "values must be integers >= 0");
     if (policies.empty()) cfg.fail(s, "policies", "needs at least one policy");
     for (const auto& p : policies)
-        if (p != "dynamic" && p != "as_new" && p != "ignore" && p != "naive")
-            cfg.fail(s, "policies", "'" + p + "' is not one of: dynamic, as_new, ignore, naive");
+        if (p != "dynamic" && p != "as_new" && p != "ignore" && p != "naive" && p != "gated")
+            cfg.fail(s, "policies",
+                     "'" + p + "' is not one of: dynamic, as_new, ignore, naive, gated");
     if (threads < 1 || threads > 64) cfg.fail(s, "threads", "violates 1 <= threads <= 64");
     if (landmark_error_every_steps < 1)
         cfg.fail(s, "landmark_error_every_steps", "violates landmark_error_every_steps >= 1");
@@ -329,7 +330,7 @@ std::vector<ExperimentRow> ExperimentApp::run(const std::string& config_path,
           "recall | outgoing precision | outgoing recall |\n|---|---|---|---|---|\n";
     for (const auto& pol : ep.policies)
     {
-        if (pol == "naive") continue;
+        if (pol == "naive" || pol == "gated") continue;  // no change detection
         DetectionCounts in, out;
         for (const auto& r : rows)
             if (r.policy == pol && r.moved > 0)
@@ -353,12 +354,12 @@ std::vector<ExperimentRow> ExperimentApp::run(const std::string& config_path,
     {
         size_t fa = 0, runs = 0;
         for (const auto& r : rows)
-            if (r.moved == 0 && r.policy != "naive")
+            if (r.moved == 0 && r.policy != "naive" && r.policy != "gated")
             {
                 fa += r.ev.ingoing.wrong + r.ev.outgoing.wrong;
                 ++runs;
             }
-        md << "\nFalse detections in static worlds (K = 0, all policies but naive): " << fa
+        md << "\nFalse detections in static worlds (K = 0, all policies but naive and gated): " << fa
            << " in " << runs << " runs.\n";
     }
 

@@ -197,6 +197,7 @@ core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>
         .set("mapping_s", r.mapping_s)
         .set("ingest_s", r.ingest_s)
         .set("features_s", r.features_s)
+        .set("visual_odometry_s", r.visual_odometry_s)
         .set("association_s", r.association_s)
         .set("filter_s", r.filter_s)
         .set("export_s", r.export_s)
@@ -537,7 +538,10 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
     // Sub-stage split of the measured stage times (names reported by the stages).
     res.features_s = std::min(
         res.frontend_s, sumMatching(frontend->stageSeconds(), {"feature", "depth", "descriptor"}));
-    res.ingest_s = res.frontend_s - res.features_s;
+    res.visual_odometry_s =
+        std::min(res.frontend_s - res.features_s,
+                 sumMatching(frontend->stageSeconds(), {"visual_odometry"}));
+    res.ingest_s = res.frontend_s - res.features_s - res.visual_odometry_s;
     res.association_s =
         std::min(res.backend_s, sumMatching(backend->stageSeconds(), {"assoc", "match"}));
     res.filter_s = res.backend_s - res.association_s;

@@ -29,6 +29,8 @@ const char* toString(Policy p)
             return "ignore";
         case Policy::Naive:
             return "naive";
+        case Policy::Gated:
+            return "gated";
     }
     return "?";
 }
@@ -39,12 +41,14 @@ Policy policyFromString(const std::string& s)
     if (s == "as_new") return Policy::AsNew;
     if (s == "ignore") return Policy::Ignore;
     if (s == "naive") return Policy::Naive;
+    if (s == "gated") return Policy::Gated;
     throw std::invalid_argument("unknown policy '" + s + "'");
 }
 
 void BackendParams::load(const core::Config& cfg, const std::string& section)
 {
-    policy = cfg.getChoice(section, "policy", policy, {"dynamic", "as_new", "ignore", "naive"});
+    policy = cfg.getChoice(section, "policy", policy,
+                           {"dynamic", "as_new", "ignore", "naive", "gated"});
     association = cfg.getChoice(section, "association", association, {"nn", "jcbb", "descriptor"});
     DEKF_LOAD(cfg, section, *this, gate_probability);
     DEKF_LOAD(cfg, section, *this, new_landmark_probability);
@@ -377,7 +381,8 @@ void DynamicEkfBackend::declareIngoing(Record& r, const core::LandmarkObservatio
             r.ignored = true;
             break;
         case Policy::Naive:
-            throw std::logic_error("declareIngoing under policy naive");
+        case Policy::Gated:
+            throw std::logic_error("declareIngoing without landmark state analysis");
     }
     setState(r, LandmarkState::Ingoing, step);
 }
@@ -895,6 +900,14 @@ bool DynamicEkfBackend::nearHitView(const Record& r, const Eigen::Vector3d& cam_
                        [&](const Eigen::Vector3d& v) { return (v - cam_w).norm() < dist; });
 }
 
+namespace
+{
+/// Depth evidence of absence is ambiguous while at least 1 / 4 of the depth window is at the
+/// landmark's depth: a landmark on an edge or a corner has at least that much of its own
+/// surface around it (a straight edge a half, a corner a quarter).
+constexpr int kEdgeShareDenominator = 4;
+}  // namespace
+
 int DynamicEkfBackend::rgbdEvidence(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l,
                                     const Eigen::MatrixXd& R, const core::Step& step,
                                     Vec3* uvz) const
@@ -937,13 +950,16 @@ int DynamicEkfBackend::rgbdEvidence(const Eigen::VectorXd& l, const Eigen::Matri
     if (n == 0 || n < params_.depth_min_valid_fraction * n_max) return 0;
     std::nth_element(d, d + n / 2, d + n);
     const double med = d[n / 2];
-    const double nearest = *std::min_element(d, d + n);
     const double margin = params_.depth_margin_sigma * sd + params_.depth_margin_m;
     if (med < p.z() - margin) return 0;  // occluded by a nearer surface
-    // Gone only when the whole window is farther: at a landmark on an edge (a shelf board, a
-    // table top) part of the window is background, and a pixel of projection error would
-    // otherwise read the background as the surface having gone.
-    if (nearest > p.z() + margin) return 2;
+    // Gone when the surface around its pixel is farther. When a quarter or more of the window
+    // is still at its depth, the landmark may sit on an edge (a shelf board, a table top) with
+    // the background behind filling the rest, or its object may be gone with another surface
+    // at the same depth there (the floor under a removed box): ambiguous (3), left to the
+    // appearance test where the frontend offers one.
+    const int at_depth = static_cast<int>(
+        std::count_if(d, d + n, [&](float z) { return std::abs(z - p.z()) <= margin; }));
+    if (med > p.z() + margin) return at_depth * kEdgeShareDenominator < n ? 2 : 3;
     return 1;  // the surface is still there: a missed detection
 }
 
@@ -1021,6 +1037,8 @@ void DynamicEkfBackend::process(const core::Step& step)
             any_desc = any_desc || !step.observations[i].descriptor.empty();
         }
     }
+    // Landmark state analysis (change detection): every policy but the plain EKF SLAM ones.
+    const bool analyse = policy_ != Policy::Naive && policy_ != Policy::Gated;
     // Descriptor mode: observations without ID associated by appearance (docs/backend.md).
     const bool desc_mode = any_without && (association_ == Association::Descriptor ||
                                            (any_desc && model_ == core::ObservationModel::Point3D));
@@ -1183,7 +1201,7 @@ void DynamicEkfBackend::process(const core::Step& step)
     std::vector<size_t> act;
     for (size_t k = 0; k < statics.size(); ++k)
         if (active[k]) act.push_back(k);
-    const bool use_core = policy_ != Policy::Naive && params_.relative_consistency &&
+    const bool use_core = analyse && params_.relative_consistency &&
                           n_pass < act.size() && act.size() >= 2;
     size_t core_size = 0;
     if (use_core)
@@ -1211,6 +1229,8 @@ void DynamicEkfBackend::process(const core::Step& step)
         bool accept, evidence;
         if (policy_ == Policy::Naive)
             accept = true, evidence = false;
+        else if (policy_ == Policy::Gated)
+            accept = pass[k], evidence = false;  // a gate failure is an outlier, nothing more
         else if (core_size >= 2)
             // A core of mutually consistent landmarks: its members update the filter even when
             // they fail the individual gate (the robot drifted: loop closure); the others moved.
@@ -1289,9 +1309,18 @@ void DynamicEkfBackend::process(const core::Step& step)
     };
     const bool want_look = params_.outgoing_weak_steps > 0 && params_.outgoing_weak_appearance;
     const bool can_look = want_look && rgbd_vis && static_cast<bool>(step.rgbd->describe);
-    std::vector<std::pair<LandmarkId, core::RgbdFrame::ImagePoint>> looks;
+    // Landmarks whose miss the appearance test decides; `strong`: depth evidence 3 (farther but
+    // ambiguous), a strong miss when the image changed.
+    struct Look
+    {
+        LandmarkId id;
+        core::RgbdFrame::ImagePoint pt;
+        bool strong;
+    };
+    std::vector<Look> looks;
     if (policy_ != Policy::Naive && pose_confirmed)
     {
+        // gated: only the map-management bookkeeping (attempts for the quality pruning).
         for (auto& [id, r] : records_)
         {
             if (seen.count(id) || r.ignored || r.lost) continue;
@@ -1308,8 +1337,24 @@ void DynamicEkfBackend::process(const core::Step& step)
                     : r.parked ? r.last_P
                                : Eigen::MatrixXd(r.Pf.bottomRightCorner(dim_, dim_));
                 Vec3 uvz;
-                const int ev = rgbdEvidence(l, Pl, r.last_R, step, &uvz);
+                int ev = rgbdEvidence(l, Pl, r.last_R, step, &uvz);
+                if (ev == 3)
+                {
+                    // Farther but ambiguous: the appearance test decides where there is one
+                    // (the image at its pixel still showing the landmark: an edge, no evidence),
+                    // otherwise the depth alone counts as before.
+                    if (can_look && r.size_depth > 0 && !r.desc.empty() &&
+                        r.n_acc >= static_cast<size_t>(params_.prune_min_observations) &&
+                        analyse &&
+                        !(params_.static_floor_band_m > 0 && l[2] < params_.static_floor_band_m))
+                    {
+                        looks.push_back({id, {uvz[0], uvz[1], r.size_depth / uvz[2]}, true});
+                        continue;
+                    }
+                    ev = 2;
+                }
                 if (ev == 1 && r.key >= 0) ++r.attempts;  // in view, surface there, not found
+                if (!analyse) continue;
                 if (params_.static_floor_band_m > 0 && l[2] < params_.static_floor_band_m)
                     continue;  // room structure (floor): not a candidate for a move
                 if (r.n_acc < static_cast<size_t>(params_.prune_min_observations))
@@ -1332,12 +1377,13 @@ void DynamicEkfBackend::process(const core::Step& step)
                     // an appearance test a weak miss is no evidence.
                     r.miss = 0;
                     if (can_look && r.size_depth > 0 && !r.desc.empty())
-                        looks.push_back({id, {uvz[0], uvz[1], r.size_depth / uvz[2]}});
+                        looks.push_back({id, {uvz[0], uvz[1], r.size_depth / uvz[2]}, false});
                     continue;
                 }
                 countMiss(r, ev);
                 continue;
             }
+            if (!analyse) continue;
             // Cheap test on the mean first: most of the map is far outside the sensor's view.
             {
                 const Eigen::VectorXd l = r.key >= 0 ? main_.landmarkMean(r.key) : r.xf.tail(dim_);
@@ -1381,16 +1427,24 @@ void DynamicEkfBackend::process(const core::Step& step)
         // Appearance test of the weak misses: the image at the pixel still looks like the
         // landmark (a detector that did not fire) is no evidence; otherwise it is a miss.
         std::vector<core::RgbdFrame::ImagePoint> pts;
-        for (const auto& lk : looks) pts.push_back(lk.second);
+        for (const auto& lk : looks) pts.push_back(lk.pt);
         const auto d = step.rgbd->describe(pts);
         for (size_t k = 0; k < looks.size(); ++k)
         {
-            if (k >= d.size() || d[k].empty()) continue;  // not describable: no evidence
-            Record& r = records_.at(looks[k].first);
+            Record& r = records_.at(looks[k].id);
+            const bool strong = looks[k].strong;
+            if (k >= d.size() || d[k].empty())
+            {
+                if (strong) countMiss(r, 2);  // not describable: the depth alone, as before
+                continue;                     // a weak miss without appearance: no evidence
+            }
             if (nearestViewDistance(r, d[k]) <= params_.descriptor_max_distance)
+            {
                 r.weak_miss = 0;  // still looks like it
+                if (strong) r.miss = 0;
+            }
             else
-                countMiss(r, 1);
+                countMiss(r, strong ? 2 : 1);
         }
     }
     for (size_t k = 0; k < statics.size(); ++k)

@@ -73,6 +73,9 @@ struct RunResult
     /// association + filter = backend_s, mapping_s = the mapping stage's update(), export_s =
     /// writing every output (run files, map products, renders, plots).
     double ingest_s = 0, features_s = 0, association_s = 0, filter_s = 0, export_s = 0;
+    /// The frontend's motion estimation (visual odometry, fusion): part of frontend_s, not of
+    /// ingest_s or features_s.
+    double visual_odometry_s = 0;
     double evaluation_s = 0;  ///< ground-truth evaluation (not part of runtime_s)
     /// CPU time of the mapping stage's own worker thread, when it has one (static_map with
     /// async = true: mapping_s is then only the hand-over in the main loop).

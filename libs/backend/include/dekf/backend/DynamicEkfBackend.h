@@ -35,7 +35,9 @@ enum class Policy
     Dynamic,  ///< case 3: individual EKF per dynamic landmark (the proposed method)
     AsNew,    ///< case 1: the moved landmark is re-added to the main filter as a new landmark
     Ignore,   ///< case 2: dynamic landmarks are dropped
-    Naive     ///< plain EKF SLAM: no gate on known IDs, no change detection
+    Naive,    ///< plain EKF SLAM: no gate on known IDs, no change detection (the paper's 2-D case)
+    Gated     ///< EKF SLAM as practitioners run it: the same association and chi-square gate on
+              ///< every observation, map management, no landmark state analysis
 };
 const char* toString(Policy p);
 Policy policyFromString(const std::string& s);
@@ -50,7 +52,7 @@ enum class Association
 
 struct BackendParams
 {
-    /// dynamic | as_new | ignore | naive
+    /// dynamic | as_new | ignore | naive | gated
     std::string policy = "dynamic";
     /// Association for observations without IDs: nn | jcbb | descriptor (IDs, when present,
     /// are used). Observations without ID that carry a descriptor are always associated by
@@ -335,7 +337,10 @@ class DynamicEkfBackend : public core::Backend
                                       size_t* index = nullptr);
     /// Whether camera position `cam_w` is within `dist` of one the landmark was found from.
     static bool nearHitView(const Record& r, const Eigen::Vector3d& cam_w, double dist);
-    /// `uvz`, when given, receives the predicted pixel and depth (evidence 0, 1 and 2).
+    /// Depth evidence at a landmark's predicted pixel: -1 not in view, 0 occluded or no depth,
+    /// 1 its surface is there, 2 the surface around it is farther (gone), 3 farther but a
+    /// quarter or more of the window still at its depth (an edge: gone or not, the depth cannot
+    /// tell). `uvz`, when given, receives the predicted pixel and depth (evidence 0 to 3).
     int rgbdEvidence(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l, const Eigen::MatrixXd& R,
                      const core::Step& step, Vec3* uvz = nullptr) const;
     size_t filterLandmarks() const;

@@ -1,6 +1,7 @@
 #include <dekf/core/Trajectory.h>
 
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <boost/math/distributions/chi_squared.hpp>
 #include <boost/math/distributions/students_t.hpp>
 #include <cmath>
@@ -89,6 +90,65 @@ std::vector<std::pair<size_t, size_t>> associateByTime(const Trajectory& est, co
     return pairs;
 }
 
+std::vector<std::pair<size_t, size_t>> associateOneToOne(const std::vector<double>& a,
+                                                         const std::vector<double>& b,
+                                                         double max_dt_s)
+{
+    std::vector<size_t> b_order(b.size());
+    for (size_t j = 0; j < b.size(); ++j) b_order[j] = j;
+    std::stable_sort(b_order.begin(), b_order.end(),
+                     [&](size_t x, size_t y) { return b[x] < b[y]; });
+    struct Candidate
+    {
+        double dt;
+        size_t i, j;
+    };
+    std::vector<Candidate> cand;
+    for (size_t i = 0; i < a.size(); ++i)
+    {
+        auto it = std::lower_bound(b_order.begin(), b_order.end(), a[i] - max_dt_s,
+                                   [&](size_t j, double t) { return b[j] < t; });
+        for (; it != b_order.end() && b[*it] <= a[i] + max_dt_s; ++it)
+        {
+            const double dt = std::abs(a[i] - b[*it]);
+            if (dt <= max_dt_s) cand.push_back({dt, i, *it});
+        }
+    }
+    std::sort(cand.begin(), cand.end(),
+              [](const Candidate& x, const Candidate& y)
+              {
+                  if (x.dt != y.dt) return x.dt < y.dt;
+                  if (x.i != y.i) return x.i < y.i;
+                  return x.j < y.j;
+              });
+    std::vector<char> used_a(a.size(), 0), used_b(b.size(), 0);
+    std::vector<std::pair<size_t, size_t>> out;
+    for (const auto& c : cand)
+    {
+        if (used_a[c.i] || used_b[c.j]) continue;
+        used_a[c.i] = used_b[c.j] = 1;
+        out.emplace_back(c.i, c.j);
+    }
+    std::sort(out.begin(), out.end());
+    return out;
+}
+
+std::optional<StampedPose> interpolatePose(const Trajectory& traj, double t)
+{
+    if (traj.empty() || t < traj.front().t || t > traj.back().t) return std::nullopt;
+    const auto it = std::lower_bound(traj.begin(), traj.end(), t,
+                                     [](const StampedPose& p, double x) { return p.t < x; });
+    if (it->t == t) return *it;
+    const StampedPose& b = *it;
+    const StampedPose& a = *(it - 1);
+    const double s = (t - a.t) / (b.t - a.t);
+    StampedPose out;
+    out.t = t;
+    out.p = (1 - s) * a.p + s * b.p;
+    out.q = a.q.slerp(s, b.q).normalized();
+    return out;
+}
+
 RigidAlignment alignRigid(const std::vector<Eigen::Vector3d>& est,
                           const std::vector<Eigen::Vector3d>& ref)
 {
@@ -145,6 +205,75 @@ TrajectoryErrors evaluateTrajectory(const Trajectory& est, const Trajectory& ref
         ++nr;
     }
     e.rpe_trans_m = nr ? std::sqrt(rpe / nr) : 0.0;
+    return e;
+}
+
+namespace
+{
+Eigen::Isometry3d isometry(const StampedPose& p)
+{
+    Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+    T.linear() = p.q.normalized().toRotationMatrix();
+    T.translation() = p.p;
+    return T;
+}
+}  // namespace
+
+CameraTrajectoryErrors evaluateCameraTrajectory(const Trajectory& est, const Trajectory& ref,
+                                                double max_dt_s, double rpe_window_s)
+{
+    CameraTrajectoryErrors e;
+    std::vector<double> te, tr;
+    for (const auto& p : est) te.push_back(p.t);
+    for (const auto& p : ref) tr.push_back(p.t);
+    const auto pairs = associateOneToOne(te, tr, max_dt_s);
+    e.pairs = pairs.size();
+    if (pairs.size() >= 3)
+    {
+        std::vector<Eigen::Vector3d> a, b;
+        for (const auto& [i, j] : pairs)
+        {
+            a.push_back(est[i].p);
+            b.push_back(ref[j].p);
+        }
+        const RigidAlignment al = alignRigid(a, b);
+        double s = 0;
+        for (size_t k = 0; k < a.size(); ++k) s += (al.R * a[k] + al.t - b[k]).squaredNorm();
+        e.ate_rmse_m = std::sqrt(s / static_cast<double>(a.size()));
+    }
+    // RPE: pairs in estimate time order (associateOneToOne sorts by the estimate's index; the
+    // estimate may not be time-sorted, so sort by time here).
+    std::vector<std::pair<size_t, size_t>> by_time = pairs;
+    std::stable_sort(by_time.begin(), by_time.end(),
+                     [&](const auto& x, const auto& y) { return est[x.first].t < est[y.first].t; });
+    const double tol = 0.1 * rpe_window_s;
+    double st = 0, sr = 0;
+    size_t l = 0;
+    for (size_t k = 0; k < by_time.size(); ++k)
+    {
+        const double target = est[by_time[k].first].t + rpe_window_s;
+        if (l < k) l = k;
+        while (l + 1 < by_time.size() && std::abs(est[by_time[l + 1].first].t - target) <=
+                                             std::abs(est[by_time[l].first].t - target))
+            ++l;
+        const double dt = est[by_time[l].first].t - est[by_time[k].first].t;
+        if (l == k || !(dt > 0) || std::abs(dt - rpe_window_s) > tol) continue;
+        const Eigen::Isometry3d P_ij =
+            isometry(est[by_time[k].first]).inverse() * isometry(est[by_time[l].first]);
+        const Eigen::Isometry3d Q_ij =
+            isometry(ref[by_time[k].second]).inverse() * isometry(ref[by_time[l].second]);
+        const Eigen::Isometry3d E = Q_ij.inverse() * P_ij;
+        const Eigen::Quaterniond qE(E.rotation());
+        const double angle = 2.0 * std::atan2(qE.vec().norm(), std::abs(qE.w()));
+        st += std::pow(E.translation().norm() / dt, 2);
+        sr += std::pow(angle * 180.0 / M_PI / dt, 2);
+        ++e.rpe_windows;
+    }
+    if (e.rpe_windows > 0)
+    {
+        e.rpe_trans_m_per_s = std::sqrt(st / static_cast<double>(e.rpe_windows));
+        e.rpe_rot_deg_per_s = std::sqrt(sr / static_cast<double>(e.rpe_windows));
+    }
     return e;
 }
 

@@ -1,0 +1,2 @@
+# Issue 11: core helpers (TUM camera-trajectory metrics, timestamp association, key suggestions).
+dekf_add_test(test_core SOURCES test_trajectory_metrics.cpp test_config_suggest.cpp DEPS dekf_core LABEL unit)

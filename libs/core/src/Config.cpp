@@ -278,16 +278,20 @@ void Config::checkAllUsed() const
         {
             std::vector<std::string> known;
             for (const auto& kv : used_) known.push_back(kv.first);
-            throw ConfigError(origin_ + ": unknown section [" + s +
-                              "] (sections read: " + joined(known) + ")");
+            const std::string near = suggestNearest(s, known);
+            throw ConfigError(origin_ + ": unknown section [" + s + "]" +
+                              (near.empty() ? "" : " (did you mean [" + near + "]?)") +
+                              " (sections read: " + joined(known) + ")");
         }
         for (const auto& k : keys(s))
         {
             if (it->second.count(k)) continue;
             std::vector<std::string> known;
             for (const auto& kv : it->second) known.push_back(kv.first);
+            const std::string near = suggestNearest(k, known);
             throw ConfigError(origin_ + ": unknown key [" + s + "] " + k + " = '" + rawValue(s, k) +
-                              "' (keys of this section: " + joined(known) + ")");
+                              "'" + (near.empty() ? "" : " (did you mean " + near + "?)") +
+                              " (keys of this section: " + joined(known) + ")");
         }
     }
 }
@@ -302,6 +306,42 @@ std::string Config::effective() const
         o << "\n";
     }
     return o.str();
+}
+
+size_t editDistance(const std::string& a, const std::string& b)
+{
+    // One row of the dynamic programme: row[j] = distance(a[0..i), b[0..j)).
+    std::vector<size_t> row(b.size() + 1);
+    for (size_t j = 0; j <= b.size(); ++j) row[j] = j;
+    for (size_t i = 1; i <= a.size(); ++i)
+    {
+        size_t diag = row[0];
+        row[0] = i;
+        for (size_t j = 1; j <= b.size(); ++j)
+        {
+            const size_t up = row[j];
+            row[j] = std::min({row[j] + 1, row[j - 1] + 1, diag + (a[i - 1] == b[j - 1] ? 0 : 1)});
+            diag = up;
+        }
+    }
+    return row[b.size()];
+}
+
+std::string suggestNearest(const std::string& name, const std::vector<std::string>& known)
+{
+    const size_t limit = std::max<size_t>(1, std::min<size_t>(3, name.size() / 4));
+    std::string best;
+    size_t best_d = limit + 1;
+    for (const auto& k : known)
+    {
+        const size_t d = editDistance(name, k);
+        if (d < best_d)
+        {
+            best_d = d;
+            best = k;
+        }
+    }
+    return best;
 }
 
 void checkPositive(const Config& c, const std::string& section, const std::string& key, double v)

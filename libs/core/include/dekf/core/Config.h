@@ -108,6 +108,12 @@ class Config
     mutable std::set<std::string> whole_sections_;
 };
 
+/// Levenshtein distance (insertions, deletions, substitutions) between two strings.
+size_t editDistance(const std::string& a, const std::string& b);
+/// The name of `known` nearest to `name` by edit distance when it is close enough to be a typo:
+/// distance at most max(1, min(3, |name| / 4)); empty otherwise (ties: the first in `known`).
+std::string suggestNearest(const std::string& name, const std::vector<std::string>& known);
+
 /// Range checks in the style "section.key = value violates key > 0".
 void checkPositive(const Config& c, const std::string& section, const std::string& key, double v);
 void checkNonNegative(const Config& c, const std::string& section, const std::string& key,

@@ -5,6 +5,7 @@
 
 #include <dekf/core/Config.h>
 
+#include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
@@ -85,8 +86,28 @@ CameraModel CameraModel::intensityCamera(const mrpt::obs::CObservation3DRangeSca
     c.cy = k.cy();
     c.width = static_cast<int>(k.ncols);
     c.height = static_cast<int>(k.nrows);
+    for (size_t i = 0; i < c.dist.size(); ++i) c.dist[i] = k.dist[i];
     c.T_robot_camera = obs.sensorPose + obs.relativePoseIntensityWRTDepth;
     return c;
+}
+
+bool CameraModel::hasDistortion() const
+{
+    for (double d : dist)
+        if (d != 0.0) return true;
+    return false;
+}
+
+Eigen::Vector2d CameraModel::undistortedNormalised(double u, double v) const
+{
+    std::vector<cv::Point2d> in{cv::Point2d(u, v)}, out;
+    const cv::Matx33d K(fx, 0, cx, 0, fy, cy, 0, 0, 1);
+    const cv::Vec<double, 5> D(dist[0], dist[1], dist[2], dist[3], dist[4]);
+    // More iterations than OpenCV's default 5: the Kinect's k3 ~ 1.2 needs them near the corners.
+    cv::undistortPoints(
+        in, out, K, D, cv::noArray(), cv::noArray(),
+        cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 20, 1e-12));
+    return {out[0].x, out[0].y};
 }
 
 cv::Mat smoothAndGate(const cv::Mat& depth_m, const DepthParams& p)
@@ -195,7 +216,13 @@ FeaturePoint backProject(const cv::Point2f& pt, double d, const CameraModel& cam
 {
     FeaturePoint f;
     f.depth_m = d;
-    const double xn = (pt.x - cam.cx) / cam.fx, yn = (pt.y - cam.cy) / cam.fy;
+    double xn = (pt.x - cam.cx) / cam.fx, yn = (pt.y - cam.cy) / cam.fy;
+    if (cam.hasDistortion())
+    {
+        const Eigen::Vector2d n = cam.undistortedNormalised(pt.x, pt.y);
+        xn = n.x();
+        yn = n.y();
+    }
     f.p_camera = {xn * d, yn * d, d};
     // J = d p_camera / d (u, v, d), 3x3.
     Eigen::Matrix3d J;

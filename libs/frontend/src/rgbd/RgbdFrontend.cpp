@@ -585,6 +585,8 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
     cam.width = w;
     cam.height = h;
     cam.T_robot_camera = frame->T_robot_camera;
+    // Lens distortion (real Kinect rawlogs): backProject() undistorts the keypoint's ray.
+    for (size_t i = 0; i < cam.dist.size(); ++i) cam.dist[i] = ki.dist[i];
 
     // Keypoints with a robust depth first (cheap), then the within-frame distinctness test
     // among those only (O(n^2) in their number).

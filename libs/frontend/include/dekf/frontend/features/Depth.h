@@ -16,6 +16,7 @@
 #include <Eigen/Core>
 #include <opencv2/core.hpp>
 
+#include <array>
 #include <optional>
 #include <string>
 #include <vector>
@@ -79,12 +80,22 @@ struct SelectionParams
     void validate(const core::Config& cfg, const std::string& section = "selection") const;
 };
 
-/// Pinhole model of the intensity camera and its pose on the robot.
+/// Pinhole model of the intensity camera with optional lens distortion, and its pose on the
+/// robot.
 struct CameraModel
 {
     double fx = 0, fy = 0, cx = 0, cy = 0;
     int width = 0, height = 0;
+    /// Lens distortion k1, k2, p1, p2, k3 (OpenCV / MRPT TCamera::dist order; Brown-Conrady
+    /// radial and tangential). All zero: the pinhole model, and backProject() takes its
+    /// pinhole path unchanged.
+    std::array<double, 5> dist{};
     mrpt::poses::CPose3D T_robot_camera;
+
+    bool hasDistortion() const;
+    /// Undistorted normalised coordinates (x, y) of the pixel (u, v): the ray is (x, y, 1).
+    /// Inverts the distortion model iteratively (as cv::undistortPoints).
+    Eigen::Vector2d undistortedNormalised(double u, double v) const;
 
     /// From an observation: intensity intrinsics, T_robot_camera = sensorPose (+)
     /// relativePoseIntensityWRTDepth.
@@ -118,6 +129,8 @@ std::optional<double> robustDepth(const cv::Mat& depth_m, const cv::Point2f& pt,
 
 /// Back-projects pixel `pt` at depth d (along the optical axis) with its covariance from the
 /// pixel noise and sigma_d = k d^2: Sigma_cam = J diag(sp^2, sp^2, sd^2) J^T, J = d p / d(u,v,d).
+/// With lens distortion the ray comes from the undistorted normalised coordinates of `pt` (the
+/// depth is the one measured at the distorted pixel `pt`); J keeps the pinhole scale 1 / f.
 FeaturePoint backProject(const cv::Point2f& pt, double depth_m, const CameraModel& cam,
                          const DepthParams& p);
 

@@ -1,4 +1,4 @@
-foreach(app dekf-slam dekf-simulate dekf-experiment dekf-features)
+foreach(app dekf-slam dekf-simulate dekf-experiment dekf-features dekf-import)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${app}/CMakeLists.txt)
     add_subdirectory(${app})
   endif()

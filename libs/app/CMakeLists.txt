@@ -6,9 +6,14 @@ dekf_add_library(dekf_app
     src/BatchRunner.cpp
     src/SimulateApp.cpp
     src/ExperimentApp.cpp
+    src/ImportApp.cpp
   DEPS
     dekf_core dekf_frontend dekf_backend dekf_mapping dekf_simulation Threads::Threads
+    mrpt::obs mrpt::io mrpt::serialization mrpt::img
 )
+# dekf-import reads the TUM images with OpenCV.
+target_link_libraries(dekf_app PRIVATE ${OpenCV_LIBS})
+target_include_directories(dekf_app PRIVATE ${OpenCV_INCLUDE_DIRS})
 # Stage libraries register their implementations from static initialisers: keep them linked
 # even where no symbol of theirs is referenced.
 target_link_options(dekf_app PUBLIC "LINKER:--no-as-needed")

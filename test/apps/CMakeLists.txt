@@ -13,3 +13,11 @@ add_dependencies(test_batch dekf-slam dekf-simulate)
 if(TARGET dekf_simulation_rgbd)
   dekf_add_test(test_rgbd_evaluation SOURCES test_rgbd_evaluation.cpp DEPS dekf_app LABEL unit)
 endif()
+# Issue 11: dekf-import tum and lens distortion in the RGB-D frontend (real fr1/desk frames).
+if(TARGET dekf_frontend_rgbd)
+  dekf_add_test(test_import_tum SOURCES test_import_tum.cpp
+    DEPS dekf_core dekf_frontend_rgbd dekf_test_support ${OpenCV_LIBS} mrpt::obs mrpt::io mrpt::serialization
+    LABEL integration)
+  target_include_directories(test_import_tum PRIVATE ${OpenCV_INCLUDE_DIRS})
+  add_dependencies(test_import_tum dekf-import)
+endif()

@@ -1458,6 +1458,33 @@ void atomicWrite(const std::string& final_path, F&& writer)
         throw std::runtime_error("cannot rename '" + tmp + "' to '" + final_path + "'");
     }
 }
+
+/// The tree's nodes in OctoMap's binary encoding (what OcTree::writeBinaryData writes). Called
+/// through writeBinaryNode because liboctomap's writeBinaryData, built with debug output on in
+/// Debian 12, prints "Writing N nodes to output stream..." to stderr on every call.
+void writeOctomapNodes(const octomap::OcTree& tree, std::ostream& s)
+{
+    if (tree.getRoot() != nullptr) tree.writeBinaryNode(s, tree.getRoot());
+}
+
+/// OctoMap's first line of a binary file (a protected constant of the library's).
+struct OctomapHeader : octomap::AbstractOccupancyOcTree
+{
+    static const std::string& text() { return binaryFileHeader; }
+};
+
+/// A `.bt` file: OctoMap's binary header (format of AbstractOccupancyOcTree::writeBinaryConst:
+/// the file header line, a comment, id, size, res, data) and the nodes.
+void writeOctomapBinary(const octomap::OcTree& tree, std::ostream& s)
+{
+    s << OctomapHeader::text()
+      << "\n# (feel free to add / change comments, but leave the first line as it is!)\n#\n";
+    s << "id " << tree.getTreeType() << "\n";
+    s << "size " << tree.size() << "\n";
+    s << "res " << tree.getResolution() << "\n";
+    s << "data\n";
+    writeOctomapNodes(tree, s);
+}
 }  // namespace
 
 std::vector<std::string> StaticMap::write(const std::string& out_dir)
@@ -1502,8 +1529,10 @@ std::vector<std::string> StaticMap::write(const std::string& out_dir)
     atomicWrite(base + ".bt",
                 [&](const std::string& t)
                 {
-                    if (!m.octree->writeBinaryConst(t))
-                        throw std::runtime_error("cannot write '" + t + "' (OctoMap)");
+                    std::ofstream f(t, std::ios::binary);
+                    writeOctomapBinary(*m.octree, f);
+                    f.close();
+                    if (!f) throw std::runtime_error("cannot write '" + t + "' (OctoMap)");
                 });
     atomicWrite(base + ".ot",
                 [&](const std::string& t)
@@ -1512,7 +1541,7 @@ std::vector<std::string> StaticMap::write(const std::string& out_dir)
                     // and free), coloured by the voxel map's points.
                     octomap::ColorOcTree ct(m.p.octomap_resolution_m);
                     std::stringstream ss;
-                    m.octree->writeBinaryData(ss);
+                    writeOctomapNodes(*m.octree, ss);
                     ct.readBinaryData(ss);
                     for (size_t i = 0; i < m.final_points.xyz.size(); ++i)
                     {

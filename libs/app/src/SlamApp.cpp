@@ -68,6 +68,13 @@ void writeRunFiles(const RunResult& r, const std::string& dir)
     tum << "# timestamp tx ty tz qx qy qz qw\n";
     for (const auto& p : traj) tum << core::formatTumLine(p) << "\n";
     core::writeFileAtomic(dir + "/trajectory.tum", tum.str());
+    if (hasCameraSteps(r))
+    {
+        std::ostringstream cam;
+        cam << "# timestamp tx ty tz qx qy qz qw (colour camera optical frame in the world)\n";
+        for (const auto& p : sensorTrajectory(r)) cam << core::formatTumLine(p) << "\n";
+        core::writeFileAtomic(dir + "/trajectory_camera.tum", cam.str());
+    }
 
     std::ostringstream lm;
     lm << "id,x,y,z,class,state\n";
@@ -119,6 +126,47 @@ void writeRunFiles(const RunResult& r, const std::string& dir)
         }
         core::writeFileAtomic(dir + "/steps.csv", st.str());
     }
+}
+
+bool hasCameraSteps(const RunResult& r)
+{
+    for (const auto& s : r.steps)
+        if (s.model == core::ObservationModel::Point3D) return true;
+    return false;
+}
+
+core::Trajectory sensorTrajectory(const RunResult& r)
+{
+    core::Trajectory out;
+    out.reserve(r.steps.size());
+    for (const auto& s : r.steps)
+    {
+        const mrpt::poses::CPose3D T_world_robot(s.robot.x[0], s.robot.x[1], 0.0, s.robot.x[2], 0.0,
+                                                 0.0);
+        const mrpt::poses::CPose3D T_world_sensor = T_world_robot + s.T_robot_sensor;
+        core::StampedPose p;
+        p.t = s.t;
+        p.p = Eigen::Vector3d(T_world_sensor.x(), T_world_sensor.y(), T_world_sensor.z());
+        p.q = Eigen::Quaterniond(T_world_sensor.getRotationMatrix().asEigen()).normalized();
+        out.push_back(p);
+    }
+    return out;
+}
+
+bool addCameraMetrics(const RunResult& r, const std::string& rawlog_path, double max_dt_s,
+                      core::JsonObject& j)
+{
+    const std::string path = core::stripExtension(rawlog_path) + ".gt_camera.tum";
+    if (!hasCameraSteps(r) || !mrpt::system::fileExists(path)) return false;
+    const core::Trajectory gt = core::readTum(path);
+    const auto e = core::evaluateCameraTrajectory(sensorTrajectory(r), gt, max_dt_s, 1.0);
+    j.set("ground_truth_camera", path);
+    j.set("camera_pairs", e.pairs);
+    j.set("camera_ate_rmse_m", e.ate_rmse_m);
+    j.set("camera_rpe_trans_m_per_s", e.rpe_trans_m_per_s);
+    j.set("camera_rpe_rot_deg_per_s", e.rpe_rot_deg_per_s);
+    j.set("camera_rpe_windows", e.rpe_windows);
+    return true;
 }
 
 core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>& ev,
@@ -347,14 +395,14 @@ void SlamApp::checkConfig(const std::string& config_path, const std::vector<std:
 
 RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlog_path,
                         const std::string& out_dir, const std::vector<std::string>& overrides,
-                        bool quiet, RunMonitor* monitor)
+                        bool quiet, RunMonitor* monitor, bool verbose)
 {
     Pipeline pl = buildPipeline(config_path, overrides);
     const core::Config& cfg = pl.cfg;
     auto& frontend = pl.frontend;
     auto& backend = pl.backend;
     auto& mapping = pl.mapping;
-    if (!quiet) std::cout << "# dekf-slam parameters in effect\n" << cfg.effective();
+    if (verbose && !quiet) std::cout << "# dekf-slam parameters in effect\n" << cfg.effective();
     if (!quiet && pl.render_section_ignored)
         std::cout << "dekf-slam: note: built without the OSMesa renderer; [render] is ignored\n";
 
@@ -570,6 +618,7 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
     core::JsonObject j = summaryJson(res, ev, gt ? gt->origin : "");
     if (have_extra) j.set("rgbd_evaluation", extra);
     if (have_extra) j.set("map_contamination", fig.map_contamination);
+    addCameraMetrics(res, rawlog_path, pl.eval_params.max_time_difference_s, j);
     j.set("rawlog", rawlog_path);
     j.set("config", config_path);
     std::string all_errors;
@@ -623,6 +672,8 @@ int SlamApp::main(int argc, const char* const* argv)
         cl.addOption("jobs", "N", "batch: runs in parallel (default 1)");
         cl.addOption("set", "section.key=value", "override an INI key", false, true);
         cl.addFlag("quiet", "print nothing but errors");
+        cl.addFlag("verbose",
+                   "also print the parameters in effect (always in DIR/config_effective.ini)");
         if (!cl.parse(argc, argv)) return 0;
         const auto rawlogs = BatchRunner::expandRawlogs(cl.getAll("rawlog"), cl.get("rawlog-list"));
         if (rawlogs.empty())
@@ -634,8 +685,8 @@ int SlamApp::main(int argc, const char* const* argv)
         if (jobs < 1) throw core::CommandLineError("option --jobs must be >= 1");
         if (rawlogs.size() == 1)
         {
-            run(cl.get("config"), rawlogs.front(), cl.get("out"), cl.getAll("set"),
-                cl.has("quiet"));
+            run(cl.get("config"), rawlogs.front(), cl.get("out"), cl.getAll("set"), cl.has("quiet"),
+                nullptr, cl.has("verbose"));
             return 0;
         }
         BatchRunner batch;

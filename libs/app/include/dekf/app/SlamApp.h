@@ -15,6 +15,7 @@
 #include <dekf/core/Config.h>
 #include <dekf/core/Json.h>
 #include <dekf/core/Stages.h>
+#include <dekf/core/Trajectory.h>
 
 #include <atomic>
 #include <limits>
@@ -50,8 +51,20 @@ struct RunResult
     std::vector<core::BackendStats> step_stats;
 };
 
-/// Writes trajectory.tum, landmarks.csv, events.csv and (with step_stats) steps.csv into `dir`.
+/// Writes trajectory.tum, landmarks.csv, events.csv, (with step_stats) steps.csv and (RGB-D
+/// runs) trajectory_camera.tum into `dir`.
 void writeRunFiles(const RunResult& r, const std::string& dir);
+/// The sensor's frame in the world per step: the planar robot pose (as trajectory.tum) composed
+/// with the step's T_robot_sensor (RGB-D: the colour camera's optical frame).
+core::Trajectory sensorTrajectory(const RunResult& r);
+/// True when some step observed 3-D points (RGB-D): trajectory_camera.tum is written.
+bool hasCameraSteps(const RunResult& r);
+/// Adds camera_ate_rmse_m, camera_rpe_trans_m_per_s, camera_rpe_rot_deg_per_s, camera_pairs,
+/// camera_rpe_windows and ground_truth_camera to `j` when `<rawlog stem>.gt_camera.tum` exists
+/// and the run has camera steps (TUM definitions, core::evaluateCameraTrajectory). Returns
+/// whether it did.
+bool addCameraMetrics(const RunResult& r, const std::string& rawlog_path, double max_dt_s,
+                      core::JsonObject& j);
 /// Summary fields common to dekf-slam and dekf-experiment.
 core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>& ev,
                              const std::string& gt_origin);
@@ -85,9 +98,10 @@ class SlamApp
     int main(int argc, const char* const* argv);
     /// Runs with parsed arguments; throws on any error. With `monitor`, progress goes there
     /// instead of the terminal. Thread-safe: each call owns its stages.
+    /// `verbose` prints the parameters in effect (they are always in config_effective.ini).
     RunFigures run(const std::string& config_path, const std::string& rawlog_path,
                    const std::string& out_dir, const std::vector<std::string>& overrides,
-                   bool quiet, RunMonitor* monitor = nullptr);
+                   bool quiet, RunMonitor* monitor = nullptr, bool verbose = false);
     /// Loads the config and configures the stages without running (checks every key).
     static void checkConfig(const std::string& config_path,
                             const std::vector<std::string>& overrides);

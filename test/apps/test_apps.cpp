@@ -88,6 +88,34 @@ TEST(DekfSlam, SetOverridesAnyKey)
     EXPECT_NE(readFile(out + "/config_effective.ini").find("policy = naive"), std::string::npos);
 }
 
+// Issue 11: the parameters in effect go to config_effective.ini, to the terminal only with
+// --verbose; a misspelt --set key suggests the right one.
+TEST(DekfSlam, ParametersPrintedOnlyWithVerbose)
+{
+    const std::string out = dir("slam_verbose");
+    const std::string cmd = kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " +
+                            smallRawlog() + " --out " + out;
+    const auto plain = sh(cmd);
+    ASSERT_EQ(plain.code, 0) << plain.out;
+    EXPECT_EQ(plain.out.find("parameters in effect"), std::string::npos) << plain.out;
+    EXPECT_EQ(plain.out.find("gate_probability"), std::string::npos) << plain.out;
+    EXPECT_NE(plain.out.find("dekf-slam: "), std::string::npos) << plain.out;
+    EXPECT_NE(readFile(out + "/config_effective.ini").find("gate_probability = "),
+              std::string::npos);
+    const auto verbose = sh(cmd + " --verbose");
+    ASSERT_EQ(verbose.code, 0) << verbose.out;
+    EXPECT_NE(verbose.out.find("# dekf-slam parameters in effect\n[backend]"), std::string::npos)
+        << verbose.out;
+    EXPECT_NE(verbose.out.find("gate_probability = "), std::string::npos);
+    EXPECT_EQ(sh(cmd + " --verbose --quiet").out, "");
+    const auto typo = sh(cmd + " --quiet --set backend.gate_probabilty=0.99");
+    EXPECT_EQ(typo.code, 1);
+    EXPECT_NE(typo.out.find("unknown key [backend] gate_probabilty = '0.99' (did you mean "
+                            "gate_probability?)"),
+              std::string::npos)
+        << typo.out;
+}
+
 TEST(DekfSlam, SameInputSameOutput)
 {
     const std::string a = dir("det_a"), b = dir("det_b");

@@ -184,12 +184,29 @@ TEST(Outputs, ReadableByTheirTools)
     auto r = simulate("rgbd_test.ini", rawlog, 7);
     ASSERT_EQ(r.code, 0) << r.out;
     const std::string out = d + "/out";
-    r = slam(rawlog, out);
+    // Not --quiet: issue 11, the terminal shows our summary, neither the parameters (only with
+    // --verbose) nor OctoMap's "Writing N nodes to output stream".
+    r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/rgbd.ini --rawlog " + rawlog +
+           " --out " + out);
     ASSERT_EQ(r.code, 0) << r.out;
+    EXPECT_NE(r.out.find("dekf-slam: "), std::string::npos) << r.out;
+    EXPECT_EQ(r.out.find("Writing"), std::string::npos) << r.out;
+    EXPECT_EQ(r.out.find("parameters in effect"), std::string::npos) << r.out;
     for (const char* f : {"map_static.pcd", "map_static.ply", "map_static.bt", "map_static.ot",
-                          "trajectory.tum", "landmarks.csv", "events.csv", "steps.csv",
-                          "summary.json", "render_topdown.png", "render_3d.png"})
+                          "trajectory.tum", "trajectory_camera.tum", "landmarks.csv", "events.csv",
+                          "steps.csv", "summary.json", "render_topdown.png", "render_3d.png"})
         EXPECT_TRUE(fs::exists(out + "/" + f)) << f;
+
+    // Issue 11: the camera trajectory against the simulator's gt_camera.tum, TUM metrics.
+    const auto cam = dekf::core::readTum(out + "/trajectory_camera.tum");
+    const auto gt_cam = dekf::core::readTum(d + "/room.gt_camera.tum");
+    EXPECT_EQ(cam.size(), gt_cam.size());
+    const std::string js = readFile(out + "/summary.json");
+    EXPECT_EQ(num(js, "camera_pairs"), static_cast<double>(gt_cam.size()));
+    EXPECT_LT(num(js, "camera_ate_rmse_m"), 0.05);
+    EXPECT_LT(num(js, "camera_rpe_trans_m_per_s"), 0.05);
+    EXPECT_LT(num(js, "camera_rpe_rot_deg_per_s"), 1.0);
+    EXPECT_GT(num(js, "camera_rpe_windows"), 100.0);
 
     octomap::OcTree tree(0.1);
     ASSERT_TRUE(tree.readBinary(out + "/map_static.bt"));

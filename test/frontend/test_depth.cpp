@@ -245,6 +245,7 @@ TEST(FeatureDepth, RealKinectFrameFromMrptBackProjectsOntoMrptsOwnPointCloud)
     obs->unprojectInto(cloud, pp);
     ASSERT_GT(cloud.size(), 1000u);
     const CameraModel cam = CameraModel::intensityCamera(*obs);
+    ASSERT_TRUE(cam.hasDistortion());
     auto nearest = [&](const Eigen::Vector3d& p)
     {
         float best = 1e9f;
@@ -261,9 +262,16 @@ TEST(FeatureDepth, RealKinectFrameFromMrptBackProjectsOntoMrptsOwnPointCloud)
     {
         EXPECT_GE(fp.depth_m, dp.min_depth_m);
         EXPECT_LE(fp.depth_m, dp.max_depth_m);
-        // Reprojection gives the keypoint back.
-        EXPECT_NEAR(cam.fx * fp.p_camera.x() / fp.p_camera.z() + cam.cx, fp.keypoint.pt.x, 1e-6);
-        EXPECT_NEAR(cam.fy * fp.p_camera.y() / fp.p_camera.z() + cam.cy, fp.keypoint.pt.y, 1e-6);
+        // Reprojection through the lens model (this frame has distortion; issue 11: the ray is
+        // undistorted) gives the keypoint back: Brown-Conrady with k1, k2, p1, p2, k3.
+        const double x = fp.p_camera.x() / fp.p_camera.z(), y = fp.p_camera.y() / fp.p_camera.z();
+        const auto& k = cam.dist;
+        const double r2 = x * x + y * y;
+        const double radial = 1 + k[0] * r2 + k[1] * r2 * r2 + k[4] * r2 * r2 * r2;
+        const double xd = x * radial + 2 * k[2] * x * y + k[3] * (r2 + 2 * x * x);
+        const double yd = y * radial + k[2] * (r2 + 2 * y * y) + 2 * k[3] * x * y;
+        EXPECT_NEAR(cam.fx * xd + cam.cx, fp.keypoint.pt.x, 1e-4);
+        EXPECT_NEAR(cam.fy * yd + cam.cy, fp.keypoint.pt.y, 1e-4);
         // Nearest MRPT point: within a few mm per metre (window median, pixel rounding).
         const float best = nearest(fp.p_robot);
         // Negative control: the point mirrored left-right in the camera does not fit.

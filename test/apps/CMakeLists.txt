@@ -16,7 +16,7 @@ endif()
 # Issue 11: dekf-import tum and lens distortion in the RGB-D frontend (real fr1/desk frames).
 if(TARGET dekf_frontend_rgbd)
   dekf_add_test(test_import_tum SOURCES test_import_tum.cpp
-    DEPS dekf_core dekf_frontend_rgbd dekf_test_support ${OpenCV_LIBS} mrpt::obs mrpt::io mrpt::serialization
+    DEPS dekf_app dekf_frontend_rgbd dekf_test_support ${OpenCV_LIBS} mrpt::obs mrpt::io mrpt::serialization
     LABEL integration)
   target_include_directories(test_import_tum PRIVATE ${OpenCV_INCLUDE_DIRS})
   add_dependencies(test_import_tum dekf-import)

@@ -3,6 +3,7 @@
 // and the importer's errors on small folders written here.
 #include "TestSupport.h"
 
+#include <dekf/app/ImportApp.h>
 #include <dekf/core/Config.h>
 #include <dekf/core/Trajectory.h>
 #include <dekf/frontend/rgbd/RgbdFrontend.h>
@@ -358,4 +359,22 @@ TEST(TumImportErrors, CameraNeitherGivenNorGuessable)
     EXPECT_EQ(sh(importCmd(plain, plain + "/out.rawlog", "--camera fr4")).code, 1);
     EXPECT_EQ(sh(importCmd(plain, plain + "/out.rawlog", "--intrinsics 500,500,4")).code, 1);
     EXPECT_EQ(sh(importCmd(plain, plain + "/out.rawlog", "--camera fr2 --quiet")).code, 0);
+}
+
+TEST(TumImportErrors, CameraGuessedFromTheFolderNameOnly)
+{
+    EXPECT_EQ(app::guessTumCamera("/data/rgbd_dataset_freiburg1_desk").value_or(""), "fr1");
+    EXPECT_EQ(app::guessTumCamera("/data/rgbd_dataset_freiburg2_xyz/").value_or(""), "fr2");
+    EXPECT_EQ(app::guessTumCamera("../shared/data/tum_fr3_office").value_or(""), "fr3");
+    EXPECT_EQ(app::guessTumCamera("/data/FR1").value_or(""), "fr1");
+    // Only the folder's own name, and only as a word of its own.
+    EXPECT_FALSE(app::guessTumCamera("/data/rgbd_dataset_freiburg1_desk/sub").has_value());
+    EXPECT_FALSE(app::guessTumCamera("/data/fr1user").has_value());
+    EXPECT_FALSE(app::guessTumCamera("/data/freiburg4").has_value());
+    EXPECT_FALSE(app::guessTumCamera("/data/fr12").has_value());
+    const auto fr2 = app::tumCamera("fr2");
+    ASSERT_TRUE(fr2.has_value());
+    EXPECT_DOUBLE_EQ(fr2->fy, 521.0);
+    EXPECT_DOUBLE_EQ(fr2->dist[3], -0.0001);
+    EXPECT_FALSE(app::tumCamera("fr4").has_value());
 }

@@ -410,8 +410,8 @@ int ImportApp::main(int argc, const char* const* argv)
             "Converts a TUM RGB-D benchmark folder (rgb.txt, depth.txt, groundtruth.txt) into an "
             "MRPT rawlog of CObservation3DRangeScan, colour in <stem>_Images/, and the camera's "
             "ground truth <stem>.gt_camera.tum.");
-        cl.addOption("out", "FILE.rawlog", "rawlog to write (images and ground truth beside it)",
-                     true);
+        cl.addOption("out", "FILE.rawlog",
+                     "rawlog to write (images and ground truth beside it; required)");
         cl.addOption("camera", "fr1|fr2|fr3",
                      "published intrinsics and distortion (default: from the folder name)");
         cl.addOption("intrinsics", "fx,fy,cx,cy[,k1,k2,p1,p2,k3]",
@@ -439,6 +439,8 @@ int ImportApp::main(int argc, const char* const* argv)
                 "missing the dataset folder: dekf-import tum DIR --out "
                 "FILE.rawlog\n" +
                 cl.usage());
+        if (!cl.has("out"))
+            throw core::CommandLineError("missing required option --out\n" + cl.usage());
         TumImportOptions o;
         o.dir = dir;
         o.out_rawlog = cl.get("out");

@@ -208,6 +208,11 @@ TEST(Outputs, ReadableByTheirTools)
     EXPECT_LT(num(js, "camera_rpe_rot_deg_per_s"), 1.0);
     EXPECT_GT(num(js, "camera_rpe_windows"), 100.0);
 
+    // --quiet: not even the stages' routine INFO lines (the static map's summary).
+    r = slam(rawlog, d + "/out_quiet");
+    ASSERT_EQ(r.code, 0) << r.out;
+    EXPECT_EQ(r.out, "");
+
     octomap::OcTree tree(0.1);
     ASSERT_TRUE(tree.readBinary(out + "/map_static.bt"));
     EXPECT_GT(tree.getNumLeafNodes(), 1000u);

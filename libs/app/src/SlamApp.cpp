@@ -402,6 +402,16 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
     auto& frontend = pl.frontend;
     auto& backend = pl.backend;
     auto& mapping = pl.mapping;
+    if (quiet)
+    {
+        // --quiet: the stages' routine messages (MRPT_LOG_INFO, e.g. the static map's summary)
+        // stay off the terminal; warnings and errors still show.
+        for (mrpt::system::COutputLogger* l :
+             {static_cast<mrpt::system::COutputLogger*>(frontend.get()),
+              static_cast<mrpt::system::COutputLogger*>(backend.get()),
+              static_cast<mrpt::system::COutputLogger*>(mapping.get())})
+            l->setMinLoggingLevel(mrpt::system::LVL_WARN);
+    }
     if (verbose && !quiet) std::cout << "# dekf-slam parameters in effect\n" << cfg.effective();
     if (!quiet && pl.render_section_ignored)
         std::cout << "dekf-slam: note: built without the OSMesa renderer; [render] is ignored\n";

@@ -287,4 +287,47 @@ TEST(FeatureDepth, RealKinectFrameFromMrptBackProjectsOntoMrptsOwnPointCloud)
     RecordProperty("mirrored_close", mirrored_close);
 }
 
+// Issue 11: the lens model of TUM fr1 (published k1, k2, p1, p2, k3) is inverted to well under
+// a pixel over the whole VGA image, corners included; zero distortion is the pinhole formula.
+TEST(FeatureDepth, UndistortionInvertsTheFr1LensModel)
+{
+    CameraModel cam;
+    cam.fx = 517.3;
+    cam.fy = 516.5;
+    cam.cx = 318.6;
+    cam.cy = 255.3;
+    cam.dist = {0.2624, -0.9531, -0.0054, 0.0026, 1.1633};
+    ASSERT_TRUE(cam.hasDistortion());
+    const auto& k = cam.dist;
+    double worst_px = 0, largest_shift_px = 0;
+    for (double u = 0; u <= 639; u += 639.0 / 8)
+        for (double v = 0; v <= 479; v += 479.0 / 8)
+        {
+            const Eigen::Vector2d n = cam.undistortedNormalised(u, v);
+            const double x = n.x(), y = n.y(), r2 = x * x + y * y;
+            const double radial = 1 + k[0] * r2 + k[1] * r2 * r2 + k[4] * r2 * r2 * r2;
+            const double xd = x * radial + 2 * k[2] * x * y + k[3] * (r2 + 2 * x * x);
+            const double yd = y * radial + k[2] * (r2 + 2 * y * y) + 2 * k[3] * x * y;
+            worst_px =
+                std::max(worst_px, std::hypot(cam.fx * xd + cam.cx - u, cam.fy * yd + cam.cy - v));
+            largest_shift_px = std::max(
+                largest_shift_px, std::hypot(cam.fx * x + cam.cx - u, cam.fy * y + cam.cy - v));
+        }
+    EXPECT_LT(worst_px, 1e-6);
+    EXPECT_GT(largest_shift_px, 5.0);  // the lens moves the corners by pixels: not a no-op
+
+    DepthParams dp;
+    const FeaturePoint f = backProject(cv::Point2f(600.5f, 20.25f), 1.5, cam, dp);
+    const Eigen::Vector2d n = cam.undistortedNormalised(600.5, 20.25);
+    EXPECT_DOUBLE_EQ(f.p_camera.z(), 1.5);  // the depth is the measured one
+    EXPECT_DOUBLE_EQ(f.p_camera.x(), n.x() * 1.5);
+    EXPECT_DOUBLE_EQ(f.p_camera.y(), n.y() * 1.5);
+
+    cam.dist = {};
+    ASSERT_FALSE(cam.hasDistortion());
+    const FeaturePoint g = backProject(cv::Point2f(600.5f, 20.25f), 1.5, cam, dp);
+    EXPECT_EQ(g.p_camera.x(), (600.5 - cam.cx) / cam.fx * 1.5);
+    EXPECT_EQ(g.p_camera.y(), (20.25 - cam.cy) / cam.fy * 1.5);
+}
+
 }  // namespace dekf::frontend

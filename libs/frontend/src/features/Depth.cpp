@@ -103,7 +103,8 @@ Eigen::Vector2d CameraModel::undistortedNormalised(double u, double v) const
     std::vector<cv::Point2d> in{cv::Point2d(u, v)}, out;
     const cv::Matx33d K(fx, 0, cx, 0, fy, cy, 0, 0, 1);
     const cv::Vec<double, 5> D(dist[0], dist[1], dist[2], dist[3], dist[4]);
-    // More iterations than OpenCV's default 5: the Kinect's k3 ~ 1.2 needs them near the corners.
+    // 20 iterations, not OpenCV's default 5: with TUM fr1's lens (k3 = 1.16) 5 leave 0.13 px of
+    // reprojection error at the image corners, 20 leave 5e-9 px.
     cv::undistortPoints(
         in, out, K, D, cv::noArray(), cv::noArray(),
         cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 20, 1e-12));

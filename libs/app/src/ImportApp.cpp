@@ -165,6 +165,39 @@ cv::Mat readDepth(const std::string& dir, const std::string& list, const TumList
     return img;
 }
 
+/// The observation of one frame: the 16-bit depth as the range image, the colour as an
+/// external image `image_name`, camera `K` for both (registered depth).
+mrpt::obs::CObservation3DRangeScan::Ptr makeScan(double t, const cv::Mat& d16, double depth_scale,
+                                                 const std::string& image_name,
+                                                 const mrpt::img::TCamera& K)
+{
+    auto obs = mrpt::obs::CObservation3DRangeScan::Create();
+    obs->sensorLabel = "KINECT";
+    obs->timestamp = mrpt::Clock::fromDouble(t);
+    obs->hasPoints3D = false;
+    obs->hasConfidenceImage = false;
+    obs->hasRangeImage = true;
+    obs->range_is_depth = true;
+    obs->rangeUnits = static_cast<float>(1.0 / depth_scale);
+    obs->rangeImage_setSize(d16.rows, d16.cols);
+    for (int v = 0; v < d16.rows; ++v)
+    {
+        const uint16_t* row = d16.ptr<uint16_t>(v);
+        for (int u = 0; u < d16.cols; ++u) obs->rangeImage(v, u) = row[u];
+    }
+    obs->hasIntensityImage = true;
+    obs->intensityImageChannel = mrpt::obs::CObservation3DRangeScan::CH_VISIBLE;
+    obs->intensityImage.setExternalStorage(image_name);
+    obs->cameraParams = K;
+    obs->cameraParamsIntensity = K;
+    // Registered depth: the colour camera's optical frame (x right, y down, z forward) at the
+    // depth frame's origin (MRPT: x forward, y left, z up).
+    obs->relativePoseIntensityWRTDepth = mrpt::poses::CPose3D(0, 0, 0, -M_PI / 2, 0, -M_PI / 2);
+    obs->sensorPose = mrpt::poses::CPose3D();
+    obs->maxRange = static_cast<float>(65535.0 / depth_scale);
+    return obs;
+}
+
 /// Removes `p` (file or folder) if present; throws naming it on failure.
 void removeAll(const fs::path& p)
 {
@@ -298,33 +331,9 @@ TumImportResult importTum(const TumImportOptions& o)
                 throw std::runtime_error(where(rgb_list, ce) + ": cannot copy '" + o.dir + "/" +
                                          ce.file + "' to '" + images_tmp + "': " + ec.message());
 
-            auto obs = mrpt::obs::CObservation3DRangeScan::Create();
-            obs->sensorLabel = "KINECT";
-            obs->timestamp = mrpt::Clock::fromDouble(ce.t);
-            obs->hasPoints3D = false;
-            obs->hasConfidenceImage = false;
-            obs->hasRangeImage = true;
-            obs->range_is_depth = true;
-            obs->rangeUnits = static_cast<float>(1.0 / o.depth_scale);
-            obs->rangeImage_setSize(d16.rows, d16.cols);
-            for (int v = 0; v < d16.rows; ++v)
-            {
-                const uint16_t* row = d16.ptr<uint16_t>(v);
-                for (int u = 0; u < d16.cols; ++u) obs->rangeImage(v, u) = row[u];
-            }
-            obs->hasIntensityImage = true;
-            obs->intensityImageChannel = mrpt::obs::CObservation3DRangeScan::CH_VISIBLE;
-            obs->intensityImage.setExternalStorage(name);
             K.ncols = static_cast<uint32_t>(colour.cols);
             K.nrows = static_cast<uint32_t>(colour.rows);
-            obs->cameraParams = K;
-            obs->cameraParamsIntensity = K;
-            // Registered depth: the colour camera's optical frame (x right, y down, z forward)
-            // at the depth frame's origin (MRPT: x forward, y left, z up).
-            obs->relativePoseIntensityWRTDepth =
-                mrpt::poses::CPose3D(0, 0, 0, -M_PI / 2, 0, -M_PI / 2);
-            obs->sensorPose = mrpt::poses::CPose3D();
-            obs->maxRange = static_cast<float>(65535.0 / o.depth_scale);
+            const auto obs = makeScan(ce.t, d16, o.depth_scale, name, K);
             arch << *obs;
 
             if (r.ground_truth)

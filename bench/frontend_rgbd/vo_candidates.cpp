@@ -136,13 +136,17 @@ int main(int argc, char** argv)
             cv::Mat depth(f.height, f.width, CV_32F, const_cast<float*>(f.depth_m.data()));
             depth = depth.clone();
             const double vo_s = fe.stageSeconds().at("visual_odometry");
-            if (k == 0 && !ours_only)
+            if (k == 0)
             {
-                cv::Mat K = (cv::Mat_<double>(3, 3) << f.fx, 0, f.cx, 0, f.fy, f.cy, 0, 0, 1);
-                cvo[1] = cv::rgbd::RgbdOdometry::create(K, float(min_d), float(max_d));
-                cvo[2] = cv::rgbd::ICPOdometry::create(K, float(min_d), float(max_d));
-                cvo[3] = cv::rgbd::RgbdICPOdometry::create(K, float(min_d), float(max_d));
-                cvo[4] = cv::rgbd::FastICPOdometry::create(K);
+                if (!ours_only)
+                {
+                    cv::Mat K =
+                        (cv::Mat_<double>(3, 3) << f.fx, 0, f.cx, 0, f.fy, f.cy, 0, 0, 1);
+                    cvo[1] = cv::rgbd::RgbdOdometry::create(K, float(min_d), float(max_d));
+                    cvo[2] = cv::rgbd::ICPOdometry::create(K, float(min_d), float(max_d));
+                    cvo[3] = cv::rgbd::RgbdICPOdometry::create(K, float(min_d), float(max_d));
+                    cvo[4] = cv::rgbd::FastICPOdometry::create(K);
+                }
             }
             else
             {

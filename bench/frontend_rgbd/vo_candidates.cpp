@@ -1,5 +1,6 @@
 /// Issue 11: the visual odometry candidates measured on the same frames.
-///   vo_candidates RAWLOG [--frames N] [--ours-only 1] [--config FILE.ini] [--set section.key=value]...
+///   vo_candidates RAWLOG [--frames N] [--ours-only 1] [--config FILE.ini] [--set
+///   section.key=value]...
 /// RAWLOG is an RGB-D rawlog with `<stem>.gt_camera.tum` beside it (dekf-simulate's, or
 /// dekf-import tum's). The RGB-D frontend reads it with config/rgbd.ini and `motion = visual`
 /// (our SURF matches with depth, RANSAC and refinement); the same frames' grey and depth images
@@ -140,8 +141,7 @@ int main(int argc, char** argv)
             {
                 if (!ours_only)
                 {
-                    cv::Mat K =
-                        (cv::Mat_<double>(3, 3) << f.fx, 0, f.cx, 0, f.fy, f.cy, 0, 0, 1);
+                    cv::Mat K = (cv::Mat_<double>(3, 3) << f.fx, 0, f.cx, 0, f.fy, f.cy, 0, 0, 1);
                     cvo[1] = cv::rgbd::RgbdOdometry::create(K, float(min_d), float(max_d));
                     cvo[2] = cv::rgbd::ICPOdometry::create(K, float(min_d), float(max_d));
                     cvo[3] = cv::rgbd::RgbdICPOdometry::create(K, float(min_d), float(max_d));
@@ -196,7 +196,8 @@ int main(int argc, char** argv)
         std::printf("%s: %zu frames, %.2f m of camera path\n\n", rawlog.c_str(), k, path_m);
         std::printf(
             "| candidate | frames estimated | translation error RMSE [mm/frame] | rotation error "
-            "RMSE [deg/frame] | drift [%% of path] | time [ms/frame] |\n|---|---|---|---|---|---|\n");
+            "RMSE [deg/frame] | drift [%% of path] | time [ms/frame] "
+            "|\n|---|---|---|---|---|---|\n");
         for (const auto& c : t)
         {
             const double drift =
@@ -206,8 +207,9 @@ int main(int argc, char** argv)
                         c.ok ? std::sqrt(c.sq_r / c.ok) * 180 / M_PI : NAN, drift,
                         c.frames ? 1e3 * c.seconds / c.frames : 0.0);
         }
-        std::printf("\n(ours: time of the visual odometry step only; its SURF features are the "
-                    "pipeline's own)\n");
+        std::printf(
+            "\n(ours: time of the visual odometry step only; its SURF features are the "
+            "pipeline's own)\n");
     }
     catch (const std::exception& e)
     {

@@ -36,8 +36,7 @@ mrpt::Clock::time_point T(double t)
 
 /// A robot driving an arc of radius r at speed v from the origin, sampled at `rate_hz` for
 /// `duration_s`.
-OdometryTrack arcTrack(double rate_hz, double duration_s, double v, double r,
-                       OdometryParams p = {})
+OdometryTrack arcTrack(double rate_hz, double duration_s, double v, double r, OdometryParams p = {})
 {
     OdometryTrack track(p);
     const int n = static_cast<int>(std::lround(duration_s * rate_hz));
@@ -203,8 +202,7 @@ TEST(Odometry, EncodersNeedThisRobotsCalibration)
     EXPECT_EQ(err("odometry = encoders\nticks_per_m = 8000\nwheel_base_m = 0.335\n"), "");
     EXPECT_NE(err("ticks_per_m = 8000\n").find("only used with odometry = encoders"),
               std::string::npos);
-    EXPECT_NE(err("odo_std_xy_per_sqrt_m = -1\n").find("odo_std_xy_per_sqrt_m"),
-              std::string::npos);
+    EXPECT_NE(err("odo_std_xy_per_sqrt_m = -1\n").find("odo_std_xy_per_sqrt_m"), std::string::npos);
 }
 
 }  // namespace dekf::frontend

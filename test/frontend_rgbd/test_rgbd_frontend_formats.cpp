@@ -280,10 +280,9 @@ TEST(RgbdFrontendFormats, BadInputsNameFileAndRecord)
         auto o = objs;
         o[2] = odo;
         writeAll(dir + "/noticks.rawlog", o);
-        const std::string e =
-            runToError(dir + "/noticks.rawlog",
-                       {"frontend.odometry=encoders", "frontend.ticks_per_m=10000",
-                        "frontend.wheel_base_m=0.35"});
+        const std::string e = runToError(
+            dir + "/noticks.rawlog", {"frontend.odometry=encoders", "frontend.ticks_per_m=10000",
+                                      "frontend.wheel_base_m=0.35"});
         EXPECT_NE(e.find("noticks.rawlog record 2"), std::string::npos) << e;
     }
 }

@@ -134,8 +134,8 @@ TEST(RgbdFrontendSim, WheelOdometryReproducesTheTruePath)
         ASSERT_TRUE(m.has_cov);
         // sigma_xy^2 = 0.03^2 d + 0.002^2 dt (config/rgbd.ini), d the path in this interval.
         const double d = std::hypot(m.delta.x(), m.delta.y());
-        const double dt = core::toSeconds(pose_steps[k].stamp) -
-                          core::toSeconds(pose_steps[k - 1].stamp);
+        const double dt =
+            core::toSeconds(pose_steps[k].stamp) - core::toSeconds(pose_steps[k - 1].stamp);
         EXPECT_NEAR(m.cov(0, 0), 0.03 * 0.03 * d + 0.002 * 0.002 * dt, 1e-6 + 0.02 * m.cov(0, 0))
             << k;
         px += std::cos(pth) * m.delta.x() - std::sin(pth) * m.delta.y();
@@ -336,9 +336,10 @@ TEST(RgbdFrontendSim, VisualOdometryAloneDriftsLittle)
         err = std::hypot(x - gt.robot[k].p.x(), y - gt.robot[k].p.y());
         max_err = std::max(max_err, err);
     }
-    std::printf("visual odometry alone: %zu of %zu frames, %.2f m path, final error %.3f m "
-                "(%.2f %% of the path), largest %.3f m\n",
-                visual, steps.size() - 1, path, err, 100 * err / path, max_err);
+    std::printf(
+        "visual odometry alone: %zu of %zu frames, %.2f m path, final error %.3f m "
+        "(%.2f %% of the path), largest %.3f m\n",
+        visual, steps.size() - 1, path, err, 100 * err / path, max_err);
     EXPECT_EQ(visual, steps.size() - 1);
     EXPECT_GT(path, 8.0);
     EXPECT_LT(err / path, 0.01);

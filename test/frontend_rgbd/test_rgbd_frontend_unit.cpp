@@ -105,8 +105,9 @@ TEST(RgbdFrontendConfig, BadValuesNameTheKey)
                            "frontend.wheel_base_m=0"})
                   .find("wheel_base_m"),
               std::string::npos);
-    EXPECT_NE(configError({"frontend.wheel_base_m=0.35"}).find("only used with odometry = encoders"),
-              std::string::npos);
+    EXPECT_NE(
+        configError({"frontend.wheel_base_m=0.35"}).find("only used with odometry = encoders"),
+        std::string::npos);
     EXPECT_EQ(configError({"frontend.odometry=encoders", "frontend.ticks_per_m=8000",
                            "frontend.wheel_base_m=0.335"}),
               "");

@@ -36,8 +36,8 @@ std::string summaryString(const std::string& js, const std::string& key)
 
 std::string tempDir(const std::string& name)
 {
-    const std::string d = std::string(DEKF_BIN_DIR) + "/../test_out/motion/" + name + "_" +
-                          std::to_string(getpid());
+    const std::string d =
+        std::string(DEKF_BIN_DIR) + "/../test_out/motion/" + name + "_" + std::to_string(getpid());
     fs::remove_all(d);
     fs::create_directories(d);
     return d;
@@ -173,15 +173,15 @@ TEST_P(OtherRobot, ShippedConfigNeedsNoCalibrationAndNoOdometry)
     fs::remove_all(d);
 }
 
-INSTANTIATE_TEST_SUITE_P(
-    Robots, OtherRobot,
-    ::testing::Values(
-        // 8000 ticks/m, 0.335 m wheel base, odometry integrated with a wheel base 5 % long and
-        // both wheels 20 % and 12 % too large.
-        Robot{"robot_a", 21, 8000, 0.335, 0.335 * 1.05, 0.20, 0.12},
-        // 4096 ticks/m, 0.42 m, wheel base 5 % short, the left wheel 6 % too large and the
-        // right one 2 % too small.
-        Robot{"robot_b", 22, 4096, 0.42, 0.42 * 0.95, 0.06, -0.02}),
-    [](const ::testing::TestParamInfo<Robot>& i) { return std::string(i.param.name); });
+INSTANTIATE_TEST_SUITE_P(Robots, OtherRobot,
+                         ::testing::Values(
+                             // 8000 ticks/m, 0.335 m wheel base, odometry integrated with a wheel
+                             // base 5 % long and both wheels 20 % and 12 % too large.
+                             Robot{"robot_a", 21, 8000, 0.335, 0.335 * 1.05, 0.20, 0.12},
+                             // 4096 ticks/m, 0.42 m, wheel base 5 % short, the left wheel 6 % too
+                             // large and the right one 2 % too small.
+                             Robot{"robot_b", 22, 4096, 0.42, 0.42 * 0.95, 0.06, -0.02}),
+                         [](const ::testing::TestParamInfo<Robot>& i)
+                         { return std::string(i.param.name); });
 
 }  // namespace

@@ -61,8 +61,8 @@ struct Figures
 {
     double ate = 0, landmark = 0, contamination = 0, in_p = 0, in_r = 0, out_p = 0, out_r = 0,
            fps = 0;
-    size_t landmarks_evaluated = 0, map_points = 0, in_expected = 0, out_expected = 0,
-           in_wrong = 0, out_wrong = 0;
+    size_t landmarks_evaluated = 0, map_points = 0, in_expected = 0, out_expected = 0, in_wrong = 0,
+           out_wrong = 0;
 };
 
 Figures readFigures(const std::string& out)
@@ -117,8 +117,8 @@ TEST_P(DemoScene, DynamicMeetsTargetsAgainstBaselines)
         "  gated    %8.4f  %12.4f  %13.4f  %.2f/%.2f  %.2f/%.2f  %5.1f\n"
         "  naive    %8.4f  %12.4f  %13.4f  %.2f/%.2f  %.2f/%.2f  %5.1f\n",
         seed, dy.ate, dy.landmark, dy.contamination, dy.in_p, dy.in_r, dy.out_p, dy.out_r, dy.fps,
-        gt.ate, gt.landmark, gt.contamination, gt.in_p, gt.in_r, gt.out_p, gt.out_r, gt.fps,
-        nv.ate, nv.landmark, nv.contamination, nv.in_p, nv.in_r, nv.out_p, nv.out_r, nv.fps);
+        gt.ate, gt.landmark, gt.contamination, gt.in_p, gt.in_r, gt.out_p, gt.out_r, gt.fps, nv.ate,
+        nv.landmark, nv.contamination, nv.in_p, nv.in_r, nv.out_p, nv.out_r, nv.fps);
 
     // The targets. The crate is carried to a place where the robot sees its mapped side
     // again, so ingoing is expected (the evaluation counts a move as expected only when its

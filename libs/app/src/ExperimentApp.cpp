@@ -359,8 +359,8 @@ std::vector<ExperimentRow> ExperimentApp::run(const std::string& config_path,
                 fa += r.ev.ingoing.wrong + r.ev.outgoing.wrong;
                 ++runs;
             }
-        md << "\nFalse detections in static worlds (K = 0, all policies but naive and gated): " << fa
-           << " in " << runs << " runs.\n";
+        md << "\nFalse detections in static worlds (K = 0, all policies but naive and gated): "
+           << fa << " in " << runs << " runs.\n";
     }
 
     // Plots.

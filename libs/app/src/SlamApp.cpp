@@ -564,8 +564,8 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
         res.motion.add(step);
         if (step.motion.reported && step.index > 0 &&
             step.motion.source == core::MotionSource::None && res.motion.none == 1 && !quiet)
-            std::cerr << "dekf-slam: warning: " << step.source
-                      << ": no motion for this frame (" << step.motion.why_none
+            std::cerr << "dekf-slam: warning: " << step.source << ": no motion for this frame ("
+                      << step.motion.why_none
                       << "); the pose is carried over unchanged. Frames without motion are "
                          "counted in summary.json (frames_without_motion)\n";
         for (auto& e : backend->takeEvents()) res.events.push_back(e);
@@ -596,9 +596,8 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
     // Sub-stage split of the measured stage times (names reported by the stages).
     res.features_s = std::min(
         res.frontend_s, sumMatching(frontend->stageSeconds(), {"feature", "depth", "descriptor"}));
-    res.visual_odometry_s =
-        std::min(res.frontend_s - res.features_s,
-                 sumMatching(frontend->stageSeconds(), {"visual_odometry"}));
+    res.visual_odometry_s = std::min(res.frontend_s - res.features_s,
+                                     sumMatching(frontend->stageSeconds(), {"visual_odometry"}));
     res.ingest_s = res.frontend_s - res.features_s - res.visual_odometry_s;
     res.association_s =
         std::min(res.backend_s, sumMatching(backend->stageSeconds(), {"assoc", "match"}));
@@ -767,8 +766,8 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
         const MotionTally& m = res.motion;
         if (m.reported)
         {
-            std::printf("  motion: %zu fused, %zu visual, %zu odometry, %zu none", m.fused, m.visual,
-                        m.odometry, m.none);
+            std::printf("  motion: %zu fused, %zu visual, %zu odometry, %zu none", m.fused,
+                        m.visual, m.odometry, m.none);
             if (m.visual_tried)
                 std::printf("; visual odometry failed on %zu of %zu frames", m.visual_failed,
                             m.visual_tried);

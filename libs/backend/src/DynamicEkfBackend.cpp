@@ -47,8 +47,8 @@ Policy policyFromString(const std::string& s)
 
 void BackendParams::load(const core::Config& cfg, const std::string& section)
 {
-    policy = cfg.getChoice(section, "policy", policy,
-                           {"dynamic", "as_new", "ignore", "naive", "gated"});
+    policy =
+        cfg.getChoice(section, "policy", policy, {"dynamic", "as_new", "ignore", "naive", "gated"});
     association = cfg.getChoice(section, "association", association, {"nn", "jcbb", "descriptor"});
     DEKF_LOAD(cfg, section, *this, gate_probability);
     DEKF_LOAD(cfg, section, *this, new_landmark_probability);
@@ -1201,8 +1201,8 @@ void DynamicEkfBackend::process(const core::Step& step)
     std::vector<size_t> act;
     for (size_t k = 0; k < statics.size(); ++k)
         if (active[k]) act.push_back(k);
-    const bool use_core = analyse && params_.relative_consistency &&
-                          n_pass < act.size() && act.size() >= 2;
+    const bool use_core =
+        analyse && params_.relative_consistency && n_pass < act.size() && act.size() >= 2;
     size_t core_size = 0;
     if (use_core)
     {
@@ -1344,8 +1344,7 @@ void DynamicEkfBackend::process(const core::Step& step)
                     // (the image at its pixel still showing the landmark: an edge, no evidence),
                     // otherwise the depth alone counts as before.
                     if (can_look && r.size_depth > 0 && !r.desc.empty() &&
-                        r.n_acc >= static_cast<size_t>(params_.prune_min_observations) &&
-                        analyse &&
+                        r.n_acc >= static_cast<size_t>(params_.prune_min_observations) && analyse &&
                         !(params_.static_floor_band_m > 0 && l[2] < params_.static_floor_band_m))
                     {
                         looks.push_back({id, {uvz[0], uvz[1], r.size_depth / uvz[2]}, true});

@@ -22,6 +22,27 @@ namespace
 constexpr double kDeg = M_PI / 180.0;
 }  // namespace
 
+void StepOdometryParams::load(const core::Config& cfg, const std::string& s)
+{
+    odometry = cfg.getChoice(s, "odometry", odometry, {"auto", "pose", "encoders"});
+    odometry_noise =
+        cfg.getChoice(s, "odometry_noise", odometry_noise, {"auto", "source", "params"});
+    DEKF_LOAD(cfg, s, *this, odo_std_xy_m);
+    DEKF_LOAD(cfg, s, *this, odo_std_phi_deg);
+    DEKF_LOAD(cfg, s, *this, odo_std_xy_rel);
+    DEKF_LOAD(cfg, s, *this, odo_std_phi_deg_per_m);
+    DEKF_LOAD(cfg, s, *this, ticks_per_m);
+    DEKF_LOAD(cfg, s, *this, wheel_base_m);
+    DEKF_LOAD(cfg, s, *this, wheel_std_per_sqrt_m);
+    core::checkNonNegative(cfg, s, "odo_std_xy_m", odo_std_xy_m);
+    core::checkNonNegative(cfg, s, "odo_std_phi_deg", odo_std_phi_deg);
+    core::checkNonNegative(cfg, s, "odo_std_xy_rel", odo_std_xy_rel);
+    core::checkNonNegative(cfg, s, "odo_std_phi_deg_per_m", odo_std_phi_deg_per_m);
+    core::checkPositive(cfg, s, "ticks_per_m", ticks_per_m);
+    core::checkPositive(cfg, s, "wheel_base_m", wheel_base_m);
+    core::checkNonNegative(cfg, s, "wheel_std_per_sqrt_m", wheel_std_per_sqrt_m);
+}
+
 int64_t tickDifference(int32_t before, int32_t after)
 {
     // Modular difference: the counter's two's complement wrap-around cancels.
@@ -130,7 +151,6 @@ std::optional<core::Motion> OdometryConverter::fromOdometry(
     return m;
 }
 
-
 // ---- OdometryTrack
 
 void OdometryParams::load(const core::Config& cfg, const std::string& s)
@@ -209,8 +229,9 @@ void OdometryTrack::addOdometry(const mrpt::obs::CObservationOdometry& o, const 
         !std::isfinite(o.odometry.phi()))
         bad(where, "odometry pose is not finite");
     if (o.timestamp == INVALID_TIMESTAMP)
-        bad(where, "CObservationOdometry without a timestamp (needed to interpolate it to the "
-                   "images)");
+        bad(where,
+            "CObservationOdometry without a timestamp (needed to interpolate it to the "
+            "images)");
     Sample s;
     s.t = mrpt::Clock::toDouble(o.timestamp);
     const Sample* prev = samples_.empty() ? nullptr : &samples_.back();
@@ -353,8 +374,10 @@ std::optional<core::Motion> OdometryTrack::between(mrpt::Clock::time_point t0_,
     double gap = 0;
     for (auto it = lo; it != hi; ++it) gap = std::max(gap, (it + 1)->t - it->t);
     if (gap > p_.max_gap_s)
-        return fail("gap of " + std::to_string(gap) + " s between odometry records ([frontend] "
-                    "max_gap_s = " + std::to_string(p_.max_gap_s) + ")");
+        return fail("gap of " + std::to_string(gap) +
+                    " s between odometry records ([frontend] "
+                    "max_gap_s = " +
+                    std::to_string(p_.max_gap_s) + ")");
 
     const Sample a = at(t0), b = at(t1);
     const double d = std::max(0.0, b.path_m - a.path_m);

@@ -21,29 +21,13 @@ void RangeBearingParams::load(const core::Config& cfg, const std::string& s)
     DEKF_LOAD(cfg, s, *this, min_range_m);
     DEKF_LOAD(cfg, s, *this, max_range_m);
     DEKF_LOAD(cfg, s, *this, fov_deg);
-    odometry = cfg.getChoice(s, "odometry", odometry, {"auto", "pose", "encoders"});
-    odometry_noise =
-        cfg.getChoice(s, "odometry_noise", odometry_noise, {"auto", "source", "params"});
-    DEKF_LOAD(cfg, s, *this, odo_std_xy_m);
-    DEKF_LOAD(cfg, s, *this, odo_std_phi_deg);
-    DEKF_LOAD(cfg, s, *this, odo_std_xy_rel);
-    DEKF_LOAD(cfg, s, *this, odo_std_phi_deg_per_m);
-    DEKF_LOAD(cfg, s, *this, ticks_per_m);
-    DEKF_LOAD(cfg, s, *this, wheel_base_m);
-    DEKF_LOAD(cfg, s, *this, wheel_std_per_sqrt_m);
+    StepOdometryParams::load(cfg, s);
     core::checkPositive(cfg, s, "range_std_m", range_std_m);
     core::checkPositive(cfg, s, "bearing_std_deg", bearing_std_deg);
     core::checkNonNegative(cfg, s, "min_range_m", min_range_m);
     if (!(max_range_m > min_range_m))
         cfg.fail(s, "max_range_m", "violates max_range_m > min_range_m");
     core::checkRange(cfg, s, "fov_deg", fov_deg, 1e-3, 360.0);
-    core::checkNonNegative(cfg, s, "odo_std_xy_m", odo_std_xy_m);
-    core::checkNonNegative(cfg, s, "odo_std_phi_deg", odo_std_phi_deg);
-    core::checkNonNegative(cfg, s, "odo_std_xy_rel", odo_std_xy_rel);
-    core::checkNonNegative(cfg, s, "odo_std_phi_deg_per_m", odo_std_phi_deg_per_m);
-    core::checkPositive(cfg, s, "ticks_per_m", ticks_per_m);
-    core::checkPositive(cfg, s, "wheel_base_m", wheel_base_m);
-    core::checkNonNegative(cfg, s, "wheel_std_per_sqrt_m", wheel_std_per_sqrt_m);
 }
 
 namespace

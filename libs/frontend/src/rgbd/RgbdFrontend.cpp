@@ -4,8 +4,8 @@
 #include "dekf/frontend/rgbd/RgbdFrontend.h"
 
 #include <dekf/core/Config.h>
-#include <mrpt/img/CImage.h>
 #include <dekf/core/Trajectory.h>
+#include <mrpt/img/CImage.h>
 #include <mrpt/math/wrap2pi.h>
 #include <mrpt/obs/CActionCollection.h>
 #include <mrpt/obs/CActionRobotMovement2D.h>
@@ -705,8 +705,8 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
         vo_frame.norm = norm;
     }
     Eigen::Isometry3d T_rc = Eigen::Isometry3d::Identity();
-    T_rc.matrix() = frame->T_robot_camera.getHomogeneousMatrixVal<mrpt::math::CMatrixDouble44>()
-                        .asEigen();
+    T_rc.matrix() =
+        frame->T_robot_camera.getHomogeneousMatrixVal<mrpt::math::CMatrixDouble44>().asEigen();
     makeMotion(p, vo_frame, T_rc, step);
     prev_vo_ = std::move(vo_frame);
     prev_stamp_ = obs.timestamp;
@@ -718,8 +718,8 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
     obs.unload();  // external images: free them now
 }
 
-void RgbdFrontend::makeMotion(const Pending& p, const VoFrame& cur,
-                              const Eigen::Isometry3d& T_rc, core::Step& step)
+void RgbdFrontend::makeMotion(const Pending& p, const VoFrame& cur, const Eigen::Isometry3d& T_rc,
+                              core::Step& step)
 {
     core::MotionReport& rep = step.motion;
     rep = core::MotionReport{};

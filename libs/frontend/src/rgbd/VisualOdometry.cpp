@@ -120,8 +120,9 @@ VoEstimate VisualOdometry::estimate(const VoFrame& prev, const VoFrame& cur, uin
     {
         a[i] = prev.p[static_cast<size_t>(m[i].prev)];
         b[i] = cur.p[static_cast<size_t>(m[i].cur)];
-        Sinv[i] = (prev.cov[static_cast<size_t>(m[i].prev)] + cur.cov[static_cast<size_t>(m[i].cur)])
-                      .inverse();
+        Sinv[i] =
+            (prev.cov[static_cast<size_t>(m[i].prev)] + cur.cov[static_cast<size_t>(m[i].cur)])
+                .inverse();
     }
     auto inliersOf = [&](const Eigen::Isometry3d& T, std::vector<int>& idx)
     {
@@ -192,9 +193,8 @@ VoEstimate VisualOdometry::estimate(const VoFrame& prev, const VoFrame& cur, uin
         {
             const Eigen::Vector3d Rb = R * b[i];
             const Eigen::Vector3d r = a[i] - (Rb + t);
-            const Eigen::Matrix3d S =
-                prev.cov[static_cast<size_t>(m[i].prev)] +
-                R * cur.cov[static_cast<size_t>(m[i].cur)] * R.transpose();
+            const Eigen::Matrix3d S = prev.cov[static_cast<size_t>(m[i].prev)] +
+                                      R * cur.cov[static_cast<size_t>(m[i].cur)] * R.transpose();
             const Eigen::Matrix3d W = S.inverse();
             const double d2 = r.dot(W * r);
             if (!(d2 < gate)) continue;
@@ -218,8 +218,8 @@ VoEstimate VisualOdometry::estimate(const VoFrame& prev, const VoFrame& cur, uin
     const double ratio = static_cast<double>(in.size()) / static_cast<double>(n);
     if (in.size() < static_cast<size_t>(p_.min_inliers) || ratio < p_.min_inlier_ratio)
     {
-        e.why = std::to_string(in.size()) + " inliers of " + std::to_string(n) +
-                " matches (need " + std::to_string(p_.min_inliers) + " and " +
+        e.why = std::to_string(in.size()) + " inliers of " + std::to_string(n) + " matches (need " +
+                std::to_string(p_.min_inliers) + " and " +
                 std::to_string(static_cast<int>(100 * p_.min_inlier_ratio)) + " %)";
         return e;
     }

@@ -55,8 +55,8 @@ struct MotionTally
     static constexpr double kPlanarMaxHeightM = 0.10;
     bool planarViolated() const
     {
-        return has_chain && (max_roll_deg > kPlanarMaxTiltDeg || max_pitch_deg > kPlanarMaxTiltDeg ||
-                             max_height_m > kPlanarMaxHeightM);
+        return has_chain && (max_roll_deg > kPlanarMaxTiltDeg ||
+                             max_pitch_deg > kPlanarMaxTiltDeg || max_height_m > kPlanarMaxHeightM);
     }
 };
 

@@ -46,6 +46,9 @@ struct StepOdometryParams
     double ticks_per_m = 10000.0;
     double wheel_base_m = 0.5;
     double wheel_std_per_sqrt_m = 0.01;
+
+    /// Reads and checks these keys of `section`; throws ConfigError.
+    void load(const core::Config& cfg, const std::string& section);
 };
 
 /// Odometry records into motions, one per record (range-bearing frontend).
@@ -144,10 +147,10 @@ class OdometryTrack
    private:
     struct Sample
     {
-        double t = 0;                 ///< seconds
-        double x = 0, y = 0, phi = 0; ///< cumulative pose, phi unwrapped
-        double path_m = 0;            ///< cumulative path length
-        double turn_rad = 0;          ///< cumulative |heading change|
+        double t = 0;                     ///< seconds
+        double x = 0, y = 0, phi = 0;     ///< cumulative pose, phi unwrapped
+        double path_m = 0;                ///< cumulative path length
+        double turn_rad = 0;              ///< cumulative |heading change|
         double ticks_l = 0, ticks_r = 0;  ///< cumulative unwrapped encoder counts
     };
     void push(Sample s);

@@ -152,15 +152,21 @@ std::optional<StampedPose> interpolatePose(const Trajectory& traj, double t)
 RigidAlignment alignRigid(const std::vector<Eigen::Vector3d>& est,
                           const std::vector<Eigen::Vector3d>& ref)
 {
-    RigidAlignment a;
-    if (est.size() < 3) return a;
+    if (est.size() < 3) return {};
     Eigen::Matrix3Xd A(3, est.size()), B(3, ref.size());
     for (size_t i = 0; i < est.size(); ++i)
     {
         A.col(static_cast<Eigen::Index>(i)) = est[i];
         B.col(static_cast<Eigen::Index>(i)) = ref[i];
     }
-    const Eigen::Matrix4d T = Eigen::umeyama(A, B, false);
+    return alignRigid(A, B);
+}
+
+RigidAlignment alignRigid(const Eigen::Matrix3Xd& est, const Eigen::Matrix3Xd& ref)
+{
+    RigidAlignment a;
+    if (est.cols() < 3) return a;
+    const Eigen::Matrix4d T = Eigen::umeyama(est, ref, false);
     a.R = T.topLeftCorner<3, 3>();
     a.t = T.topRightCorner<3, 1>();
     return a;

@@ -14,10 +14,6 @@ namespace dekf::frontend
 {
 namespace
 {
-[[noreturn]] void bad(const std::string& where, const std::string& what)
-{
-    throw RawlogError(where + ": " + what);
-}
 
 constexpr double kDeg = M_PI / 180.0;
 }  // namespace
@@ -59,14 +55,16 @@ core::Motion OdometryConverter::increment(const mrpt::poses::CPose2D& inc,
     core::Motion m;
     m.kind = core::Motion::Kind::PoseIncrement;
     m.delta = Eigen::Vector3d(inc.x(), inc.y(), inc.phi());
-    if (!m.delta.allFinite()) bad(where, "odometry increment is not finite");
+    if (!m.delta.allFinite()) throwRawlogError(where, "odometry increment is not finite");
     const bool use_source =
         p_.odometry_noise == "source" || (p_.odometry_noise == "auto" && cov.has_value());
     if (use_source)
     {
-        if (!cov) bad(where, "odometry has no covariance but [frontend] odometry_noise = source");
+        if (!cov)
+            throwRawlogError(where,
+                             "odometry has no covariance but [frontend] odometry_noise = source");
         if (!cov->allFinite() || (*cov)(0, 0) < 0 || (*cov)(1, 1) < 0 || (*cov)(2, 2) < 0)
-            bad(where, "odometry covariance is not finite or has a negative variance");
+            throwRawlogError(where, "odometry covariance is not finite or has a negative variance");
         m.cov = *cov;
     }
     else
@@ -88,7 +86,7 @@ core::Motion OdometryConverter::wheels(double ticks_left, double ticks_right,
     m.ds_left_m = ticks_left / p_.ticks_per_m;
     m.ds_right_m = ticks_right / p_.ticks_per_m;
     if (!std::isfinite(m.ds_left_m) || !std::isfinite(m.ds_right_m))
-        bad(where, "encoder travel is not finite");
+        throwRawlogError(where, "encoder travel is not finite");
     const double k2 = p_.wheel_std_per_sqrt_m * p_.wheel_std_per_sqrt_m;
     const double floor = 1e-12;
     m.wheel_cov << k2 * std::abs(m.ds_right_m) + floor, 0, 0, k2 * std::abs(m.ds_left_m) + floor;
@@ -101,9 +99,10 @@ core::Motion OdometryConverter::fromMovement(const mrpt::obs::CActionRobotMoveme
 {
     const bool enc = mv.hasEncodersInfo && (p_.odometry == "encoders" || p_.odometry == "auto");
     if (p_.odometry == "encoders" && !mv.hasEncodersInfo)
-        bad(where, "[frontend] odometry = encoders but the action has no encoder ticks");
+        throwRawlogError(where,
+                         "[frontend] odometry = encoders but the action has no encoder ticks");
     if (enc) return wheels(mv.encoderLeftTicks, mv.encoderRightTicks, where);
-    if (!mv.poseChange) bad(where, "CActionRobotMovement2D without poseChange");
+    if (!mv.poseChange) throwRawlogError(where, "CActionRobotMovement2D without poseChange");
     mrpt::poses::CPose2D mean;
     mrpt::math::CMatrixDouble33 C;
     mv.poseChange->getCovarianceAndMean(C, mean);
@@ -130,10 +129,11 @@ std::optional<core::Motion> OdometryConverter::fromOdometry(
 {
     const bool enc = o.hasEncodersInfo && (p_.odometry == "encoders" || p_.odometry == "auto");
     if (p_.odometry == "encoders" && !o.hasEncodersInfo)
-        bad(where, "[frontend] odometry = encoders but CObservationOdometry has no ticks");
+        throwRawlogError(where,
+                         "[frontend] odometry = encoders but CObservationOdometry has no ticks");
     if (!std::isfinite(o.odometry.x()) || !std::isfinite(o.odometry.y()) ||
         !std::isfinite(o.odometry.phi()))
-        bad(where, "odometry pose is not finite");
+        throwRawlogError(where, "odometry pose is not finite");
     std::optional<core::Motion> m;
     if (enc)
     {
@@ -224,12 +224,14 @@ void OdometryTrack::addOdometry(const mrpt::obs::CObservationOdometry& o, const 
     ++samples_seen_;
     const bool enc = p_.odometry == "encoders";
     if (enc && !o.hasEncodersInfo)
-        bad(where, "[frontend] odometry = encoders but CObservationOdometry has no ticks");
+        throwRawlogError(where,
+                         "[frontend] odometry = encoders but CObservationOdometry has no ticks");
     if (!std::isfinite(o.odometry.x()) || !std::isfinite(o.odometry.y()) ||
         !std::isfinite(o.odometry.phi()))
-        bad(where, "odometry pose is not finite");
+        throwRawlogError(where, "odometry pose is not finite");
     if (o.timestamp == INVALID_TIMESTAMP)
-        bad(where,
+        throwRawlogError(
+            where,
             "CObservationOdometry without a timestamp (needed to interpolate it to the "
             "images)");
     Sample s;
@@ -282,7 +284,8 @@ void OdometryTrack::addMovement(const mrpt::obs::CActionRobotMovement2D& mv,
     ++samples_seen_;
     const bool enc = p_.odometry == "encoders";
     if (enc && !mv.hasEncodersInfo)
-        bad(where, "[frontend] odometry = encoders but the action has no encoder ticks");
+        throwRawlogError(where,
+                         "[frontend] odometry = encoders but the action has no encoder ticks");
     if (samples_.empty()) push(Sample{mrpt::Clock::toDouble(start)});
     const Sample prev = samples_.back();
     Sample s = prev;
@@ -301,7 +304,7 @@ void OdometryTrack::addMovement(const mrpt::obs::CActionRobotMovement2D& mv,
     }
     else
     {
-        if (!mv.poseChange) bad(where, "CActionRobotMovement2D without poseChange");
+        if (!mv.poseChange) throwRawlogError(where, "CActionRobotMovement2D without poseChange");
         const mrpt::poses::CPose2D inc = mv.poseChange->getMeanVal();
         dx = inc.x();
         dy = inc.y();
@@ -309,7 +312,7 @@ void OdometryTrack::addMovement(const mrpt::obs::CActionRobotMovement2D& mv,
         ds = std::hypot(dx, dy);
     }
     if (!std::isfinite(dx) || !std::isfinite(dy) || !std::isfinite(dphi))
-        bad(where, "odometry increment is not finite");
+        throwRawlogError(where, "odometry increment is not finite");
     const double c = std::cos(prev.phi), sn = std::sin(prev.phi);
     s.x = prev.x + c * dx - sn * dy;
     s.y = prev.y + sn * dx + c * dy;

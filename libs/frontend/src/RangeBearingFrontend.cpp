@@ -30,14 +30,6 @@ void RangeBearingParams::load(const core::Config& cfg, const std::string& s)
     core::checkRange(cfg, s, "fov_deg", fov_deg, 1e-3, 360.0);
 }
 
-namespace
-{
-[[noreturn]] void bad(const std::string& where, const std::string& what)
-{
-    throw RawlogError(where + ": " + what);
-}
-}  // namespace
-
 RangeBearingConverter::RangeBearingConverter(RangeBearingParams p) : p_(std::move(p)), odometry_(p_)
 {
 }
@@ -61,7 +53,7 @@ void RangeBearingConverter::makeStep(const CObservationBearingRange& o, const st
         step.fov_from_source = true;
         if (!std::isfinite(o.minSensorDistance) || !std::isfinite(o.fieldOfView_yaw) ||
             o.fieldOfView_yaw <= 0)
-            bad(where, "sensor limits (minSensorDistance, fieldOfView_yaw) not valid");
+            throwRawlogError(where, "sensor limits (minSensorDistance, fieldOfView_yaw) not valid");
     }
     else
     {
@@ -75,7 +67,7 @@ void RangeBearingConverter::makeStep(const CObservationBearingRange& o, const st
         const auto& m = o.sensedData[k];
         const std::string item = where + " measurement " + std::to_string(k);
         if (!std::isfinite(m.range) || !std::isfinite(m.yaw) || m.range < 0)
-            bad(item, "range/yaw not finite or negative range");
+            throwRawlogError(item, "range/yaw not finite or negative range");
         core::LandmarkObservation lo;
         lo.id = m.landmarkID < 0 ? core::kNoId : static_cast<core::LandmarkId>(m.landmarkID);
         lo.z = Eigen::Vector2d(m.range, m.yaw);
@@ -95,7 +87,8 @@ void RangeBearingConverter::makeStep(const CObservationBearingRange& o, const st
                 double(o.sensor_std_yaw) * o.sensor_std_yaw;
         }
         if (!R.allFinite() || !(R(0, 0) > 0) || !(R(1, 1) > 0) || R.determinant() <= 0)
-            bad(item,
+            throwRawlogError(
+                item,
                 "observation noise is not positive (sensor_std_range / sensor_std_yaw or "
                 "covariance); set [frontend] noise = params to supply it");
         lo.R = R;
@@ -138,8 +131,9 @@ bool RangeBearingConverter::push(const mrpt::serialization::CSerializable::Ptr& 
         ++ignored_;  // other sensors: not used by this frontend
         return false;
     }
-    bad(where, std::string("unexpected object of class ") + obj->GetRuntimeClass()->className +
-                   " (a rawlog holds actions, sensory frames or observations)");
+    throwRawlogError(where, std::string("unexpected object of class ") +
+                                obj->GetRuntimeClass()->className +
+                                " (a rawlog holds actions, sensory frames or observations)");
 }
 
 void RangeBearingFrontend::configure(const core::Config& cfg, const std::string& section)

@@ -37,11 +37,6 @@ double secondsSince(Clock::time_point t0)
     return std::chrono::duration<double>(Clock::now() - t0).count();
 }
 
-[[noreturn]] void bad(const std::string& where, const std::string& what)
-{
-    throw RawlogError(where + ": " + what);
-}
-
 std::string labelText(const std::string& label)
 {
     return "'" + label + "'";
@@ -363,8 +358,9 @@ void RgbdFrontend::pushObservation(const mrpt::obs::CObservation::Ptr& obs,
         labels_seen_.insert(scan->sensorLabel);
         if (!params_.sensor_label.empty() && scan->sensorLabel != params_.sensor_label) return;
         if (scan->timestamp == INVALID_TIMESTAMP)
-            bad(where, "CObservation3DRangeScan " + labelText(scan->sensorLabel) +
-                           " without a timestamp (needed to align odometry with the images)");
+            throwRawlogError(where,
+                             "CObservation3DRangeScan " + labelText(scan->sensorLabel) +
+                                 " without a timestamp (needed to align odometry with the images)");
         // Increments of an action/sensory-frame rawlog end at this frame; the ones before the
         // first frame have no frame to start from.
         if (!pending_moves_.empty())
@@ -426,8 +422,9 @@ void RgbdFrontend::pushObject(const mrpt::serialization::CSerializable::Ptr& obj
         pushObservation(o, where);
         return;
     }
-    bad(where, std::string("unexpected object of class ") + obj->GetRuntimeClass()->className +
-                   " (a rawlog holds actions, sensory frames or observations)");
+    throwRawlogError(where, std::string("unexpected object of class ") +
+                                obj->GetRuntimeClass()->className +
+                                " (a rawlog holds actions, sensory frames or observations)");
 }
 
 bool RgbdFrontend::next(core::Step& step)
@@ -477,20 +474,20 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
     // ---- ingest: images into memory, grey image for detection, colour bytes.
     auto t0 = Clock::now();
     if (const std::string e = loadExternalIntensity(obs, images_dir_); !e.empty())
-        bad(where, what + " " + e);
+        throwRawlogError(where, what + " " + e);
     try
     {
         obs.load();
     }
     catch (const std::exception& e)
     {
-        bad(where,
-            what + ": cannot load its external data from '" + images_dir_ + "': " + e.what());
+        throwRawlogError(where, what + ": cannot load its external data from '" + images_dir_ +
+                                    "': " + e.what());
     }
     if (!obs.hasRangeImage || obs.rangeImage.rows() == 0 || obs.rangeImage.cols() == 0)
-        bad(where, what + " has no range image");
+        throwRawlogError(where, what + " has no range image");
     if (!obs.hasIntensityImage)
-        bad(where, what + " has no intensity image (needed for the features)");
+        throwRawlogError(where, what + " has no intensity image (needed for the features)");
     cv::Mat img;
     try
     {
@@ -498,14 +495,14 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
     }
     catch (const std::exception& e)
     {
-        bad(where, what + ": cannot read its intensity image (images folder '" + images_dir_ +
-                       "'): " + e.what());
+        throwRawlogError(where, what + ": cannot read its intensity image (images folder '" +
+                                    images_dir_ + "'): " + e.what());
     }
-    if (img.empty()) bad(where, what + " has an empty intensity image");
+    if (img.empty()) throwRawlogError(where, what + " has an empty intensity image");
     const int w = img.cols, h = img.rows;
     const auto& ki = obs.cameraParamsIntensity;
     if (!(ki.fx() > 0) || !(ki.fy() > 0) || !std::isfinite(ki.cx()) || !std::isfinite(ki.cy()))
-        bad(where, what + ": intensity camera intrinsics are not valid (fx, fy > 0)");
+        throwRawlogError(where, what + ": intensity camera intrinsics are not valid (fx, fy > 0)");
     if (ki.ncols > 0 && ki.nrows > 0 && (int(ki.ncols) != w || int(ki.nrows) != h))
         MRPT_LOG_THROTTLE_WARN_STREAM(10.0, where << ": intensity image is " << w << "x" << h
                                                   << " but cameraParamsIntensity says " << ki.ncols
@@ -527,8 +524,8 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
     else if (img.depth() == CV_32F)
         img.convertTo(img8, CV_8U, 255.0);
     else if (img.depth() != CV_8U)
-        bad(where,
-            what + ": intensity image of unsupported pixel type " + std::to_string(img.type()));
+        throwRawlogError(where, what + ": intensity image of unsupported pixel type " +
+                                    std::to_string(img.type()));
     cv::Mat grey;
     if (img8.channels() == 1)
         grey = img8;
@@ -537,8 +534,8 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
     else if (img8.channels() == 4)
         cv::cvtColor(img8, grey, cv::COLOR_BGRA2GRAY);
     else
-        bad(where,
-            what + ": intensity image with " + std::to_string(img8.channels()) + " channels");
+        throwRawlogError(where, what + ": intensity image with " + std::to_string(img8.channels()) +
+                                    " channels");
     if (img8.channels() >= 3)
     {
         frame->bgr.resize(static_cast<size_t>(w) * h * 3);
@@ -661,10 +658,22 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
     step.observations.reserve(kept.size());
     const bool binary = desc.type() == CV_8U;
     kept.resize(counts_.kept);
+    // Visual odometry uses every keypoint with depth (not only the kept observations: more
+    // support for the fit), so they are back-projected once for both.
+    const bool want_vo = params_.motion != "odometry";
+    std::vector<FeaturePoint> points;
+    if (want_vo)
+    {
+        points.reserve(sub_kps.size());
+        for (size_t a = 0; a < sub_kps.size(); ++a)
+            points.push_back(backProject(sub_kps[a].pt, depths[a], cam, depth_));
+    }
     for (int a : kept)
     {
         const cv::KeyPoint& k = sub_kps[static_cast<size_t>(a)];
-        const FeaturePoint f = backProject(k.pt, depths[static_cast<size_t>(a)], cam, depth_);
+        const FeaturePoint f = want_vo
+                                   ? points[static_cast<size_t>(a)]
+                                   : backProject(k.pt, depths[static_cast<size_t>(a)], cam, depth_);
         core::LandmarkObservation lo;
         lo.id = core::kNoId;
         lo.z = f.p_camera;
@@ -681,8 +690,9 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
         lo.response = k.response;
         lo.size_px = k.size;
         if (!lo.z.allFinite() || !lo.R.allFinite())
-            bad(where, what + ": non-finite 3-D point at pixel (" + std::to_string(k.pt.x) + ", " +
-                           std::to_string(k.pt.y) + ")");
+            throwRawlogError(where, what + ": non-finite 3-D point at pixel (" +
+                                        std::to_string(k.pt.x) + ", " + std::to_string(k.pt.y) +
+                                        ")");
         step.observations.push_back(std::move(lo));
     }
     depth_s_ += secondsSince(t0);
@@ -690,14 +700,12 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
     // ---- motion: odometry at this image's time, visual odometry against the previous frame.
     t0 = Clock::now();
     VoFrame vo_frame;
-    if (params_.motion != "odometry")
+    if (want_vo)
     {
-        // Every keypoint with depth (not only the kept observations): more support for the fit.
-        vo_frame.p.reserve(sub_kps.size());
-        vo_frame.cov.reserve(sub_kps.size());
-        for (size_t a = 0; a < sub_kps.size(); ++a)
+        vo_frame.p.reserve(points.size());
+        vo_frame.cov.reserve(points.size());
+        for (const FeaturePoint& f : points)
         {
-            const FeaturePoint f = backProject(sub_kps[a].pt, depths[a], cam, depth_);
             vo_frame.p.push_back(f.p_camera);
             vo_frame.cov.push_back(f.cov_camera);
         }
@@ -716,6 +724,70 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
 
     step.rgbd = std::move(frame);
     obs.unload();  // external images: free them now
+}
+
+namespace
+{
+/// Signed planar distance of an increment (dx, dy, dphi): negative when driving backwards.
+double signedDistance(const Eigen::Vector3d& d)
+{
+    return std::copysign(std::hypot(d.x(), d.y()), d.x());
+}
+
+/// An odometry motion as a planar pose increment with its covariance (wheel travel by midpoint
+/// integration, first-order covariance).
+std::pair<Eigen::Vector3d, Eigen::Matrix3d> planarIncrement(const core::Motion& m)
+{
+    if (m.kind == core::Motion::Kind::PoseIncrement) return {m.delta, m.cov};
+    const double b = m.wheel_base_m;
+    const double ds = 0.5 * (m.ds_right_m + m.ds_left_m);
+    const double dphi = (m.ds_right_m - m.ds_left_m) / b;
+    const double h = 0.5 * dphi, c = std::cos(h), sn = std::sin(h);
+    Eigen::Matrix<double, 3, 2> J;  // d(x, y, phi) / d(ds_right, ds_left)
+    const double dxr = 0.5 * c - ds * sn * 0.5 / b, dxl = 0.5 * c + ds * sn * 0.5 / b;
+    const double dyr = 0.5 * sn + ds * c * 0.5 / b, dyl = 0.5 * sn - ds * c * 0.5 / b;
+    J << dxr, dxl, dyr, dyl, 1.0 / b, -1.0 / b;
+    Eigen::Matrix3d C = J * m.wheel_cov * J.transpose();
+    C.diagonal().array() += 1e-12;
+    return {Eigen::Vector3d(ds * c, ds * sn, dphi), C};
+}
+}  // namespace
+
+std::pair<Eigen::Vector3d, Eigen::Matrix3d> RgbdFrontend::Calibration::apply(
+    const Eigen::Vector3d& d, const Eigen::Matrix3d& C) const
+{
+    const Eigen::Vector3d out(scale_xy * d.x(), scale_xy * d.y(),
+                              scale_phi * d.z() + phi_per_m * signedDistance(d));
+    Eigen::Matrix3d Cs = C;
+    Cs.topLeftCorner<2, 2>() *= scale_xy * scale_xy;
+    Cs.row(2) *= scale_phi;
+    Cs.col(2) *= scale_phi;
+    return {out, Cs};
+}
+
+void RgbdFrontend::Calibration::add(const Eigen::Vector3d& raw, const Eigen::Vector3d& vis)
+{
+    const double ds = signedDistance(raw);
+    xy_num += vis.head<2>().dot(raw.head<2>());
+    xy_den += raw.head<2>().squaredNorm();
+    path_m += std::abs(ds);
+    const Eigen::Vector2d a(raw.z(), ds);
+    phi_A += a * a.transpose();
+    phi_b += a * vis.z();
+    turn_rad += std::abs(raw.z());
+    // Enough travel for the estimate to be well determined (docs/frontend_rgbd.md).
+    constexpr double kMinPathM = 1.0, kMinTurnRad = 1.0;
+    if (path_m >= kMinPathM && xy_den > 0) scale_xy = xy_num / xy_den;
+    if (turn_rad >= kMinTurnRad && path_m >= kMinPathM &&
+        std::abs(phi_A.determinant()) > 1e-9 * phi_A.squaredNorm())
+    {
+        const Eigen::Vector2d x = phi_A.ldlt().solve(phi_b);
+        if (x.allFinite())
+        {
+            scale_phi = x[0];
+            phi_per_m = x[1];
+        }
+    }
 }
 
 void RgbdFrontend::makeMotion(const Pending& p, const VoFrame& cur, const Eigen::Isometry3d& T_rc,
@@ -764,41 +836,14 @@ void RgbdFrontend::makeMotion(const Pending& p, const VoFrame& cur, const Eigen:
             vis_why = "visual odometry failed: " + e.why;
     }
 
-    // Odometry as a planar pose increment (wheel travel converted), corrected by the online
-    // calibration, for fusion and as the fallback of `fused`.
-    auto odoIncrement = [&](const core::Motion& m)
+    // Odometry as a planar pose increment, uncorrected and corrected by the online calibration
+    // (for fusion and as the fallback of `fused`).
+    std::optional<std::pair<Eigen::Vector3d, Eigen::Matrix3d>> odo_raw, odo_cal;
+    if (odo && mode != "odometry")
     {
-        Eigen::Vector3d d;
-        Eigen::Matrix3d C;
-        if (m.kind == core::Motion::Kind::PoseIncrement)
-        {
-            d = m.delta;
-            C = m.cov;
-        }
-        else
-        {
-            // Midpoint integration of the wheel travel, first-order covariance.
-            const double b = m.wheel_base_m;
-            const double ds = 0.5 * (m.ds_right_m + m.ds_left_m);
-            const double dphi = (m.ds_right_m - m.ds_left_m) / b;
-            const double h = 0.5 * dphi, c = std::cos(h), sn = std::sin(h);
-            d = Eigen::Vector3d(ds * c, ds * sn, dphi);
-            Eigen::Matrix<double, 3, 2> J;  // d(x, y, phi) / d(ds_right, ds_left)
-            const double dxr = 0.5 * c - ds * sn * 0.5 / b, dxl = 0.5 * c + ds * sn * 0.5 / b;
-            const double dyr = 0.5 * sn + ds * c * 0.5 / b, dyl = 0.5 * sn - ds * c * 0.5 / b;
-            J << dxr, dxl, dyr, dyl, 1.0 / b, -1.0 / b;
-            C = J * m.wheel_cov * J.transpose();
-            C.diagonal().array() += 1e-12;
-        }
-        const double ds = std::copysign(std::hypot(d.x(), d.y()), d.x());
-        Eigen::Vector3d out(cal_.scale_xy * d.x(), cal_.scale_xy * d.y(),
-                            cal_.scale_phi * d.z() + cal_.phi_per_m * ds);
-        Eigen::Matrix3d Cs = C;
-        Cs.topLeftCorner<2, 2>() *= cal_.scale_xy * cal_.scale_xy;
-        Cs.row(2) *= cal_.scale_phi;
-        Cs.col(2) *= cal_.scale_phi;
-        return std::make_pair(out, Cs);
-    };
+        odo_raw = planarIncrement(*odo);
+        odo_cal = cal_.apply(odo_raw->first, odo_raw->second);
+    }
     auto increment = [](const Eigen::Vector3d& d, const Eigen::Matrix3d& C)
     {
         core::Motion m;
@@ -833,7 +878,7 @@ void RgbdFrontend::makeMotion(const Pending& p, const VoFrame& cur, const Eigen:
     {
         if (vis && odo)
         {
-            const auto [od, oC] = odoIncrement(*odo);
+            const auto& [od, oC] = *odo_cal;
             Eigen::Vector3d diff = vis->delta - od;
             diff.z() = mrpt::math::wrapToPi(diff.z());
             const Eigen::Matrix3d S = oC + vis->cov;
@@ -857,41 +902,7 @@ void RgbdFrontend::makeMotion(const Pending& p, const VoFrame& cur, const Eigen:
             // Online calibration from frames where visual odometry is well supported.
             if (params_.odometry_calibration &&
                 rep.visual_inliers >= 2 * static_cast<size_t>(vo_params_.min_inliers))
-            {
-                const auto [raw, rawC] = [&]
-                {
-                    const Calibration keep = cal_;
-                    cal_.scale_xy = 1;
-                    cal_.scale_phi = 1;
-                    cal_.phi_per_m = 0;
-                    auto r = odoIncrement(*odo);
-                    cal_ = keep;
-                    return r;
-                }();
-                (void)rawC;
-                const double ds = std::copysign(std::hypot(raw.x(), raw.y()), raw.x());
-                cal_.xy_num += vis->delta.head<2>().dot(raw.head<2>());
-                cal_.xy_den += raw.head<2>().squaredNorm();
-                cal_.path_m += std::abs(ds);
-                const Eigen::Vector2d a(raw.z(), ds);
-                cal_.phi_A += a * a.transpose();
-                cal_.phi_b += a * vis->delta.z();
-                cal_.turn_rad += std::abs(raw.z());
-                // Enough travel for the estimate to be well determined (named in docs).
-                constexpr double kMinPathM = 1.0, kMinTurnRad = 1.0;
-                if (cal_.path_m >= kMinPathM && cal_.xy_den > 0)
-                    cal_.scale_xy = cal_.xy_num / cal_.xy_den;
-                if (cal_.turn_rad >= kMinTurnRad && cal_.path_m >= kMinPathM &&
-                    std::abs(cal_.phi_A.determinant()) > 1e-9 * cal_.phi_A.squaredNorm())
-                {
-                    const Eigen::Vector2d x = cal_.phi_A.ldlt().solve(cal_.phi_b);
-                    if (x.allFinite())
-                    {
-                        cal_.scale_phi = x[0];
-                        cal_.phi_per_m = x[1];
-                    }
-                }
-            }
+                cal_.add(odo_raw->first, vis->delta);
         }
         else if (vis)
         {
@@ -900,8 +911,7 @@ void RgbdFrontend::makeMotion(const Pending& p, const VoFrame& cur, const Eigen:
         }
         else if (odo)
         {
-            const auto [od, oC] = odoIncrement(*odo);
-            step.motions.push_back(increment(od, oC));
+            step.motions.push_back(increment(odo_cal->first, odo_cal->second));
             rep.source = core::MotionSource::Odometry;
         }
         else

@@ -57,10 +57,10 @@ Eigen::Matrix3d expSO3(const Eigen::Vector3d& w)
 /// Rigid transform (no scale) taking `src` onto `dst` in the least-squares sense.
 Eigen::Isometry3d fitRigid(const Eigen::Matrix3Xd& src, const Eigen::Matrix3Xd& dst)
 {
-    const Eigen::Matrix4d T = Eigen::umeyama(src, dst, false);
+    const core::RigidAlignment a = core::alignRigid(src, dst);
     Eigen::Isometry3d out = Eigen::Isometry3d::Identity();
-    out.linear() = T.topLeftCorner<3, 3>();
-    out.translation() = T.topRightCorner<3, 1>();
+    out.linear() = a.R;
+    out.translation() = a.t;
     return out;
 }
 

@@ -52,6 +52,8 @@ struct RigidAlignment
 };
 RigidAlignment alignRigid(const std::vector<Eigen::Vector3d>& est,
                           const std::vector<Eigen::Vector3d>& ref);
+/// The same on point columns (3 x N each, N >= 3; fewer give the identity).
+RigidAlignment alignRigid(const Eigen::Matrix3Xd& est, const Eigen::Matrix3Xd& ref);
 
 struct TrajectoryErrors
 {

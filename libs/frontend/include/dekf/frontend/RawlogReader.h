@@ -18,6 +18,12 @@ class RawlogError : public std::runtime_error
     using std::runtime_error::runtime_error;
 };
 
+/// Throws RawlogError("where: what"); `where` names file and record ("x.rawlog record 12").
+[[noreturn]] inline void throwRawlogError(const std::string& where, const std::string& what)
+{
+    throw RawlogError(where + ": " + what);
+}
+
 class RawlogReader
 {
    public:

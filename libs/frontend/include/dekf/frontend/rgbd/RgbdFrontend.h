@@ -152,6 +152,13 @@ class RgbdFrontend : public core::Frontend
         Eigen::Vector2d phi_b = Eigen::Vector2d::Zero();
         double turn_rad = 0;
         double scale_xy = 1, scale_phi = 1, phi_per_m = 0;
+
+        /// An odometry increment (dx, dy, dphi) and its covariance, corrected.
+        std::pair<Eigen::Vector3d, Eigen::Matrix3d> apply(const Eigen::Vector3d& d,
+                                                          const Eigen::Matrix3d& C) const;
+        /// One frame's uncorrected odometry increment against visual odometry's; the estimates
+        /// are updated once the travel determines them.
+        void add(const Eigen::Vector3d& odometry, const Eigen::Vector3d& visual);
     } cal_;
     std::deque<Pending> queue_;
     std::string images_dir_;

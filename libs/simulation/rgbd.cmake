@@ -8,6 +8,7 @@ dekf_add_library(dekf_simulation_rgbd
     src/rgbd/DiffDriveRobot.cpp
     src/rgbd/RgbdSimulator.cpp
     src/rgbd/RgbdGroundTruth.cpp
+    src/rgbd/RandomScene.cpp
   DEPS
     dekf_core mrpt::obs mrpt::io mrpt::serialization mrpt::img Eigen3::Eigen
   PRIVATE_DEPS

@@ -1,6 +1,6 @@
 # Tests of the synthetic RGB-D rawlogs (issue 4).
 dekf_add_test(test_simulation_rgbd
-  SOURCES test_rgbd_config.cpp test_rgbd_scene.cpp test_rgbd_rawlog.cpp
+  SOURCES test_rgbd_config.cpp test_rgbd_scene.cpp test_rgbd_rawlog.cpp test_random_scene.cpp
   DEPS dekf_simulation_rgbd mrpt::maps opencv_core opencv_imgproc opencv_imgcodecs opencv_features2d
   LABEL integration)
 

@@ -44,6 +44,62 @@ int RgbdScenario::objectIndex(const std::string& name) const
     return -1;
 }
 
+CameraParams RgbdScenario::loadCamera(const Config& cfg, double room_height_m)
+{
+    const std::string S = "camera";
+    CameraParams p;
+    DEKF_LOAD(cfg, S, p, width_px);
+    DEKF_LOAD(cfg, S, p, height_px);
+    if (p.width_px <= 0) cfg.fail(S, "width_px", "violates width_px > 0");
+    if (p.height_px <= 0) cfg.fail(S, "height_px", "violates height_px > 0");
+    if (p.width_px > 8192) cfg.fail(S, "width_px", "violates width_px <= 8192");
+    if (p.height_px > 8192) cfg.fail(S, "height_px", "violates height_px <= 8192");
+    // Defaults follow the image size: 525 px focal at 640 wide, centre in the middle.
+    p.fx_px = p.fy_px = 525.0 * p.width_px / 640.0;
+    p.cx_px = (p.width_px - 1) / 2.0;
+    p.cy_px = (p.height_px - 1) / 2.0;
+    DEKF_LOAD(cfg, S, p, fx_px);
+    DEKF_LOAD(cfg, S, p, fy_px);
+    DEKF_LOAD(cfg, S, p, cx_px);
+    DEKF_LOAD(cfg, S, p, cy_px);
+    DEKF_LOAD(cfg, S, p, frame_rate_hz);
+    DEKF_LOAD(cfg, S, p, x_m);
+    DEKF_LOAD(cfg, S, p, y_m);
+    DEKF_LOAD(cfg, S, p, height_m);
+    DEKF_LOAD(cfg, S, p, yaw_deg);
+    DEKF_LOAD(cfg, S, p, tilt_down_deg);
+    DEKF_LOAD(cfg, S, p, min_depth_m);
+    DEKF_LOAD(cfg, S, p, max_depth_m);
+    DEKF_LOAD(cfg, S, p, depth_noise_coeff_per_m);
+    DEKF_LOAD(cfg, S, p, stereo_baseline_m);
+    DEKF_LOAD(cfg, S, p, disparity_step_px);
+    DEKF_LOAD(cfg, S, p, max_incidence_deg);
+    DEKF_LOAD(cfg, S, p, depth_edge_ratio);
+    DEKF_LOAD(cfg, S, p, depth_dropout_prob);
+    DEKF_LOAD(cfg, S, p, color_noise_sigma);
+    checkPositive(cfg, S, "fx_px", p.fx_px);
+    checkPositive(cfg, S, "fy_px", p.fy_px);
+    checkRange(cfg, S, "cx_px", p.cx_px, 0, p.width_px - 1);
+    checkRange(cfg, S, "cy_px", p.cy_px, 0, p.height_px - 1);
+    checkRange(cfg, S, "frame_rate_hz", p.frame_rate_hz, 0.1, 1000);
+    checkRange(cfg, S, "height_m", p.height_m, 0.01, room_height_m - 0.01);
+    checkRange(cfg, S, "yaw_deg", p.yaw_deg, -180, 180);
+    checkRange(cfg, S, "tilt_down_deg", p.tilt_down_deg, -80, 80);
+    checkNonNegative(cfg, S, "min_depth_m", p.min_depth_m);
+    if (!(p.max_depth_m > p.min_depth_m))
+        cfg.fail(S, "max_depth_m", "violates max_depth_m > min_depth_m");
+    if (p.max_depth_m * 1000 > 65535)
+        cfg.fail(S, "max_depth_m", "violates max_depth_m <= 65.535 (mm in 16 bits)");
+    checkNonNegative(cfg, S, "depth_noise_coeff_per_m", p.depth_noise_coeff_per_m);
+    checkPositive(cfg, S, "stereo_baseline_m", p.stereo_baseline_m);
+    checkNonNegative(cfg, S, "disparity_step_px", p.disparity_step_px);
+    checkRange(cfg, S, "max_incidence_deg", p.max_incidence_deg, 1, 90);
+    checkNonNegative(cfg, S, "depth_edge_ratio", p.depth_edge_ratio);
+    checkRange(cfg, S, "depth_dropout_prob", p.depth_dropout_prob, 0, 1);
+    checkNonNegative(cfg, S, "color_noise_sigma", p.color_noise_sigma);
+    return p;
+}
+
 RgbdScenario RgbdScenario::load(const Config& cfg)
 {
     RgbdScenario sc;
@@ -64,59 +120,7 @@ RgbdScenario RgbdScenario::load(const Config& cfg)
     }
 
     // [camera] (before [robot]: the mount height is checked against the room)
-    {
-        const std::string S = "camera";
-        auto& p = sc.camera;
-        DEKF_LOAD(cfg, S, p, width_px);
-        DEKF_LOAD(cfg, S, p, height_px);
-        if (p.width_px <= 0) cfg.fail(S, "width_px", "violates width_px > 0");
-        if (p.height_px <= 0) cfg.fail(S, "height_px", "violates height_px > 0");
-        if (p.width_px > 8192) cfg.fail(S, "width_px", "violates width_px <= 8192");
-        if (p.height_px > 8192) cfg.fail(S, "height_px", "violates height_px <= 8192");
-        // Defaults follow the image size: 525 px focal at 640 wide, centre in the middle.
-        p.fx_px = p.fy_px = 525.0 * p.width_px / 640.0;
-        p.cx_px = (p.width_px - 1) / 2.0;
-        p.cy_px = (p.height_px - 1) / 2.0;
-        DEKF_LOAD(cfg, S, p, fx_px);
-        DEKF_LOAD(cfg, S, p, fy_px);
-        DEKF_LOAD(cfg, S, p, cx_px);
-        DEKF_LOAD(cfg, S, p, cy_px);
-        DEKF_LOAD(cfg, S, p, frame_rate_hz);
-        DEKF_LOAD(cfg, S, p, x_m);
-        DEKF_LOAD(cfg, S, p, y_m);
-        DEKF_LOAD(cfg, S, p, height_m);
-        DEKF_LOAD(cfg, S, p, yaw_deg);
-        DEKF_LOAD(cfg, S, p, tilt_down_deg);
-        DEKF_LOAD(cfg, S, p, min_depth_m);
-        DEKF_LOAD(cfg, S, p, max_depth_m);
-        DEKF_LOAD(cfg, S, p, depth_noise_coeff_per_m);
-        DEKF_LOAD(cfg, S, p, stereo_baseline_m);
-        DEKF_LOAD(cfg, S, p, disparity_step_px);
-        DEKF_LOAD(cfg, S, p, max_incidence_deg);
-        DEKF_LOAD(cfg, S, p, depth_edge_ratio);
-        DEKF_LOAD(cfg, S, p, depth_dropout_prob);
-        DEKF_LOAD(cfg, S, p, color_noise_sigma);
-        checkPositive(cfg, S, "fx_px", p.fx_px);
-        checkPositive(cfg, S, "fy_px", p.fy_px);
-        checkRange(cfg, S, "cx_px", p.cx_px, 0, p.width_px - 1);
-        checkRange(cfg, S, "cy_px", p.cy_px, 0, p.height_px - 1);
-        checkRange(cfg, S, "frame_rate_hz", p.frame_rate_hz, 0.1, 1000);
-        checkRange(cfg, S, "height_m", p.height_m, 0.01, sc.room.size_z_m - 0.01);
-        checkRange(cfg, S, "yaw_deg", p.yaw_deg, -180, 180);
-        checkRange(cfg, S, "tilt_down_deg", p.tilt_down_deg, -80, 80);
-        checkNonNegative(cfg, S, "min_depth_m", p.min_depth_m);
-        if (!(p.max_depth_m > p.min_depth_m))
-            cfg.fail(S, "max_depth_m", "violates max_depth_m > min_depth_m");
-        if (p.max_depth_m * 1000 > 65535)
-            cfg.fail(S, "max_depth_m", "violates max_depth_m <= 65.535 (mm in 16 bits)");
-        checkNonNegative(cfg, S, "depth_noise_coeff_per_m", p.depth_noise_coeff_per_m);
-        checkPositive(cfg, S, "stereo_baseline_m", p.stereo_baseline_m);
-        checkNonNegative(cfg, S, "disparity_step_px", p.disparity_step_px);
-        checkRange(cfg, S, "max_incidence_deg", p.max_incidence_deg, 1, 90);
-        checkNonNegative(cfg, S, "depth_edge_ratio", p.depth_edge_ratio);
-        checkRange(cfg, S, "depth_dropout_prob", p.depth_dropout_prob, 0, 1);
-        checkNonNegative(cfg, S, "color_noise_sigma", p.color_noise_sigma);
-    }
+    sc.camera = loadCamera(cfg, sc.room.size_z_m);
 
     // [robot]
     {

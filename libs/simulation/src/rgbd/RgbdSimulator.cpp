@@ -1,6 +1,7 @@
 #include <dekf/core/Json.h>
 #include <dekf/core/Progress.h>
 #include <dekf/core/Trajectory.h>
+#include <dekf/simulation/rgbd/RandomScene.h>
 #include <dekf/simulation/rgbd/RgbdSimulator.h>
 #include <mrpt/core/format.h>
 #include <mrpt/img/CImage.h>
@@ -116,6 +117,13 @@ class GzWriter : public mrpt::io::CStream
     gzFile f_ = nullptr;
     uint64_t pos_ = 0;
 };
+
+bool isSimulatorSection(const std::string& s)
+{
+    return s == "room" || s == "robot" || s == "camera" || s == "odometry" || s == "objects" ||
+           s == "events" || s == "output" || s.rfind("object_", 0) == 0 ||
+           s.rfind("event_", 0) == 0;
+}
 
 bool containsLabel(const RenderBuffers& b, uint16_t id)
 {
@@ -460,20 +468,26 @@ RgbdRunStats RgbdSimulator::run(const std::string& out_rawlog_path)
     return stats;
 }
 
-void simulateRgbd(const dekf::core::Config& cfg, const std::string& out_rawlog_path, uint64_t seed)
+void simulateRgbd(const dekf::core::Config& file_cfg, const std::string& out_rawlog_path,
+                  uint64_t seed)
 {
+    // With a [random] section the scene itself is drawn from the seed (RandomScene.h): the
+    // sections it draws are added to a copy of the file's config, which the rest reads.
+    core::Config cfg = file_cfg;
+    const bool random = file_cfg.hasSection("random");
+    if (random)
+    {
+        RandomSceneParams rp;
+        rp.load(cfg);
+        generateRandomScene(cfg, rp, seed);
+    }
     auto scenario = RgbdScenario::load(cfg);
     {
         // Unknown keys in the simulator's own sections fail now, not after minutes of rendering
         // (the caller's final checkAllUsed() still covers the whole file).
         core::Config mine = cfg;
         for (const auto& s : cfg.sections())
-        {
-            const bool own = s == "room" || s == "robot" || s == "camera" || s == "odometry" ||
-                             s == "objects" || s == "events" || s == "output" ||
-                             s.rfind("object_", 0) == 0 || s.rfind("event_", 0) == 0;
-            if (!own) mine.markSectionUsed(s);
-        }
+            if (!isSimulatorSection(s) && s != "random") mine.markSectionUsed(s);
         mine.checkAllUsed();
     }
     RgbdSimulator sim(std::move(scenario), seed);
@@ -482,6 +496,16 @@ void simulateRgbd(const dekf::core::Config& cfg, const std::string& out_rawlog_p
     sim.logFmt(mrpt::system::LVL_INFO, "path: %zu frames, %.2f s, laps end at (s):%s",
                sim.path().frames.size(), static_cast<double>(sim.path().frames.back().t_ns) * 1e-9,
                laps.c_str());
+    if (random)
+    {
+        std::string events;
+        for (const auto& e : sim.scenario().events)
+            events += mrpt::format(" %s at %.2f s;", e.name.c_str(), e.time_s);
+        sim.logFmt(mrpt::system::LVL_INFO,
+                   "random scene (seed %llu): %.2f m x %.2f m room, %zu objects, events:%s",
+                   static_cast<unsigned long long>(seed), sim.scenario().room.size_x_m,
+                   sim.scenario().room.size_y_m, sim.scenario().objects.size(), events.c_str());
+    }
     sim.validate(cfg);
     sim.run(out_rawlog_path);
     // The scenario in effect (all of its keys were read by RgbdScenario::load above), for the
@@ -489,5 +513,8 @@ void simulateRgbd(const dekf::core::Config& cfg, const std::string& out_rawlog_p
     core::writeFileAtomic(
         RgbdOutputPaths::fromRawlog(out_rawlog_path).gt_scene_ini,
         "; dekf-simulate rgbd: scenario in effect (for the evaluation)\n" + cfg.effective());
+    // The caller checks the file's keys: the simulator's sections were checked on the copy.
+    for (const auto& s : file_cfg.sections())
+        if (isSimulatorSection(s) || s == "random") file_cfg.markSectionUsed(s);
 }
 }  // namespace dekf::sim

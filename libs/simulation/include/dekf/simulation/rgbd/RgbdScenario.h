@@ -124,6 +124,8 @@ struct RgbdScenario
 
     /// Reads and validates every key; throws core::ConfigError naming the key.
     static RgbdScenario load(const core::Config& cfg);
+    /// Reads and validates [camera] alone (the mount height must stay below `room_height_m`).
+    static CameraParams loadCamera(const core::Config& cfg, double room_height_m);
     /// Index of the object called `name`, or -1.
     int objectIndex(const std::string& name) const;
 };

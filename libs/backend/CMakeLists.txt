@@ -5,6 +5,7 @@ dekf_add_library(dekf_backend
     src/EkfSlam.cpp
     src/Visibility.cpp
     src/DynamicEkfBackend.cpp
+    src/PoseConsensus.cpp
   DEPS
     dekf_core mrpt::slam mrpt::math
 )

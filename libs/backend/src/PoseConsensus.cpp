@@ -1,0 +1,161 @@
+#include <dekf/backend/PoseConsensus.h>
+#include <dekf/core/Trajectory.h>
+
+#include <Eigen/Cholesky>
+#include <cmath>
+#include <random>
+
+namespace dekf::backend
+{
+namespace
+{
+/// A match in the robot frame: q = T_robot_sensor z, and its covariance there.
+struct RobotFrameMatch
+{
+    Eigen::Vector3d q;
+    Eigen::Matrix3d Rq;
+    const ConsensusMatch* m;
+};
+
+Eigen::Matrix3d yawRotation(double th)
+{
+    return Eigen::AngleAxisd(th, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+}
+
+/// Squared Mahalanobis residual of match `r` under robot pose x, and (optionally) the residual,
+/// its information and the Jacobian of the predicted world point.
+double residual2(const RobotFrameMatch& r, const Eigen::Vector3d& x, Eigen::Vector3d* e = nullptr,
+                 Eigen::Matrix3d* W = nullptr, Eigen::Matrix3d* J = nullptr)
+{
+    const double c = std::cos(x[2]), s = std::sin(x[2]);
+    const Eigen::Vector3d w(x[0] + c * r.q.x() - s * r.q.y(), x[1] + s * r.q.x() + c * r.q.y(),
+                            r.q.z());
+    const Eigen::Matrix3d Rz = yawRotation(x[2]);
+    const Eigen::Matrix3d S = Rz * r.Rq * Rz.transpose() + r.m->P_l;
+    const Eigen::Vector3d d = r.m->l - w;
+    const Eigen::LLT<Eigen::Matrix3d> llt(S);
+    const double d2 = d.dot(llt.solve(d));
+    if (e) *e = d;
+    if (W) *W = llt.solve(Eigen::Matrix3d::Identity());
+    if (J)
+    {
+        *J << 1, 0, -s * r.q.x() - c * r.q.y(),  //
+            0, 1, c * r.q.x() - s * r.q.y(),     //
+            0, 0, 0;
+    }
+    return d2;
+}
+
+size_t countInliers(const std::vector<RobotFrameMatch>& ms, const Eigen::Vector3d& x, double gate2,
+                    std::vector<bool>* inlier = nullptr)
+{
+    size_t n = 0;
+    if (inlier) inlier->assign(ms.size(), false);
+    for (size_t i = 0; i < ms.size(); ++i)
+    {
+        const bool in = residual2(ms[i], x) <= gate2;
+        n += in;
+        if (inlier) (*inlier)[i] = in;
+    }
+    return n;
+}
+
+/// The planar pose that maps robot-frame points a, b onto world points A, B (x, y only).
+bool twoPointPose(const Eigen::Vector3d& a, const Eigen::Vector3d& b, const Eigen::Vector3d& A,
+                  const Eigen::Vector3d& B, double min_dist, Eigen::Vector3d& x)
+{
+    const Eigen::Vector2d ab = (b - a).head<2>(), AB = (B - A).head<2>();
+    if (ab.norm() < min_dist || AB.norm() < min_dist) return false;
+    const double th = std::atan2(AB.y(), AB.x()) - std::atan2(ab.y(), ab.x());
+    const Eigen::Matrix2d R = Eigen::Rotation2Dd(th).toRotationMatrix();
+    const Eigen::Vector2d t =
+        0.5 * (A.head<2>() + B.head<2>()) - R * 0.5 * (a.head<2>() + b.head<2>());
+    x << t.x(), t.y(), std::atan2(std::sin(th), std::cos(th));
+    return true;
+}
+}  // namespace
+
+PoseConsensus findPoseConsensus(const Eigen::Vector3d& x_pred,
+                                const Eigen::Isometry3d& T_robot_sensor,
+                                const std::vector<ConsensusMatch>& matches,
+                                const ConsensusParams& p, uint64_t seed)
+{
+    PoseConsensus out;
+    out.pose = x_pred;
+    out.inlier.assign(matches.size(), false);
+    const size_t n = matches.size();
+    const size_t need = std::max<size_t>(static_cast<size_t>(std::max(p.min_inliers, 0)),
+                                         static_cast<size_t>(std::ceil(p.min_share * n)));
+    if (n < 2 || n < need) return out;
+
+    const Eigen::Matrix3d Rrs = T_robot_sensor.rotation();
+    std::vector<RobotFrameMatch> ms;
+    ms.reserve(n);
+    for (const auto& m : matches)
+        ms.push_back({T_robot_sensor * m.z, Rrs * m.R * Rrs.transpose(), &m});
+    const double gate2 = core::chi2Quantile(p.inlier_probability, 3);
+
+    // Hypotheses: the filter's pose, then two-point fits (all pairs when few).
+    Eigen::Vector3d best = x_pred;
+    size_t best_n = countInliers(ms, x_pred, gate2);
+    auto tryPair = [&](size_t i, size_t j)
+    {
+        Eigen::Vector3d x;
+        if (!twoPointPose(ms[i].q, ms[j].q, ms[i].m->l, ms[j].m->l, p.min_pair_distance_m, x))
+            return;
+        const size_t k = countInliers(ms, x, gate2);
+        if (k > best_n)
+        {
+            best_n = k;
+            best = x;
+        }
+    };
+    const size_t pairs = n * (n - 1) / 2;
+    if (pairs <= static_cast<size_t>(std::max(p.iterations, 0)))
+    {
+        for (size_t i = 0; i < n; ++i)
+            for (size_t j = i + 1; j < n; ++j) tryPair(i, j);
+    }
+    else
+    {
+        std::mt19937_64 rng(seed);
+        std::uniform_int_distribution<size_t> pick(0, n - 1);
+        for (int it = 0; it < p.iterations; ++it)
+        {
+            const size_t i = pick(rng), j = pick(rng);
+            if (i != j) tryPair(std::min(i, j), std::max(i, j));
+        }
+    }
+
+    // Refit over the inliers (Gauss-Newton on the planar pose), re-selecting them each step.
+    std::vector<bool> in;
+    Eigen::Matrix3d info = Eigen::Matrix3d::Zero();
+    for (int it = 0; it <= p.refine_iterations; ++it)
+    {
+        countInliers(ms, best, gate2, &in);
+        Eigen::Matrix3d H = Eigen::Matrix3d::Zero();
+        Eigen::Vector3d g = Eigen::Vector3d::Zero();
+        for (size_t i = 0; i < n; ++i)
+        {
+            if (!in[i]) continue;
+            Eigen::Vector3d e;
+            Eigen::Matrix3d W, J;
+            residual2(ms[i], best, &e, &W, &J);
+            H += J.transpose() * W * J;
+            g += J.transpose() * W * e;
+        }
+        info = H;
+        if (it == p.refine_iterations) break;
+        const Eigen::LDLT<Eigen::Matrix3d> ldlt(H);
+        if (ldlt.info() != Eigen::Success || !(std::abs(H.determinant()) > 1e-12)) break;
+        best += ldlt.solve(g);
+        best[2] = std::atan2(std::sin(best[2]), std::cos(best[2]));
+    }
+    out.inliers = countInliers(ms, best, gate2, &out.inlier);
+    out.pose = best;
+    if (std::abs(info.determinant()) > 1e-12) out.cov = info.inverse();
+    out.confirmed = out.inliers >= need;
+    return out;
+}
+
+}  // namespace dekf::backend

@@ -142,6 +142,185 @@ TEST(RgbdEvaluation, DetectionPrecisionAndRecallOnHandMadeEvents)
     EXPECT_TRUE(std::isnan(m.ingoing.recall()));
 }
 
+namespace
+{
+/// Hand-made input of the per-object tests: object 10 moved at frame 20 with landmarks
+/// 100..109 mapped before (all eligible at the old place, 100..103 at the new place), and a
+/// wall (label 3) with landmarks 200..209; every landmark re-observed.
+struct ObjectCase
+{
+    std::vector<sim::GtMove> moves;
+    std::vector<app::MoveVisibility> vis;
+    std::map<core::LandmarkId, app::LandmarkTruthTrack> tracks;
+    std::vector<size_t> step_frame;
+    std::vector<core::StateEvent> events;
+    ObjectCase()
+    {
+        moves.resize(1);
+        moves[0].frame = 20;
+        moves[0].object_id = 10;
+        moves[0].action = "move";
+        vis.resize(1);
+        vis[0].old_place_frames = 10;
+        vis[0].new_place_frames = 10;
+        vis[0].reobservable_landmarks = 4;
+        for (core::LandmarkId id = 100; id < 110; ++id)
+        {
+            add(id, 10, 5);
+            vis[0].old_place_landmarks.push_back(id);
+            if (id < 104) vis[0].new_place_landmarks.push_back(id);
+        }
+        for (core::LandmarkId id = 200; id < 210; ++id) add(id, 3, 0);
+        step_frame.resize(100);
+        for (size_t i = 0; i < step_frame.size(); ++i) step_frame[i] = i;
+    }
+    void add(core::LandmarkId id, uint16_t label, size_t first)
+    {
+        app::LandmarkTruthTrack t;
+        t.label = label;
+        t.first_frame = first;
+        t.n_total = 5;
+        tracks[id] = t;
+    }
+    /// Events of kind `to` at step `step` on landmarks first .. first + n - 1.
+    void events_on(core::LandmarkId first, size_t n, core::LandmarkState to, size_t step)
+    {
+        for (core::LandmarkId id = first; id < first + static_cast<core::LandmarkId>(n); ++id)
+        {
+            core::StateEvent e;
+            e.step = step;
+            e.id = id;
+            e.from = core::LandmarkState::Existing;
+            e.to = to;
+            events.push_back(e);
+        }
+    }
+    app::RgbdDetection run(const std::map<uint16_t, size_t>& untracked = {}) const
+    {
+        return app::evaluateRgbdDetections(tracks, moves, vis, events, step_frame, 5, {}, 3,
+                                           untracked);
+    }
+};
+}  // namespace
+
+TEST(RgbdEvaluation, ObjectFoundOutgoingWhenMostOfItsLandmarksGotCorrectEvents)
+{
+    using core::LandmarkState;
+    // 6 of the 10 eligible landmarks: found; only events on the changed object: precision 1.
+    ObjectCase six;
+    six.events_on(100, 6, LandmarkState::Outgoing, 30);
+    const auto d6 = six.run();
+    EXPECT_EQ(d6.outgoing_objects.expected, 1u);
+    EXPECT_EQ(d6.outgoing_objects.found, 1u);
+    EXPECT_EQ(d6.outgoing_objects.declared, 1u);
+    EXPECT_EQ(d6.outgoing_objects.declared_wrong, 0u);
+    EXPECT_DOUBLE_EQ(d6.outgoing_objects.precision(), 1.0);
+    EXPECT_DOUBLE_EQ(d6.outgoing_objects.recall(), 1.0);
+    EXPECT_EQ(d6.false_dynamic_objects, 0u);
+    // The per-move recall of before ("one landmark is enough") is unchanged.
+    EXPECT_EQ(d6.outgoing.found, 1u);
+
+    // 4 of 10, and 5 of 10 (half is not most): not found, nothing declared.
+    for (size_t n : {4u, 5u})
+    {
+        ObjectCase few;
+        few.events_on(100, n, LandmarkState::Outgoing, 30);
+        const auto d = few.run();
+        EXPECT_EQ(d.outgoing_objects.expected, 1u) << n;
+        EXPECT_EQ(d.outgoing_objects.found, 0u) << n;
+        EXPECT_EQ(d.outgoing_objects.declared, 0u) << n;
+        EXPECT_DOUBLE_EQ(d.outgoing_objects.recall(), 0.0) << n;
+        EXPECT_TRUE(std::isnan(d.outgoing_objects.precision())) << n;
+        EXPECT_EQ(d.outgoing.found, 1u) << n;  // per move: found by one landmark
+    }
+
+    // Events before the move are wrong: they do not make the object found.
+    ObjectCase early;
+    early.events_on(100, 8, LandmarkState::Outgoing, 10);
+    const auto de = early.run();
+    EXPECT_EQ(de.outgoing_objects.found, 0u);
+    // ... but most of its re-observed landmarks got a wrong event: a wrong declaration of a
+    // changed object (not a false dynamic object: the object does change).
+    EXPECT_EQ(de.outgoing_objects.declared, 1u);
+    EXPECT_EQ(de.outgoing_objects.declared_wrong, 1u);
+    EXPECT_DOUBLE_EQ(de.outgoing_objects.precision(), 0.0);
+    EXPECT_EQ(de.false_dynamic_objects, 0u);
+
+    // Fewer eligible landmarks than rgbd_min_reobservable_landmarks (3): not expected, but
+    // a declaration when both got events.
+    ObjectCase two;
+    two.vis[0].old_place_landmarks = {100, 101};
+    two.events_on(100, 2, LandmarkState::Outgoing, 30);
+    const auto d2 = two.run();
+    EXPECT_EQ(d2.outgoing_objects.expected, 0u);
+    EXPECT_EQ(d2.outgoing_objects.declared, 1u);
+    EXPECT_DOUBLE_EQ(d2.outgoing_objects.precision(), 1.0);
+    EXPECT_TRUE(std::isnan(d2.outgoing_objects.recall()));
+}
+
+TEST(RgbdEvaluation, ObjectFoundIngoingWhenMostOfItsReobservableLandmarksGotCorrectEvents)
+{
+    using core::LandmarkState;
+    ObjectCase three;  // 3 of the 4 re-observable landmarks at the new place
+    three.events_on(100, 3, LandmarkState::Ingoing, 40);
+    const auto d3 = three.run();
+    EXPECT_EQ(d3.ingoing_objects.expected, 1u);
+    EXPECT_EQ(d3.ingoing_objects.found, 1u);
+    EXPECT_DOUBLE_EQ(d3.ingoing_objects.precision(), 1.0);
+    ObjectCase two;  // 2 of 4: half, not found
+    two.events_on(100, 2, LandmarkState::Ingoing, 40);
+    const auto d2 = two.run();
+    EXPECT_EQ(d2.ingoing_objects.found, 0u);
+    EXPECT_EQ(d2.ingoing_objects.declared, 0u);
+    // Events on landmarks that were not re-observable do not count towards the rule.
+    ObjectCase others;
+    others.events_on(104, 6, LandmarkState::Ingoing, 40);
+    EXPECT_EQ(others.run().ingoing_objects.found, 0u);
+    // Not at the new place: not correct, not found.
+    ObjectCase off = three;
+    const auto d_off = app::evaluateRgbdDetections(
+        off.tracks, off.moves, off.vis, off.events, off.step_frame, 5,
+        [](core::LandmarkId, size_t) { return false; }, 3);
+    EXPECT_EQ(d_off.ingoing_objects.found, 0u);
+}
+
+TEST(RgbdEvaluation, UnchangedWallDeclaredByMostOfItsLandmarksIsOneFalseDynamicObject)
+{
+    using core::LandmarkState;
+    ObjectCase wall;
+    wall.events_on(100, 6, LandmarkState::Outgoing, 30);  // the moved object: right
+    wall.events_on(200, 6, LandmarkState::Outgoing, 30);  // 6 of the wall's 10: declared
+    wall.events_on(200, 7, LandmarkState::Ingoing, 50);   // and ingoing: still one surface
+    const auto d = wall.run();
+    EXPECT_EQ(d.false_dynamic_objects, 1u);
+    EXPECT_EQ(d.outgoing_objects.declared, 2u);
+    EXPECT_EQ(d.outgoing_objects.declared_wrong, 1u);
+    EXPECT_DOUBLE_EQ(d.outgoing_objects.precision(), 0.5);
+    EXPECT_EQ(d.ingoing_objects.declared_wrong, 1u);
+    EXPECT_DOUBLE_EQ(d.ingoing_objects.precision(), 0.0);
+
+    // 5 of 10 is not most; neither are 6 when 5 more re-observed wall landmarks were dropped
+    // from the tracks (6 of 15).
+    ObjectCase half;
+    half.events_on(200, 5, LandmarkState::Outgoing, 30);
+    EXPECT_EQ(half.run().false_dynamic_objects, 0u);
+    ObjectCase untracked;
+    untracked.events_on(200, 6, LandmarkState::Outgoing, 30);
+    EXPECT_EQ(untracked.run().false_dynamic_objects, 1u);
+    EXPECT_EQ(untracked.run({{3, 5}}).false_dynamic_objects, 0u);
+    // Landmarks seen once are not re-observed: 6 wall landmarks with events of 6 re-observed.
+    ObjectCase once;
+    for (core::LandmarkId id = 206; id < 210; ++id) once.tracks[id].n_total = 1;
+    once.events_on(200, 4, LandmarkState::Outgoing, 30);  // 4 of the 6 re-observed
+    EXPECT_EQ(once.run().false_dynamic_objects, 1u);
+    // No events at all: nothing declared, precision undefined.
+    const auto none = ObjectCase().run();
+    EXPECT_EQ(none.false_dynamic_objects, 0u);
+    EXPECT_EQ(none.outgoing_objects.declared, 0u);
+    EXPECT_TRUE(std::isnan(none.outgoing_objects.precision()));
+    EXPECT_DOUBLE_EQ(none.outgoing_objects.recall(), 0.0);
+}
+
 TEST(RgbdEvaluation, EvaluationKeysAreValidated)
 {
     app::EvaluationParams p;

@@ -79,6 +79,18 @@ double DetectionCounts::recall() const
                     : std::numeric_limits<double>::quiet_NaN();
 }
 
+double ObjectDetectionCounts::precision() const
+{
+    return declared ? static_cast<double>(declared - declared_wrong) / static_cast<double>(declared)
+                    : std::numeric_limits<double>::quiet_NaN();
+}
+
+double ObjectDetectionCounts::recall() const
+{
+    return expected ? static_cast<double>(found) / static_cast<double>(expected)
+                    : std::numeric_limits<double>::quiet_NaN();
+}
+
 namespace
 {
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();

@@ -22,6 +22,9 @@ constexpr size_t kNoFrame = static_cast<size_t>(-1);
 /// Times in the ground-truth files and the rawlog agree to 1e-9 s; rows "at" a frame time are
 /// compared with this tolerance.
 constexpr double kRowTimeTolerance_s = 1e-6;
+/// A true ray that ends this much nearer than a landmark's place hit an occluder (the same
+/// tolerance as the surface test of the re-observable landmarks at a new place).
+constexpr double kOccluderMargin_m = 0.03;
 
 bool changes(const sim::GtMove& m)
 {
@@ -130,7 +133,8 @@ RgbdDetection evaluateRgbdDetections(
     const std::vector<sim::GtMove>& moves, const std::vector<MoveVisibility>& visibility,
     const std::vector<core::StateEvent>& events, const std::vector<size_t>& step_frame,
     int min_visible_frames,
-    const std::function<bool(core::LandmarkId, size_t)>& ingoing_at_new_place, int min_reobservable)
+    const std::function<bool(core::LandmarkId, size_t)>& ingoing_at_new_place, int min_reobservable,
+    const std::map<uint16_t, size_t>& reobserved_untracked)
 {
     if (visibility.size() != moves.size())
         throw std::invalid_argument("evaluateRgbdDetections: one visibility per move expected");
@@ -144,6 +148,10 @@ RgbdDetection evaluateRgbdDetections(
 
     std::vector<bool> found_out(moves.size(), false), found_in(moves.size(), false);
     std::set<core::LandmarkId> lm_out, lm_in;
+    // Per object: the landmarks with a correct event in each change's window, and the landmarks
+    // with a wrong event, per kind.
+    std::vector<std::set<core::LandmarkId>> win_out(moves.size()), win_in(moves.size());
+    std::set<core::LandmarkId> wrong_out, wrong_in;
     for (const auto& e : events)
     {
         const bool out = e.to == core::LandmarkState::Outgoing;
@@ -162,10 +170,15 @@ RgbdDetection evaluateRgbdDetections(
                 if (it->second.first_frame >= m.frame) continue;
                 if (in && ingoing_at_new_place && !ingoing_at_new_place(e.id, j)) continue;
                 ok = true;
-                if (f < window_end[j]) (out ? found_out : found_in)[j] = true;
+                if (f < window_end[j])
+                {
+                    (out ? found_out : found_in)[j] = true;
+                    (out ? win_out : win_in)[j].insert(e.id);
+                }
             }
         (ok ? c.correct : c.wrong)++;
         if (ok) (out ? lm_out : lm_in).insert(e.id);
+        if (!ok) (out ? wrong_out : wrong_in).insert(e.id);
     }
 
     std::set<core::LandmarkId> moved;
@@ -204,6 +217,58 @@ RgbdDetection evaluateRgbdDetections(
         d.moved_landmarks_outgoing += lm_out.count(id);
         d.moved_landmarks_ingoing += lm_in.count(id);
     }
+
+    // Per object. "Most" is strictly more than half.
+    const auto most = [](size_t n, size_t of) { return of > 0 && 2 * n > of; };
+    const size_t min_eligible = static_cast<size_t>(std::max(1, min_reobservable));
+    for (size_t j = 0; j < moves.size(); ++j)
+        for (const bool out : {true, false})
+        {
+            const auto& m = moves[j];
+            if (out ? !changes(m) : m.action != "move") continue;
+            const auto& eligible =
+                out ? visibility[j].old_place_landmarks : visibility[j].new_place_landmarks;
+            const auto& hit = (out ? win_out : win_in)[j];
+            size_t n = 0;
+            for (auto id : eligible) n += hit.count(id);
+            auto& c = out ? d.outgoing_objects : d.ingoing_objects;
+            const bool declared = most(n, eligible.size());
+            if (declared) ++c.declared;
+            if (eligible.size() >= min_eligible)
+            {
+                ++c.expected;
+                if (declared) ++c.found;
+            }
+        }
+    // Surfaces declared by wrong events: re-observed landmarks per label, and those of them with
+    // a wrong event of each kind.
+    std::map<uint16_t, size_t> reobserved = reobserved_untracked, bad_out, bad_in;
+    for (const auto& [id, t] : tracks)
+    {
+        if (t.n_total < 2) continue;
+        ++reobserved[t.label];
+        bad_out[t.label] += wrong_out.count(id);
+        bad_in[t.label] += wrong_in.count(id);
+    }
+    std::set<uint16_t> changing;
+    for (const auto& m : moves)
+        if (changes(m)) changing.insert(m.object_id);
+    std::set<uint16_t> false_dynamic;
+    for (const auto& [label, n] : reobserved)
+    {
+        if (label == sim::label::kNone) continue;
+        for (const bool out : {true, false})
+        {
+            const auto& bad = out ? bad_out : bad_in;
+            const auto it = bad.find(label);
+            if (it == bad.end() || !most(it->second, n)) continue;
+            auto& c = out ? d.outgoing_objects : d.ingoing_objects;
+            ++c.declared;
+            ++c.declared_wrong;
+            if (!changing.count(label)) false_dynamic.insert(label);
+        }
+    }
+    d.false_dynamic_objects = false_dynamic.size();
     return d;
 }
 
@@ -388,16 +453,23 @@ void RgbdEvaluator::observe(const core::Step& step, const std::vector<core::Land
     }
 }
 
-void RgbdEvaluator::retain(const std::vector<core::LandmarkEstimate>& alive)
+void RgbdEvaluator::retain(const std::vector<core::LandmarkEstimate>& alive,
+                           const std::vector<core::StateEvent>& events)
 {
     std::set<core::LandmarkId> ids;
     for (const auto& l : alive) ids.insert(l.id);
+    for (const auto& e : events)
+        if (e.to == core::LandmarkState::Ingoing || e.to == core::LandmarkState::Outgoing)
+            ids.insert(e.id);
     for (auto it = tracks_.begin(); it != tracks_.end();)
     {
         const uint16_t lab = it->second.label;
         const bool changing = lab < object_changes_.size() && object_changes_[lab];
         if (!changing && !ids.count(it->first))
+        {
+            if (it->second.n_total >= 2) ++reobserved_dropped_[lab];
             it = tracks_.erase(it);
+        }
         else
             ++it;
     }
@@ -521,11 +593,58 @@ std::vector<MoveVisibility> RgbdEvaluator::visibility(size_t last_frame)
                     sim::SurfaceHit hit;
                     const Eigen::Vector3d dir = -to_cam.normalized();
                     if (!scene_->castRay(cp.p, dir, hit) || hit.label != m.object_id ||
-                        std::abs(static_cast<double>(hit.t) - to_cam.norm()) > 0.03)
+                        std::abs(static_cast<double>(hit.t) - to_cam.norm()) > kOccluderMargin_m)
                         continue;
                     ++seen;
                 }
-                if (seen >= N) ++vis[j].reobservable_landmarks;
+                if (seen >= N)
+                {
+                    ++vis[j].reobservable_landmarks;
+                    vis[j].new_place_landmarks.push_back(id);
+                }
+            }
+        }
+
+        // Outgoing, by landmark: each landmark of a changed object at its old true place must
+        // be in view, seen within the re-identification angle and not hidden behind something
+        // nearer (the object is gone from there), in N frames before the object's next change.
+        for (size_t j = 0; j < moves.size(); ++j)
+        {
+            const auto& m = moves[j];
+            if (!changes(m) || !std::isfinite(m.from[0])) continue;
+            size_t end = last_frame;
+            for (const auto& k : moves)
+                if (k.object_id == m.object_id && k.frame > m.frame)
+                    end = std::min(end, k.frame - 1);
+            const Eigen::Isometry3d T_old = objectFrame(m.from[0], m.from[1], m.from[2], m.from[3]);
+            for (const auto& [id, tr] : tracks_)
+            {
+                if (tr.label != m.object_id || tr.first_frame >= m.frame || tr.n_on_label == 0)
+                    continue;
+                const Eigen::Vector3d pw = T_old * (tr.sum_local / double(tr.n_on_label));
+                const Eigen::Vector3d vw = T_old.linear() * tr.sum_view_local.normalized();
+                size_t seen = 0;
+                for (size_t f = m.frame; f <= end && f < gt_.camera.size() && seen < N; ++f)
+                {
+                    const auto& cp = gt_.camera[f];
+                    const Eigen::Vector3d pc = cp.q.toRotationMatrix().transpose() * (pw - cp.p);
+                    if (pc.z() < p_.rgbd_min_view_depth_m || pc.z() > p_.rgbd_max_view_depth_m)
+                        continue;
+                    const double u = cam_.fx * pc.x() / pc.z() + cam_.cx;
+                    const double v = cam_.fy * pc.y() / pc.z() + cam_.cy;
+                    const double mg = p_.rgbd_view_margin_px;
+                    if (u < mg || v < mg || u > cam_.width - 1 - mg || v > cam_.height - 1 - mg)
+                        continue;
+                    const Eigen::Vector3d to_cam = cp.p - pw;
+                    if (to_cam.normalized().dot(vw) < cos_max) continue;
+                    setSceneAt(gt_.frames[f].time_s);
+                    sim::SurfaceHit hit;
+                    if (scene_->castRay(cp.p, -to_cam.normalized(), hit) &&
+                        static_cast<double>(hit.t) < to_cam.norm() - kOccluderMargin_m)
+                        continue;
+                    ++seen;
+                }
+                if (seen >= N) vis[j].old_place_landmarks.push_back(id);
             }
         }
     }
@@ -624,7 +743,7 @@ RgbdEvaluation RgbdEvaluator::finish(const std::vector<StepRecord>& steps,
     };
     ev.detection = evaluateRgbdDetections(tracks_, gt_.moves, vis, events, step_frame_,
                                           p_.rgbd_min_visible_frames, at_new_place,
-                                          p_.rgbd_min_reobservable_landmarks);
+                                          p_.rgbd_min_reobservable_landmarks, reobserved_dropped_);
 
     // Map contamination: static-map points inside a changed object's true volume, at its old
     // or at its new place.

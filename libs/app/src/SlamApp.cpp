@@ -577,7 +577,7 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
         {
             const auto e0 = Clock::now();
             rgbd->observe(step, backend->associations());
-            if (res.steps.size() % 256 == 0) rgbd->retain(backend->landmarks());
+            if (res.steps.size() % 256 == 0) rgbd->retain(backend->landmarks(), res.events);
             res.evaluation_s += since(e0);
         }
 #endif
@@ -672,6 +672,10 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
             .set("anchor_offset_m", rv.anchor_offset_m);
         have_extra = true;
         fig.map_contamination = rv.contamination.fraction();
+        fig.has_objects = true;
+        fig.ingoing_objects = rv.detection.ingoing_objects;
+        fig.outgoing_objects = rv.detection.outgoing_objects;
+        fig.false_dynamic_objects = rv.detection.false_dynamic_objects;
     }
 #endif
     res.evaluation_s += since(te);
@@ -734,7 +738,23 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
 
     core::JsonObject j = summaryJson(res, ev, gt ? gt->origin : "");
     if (have_extra) j.set("rgbd_evaluation", extra);
-    if (have_extra) j.set("map_contamination", fig.map_contamination);
+    if (have_extra)
+    {
+        j.set("map_contamination", fig.map_contamination);
+        // Per object (docs/apps.md, "Detections per object").
+        for (const bool out : {false, true})
+        {
+            const ObjectDetectionCounts& c = out ? fig.outgoing_objects : fig.ingoing_objects;
+            const std::string k = out ? "outgoing_objects_" : "ingoing_objects_";
+            j.set(k + "expected", c.expected);
+            j.set(k + "found", c.found);
+            j.set(k + "declared", c.declared);
+            j.set(k + "declared_wrong", c.declared_wrong);
+            j.set((out ? "outgoing" : "ingoing") + std::string("_object_precision"), c.precision());
+            j.set((out ? "outgoing" : "ingoing") + std::string("_object_recall"), c.recall());
+        }
+        j.set("false_dynamic_objects", fig.false_dynamic_objects);
+    }
     addCameraMetrics(res, rawlog_path, pl.eval_params.max_time_difference_s, j);
     j.set("rawlog", rawlog_path);
     j.set("config", config_path);
@@ -754,7 +774,10 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
         fig.ingoing_recall = ev->ingoing.recall();
         fig.outgoing_precision = ev->outgoing.precision();
         fig.outgoing_recall = ev->outgoing.recall();
+        fig.ingoing = ev->ingoing;
+        fig.outgoing = ev->outgoing;
     }
+    fig.runtime_s = res.runtime_s;
     if (!quiet)
     {
         std::printf("dekf-slam: %zu frames in %.3f s (%.1f fps, %s), outputs in %s\n",

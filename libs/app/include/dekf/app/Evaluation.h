@@ -76,6 +76,25 @@ struct DetectionCounts
     double recall() const;     ///< NaN without expected detections
 };
 
+/// Change detection per object, one kind (ingoing or outgoing); definitions in docs/apps.md.
+struct ObjectDetectionCounts
+{
+    /// Changes (rows of gt_moves.csv; moves and removals for outgoing, moves for ingoing) with at
+    /// least max(1, rgbd_min_reobservable_landmarks) eligible landmarks (RGB-D evaluation,
+    /// MoveVisibility in RgbdEvaluation.h).
+    size_t expected = 0;
+    /// ... of them found: more than half of the eligible landmarks got a correct event of the
+    /// kind in the change's window [change frame, the object's next change).
+    size_t found = 0;
+    /// Declared groups: changes found by the rule above (expected or not), plus surfaces
+    /// (objects, walls, floor, ceiling) on which more than half of the re-observed landmarks
+    /// got a wrong event of the kind.
+    size_t declared = 0;
+    size_t declared_wrong = 0;  ///< ... of them by wrong events
+    double precision() const;   ///< (declared - declared_wrong) / declared; NaN when none
+    double recall() const;      ///< found / expected; NaN when none expected
+};
+
 struct Evaluation
 {
     size_t matched_steps = 0;

@@ -72,6 +72,14 @@ struct MoveVisibility
     /// in >= rgbd_min_visible_frames frames: in the image and depth range, not occluded, and
     /// seen within rgbd_reidentify_angle_deg of the mean direction they were mapped from.
     size_t reobservable_landmarks = 0;
+    /// The landmarks counted in `reobservable_landmarks` (per-object ingoing).
+    std::vector<core::LandmarkId> new_place_landmarks;
+    /// Landmarks of the object mapped before the change (move or removal) that would have been
+    /// re-observed at the old place had the object stayed: their old true position is in the
+    /// image and depth range, seen within rgbd_reidentify_angle_deg of the directions they were
+    /// mapped from, and not occluded (the true ray hits nothing nearer than it) in
+    /// >= rgbd_min_visible_frames frames before the object's next change (per-object outgoing).
+    std::vector<core::LandmarkId> old_place_landmarks;
 };
 
 /// Change-detection figures of an RGB-D run.
@@ -85,6 +93,12 @@ struct RgbdDetection
     /// Moves seen at the new place but with too few re-observable landmarks (no ingoing
     /// expected; MoveVisibility::reobservable_landmarks).
     size_t ingoing_not_reobservable = 0;
+    /// Per object (docs/apps.md): a change is found when most of its eligible landmarks got a
+    /// correct event.
+    ObjectDetectionCounts ingoing_objects, outgoing_objects;
+    /// Surfaces that never move or disappear (walls, floor, ceiling, objects without a move or
+    /// removal) declared ingoing or outgoing (each counted once).
+    size_t false_dynamic_objects = 0;
 };
 
 /// Change detection from the landmark tracks, the moves, their visibility (same order as
@@ -100,14 +114,19 @@ struct RgbdDetection
 ///    `min_reobservable` of its mapped landmarks re-observable there;
 ///  - with `ingoing_at_new_place` (landmark, move index), an ingoing event is correct only when
 ///    it also says the landmark's estimate lies at the object's new place (a wrong descriptor
-///    match with a landmark of the moved object is not a detection).
+///    match with a landmark of the moved object is not a detection);
+///  - per object: a change is found when more than half of its eligible landmarks
+///    (MoveVisibility::old_place_landmarks / new_place_landmarks) got a correct event of the
+///    kind in its window; a surface label is falsely declared when more than half of its
+///    re-observed landmarks (LandmarkTruthTrack::n_total >= 2, plus `reobserved_untracked` of
+///    that label: re-observed landmarks whose tracks were dropped) got a wrong event of the kind.
 RgbdDetection evaluateRgbdDetections(
     const std::map<core::LandmarkId, LandmarkTruthTrack>& tracks,
     const std::vector<sim::GtMove>& moves, const std::vector<MoveVisibility>& visibility,
     const std::vector<core::StateEvent>& events, const std::vector<size_t>& step_frame,
     int min_visible_frames,
     const std::function<bool(core::LandmarkId, size_t)>& ingoing_at_new_place = {},
-    int min_reobservable = 0);
+    int min_reobservable = 0, const std::map<uint16_t, size_t>& reobserved_untracked = {});
 
 /// A changed object's true volume (at its old or at its new place).
 struct ChangedVolume
@@ -176,8 +195,11 @@ class RgbdEvaluator
     /// landmark (`associations`: same order as step.observations, kNoId = unused).
     void observe(const core::Step& step, const std::vector<core::LandmarkId>& associations);
     /// Drops the tracks of landmarks not in `alive`, except those on objects that change
-    /// (their events and landmark-level counts need them). Keeps memory bounded on long runs.
-    void retain(const std::vector<core::LandmarkEstimate>& alive);
+    /// (their events and landmark-level counts need them) and those with an ingoing or outgoing
+    /// event in `events` (per-object precision needs their surface). Keeps memory bounded on
+    /// long runs; the dropped re-observed landmarks are still counted per surface.
+    void retain(const std::vector<core::LandmarkEstimate>& alive,
+                const std::vector<core::StateEvent>& events = {});
 
     /// Evaluates the run.
     RgbdEvaluation finish(const std::vector<StepRecord>& steps,
@@ -211,6 +233,8 @@ class RgbdEvaluator
     std::map<core::LandmarkId, LandmarkTruthTrack> tracks_;
     size_t obs_total_ = 0, obs_off_label_ = 0;
     std::vector<bool> object_changes_;  ///< per object index: some move/removal in the truth
+    /// Per surface label: re-observed landmarks (n_total >= 2) whose tracks retain() dropped.
+    std::map<uint16_t, size_t> reobserved_dropped_;
     // Label image cache (one frame).
     long label_frame_ = -1;
     std::vector<uint16_t> label_buf_;

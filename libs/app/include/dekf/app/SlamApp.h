@@ -119,6 +119,14 @@ struct RunFigures
     double ingoing_recall = std::numeric_limits<double>::quiet_NaN();
     double outgoing_precision = std::numeric_limits<double>::quiet_NaN();
     double outgoing_recall = std::numeric_limits<double>::quiet_NaN();
+    double runtime_s = 0;  ///< pipeline time (summary.json runtime_s)
+    /// Per-event counts (zero without ground truth).
+    DetectionCounts ingoing, outgoing;
+    /// RGB-D evaluation only (has_objects): per-object change detection and the surfaces that
+    /// never change but were declared (summary.json keys of the same names).
+    bool has_objects = false;
+    ObjectDetectionCounts ingoing_objects, outgoing_objects;
+    size_t false_dynamic_objects = 0;
 };
 
 /// Progress of a run read by another thread (batch progress line).

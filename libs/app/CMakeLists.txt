@@ -6,6 +6,7 @@ dekf_add_library(dekf_app
     src/BatchRunner.cpp
     src/SimulateApp.cpp
     src/ExperimentApp.cpp
+    src/RgbdStudy.cpp
     src/ImportApp.cpp
   DEPS
     dekf_core dekf_frontend dekf_backend dekf_mapping dekf_simulation Threads::Threads

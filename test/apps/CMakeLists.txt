@@ -21,3 +21,10 @@ if(TARGET dekf_frontend_rgbd)
   target_include_directories(test_import_tum PRIVATE ${OpenCV_INCLUDE_DIRS})
   add_dependencies(test_import_tum dekf-import)
 endif()
+# Issue 12: the RGB-D study (dekf-experiment, [experiment] kind = rgbd) on two seeds of the small
+# scene: results.csv, report.json/md, same seeds give the same results, bad input. About a minute
+# on 2 cores (two studies of 4 runs).
+if(TARGET dekf_simulation_rgbd AND TARGET dekf_frontend_rgbd)
+  dekf_add_test(test_rgbd_study SOURCES test_rgbd_study.cpp DEPS dekf_core dekf_test_support LABEL integration)
+  add_dependencies(test_rgbd_study dekf-experiment)
+endif()

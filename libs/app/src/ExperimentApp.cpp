@@ -1,4 +1,5 @@
 #include <dekf/app/ExperimentApp.h>
+#include <dekf/app/RgbdStudy.h>
 #include <dekf/app/SlamApp.h>
 #include <dekf/backend/DynamicEkfBackend.h>
 #include <dekf/core/CommandLine.h>
@@ -13,6 +14,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <map>
@@ -87,6 +89,10 @@ std::vector<ExperimentRow> ExperimentApp::run(const std::string& config_path,
     const core::Config cfg = core::Config::fromFile(config_path, overrides);
     ExperimentParams ep;
     ep.load(cfg, "experiment");
+    // kind = rgbd is RgbdStudy's (main() dispatches); read only when given, so that the
+    // effective config of the 2-D study is unchanged.
+    if (cfg.hasKey("experiment", "kind"))
+        cfg.getChoice("experiment", "kind", "paper2d", {"paper2d"});
     cfg.getChoice("simulation", "mode", "landmarks2d", {"landmarks2d"});
     cfg.getInt("simulation", "seed", 1);  // per-run seeds come from [experiment]
     sim::LandmarkSimParams sp;
@@ -522,13 +528,45 @@ int ExperimentApp::main(int argc, const char* const* argv)
 {
     try
     {
-        core::CommandLine cl("dekf-experiment",
-                             "Monte Carlo study over seeds, policies and moved landmarks.");
+        core::CommandLine cl(
+            "dekf-experiment",
+            "Monte Carlo study: the 2-D paper study over seeds, policies and moved landmarks, or "
+            "with [experiment] kind = rgbd the RGB-D study over random scenes and policies.");
         cl.addOption("config", "FILE.ini", "study configuration", true);
-        cl.addOption("out", "DIR", "output folder (created)", true);
+        cl.addOption("out", "DIR",
+                     "output folder (created; required for the 2-D study; RGB-D study default: "
+                     "results/<config stem>)");
         cl.addOption("set", "section.key=value", "override an INI key", false, true);
         cl.addFlag("quiet", "print nothing but errors");
         if (!cl.parse(argc, argv)) return 0;
+        const auto peek = core::Config::fromFile(cl.get("config"), cl.getAll("set"));
+        if (RgbdStudy::selected(peek))
+        {
+            const std::string out =
+                cl.has("out")
+                    ? cl.get("out")
+                    : "results/" + std::filesystem::path(cl.get("config")).stem().string();
+            const auto rows =
+                RgbdStudy().run(cl.get("config"), out, cl.getAll("set"), cl.has("quiet"));
+            size_t failed = 0;
+            for (const auto& r : rows)
+                if (!r.ok)
+                {
+                    if (failed == 0)
+                        std::cerr << "dekf-experiment: error: seed " << r.seed << ", " << r.policy
+                                  << ": " << r.error << "\n";
+                    ++failed;
+                }
+            if (failed)
+            {
+                std::cerr << "dekf-experiment: " << failed << " of " << rows.size()
+                          << " runs failed (see " << out << "/results.csv)\n";
+                return 1;
+            }
+            return 0;
+        }
+        if (!cl.has("out"))
+            throw core::CommandLineError("missing required option --out\n" + cl.usage());
         run(cl.get("config"), cl.get("out"), cl.getAll("set"), cl.has("quiet"));
         return 0;
     }

@@ -221,6 +221,7 @@ RgbdDetection evaluateRgbdDetections(
     // Per object. "Most" is strictly more than half.
     const auto most = [](size_t n, size_t of) { return of > 0 && 2 * n > of; };
     const size_t min_eligible = static_cast<size_t>(std::max(1, min_reobservable));
+    d.changes.resize(moves.size());
     for (size_t j = 0; j < moves.size(); ++j)
         for (const bool out : {true, false})
         {
@@ -231,6 +232,9 @@ RgbdDetection evaluateRgbdDetections(
             const auto& hit = (out ? win_out : win_in)[j];
             size_t n = 0;
             for (auto id : eligible) n += hit.count(id);
+            (out ? d.changes[j].outgoing_eligible : d.changes[j].ingoing_eligible) =
+                eligible.size();
+            (out ? d.changes[j].outgoing_with_event : d.changes[j].ingoing_with_event) = n;
             auto& c = out ? d.outgoing_objects : d.ingoing_objects;
             const bool declared = most(n, eligible.size());
             if (declared) ++c.declared;
@@ -298,6 +302,7 @@ RgbdEvaluator::RgbdEvaluator(const std::string& rawlog_path, const EvaluationPar
     uint16_t max_id = 0;
     for (const auto& b : gt_.objects) max_id = std::max(max_id, b.object_id);
     object_changes_.assign(max_id + 1u, false);
+    alive_at_change_.resize(gt_.moves.size());
     for (const auto& m : gt_.moves)
         if (changes(m) && m.object_id < object_changes_.size()) object_changes_[m.object_id] = true;
 }
@@ -453,6 +458,27 @@ void RgbdEvaluator::observe(const core::Step& step, const std::vector<core::Land
     }
 }
 
+bool RgbdEvaluator::wantsAlive(const core::Step& step) const
+{
+    const long f = frameOf(core::toSeconds(step.stamp));
+    if (f < 0) return false;
+    for (size_t j = 0; j < gt_.moves.size(); ++j)
+        if (!alive_at_change_[j] && gt_.moves[j].frame <= static_cast<size_t>(f)) return true;
+    return false;
+}
+
+void RgbdEvaluator::noteAlive(const core::Step& step,
+                              const std::vector<core::LandmarkEstimate>& alive)
+{
+    const long f = frameOf(core::toSeconds(step.stamp));
+    if (f < 0) return;
+    std::set<core::LandmarkId> ids;
+    for (const auto& l : alive) ids.insert(l.id);
+    for (size_t j = 0; j < gt_.moves.size(); ++j)
+        if (!alive_at_change_[j] && gt_.moves[j].frame <= static_cast<size_t>(f))
+            alive_at_change_[j] = ids;
+}
+
 void RgbdEvaluator::retain(const std::vector<core::LandmarkEstimate>& alive,
                            const std::vector<core::StateEvent>& events)
 {
@@ -600,7 +626,8 @@ std::vector<MoveVisibility> RgbdEvaluator::visibility(size_t last_frame)
                 if (seen >= N)
                 {
                     ++vis[j].reobservable_landmarks;
-                    vis[j].new_place_landmarks.push_back(id);
+                    if (!alive_at_change_[j] || alive_at_change_[j]->count(id))
+                        vis[j].new_place_landmarks.push_back(id);
                 }
             }
         }
@@ -621,6 +648,7 @@ std::vector<MoveVisibility> RgbdEvaluator::visibility(size_t last_frame)
             {
                 if (tr.label != m.object_id || tr.first_frame >= m.frame || tr.n_on_label == 0)
                     continue;
+                if (alive_at_change_[j] && !alive_at_change_[j]->count(id)) continue;
                 const Eigen::Vector3d pw = T_old * (tr.sum_local / double(tr.n_on_label));
                 const Eigen::Vector3d vw = T_old.linear() * tr.sum_view_local.normalized();
                 size_t seen = 0;

@@ -544,7 +544,18 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
     while (true)
     {
         const auto a = Clock::now();
+        double eval_before_s = 0;
         if (!frontend->next(step)) break;
+#ifdef DEKF_HAVE_RGBD_SIM
+        if (rgbd)
+        {
+            // The map just before a change (per-object detection; a few steps per run).
+            const auto e0 = Clock::now();
+            if (rgbd->wantsAlive(step)) rgbd->noteAlive(step, backend->landmarks());
+            eval_before_s = since(e0);
+            res.evaluation_s += eval_before_s;
+        }
+#endif
         const auto b = Clock::now();
         try
         {
@@ -557,7 +568,7 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
         const auto c = Clock::now();
         mapping->update(step, *backend);
         const auto d = Clock::now();
-        res.frontend_s += std::chrono::duration<double>(b - a).count();
+        res.frontend_s += std::chrono::duration<double>(b - a).count() - eval_before_s;
         res.backend_s += std::chrono::duration<double>(c - b).count();
         res.mapping_s += std::chrono::duration<double>(d - c).count();
         res.steps.push_back(makeStepRecord(step, backend->robot()));
@@ -669,7 +680,29 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
             .set("ingoing_not_reobservable", rv.detection.ingoing_not_reobservable)
             .set("ingoing_found", rv.detection.ingoing.found)
             .set("outgoing_found", rv.detection.outgoing.found)
-            .set("anchor_offset_m", rv.anchor_offset_m);
+            .set("anchor_offset_m", rv.anchor_offset_m)
+            .set("changes",
+                 [&]
+                 {
+                     // Per change: the landmarks the per-object rule looks at (eligible) and
+                     // those of them with a correct event in the change's window.
+                     core::JsonObject o;
+                     const auto& moves = rgbd->truth().moves;
+                     for (size_t k = 0; k < moves.size() && k < rv.detection.changes.size(); ++k)
+                     {
+                         const auto& c = rv.detection.changes[k];
+                         core::JsonObject e;
+                         e.set("object", moves[k].name)
+                             .set("action", moves[k].action)
+                             .set("frame", moves[k].frame)
+                             .set("outgoing_eligible", c.outgoing_eligible)
+                             .set("outgoing_with_event", c.outgoing_with_event)
+                             .set("ingoing_eligible", c.ingoing_eligible)
+                             .set("ingoing_with_event", c.ingoing_with_event);
+                         o.set(moves[k].event, e);
+                     }
+                     return o;
+                 }());
         have_extra = true;
         fig.map_contamination = rv.contamination.fraction();
         fig.has_objects = true;

@@ -18,6 +18,7 @@
 #include <map>
 #include <memory>
 #include <optional>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -72,9 +73,11 @@ struct MoveVisibility
     /// in >= rgbd_min_visible_frames frames: in the image and depth range, not occluded, and
     /// seen within rgbd_reidentify_angle_deg of the mean direction they were mapped from.
     size_t reobservable_landmarks = 0;
-    /// The landmarks counted in `reobservable_landmarks` (per-object ingoing).
+    /// The landmarks counted in `reobservable_landmarks` that were alive in the backend's map
+    /// just before the move (when recorded: RgbdEvaluator::noteAlive), for per-object ingoing.
     std::vector<core::LandmarkId> new_place_landmarks;
-    /// Landmarks of the object mapped before the change (move or removal) that would have been
+    /// Landmarks of the object mapped before the change (move or removal), alive in the
+    /// backend's map just before it (when recorded), that would have been
     /// re-observed at the old place had the object stayed: their old true position is in the
     /// image and depth range, seen within rgbd_reidentify_angle_deg of the directions they were
     /// mapped from, and not occluded (the true ray hits nothing nearer than it) in
@@ -96,6 +99,14 @@ struct RgbdDetection
     /// Per object (docs/apps.md): a change is found when most of its eligible landmarks got a
     /// correct event.
     ObjectDetectionCounts ingoing_objects, outgoing_objects;
+    /// Per change (same order as the moves): eligible landmarks and how many of them got a
+    /// correct event in its window (summary.json rgbd_evaluation.changes).
+    struct Change
+    {
+        size_t outgoing_eligible = 0, outgoing_with_event = 0;
+        size_t ingoing_eligible = 0, ingoing_with_event = 0;
+    };
+    std::vector<Change> changes;
     /// Surfaces that never move or disappear (walls, floor, ceiling, objects without a move or
     /// removal) declared ingoing or outgoing (each counted once).
     size_t false_dynamic_objects = 0;
@@ -194,6 +205,14 @@ class RgbdEvaluator
     /// Records the truth of the observations of `step` that the backend associated with a
     /// landmark (`associations`: same order as step.observations, kNoId = unused).
     void observe(const core::Step& step, const std::vector<core::LandmarkId>& associations);
+    /// True when `step` is the first step at or after a change (row of gt_moves.csv) whose
+    /// map is not yet recorded: the caller then gives the backend's landmarks to noteAlive()
+    /// before it processes the step.
+    bool wantsAlive(const core::Step& step) const;
+    /// Records `alive` (the backend's landmarks before `step`) for the changes at or before
+    /// the step's frame: the per-object rule only looks at landmarks alive when their object
+    /// changed (a landmark pruned or evicted before cannot get an event).
+    void noteAlive(const core::Step& step, const std::vector<core::LandmarkEstimate>& alive);
     /// Drops the tracks of landmarks not in `alive`, except those on objects that change
     /// (their events and landmark-level counts need them) and those with an ingoing or outgoing
     /// event in `events` (per-object precision needs their surface). Keeps memory bounded on
@@ -233,6 +252,8 @@ class RgbdEvaluator
     std::map<core::LandmarkId, LandmarkTruthTrack> tracks_;
     size_t obs_total_ = 0, obs_off_label_ = 0;
     std::vector<bool> object_changes_;  ///< per object index: some move/removal in the truth
+    /// Per change: the backend's landmarks just before it (noteAlive), when recorded.
+    std::vector<std::optional<std::set<core::LandmarkId>>> alive_at_change_;
     /// Per surface label: re-observed landmarks (n_total >= 2) whose tracks retain() dropped.
     std::map<uint16_t, size_t> reobserved_dropped_;
     // Label image cache (one frame).

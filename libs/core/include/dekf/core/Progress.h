@@ -5,6 +5,7 @@
 
 #include <chrono>
 #include <string>
+#include <utility>
 
 namespace dekf::core
 {
@@ -18,6 +19,8 @@ class Progress
     /// With an unknown total: `fraction` (0..1) of the input consumed gives the time left.
     void update(size_t done, double fraction);
     void finish();
+    /// Replaces the text before the counts (e.g. a second count: "3/20 scenes").
+    void setWhat(std::string what) { what_ = std::move(what); }
     static bool enabledByEnvironment();
 
    private:

@@ -1,0 +1,564 @@
+#include <dekf/app/RgbdStudy.h>
+#include <dekf/core/GroundTruth.h>
+#include <dekf/core/Json.h>
+#include <dekf/core/Progress.h>
+#include <dekf/core/Trajectory.h>
+#ifdef DEKF_HAVE_RGBD_SIM
+#include <dekf/simulation/rgbd/RgbdSimulator.h>
+#endif
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <map>
+#include <mutex>
+#include <set>
+#include <shared_mutex>
+#include <sstream>
+#include <stdexcept>
+#include <thread>
+
+namespace fs = std::filesystem;
+
+namespace dekf::app
+{
+namespace
+{
+constexpr const char* kSection = "experiment";
+/// Scene-config overrides in the study ini: `section.key = value` lines.
+constexpr const char* kSceneSection = "scene_overrides";
+const std::vector<std::string> kPolicies = {"dynamic", "gated", "as_new", "ignore", "naive"};
+
+std::string resolve(const std::string& base_dir, const std::string& p)
+{
+    if (p.empty() || fs::path(p).is_absolute() || base_dir.empty()) return p;
+    return (fs::path(base_dir) / p).lexically_normal().string();
+}
+
+std::string num(double v, const char* fmt = "%.6f")
+{
+    if (!std::isfinite(v)) return "";
+    char b[64];
+    std::snprintf(b, sizeof(b), fmt, v);
+    return b;
+}
+
+std::string fmt(double v, int prec = 4)
+{
+    if (!std::isfinite(v)) return "n/a";
+    char b[64];
+    std::snprintf(b, sizeof(b), "%.*f", prec, v);
+    return b;
+}
+
+std::string csvQuote(const std::string& s)
+{
+    if (s.find_first_of(",\"\n") == std::string::npos) return s;
+    std::string q = "\"";
+    for (char c : s) q += c == '"' ? std::string("\"\"") : std::string(1, c == '\n' ? ' ' : c);
+    return q + "\"";
+}
+
+std::string mdCell(const std::string& s)
+{
+    std::string o;
+    for (char c : s) o += c == '|' ? std::string("\\|") : std::string(1, c == '\n' ? ' ' : c);
+    return o;
+}
+
+double ratio(size_t a, size_t b)
+{
+    return b ? static_cast<double>(a) / static_cast<double>(b)
+             : std::numeric_limits<double>::quiet_NaN();
+}
+
+/// Counts of one policy summed over its successful runs (pooled ratios: sum, then divide).
+struct Pooled
+{
+    DetectionCounts in, out;
+    ObjectDetectionCounts in_obj, out_obj;
+    size_t false_dynamic = 0, runs = 0, failed = 0, ate_over_limit = 0;
+    double ate_max = std::numeric_limits<double>::quiet_NaN();
+    std::vector<double> ate, lm, cont, fdo;
+    void add(const RgbdStudyRow& r, double ate_limit)
+    {
+        if (!r.ok)
+        {
+            ++failed;
+            return;
+        }
+        const auto& f = r.fig;
+        ++runs;
+        auto sum = [](DetectionCounts& a, const DetectionCounts& b)
+        {
+            a.correct += b.correct;
+            a.wrong += b.wrong;
+            a.expected += b.expected;
+            a.found += b.found;
+        };
+        auto sumo = [](ObjectDetectionCounts& a, const ObjectDetectionCounts& b)
+        {
+            a.expected += b.expected;
+            a.found += b.found;
+            a.declared += b.declared;
+            a.declared_wrong += b.declared_wrong;
+        };
+        sum(in, f.ingoing);
+        sum(out, f.outgoing);
+        sumo(in_obj, f.ingoing_objects);
+        sumo(out_obj, f.outgoing_objects);
+        false_dynamic += f.false_dynamic_objects;
+        fdo.push_back(static_cast<double>(f.false_dynamic_objects));
+        if (std::isfinite(f.ate_rmse_m))
+        {
+            ate.push_back(f.ate_rmse_m);
+            if (!(ate_max >= f.ate_rmse_m)) ate_max = f.ate_rmse_m;
+            if (f.ate_rmse_m > ate_limit) ++ate_over_limit;
+        }
+        if (std::isfinite(f.landmark_error_mean_m)) lm.push_back(f.landmark_error_mean_m);
+        if (std::isfinite(f.map_contamination)) cont.push_back(f.map_contamination);
+    }
+};
+
+core::JsonObject statsJson(const core::SampleStats& s)
+{
+    core::JsonObject j;
+    j.set("n", s.n);
+    if (s.n)
+        j.set("mean", s.mean).set("ci95", s.ci95).set("stddev", s.stddev);
+    else
+        j.setNull("mean").setNull("ci95").setNull("stddev");
+    return j;
+}
+
+core::JsonObject countsJson(const DetectionCounts& c)
+{
+    core::JsonObject j;
+    j.set("correct", c.correct)
+        .set("wrong", c.wrong)
+        .set("expected", c.expected)
+        .set("found", c.found)
+        .set("precision", c.precision())
+        .set("recall", c.recall());
+    return j;
+}
+
+core::JsonObject objectsJson(const ObjectDetectionCounts& c)
+{
+    core::JsonObject j;
+    j.set("expected", c.expected)
+        .set("found", c.found)
+        .set("declared", c.declared)
+        .set("declared_wrong", c.declared_wrong)
+        .set("precision", c.precision())
+        .set("recall", c.recall());
+    return j;
+}
+
+/// "0.0040 ± 0.0012" (mean and 95 % half-width), "n/a" without values.
+std::string meanCi(const core::SampleStats& s, int prec = 4)
+{
+    if (s.n == 0) return "n/a";
+    return fmt(s.mean, prec) + " ± " + fmt(s.ci95, prec);
+}
+
+std::string pr(size_t a, size_t b)
+{
+    return fmt(ratio(a, b), 3) + " (" + std::to_string(a) + "/" + std::to_string(b) + ")";
+}
+}  // namespace
+
+void RgbdStudyParams::load(const core::Config& cfg, const std::string& s,
+                           const std::string& base_dir)
+{
+    DEKF_LOAD(cfg, s, *this, scene);
+    DEKF_LOAD(cfg, s, *this, slam_config);
+    DEKF_LOAD(cfg, s, *this, seeds);
+    DEKF_LOAD(cfg, s, *this, first_seed);
+    policies = cfg.getList(s, "policies", policies);
+    DEKF_LOAD(cfg, s, *this, jobs);
+    DEKF_LOAD(cfg, s, *this, keep_rawlogs);
+    DEKF_LOAD(cfg, s, *this, ate_limit_m);
+    if (seeds < 1) cfg.fail(s, "seeds", "violates seeds >= 1");
+    if (first_seed < 0) cfg.fail(s, "first_seed", "violates first_seed >= 0");
+    if (jobs < 1 || jobs > 64) cfg.fail(s, "jobs", "violates 1 <= jobs <= 64");
+    if (!(ate_limit_m > 0)) cfg.fail(s, "ate_limit_m", "violates ate_limit_m > 0");
+    if (policies.empty()) cfg.fail(s, "policies", "needs at least one policy");
+    std::set<std::string> seen;
+    for (const auto& p : policies)
+    {
+        if (std::find(kPolicies.begin(), kPolicies.end(), p) == kPolicies.end())
+            cfg.fail(s, "policies",
+                     "'" + p + "' is not one of: dynamic, gated, as_new, ignore, naive");
+        if (!seen.insert(p).second) cfg.fail(s, "policies", "'" + p + "' is given twice");
+    }
+    scene = resolve(base_dir, scene);
+    slam_config = resolve(base_dir, slam_config);
+    if (!fs::is_regular_file(scene))
+        cfg.fail(s, "scene", "file '" + scene + "' not found (relative to the study's folder)");
+    if (!fs::is_regular_file(slam_config))
+        cfg.fail(s, "slam_config",
+                 "file '" + slam_config + "' not found (relative to the study's folder)");
+}
+
+bool RgbdStudy::selected(const core::Config& cfg)
+{
+    return cfg.hasKey(kSection, "kind") &&
+           cfg.getChoice(kSection, "kind", "paper2d", {"paper2d", "rgbd"}) == "rgbd";
+}
+
+std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const std::string& out_dir,
+                                         const std::vector<std::string>& overrides, bool quiet)
+{
+#ifndef DEKF_HAVE_RGBD_SIM
+    (void)out_dir;
+    (void)quiet;
+    const core::Config c = core::Config::fromFile(config_path, overrides);
+    c.fail(kSection, "kind", "the RGB-D simulator is not part of this build");
+#else
+    const core::Config cfg = core::Config::fromFile(config_path, overrides);
+    cfg.getChoice(kSection, "kind", "paper2d", {"paper2d", "rgbd"});
+    RgbdStudyParams sp;
+    sp.load(cfg, kSection, fs::path(config_path).parent_path().string());
+
+    // Scene overrides ([scene_overrides] section.key = value) and SLAM overrides (every other
+    // section of the study ini, e.g. [backend], reaches every run like --set backend.x=y).
+    std::vector<std::string> scene_set, slam_set;
+    for (const auto& sec : cfg.sections())
+    {
+        if (sec == kSection) continue;
+        for (const auto& k : cfg.keys(sec))
+        {
+            const std::string v = cfg.getString(sec, k, "");
+            if (sec == kSceneSection)
+                scene_set.push_back(k + "=" + v);
+            else
+            {
+                if (sec == "backend" && k == "policy")
+                    cfg.fail(sec, k,
+                             "the study sets the policy of each run: use [experiment] "
+                             "policies");
+                slam_set.push_back(sec + "." + k + "=" + v);
+            }
+        }
+    }
+    cfg.checkAllUsed();
+
+    // Problems common to every run fail once, before any scene is simulated.
+    {
+        const core::Config scene = core::Config::fromFile(sp.scene, scene_set);
+        const std::string mode = scene.getString("simulation", "mode", "landmarks2d");
+        if (mode != "rgbd")
+            scene.fail("simulation", "mode",
+                       "the RGB-D study needs an RGB-D scene (mode = rgbd; study config " +
+                           config_path + ", [experiment] scene)");
+    }
+    for (const auto& p : sp.policies)
+    {
+        auto o = slam_set;
+        o.push_back("backend.policy=" + p);
+        try
+        {
+            SlamApp::checkConfig(sp.slam_config, o);
+        }
+        catch (const std::exception& e)
+        {
+            throw std::runtime_error("study config " + config_path + ": the SLAM config " +
+                                     sp.slam_config +
+                                     " with the study's overrides: " + errorText(e));
+        }
+    }
+    ensureWritableDir(out_dir);
+    core::writeFileAtomic(out_dir + "/config_effective.ini", cfg.effective());
+
+    const size_t S = static_cast<size_t>(sp.seeds), P = sp.policies.size();
+    std::vector<RgbdStudyRow> rows(S * P);
+    for (size_t i = 0; i < S; ++i)
+        for (size_t p = 0; p < P; ++p)
+        {
+            auto& r = rows[i * P + p];
+            r.seed = sp.first_seed + static_cast<int>(i);
+            r.policy = sp.policies[p];
+            r.out_dir = out_dir + "/runs/seed_" + std::to_string(r.seed) + "/" + sp.policies[p];
+        }
+    std::atomic<size_t> next{0}, scenes_done{0}, runs_done{0};
+    // MRPT resolves external images through one process-wide folder (BatchRunner.cpp): runs on
+    // scenes with a <stem>_Images folder hold this exclusively, the others share it.
+    std::shared_mutex images_path;
+
+    auto worker = [&]()
+    {
+        for (size_t i = next++; i < S; i = next++)
+        {
+            const int seed = sp.first_seed + static_cast<int>(i);
+            const std::string scene_dir = out_dir + "/scenes/seed_" + std::to_string(seed);
+            const std::string rawlog = scene_dir + "/scene.rawlog";
+            std::string scene_error;
+            try
+            {
+                ensureWritableDir(scene_dir);
+                // As dekf-simulate --config SCENE --seed N (SimulateApp::run).
+                const core::Config scene = core::Config::fromFile(sp.scene, scene_set);
+                scene.getChoice("simulation", "mode", "landmarks2d", {"landmarks2d", "rgbd"});
+                scene.getInt("simulation", "seed", 1);  // the study's seed replaces it
+                sim::simulateRgbd(scene, rawlog, static_cast<uint64_t>(seed));
+                scene.checkAllUsed();
+            }
+            catch (const std::exception& e)
+            {
+                scene_error = "scene of seed " + std::to_string(seed) + ": " + errorText(e);
+            }
+            ++scenes_done;
+            const bool external =
+                scene_error.empty() && fs::is_directory(core::stripExtension(rawlog) + "_Images");
+            for (size_t p = 0; p < P; ++p)
+            {
+                auto& r = rows[i * P + p];
+                const auto t0 = std::chrono::steady_clock::now();
+                if (!scene_error.empty())
+                    r.error = scene_error;
+                else
+                    try
+                    {
+                        auto o = slam_set;
+                        o.push_back("backend.policy=" + r.policy);
+                        RunMonitor mon;
+                        std::shared_lock<std::shared_mutex> shared(images_path, std::defer_lock);
+                        std::unique_lock<std::shared_mutex> unique(images_path, std::defer_lock);
+                        if (external)
+                            unique.lock();
+                        else
+                            shared.lock();
+                        r.fig = SlamApp().run(sp.slam_config, rawlog, r.out_dir, o, true, &mon);
+                        r.ok = true;
+                    }
+                    catch (const std::exception& e)
+                    {
+                        r.error = errorText(e);
+                    }
+                std::replace(r.error.begin(), r.error.end(), '\n', ' ');
+                r.wall_s =
+                    std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+                ++runs_done;
+            }
+            if (!sp.keep_rawlogs)
+            {
+                // The rawlog, its external images and the label images go; the ground-truth
+                // CSV/TUM files and gt_scene.ini stay (small).
+                std::error_code ec;
+                const auto paths = sim::RgbdOutputPaths::fromRawlog(rawlog);
+                fs::remove(paths.rawlog, ec);
+                fs::remove_all(paths.images_dir, ec);
+                fs::remove_all(paths.labels_dir, ec);
+            }
+        }
+    };
+
+    const auto wall0 = std::chrono::steady_clock::now();
+    const size_t nthreads = std::min(S, static_cast<size_t>(sp.jobs));
+    std::vector<std::thread> pool;
+    for (size_t k = 0; k < nthreads; ++k) pool.emplace_back(worker);
+    {
+        // Silent without a terminal, under CI and with --quiet.
+        std::unique_ptr<core::Progress> progress;
+        if (!quiet)
+            progress = std::make_unique<core::Progress>("dekf-experiment rgbd", S * P, "runs");
+        while (runs_done < S * P)
+        {
+            if (progress)
+            {
+                progress->setWhat("dekf-experiment rgbd: " + std::to_string(scenes_done.load()) +
+                                  "/" + std::to_string(S) + " scenes");
+                progress->update(runs_done);
+            }
+            std::this_thread::sleep_for(std::chrono::milliseconds(200));
+        }
+        for (auto& t : pool) t.join();
+        if (progress)
+        {
+            progress->setWhat("dekf-experiment rgbd: " + std::to_string(S) + "/" +
+                              std::to_string(S) + " scenes");
+            progress->update(runs_done);
+            progress->finish();
+        }
+    }
+    const double wall =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+
+    // results.csv: one row per seed and policy (sorted: seed, then the order of `policies`).
+    std::ostringstream csv;
+    csv << "seed,policy,frames,ate_rmse_m,landmark_error_mean_m,map_contamination,"
+           "ingoing_correct,ingoing_wrong,ingoing_expected,ingoing_found,ingoing_precision,"
+           "ingoing_recall,outgoing_correct,outgoing_wrong,outgoing_expected,outgoing_found,"
+           "outgoing_precision,outgoing_recall,ingoing_objects_expected,ingoing_objects_found,"
+           "ingoing_objects_declared,ingoing_objects_declared_wrong,ingoing_object_precision,"
+           "ingoing_object_recall,outgoing_objects_expected,outgoing_objects_found,"
+           "outgoing_objects_declared,outgoing_objects_declared_wrong,outgoing_object_precision,"
+           "outgoing_object_recall,false_dynamic_objects,runtime_s,fps,status,error\n";
+    for (const auto& r : rows)
+    {
+        const auto& f = r.fig;
+        csv << r.seed << "," << r.policy << ",";
+        if (r.ok)
+        {
+            csv << f.frames << "," << num(f.ate_rmse_m) << "," << num(f.landmark_error_mean_m)
+                << "," << num(f.map_contamination);
+            for (const auto* c : {&f.ingoing, &f.outgoing})
+                csv << "," << c->correct << "," << c->wrong << "," << c->expected << "," << c->found
+                    << "," << num(c->precision(), "%.4f") << "," << num(c->recall(), "%.4f");
+            for (const auto* c : {&f.ingoing_objects, &f.outgoing_objects})
+                csv << "," << c->expected << "," << c->found << "," << c->declared << ","
+                    << c->declared_wrong << "," << num(c->precision(), "%.4f") << ","
+                    << num(c->recall(), "%.4f");
+            csv << "," << f.false_dynamic_objects << "," << num(f.runtime_s, "%.3f") << ","
+                << num(f.fps, "%.2f") << ",ok,\n";
+        }
+        else
+            csv << std::string(31, ',') << "error," << csvQuote(r.error) << "\n";
+    }
+    core::writeFileAtomic(out_dir + "/results.csv", csv.str());
+
+    // Aggregates per policy.
+    std::map<std::string, Pooled> pooled;
+    for (const auto& r : rows) pooled[r.policy].add(r, sp.ate_limit_m);
+    size_t failed = 0;
+    for (const auto& r : rows) failed += r.ok ? 0 : 1;
+
+    core::JsonObject js;
+    js.set("kind", "rgbd")
+        .set("config", config_path)
+        .set("scene", sp.scene)
+        .set("slam_config", sp.slam_config)
+        .set("seeds", sp.seeds)
+        .set("first_seed", sp.first_seed)
+        .set("runs", rows.size())
+        .set("failed_runs", failed)
+        .set("wall_s", wall)
+        .set("jobs", static_cast<int>(nthreads))
+        .set("ate_limit_m", sp.ate_limit_m);
+    core::JsonObject jp;
+    std::ostringstream md;
+    md << "# dekf-experiment report: RGB-D study\n\n"
+       << "Scenes `" << sp.scene << "`, seeds " << sp.first_seed << ".."
+       << sp.first_seed + sp.seeds - 1 << " (" << sp.seeds << "), SLAM config `" << sp.slam_config
+       << "`, policies {";
+    for (size_t i = 0; i < P; ++i) md << (i ? ", " : "") << sp.policies[i];
+    md << "}.\n\n"
+       << rows.size() << " runs (" << failed << " failed) in " << fmt(wall, 1) << " s wall time, "
+       << nthreads << " seeds at a time (study config `" << config_path << "`).\n\n"
+       << "Means over scenes with 95 % confidence half-widths (Student t). Change detection is "
+          "pooled over scenes: counts summed, then the ratio. Per object: a change is found when "
+          "most of its eligible landmarks got a correct event; a declared surface that does not "
+          "change is a false dynamic object (docs/apps.md).\n\n"
+       << "| policy | runs | ATE [m] | max ATE [m] | ATE > " << fmt(sp.ate_limit_m * 100, 1)
+       << " cm | landmark error [m] | map contamination |\n"
+       << "|---|---:|---|---:|---:|---|---|\n";
+    for (const auto& pol : sp.policies)
+    {
+        const auto& q = pooled[pol];
+        md << "| " << pol << " | " << q.runs
+           << (q.failed ? " (" + std::to_string(q.failed) + " failed)" : std::string()) << " | "
+           << meanCi(core::sampleStats(q.ate)) << " | " << fmt(q.ate_max) << " | "
+           << q.ate_over_limit << " | " << meanCi(core::sampleStats(q.lm)) << " | "
+           << meanCi(core::sampleStats(q.cont), 5) << " |\n";
+    }
+    md << "\n## Change detection per object\n\n"
+       << "| policy | outgoing precision | outgoing recall | ingoing precision | ingoing recall "
+          "| false dynamic objects per scene |\n|---|---|---|---|---|---|\n";
+    for (const auto& pol : sp.policies)
+    {
+        const auto& q = pooled[pol];
+        md << "| " << pol << " | "
+           << pr(q.out_obj.declared - q.out_obj.declared_wrong, q.out_obj.declared) << " | "
+           << pr(q.out_obj.found, q.out_obj.expected) << " | "
+           << pr(q.in_obj.declared - q.in_obj.declared_wrong, q.in_obj.declared) << " | "
+           << pr(q.in_obj.found, q.in_obj.expected) << " | " << meanCi(core::sampleStats(q.fdo), 2)
+           << " (" << q.false_dynamic << " in " << q.runs << ") |\n";
+    }
+    md << "\n## Change detection per event\n\n"
+       << "| policy | outgoing precision | outgoing recall (per move) | ingoing precision | "
+          "ingoing recall (per move) |\n|---|---|---|---|---|\n";
+    for (const auto& pol : sp.policies)
+    {
+        const auto& q = pooled[pol];
+        md << "| " << pol << " | " << pr(q.out.correct, q.out.correct + q.out.wrong) << " | "
+           << pr(q.out.found, q.out.expected) << " | "
+           << pr(q.in.correct, q.in.correct + q.in.wrong) << " | " << pr(q.in.found, q.in.expected)
+           << " |\n";
+    }
+    for (const auto& pol : sp.policies)
+    {
+        const auto& q = pooled[pol];
+        core::JsonObject o;
+        o.set("runs", q.runs)
+            .set("failed", q.failed)
+            .set("ate_rmse_m", statsJson(core::sampleStats(q.ate)))
+            .set("ate_rmse_max_m", q.ate_max)
+            .set("scenes_ate_over_limit", q.ate_over_limit)
+            .set("landmark_error_mean_m", statsJson(core::sampleStats(q.lm)))
+            .set("map_contamination", statsJson(core::sampleStats(q.cont)))
+            .set("ingoing", countsJson(q.in))
+            .set("outgoing", countsJson(q.out))
+            .set("ingoing_objects", objectsJson(q.in_obj))
+            .set("outgoing_objects", objectsJson(q.out_obj))
+            .set("false_dynamic_objects", q.false_dynamic)
+            .set("false_dynamic_objects_per_scene", statsJson(core::sampleStats(q.fdo)));
+        jp.set(pol, o);
+    }
+    js.set("policies", jp);
+
+    // dynamic against gated: paired per-seed differences (dynamic - gated).
+    const bool both =
+        std::find(sp.policies.begin(), sp.policies.end(), "dynamic") != sp.policies.end() &&
+        std::find(sp.policies.begin(), sp.policies.end(), "gated") != sp.policies.end();
+    if (both)
+    {
+        std::vector<double> d_ate, d_cont;
+        for (size_t i = 0; i < S; ++i)
+        {
+            const RgbdStudyRow *a = nullptr, *b = nullptr;
+            for (size_t p = 0; p < P; ++p)
+            {
+                const auto& r = rows[i * P + p];
+                if (r.policy == "dynamic") a = &r;
+                if (r.policy == "gated") b = &r;
+            }
+            if (!a || !b || !a->ok || !b->ok) continue;
+            if (std::isfinite(a->fig.ate_rmse_m) && std::isfinite(b->fig.ate_rmse_m))
+                d_ate.push_back(a->fig.ate_rmse_m - b->fig.ate_rmse_m);
+            if (std::isfinite(a->fig.map_contamination) && std::isfinite(b->fig.map_contamination))
+                d_cont.push_back(a->fig.map_contamination - b->fig.map_contamination);
+        }
+        const auto sa = core::sampleStats(d_ate), sc = core::sampleStats(d_cont);
+        md << "\n## dynamic vs gated\n\n"
+           << "Paired per-seed differences (dynamic - gated; negative: dynamic is better), mean "
+              "± 95 % half-width over "
+           << sa.n << " scenes: ATE " << meanCi(sa) << " m, map contamination " << meanCi(sc, 5)
+           << ".\n";
+        core::JsonObject dg;
+        dg.set("ate_rmse_m", statsJson(sa)).set("map_contamination", statsJson(sc));
+        js.set("dynamic_minus_gated", dg);
+    }
+    if (failed)
+    {
+        md << "\n## Failed runs\n\n| seed | policy | error |\n|---:|---|---|\n";
+        for (const auto& r : rows)
+            if (!r.ok)
+                md << "| " << r.seed << " | " << r.policy << " | " << mdCell(r.error) << " |\n";
+    }
+    core::writeFileAtomic(out_dir + "/report.md", md.str());
+    core::writeFileAtomic(out_dir + "/report.json", js.dump() + "\n");
+    if (!quiet)
+        std::printf(
+            "dekf-experiment: RGB-D study, %zu runs (%zu failed) in %.1f s; "
+            "%s/results.csv, %s/report.md\n",
+            rows.size(), failed, wall, out_dir.c_str(), out_dir.c_str());
+    return rows;
+#endif
+}
+
+}  // namespace dekf::app

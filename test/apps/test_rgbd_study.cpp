@@ -1,0 +1,241 @@
+// Issue 12 (random scenes, the RGB-D study): dekf-experiment with [experiment] kind = rgbd
+// simulates one scene per seed and runs every policy on it; results.csv, report.md and
+// report.json; same seeds give the same results; bad input fails naming the key.
+#include "TestSupport.h"
+
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <regex>
+#include <sstream>
+#include <string>
+#include <vector>
+
+namespace fs = std::filesystem;
+
+namespace
+{
+const std::string kBin = DEKF_BIN_DIR;
+const std::string kSrc = DEKF_SOURCE_DIR;
+const std::string kStudy = kSrc + "/test/apps/rgbd_study_test.ini";
+
+using dekf::test::readFile;
+using dekf::test::sh;
+
+std::string dir(const std::string& name)
+{
+    const std::string d =
+        kBin + "/../test_out/apps_rgbd_study/" + name + "_" + std::to_string(getpid());
+    fs::remove_all(d);
+    fs::create_directories(d);
+    return d;
+}
+
+std::vector<std::string> split(const std::string& line)
+{
+    std::vector<std::string> v;
+    std::string cell;
+    std::istringstream in(line);
+    while (std::getline(in, cell, ',')) v.push_back(cell);
+    if (!line.empty() && line.back() == ',') v.emplace_back();
+    return v;
+}
+
+/// results.csv as rows of named cells.
+std::vector<std::map<std::string, std::string>> table(const std::string& path)
+{
+    std::istringstream in(readFile(path));
+    std::string line;
+    std::getline(in, line);
+    const auto head = split(line);
+    std::vector<std::map<std::string, std::string>> rows;
+    while (std::getline(in, line))
+    {
+        const auto cells = split(line);
+        std::map<std::string, std::string> r;
+        for (size_t i = 0; i < head.size() && i < cells.size(); ++i) r[head[i]] = cells[i];
+        rows.push_back(r);
+    }
+    return rows;
+}
+
+/// results.csv without its timing columns (runtime_s, fps).
+std::string untimed(const std::string& path)
+{
+    std::string out;
+    for (const auto& r : table(path))
+    {
+        for (const auto& [k, v] : r)
+            if (k != "runtime_s" && k != "fps") out += k + "=" + v + ";";
+        out += "\n";
+    }
+    return out;
+}
+
+/// The number after `"key": ` following the first occurrence of `after` in `json`.
+double jsonNumber(const std::string& json, const std::string& after, const std::string& key)
+{
+    const auto a = json.find(after);
+    if (a == std::string::npos) return std::nan("");
+    std::smatch m;
+    const std::string rest = json.substr(a);
+    if (!std::regex_search(rest, m, std::regex("\"" + key + "\": (-?[0-9.eE+-]+|null)")))
+        return std::nan("");
+    return m[1] == "null" ? std::nan("") : std::stod(m[1]);
+}
+
+/// The two-seed study of test/apps/rgbd_study_test.ini.
+struct StudyRun
+{
+    std::string out;
+    dekf::test::ShResult r;
+};
+StudyRun study()
+{
+    StudyRun s;
+    s.out = dir("a");
+    s.r = sh(kBin + "/dekf-experiment --config " + kStudy + " --out " + s.out + " --quiet");
+    return s;
+}
+}  // namespace
+
+// One test: the second study is compared with the first (ctest runs each TEST in its own
+// process).
+TEST(RgbdStudy, TwoScenesTwoPoliciesGiveOneRowPerRunAReportAndTheSameResultsTwice)
+{
+    const auto s = study();
+    ASSERT_EQ(s.r.code, 0) << s.r.out;
+    const auto rows = table(s.out + "/results.csv");
+    ASSERT_EQ(rows.size(), 4u);
+    const std::vector<std::pair<std::string, std::string>> order = {
+        {"1", "dynamic"}, {"1", "gated"}, {"2", "dynamic"}, {"2", "gated"}};
+    for (size_t i = 0; i < rows.size(); ++i)
+    {
+        const auto& r = rows[i];
+        EXPECT_EQ(r.at("seed"), order[i].first);
+        EXPECT_EQ(r.at("policy"), order[i].second);
+        EXPECT_EQ(r.at("status"), "ok") << r.at("error");
+        EXPECT_GT(std::stoi(r.at("frames")), 50);
+        // The small scene: every run tracks to a few centimetres.
+        EXPECT_LT(std::stod(r.at("ate_rmse_m")), 0.05);
+        // Its three changes (two moves, one removal) are all counted per object.
+        EXPECT_FALSE(r.at("outgoing_objects_expected").empty());
+        // Each run is a normal dekf-slam folder with the per-object keys.
+        const std::string run =
+            s.out + "/runs/seed_" + r.at("seed") + "/" + r.at("policy") + "/summary.json";
+        const std::string js = readFile(run);
+        for (const char* k : {"\"outgoing_objects_expected\"", "\"ingoing_object_precision\"",
+                              "\"false_dynamic_objects\"", "\"outgoing_recall\""})
+            EXPECT_NE(js.find(k), std::string::npos) << run << " " << k;
+        EXPECT_EQ(jsonNumber(js, "{", "false_dynamic_objects"),
+                  std::stod(r.at("false_dynamic_objects")));
+    }
+    // The scene's ground truth stays, its rawlog and label images go (keep_rawlogs = false).
+    EXPECT_TRUE(fs::exists(s.out + "/scenes/seed_1/scene.gt_moves.csv"));
+    EXPECT_TRUE(fs::exists(s.out + "/scenes/seed_2/scene.gt_scene.ini"));
+    EXPECT_FALSE(fs::exists(s.out + "/scenes/seed_1/scene.rawlog"));
+    EXPECT_FALSE(fs::exists(s.out + "/scenes/seed_1/scene_gt_labels"));
+
+    // report.json: one object (balanced braces), every policy, the paired difference.
+    const std::string js = readFile(s.out + "/report.json");
+    int depth = 0, min_depth = 1;
+    for (size_t i = 0; i < js.size(); ++i)
+    {
+        depth += js[i] == '{' ? 1 : js[i] == '}' ? -1 : 0;
+        if (i > 0 && i + 2 < js.size()) min_depth = std::min(min_depth, depth);
+    }
+    EXPECT_EQ(depth, 0);
+    EXPECT_GE(min_depth, 1);
+    EXPECT_EQ(jsonNumber(js, "{", "runs"), 4);
+    EXPECT_EQ(jsonNumber(js, "{", "failed_runs"), 0);
+    for (const char* p : {"\"dynamic\": {", "\"gated\": {"})
+    {
+        EXPECT_NE(js.find(p), std::string::npos) << p;
+        EXPECT_EQ(jsonNumber(js, p, "runs"), 2) << p;
+        // Mean ATE of the policy = mean of its two rows.
+        double sum = 0;
+        for (const auto& r : rows)
+            if ("\"" + r.at("policy") + "\": {" == p) sum += std::stod(r.at("ate_rmse_m"));
+        EXPECT_NEAR(jsonNumber(js, p, "mean"), sum / 2, 1e-5) << p;  // ate_rmse_m comes first
+    }
+    EXPECT_NE(js.find("\"dynamic_minus_gated\""), std::string::npos);
+    // gated has no change detection: no events at all.
+    for (const auto& r : rows)
+        if (r.at("policy") == "gated")
+        {
+            EXPECT_EQ(r.at("outgoing_correct"), "0");
+            EXPECT_EQ(r.at("outgoing_wrong"), "0");
+            EXPECT_EQ(r.at("ingoing_correct"), "0");
+            EXPECT_EQ(r.at("ingoing_wrong"), "0");
+            EXPECT_EQ(r.at("false_dynamic_objects"), "0");
+        }
+    // Measured on these two seeds (3 frames/s): dynamic contaminates the static map less than
+    // gated on each scene, by 2.6e-4 and 2.9e-4 (of 4e-3); the tolerance is below that margin.
+    for (const char* seed : {"1", "2"})
+    {
+        double dyn = NAN, gat = NAN;
+        for (const auto& r : rows)
+            if (r.at("seed") == seed)
+                (r.at("policy") == "dynamic" ? dyn : gat) = std::stod(r.at("map_contamination"));
+        EXPECT_LE(dyn, gat + 1e-4) << "seed " << seed;
+    }
+    const std::string md = readFile(s.out + "/report.md");
+    for (const char* h : {"## Change detection per object", "## Change detection per event",
+                          "## dynamic vs gated", "| dynamic | 2 |", "| gated | 2 |"})
+        EXPECT_NE(md.find(h), std::string::npos) << h;
+
+    // Same seeds again, jobs = 1 this time: the parallel order must not change any figure.
+    const std::string b = dir("b");
+    const auto r = sh(kBin + "/dekf-experiment --config " + kStudy + " --out " + b +
+                      " --set experiment.jobs=1 --quiet");
+    ASSERT_EQ(r.code, 0) << r.out;
+    EXPECT_EQ(untimed(s.out + "/results.csv"), untimed(b + "/results.csv"));
+}
+
+TEST(RgbdStudy, BadInputFailsNamingFileKeyAndValue)
+{
+    const std::string d = dir("bad");
+    auto run = [&](const std::string& sets)
+    { return sh(kBin + "/dekf-experiment --config " + kStudy + " --out " + d + " " + sets); };
+    auto expectError = [&](const std::string& sets, const std::vector<std::string>& words)
+    {
+        const auto r = run(sets);
+        EXPECT_NE(r.code, 0) << sets;
+        for (const auto& w : words)
+            EXPECT_NE(r.out.find(w), std::string::npos) << sets << "\n" << r.out;
+    };
+    expectError("--set experiment.sedes=3", {"sedes", "seeds"});  // did-you-mean
+    expectError("--set experiment.policies=dynamic,fancy", {"policies", "fancy"});
+    expectError("--set experiment.scene=nowhere.ini", {"scene", "nowhere.ini", "not found"});
+    expectError("--set experiment.kind=rgb", {"kind", "rgb"});
+    expectError("--set backend.no_such_key=1", {"no_such_key"});
+    expectError("--set backend.policy=gated", {"policy", "policies"});
+    EXPECT_FALSE(fs::exists(d + "/results.csv"));  // nothing ran
+}
+
+TEST(RgbdStudy, AFailingSceneIsReportedAndTheExitCodeIsNonZero)
+{
+    // A scene the simulator rejects for every seed (checked when each scene is simulated: the
+    // scene config may generate its scene from the seed): each row says why, the report
+    // counts it.
+    const std::string d = dir("fail");
+    const auto r =
+        sh(kBin + "/dekf-experiment --config " + kStudy + " --out " + d +
+           " --set scene_overrides.camera.no_such_key=1 --set experiment.seeds=1 --quiet");
+    EXPECT_NE(r.code, 0);
+    EXPECT_NE(r.out.find("runs failed"), std::string::npos) << r.out;
+    const auto rows = table(d + "/results.csv");
+    ASSERT_EQ(rows.size(), 2u);
+    for (const auto& row : rows)
+    {
+        EXPECT_EQ(row.at("status"), "error");
+        for (const char* w : {"rgbd_test.ini", "[camera] no_such_key"})
+            EXPECT_NE(row.at("error").find(w), std::string::npos) << row.at("error");
+    }
+    EXPECT_EQ(jsonNumber(readFile(d + "/report.json"), "{", "failed_runs"), 2);
+    EXPECT_NE(readFile(d + "/report.md").find("## Failed runs"), std::string::npos);
+}

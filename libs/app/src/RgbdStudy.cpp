@@ -20,6 +20,7 @@
 #include <shared_mutex>
 #include <sstream>
 #include <stdexcept>
+#include <streambuf>
 #include <thread>
 
 namespace fs = std::filesystem;
@@ -32,6 +33,12 @@ constexpr const char* kSection = "experiment";
 /// Scene-config overrides in the study ini: `section.key = value` lines.
 constexpr const char* kSceneSection = "scene_overrides";
 const std::vector<std::string> kPolicies = {"dynamic", "gated", "as_new", "ignore", "naive"};
+
+/// A stream buffer that drops what it is given.
+struct NullBuffer : std::streambuf
+{
+    int overflow(int c) override { return traits_type::not_eof(c); }
+};
 
 std::string resolve(const std::string& base_dir, const std::string& p)
 {
@@ -358,6 +365,11 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
         }
     };
 
+    // --quiet: the simulator's routine messages (its MRPT logger prints LVL_INFO to stdout)
+    // stay off the terminal; warnings and errors of the runs go to stderr. Swapped before the
+    // workers start and restored after they are joined.
+    NullBuffer discard;
+    std::streambuf* const cout_buf = quiet ? std::cout.rdbuf(&discard) : nullptr;
     const auto wall0 = std::chrono::steady_clock::now();
     const size_t nthreads = std::min(S, static_cast<size_t>(sp.jobs));
     std::vector<std::thread> pool;
@@ -378,6 +390,7 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
             std::this_thread::sleep_for(std::chrono::milliseconds(200));
         }
         for (auto& t : pool) t.join();
+        if (cout_buf) std::cout.rdbuf(cout_buf);
         if (progress)
         {
             progress->setWhat("dekf-experiment rgbd: " + std::to_string(S) + "/" +

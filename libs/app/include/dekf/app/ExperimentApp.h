@@ -2,6 +2,9 @@
 /// \file ExperimentApp.h
 /// `dekf-experiment --config FILE.ini --out DIR [--set section.key=value]...`
 ///
+/// With `[experiment] kind = rgbd` main() runs the RGB-D study instead (RgbdStudy.h); the rest of
+/// this file is the 2-D study (`kind = paper2d`, the default when the key is absent).
+///
 /// Monte Carlo study of the paper's section 3: for every seed and number K of moved landmarks
 /// the 2D world is simulated once, then run with every policy. Writes DIR/results.csv (one row
 /// per run), DIR/report.md (means, 95 % confidence intervals, the paper's comparison) and the
@@ -9,7 +12,7 @@
 /// errors against K.
 ///
 /// [experiment] keys: seeds, first_seed, moved_counts, policies, threads, plot_moved_count,
-/// landmark_error_every_steps.
+/// landmark_error_every_steps (and kind, when given, = paper2d).
 
 #include <dekf/app/Evaluation.h>
 

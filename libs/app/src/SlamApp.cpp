@@ -544,7 +544,18 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
     while (true)
     {
         const auto a = Clock::now();
+        double eval_before_s = 0;
         if (!frontend->next(step)) break;
+#ifdef DEKF_HAVE_RGBD_SIM
+        if (rgbd)
+        {
+            // The map just before a change (per-object detection; a few steps per run).
+            const auto e0 = Clock::now();
+            if (rgbd->wantsAlive(step)) rgbd->noteAlive(step, backend->landmarks());
+            eval_before_s = since(e0);
+            res.evaluation_s += eval_before_s;
+        }
+#endif
         const auto b = Clock::now();
         try
         {
@@ -557,7 +568,7 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
         const auto c = Clock::now();
         mapping->update(step, *backend);
         const auto d = Clock::now();
-        res.frontend_s += std::chrono::duration<double>(b - a).count();
+        res.frontend_s += std::chrono::duration<double>(b - a).count() - eval_before_s;
         res.backend_s += std::chrono::duration<double>(c - b).count();
         res.mapping_s += std::chrono::duration<double>(d - c).count();
         res.steps.push_back(makeStepRecord(step, backend->robot()));
@@ -577,7 +588,7 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
         {
             const auto e0 = Clock::now();
             rgbd->observe(step, backend->associations());
-            if (res.steps.size() % 256 == 0) rgbd->retain(backend->landmarks());
+            if (res.steps.size() % 256 == 0) rgbd->retain(backend->landmarks(), res.events);
             res.evaluation_s += since(e0);
         }
 #endif
@@ -669,9 +680,35 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
             .set("ingoing_not_reobservable", rv.detection.ingoing_not_reobservable)
             .set("ingoing_found", rv.detection.ingoing.found)
             .set("outgoing_found", rv.detection.outgoing.found)
-            .set("anchor_offset_m", rv.anchor_offset_m);
+            .set("anchor_offset_m", rv.anchor_offset_m)
+            .set("changes",
+                 [&]
+                 {
+                     // Per change: the landmarks the per-object rule looks at (eligible) and
+                     // those of them with a correct event in the change's window.
+                     core::JsonObject o;
+                     const auto& moves = rgbd->truth().moves;
+                     for (size_t k = 0; k < moves.size() && k < rv.detection.changes.size(); ++k)
+                     {
+                         const auto& c = rv.detection.changes[k];
+                         core::JsonObject e;
+                         e.set("object", moves[k].name)
+                             .set("action", moves[k].action)
+                             .set("frame", moves[k].frame)
+                             .set("outgoing_eligible", c.outgoing_eligible)
+                             .set("outgoing_with_event", c.outgoing_with_event)
+                             .set("ingoing_eligible", c.ingoing_eligible)
+                             .set("ingoing_with_event", c.ingoing_with_event);
+                         o.set(moves[k].event, e);
+                     }
+                     return o;
+                 }());
         have_extra = true;
         fig.map_contamination = rv.contamination.fraction();
+        fig.has_objects = true;
+        fig.ingoing_objects = rv.detection.ingoing_objects;
+        fig.outgoing_objects = rv.detection.outgoing_objects;
+        fig.false_dynamic_objects = rv.detection.false_dynamic_objects;
     }
 #endif
     res.evaluation_s += since(te);
@@ -734,7 +771,23 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
 
     core::JsonObject j = summaryJson(res, ev, gt ? gt->origin : "");
     if (have_extra) j.set("rgbd_evaluation", extra);
-    if (have_extra) j.set("map_contamination", fig.map_contamination);
+    if (have_extra)
+    {
+        j.set("map_contamination", fig.map_contamination);
+        // Per object (docs/apps.md, "Detections per object").
+        for (const bool out : {false, true})
+        {
+            const ObjectDetectionCounts& c = out ? fig.outgoing_objects : fig.ingoing_objects;
+            const std::string k = out ? "outgoing_objects_" : "ingoing_objects_";
+            j.set(k + "expected", c.expected);
+            j.set(k + "found", c.found);
+            j.set(k + "declared", c.declared);
+            j.set(k + "declared_wrong", c.declared_wrong);
+            j.set((out ? "outgoing" : "ingoing") + std::string("_object_precision"), c.precision());
+            j.set((out ? "outgoing" : "ingoing") + std::string("_object_recall"), c.recall());
+        }
+        j.set("false_dynamic_objects", fig.false_dynamic_objects);
+    }
     addCameraMetrics(res, rawlog_path, pl.eval_params.max_time_difference_s, j);
     j.set("rawlog", rawlog_path);
     j.set("config", config_path);
@@ -754,7 +807,10 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
         fig.ingoing_recall = ev->ingoing.recall();
         fig.outgoing_precision = ev->outgoing.precision();
         fig.outgoing_recall = ev->outgoing.recall();
+        fig.ingoing = ev->ingoing;
+        fig.outgoing = ev->outgoing;
     }
+    fig.runtime_s = res.runtime_s;
     if (!quiet)
     {
         std::printf("dekf-slam: %zu frames in %.3f s (%.1f fps, %s), outputs in %s\n",

@@ -34,12 +34,6 @@ constexpr const char* kSection = "experiment";
 constexpr const char* kSceneSection = "scene_overrides";
 const std::vector<std::string> kPolicies = {"dynamic", "gated", "as_new", "ignore", "naive"};
 
-/// A stream buffer that drops what it is given.
-struct NullBuffer : std::streambuf
-{
-    int overflow(int c) override { return traits_type::not_eof(c); }
-};
-
 std::string resolve(const std::string& base_dir, const std::string& p)
 {
     if (p.empty() || fs::path(p).is_absolute() || base_dir.empty()) return p;
@@ -312,7 +306,9 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
                 const core::Config scene = core::Config::fromFile(sp.scene, scene_set);
                 scene.getChoice("simulation", "mode", "landmarks2d", {"landmarks2d", "rgbd"});
                 scene.getInt("simulation", "seed", 1);  // the study's seed replaces it
-                sim::simulateRgbd(scene, rawlog, static_cast<uint64_t>(seed));
+                // The study's progress line replaces the simulator's own messages.
+                sim::simulateRgbd(scene, rawlog, static_cast<uint64_t>(seed),
+                                  mrpt::system::LVL_WARN);
                 scene.checkAllUsed();
             }
             catch (const std::exception& e)
@@ -365,11 +361,6 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
         }
     };
 
-    // --quiet: the simulator's routine messages (its MRPT logger prints LVL_INFO to stdout)
-    // stay off the terminal; warnings and errors of the runs go to stderr. Swapped before the
-    // workers start and restored after they are joined.
-    NullBuffer discard;
-    std::streambuf* const cout_buf = quiet ? std::cout.rdbuf(&discard) : nullptr;
     const auto wall0 = std::chrono::steady_clock::now();
     const size_t nthreads = std::min(S, static_cast<size_t>(sp.jobs));
     std::vector<std::thread> pool;
@@ -390,7 +381,6 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
             std::this_thread::sleep_for(std::chrono::milliseconds(200));
         }
         for (auto& t : pool) t.join();
-        if (cout_buf) std::cout.rdbuf(cout_buf);
         if (progress)
         {
             progress->setWhat("dekf-experiment rgbd: " + std::to_string(S) + "/" +

@@ -27,7 +27,8 @@ void SimulateApp::run(const std::string& config_path, const std::string& out_raw
     if (mode == "rgbd")
     {
 #ifdef DEKF_HAVE_RGBD_SIM
-        sim::simulateRgbd(cfg, out_rawlog, seed);
+        sim::simulateRgbd(cfg, out_rawlog, seed,
+                          quiet ? mrpt::system::LVL_WARN : mrpt::system::LVL_INFO);
         cfg.checkAllUsed();
         if (!quiet)
             std::printf("dekf-simulate: wrote %s (rgbd, seed %llu)\n", out_rawlog.c_str(),

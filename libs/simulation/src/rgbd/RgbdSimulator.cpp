@@ -469,7 +469,7 @@ RgbdRunStats RgbdSimulator::run(const std::string& out_rawlog_path)
 }
 
 void simulateRgbd(const dekf::core::Config& file_cfg, const std::string& out_rawlog_path,
-                  uint64_t seed)
+                  uint64_t seed, mrpt::system::VerbosityLevel verbosity)
 {
     // With a [random] section the scene itself is drawn from the seed (RandomScene.h): the
     // sections it draws are added to a copy of the file's config, which the rest reads.
@@ -491,6 +491,7 @@ void simulateRgbd(const dekf::core::Config& file_cfg, const std::string& out_raw
         mine.checkAllUsed();
     }
     RgbdSimulator sim(std::move(scenario), seed);
+    sim.setMinLoggingLevel(verbosity);
     std::string laps;
     for (double t : sim.path().lap_end_s) laps += mrpt::format(" %.2f", t);
     sim.logFmt(mrpt::system::LVL_INFO, "path: %zu frames, %.2f s, laps end at (s):%s",

@@ -19,7 +19,9 @@ namespace dekf::sim
 /// Reads the scenario from `cfg` (all keys except [simulation] mode), checks it, and writes the
 /// rawlog and its ground truth beside it (see RgbdOutputPaths). Throws core::ConfigError naming
 /// the key for a bad scenario, std::runtime_error naming the path for IO errors.
-void simulateRgbd(const dekf::core::Config& cfg, const std::string& out_rawlog_path, uint64_t seed);
+/// `verbosity`: the simulator's log level (LVL_WARN keeps the progress lines off the terminal).
+void simulateRgbd(const dekf::core::Config& cfg, const std::string& out_rawlog_path, uint64_t seed,
+                  mrpt::system::VerbosityLevel verbosity = mrpt::system::LVL_INFO);
 
 /// The files written for a rawlog `DIR/<stem>.rawlog` (docs/simulation_rgbd.md).
 struct RgbdOutputPaths

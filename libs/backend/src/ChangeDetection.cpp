@@ -1,0 +1,315 @@
+#include <dekf/backend/ChangeDetection.h>
+#include <dekf/core/Trajectory.h>
+
+#include <Eigen/Cholesky>
+#include <cmath>
+#include <cstdint>
+
+namespace dekf::backend
+{
+using core::LandmarkId;
+
+std::vector<size_t> consistentCore(const core::Step& step,
+                                   const std::vector<StaticObservation>& obs,
+                                   const LandmarkMap& map, double gate_probability)
+{
+    // Pairwise test, independent of the robot pose: the distance between two landmarks in the
+    // map against the distance between their observed positions in the sensor frame.
+    const EkfSlam& main = map.filter();
+    const int dim = map.dim();
+    const size_t m = obs.size();
+    std::vector<Eigen::VectorXd> p(m);
+    std::vector<Eigen::MatrixXd> Sp(m);
+    for (size_t k = 0; k < m; ++k)
+    {
+        const auto& z = step.observations[obs[k].obs];
+        if (map.model() == core::ObservationModel::RangeBearing2D)
+        {
+            const double r = z.z[0], b = z.z[1], c = std::cos(b), sn = std::sin(b);
+            Eigen::Matrix2d J;
+            J << c, -r * sn, sn, r * c;
+            p[k] = Eigen::Vector2d(r * c, r * sn);
+            Sp[k] = J * z.R * J.transpose();
+        }
+        else
+        {
+            p[k] = z.z;
+            Sp[k] = z.R;
+        }
+    }
+    // Pairs closer than this (metres, in the map or in the observations) carry no direction:
+    // they are left consistent.
+    constexpr double kDegenerateDistanceM = 1e-6;
+    const double gate1 = core::chi2Quantile(gate_probability, 1);
+    std::vector<std::vector<bool>> ok(m, std::vector<bool>(m, true));
+    for (size_t a = 0; a < m; ++a)
+        for (size_t b = a + 1; b < m; ++b)
+        {
+            const EkfSlam::Key ka = map.at(obs[a].id).key, kb = map.at(obs[b].id).key;
+            const Eigen::Index oa = main.landmarkOffset(main.slotOf(ka));
+            const Eigen::Index ob = main.landmarkOffset(main.slotOf(kb));
+            const Eigen::VectorXd dm = main.x().segment(oa, dim) - main.x().segment(ob, dim);
+            const Eigen::VectorXd dz = p[a] - p[b];
+            const double nm = dm.norm(), nz = dz.norm();
+            if (nm < kDegenerateDistanceM || nz < kDegenerateDistanceM) continue;
+            const Eigen::VectorXd um = dm / nm, uz = dz / nz;
+            const Eigen::MatrixXd Pm =
+                main.P().block(oa, oa, dim, dim) + main.P().block(ob, ob, dim, dim) -
+                main.P().block(oa, ob, dim, dim) - main.P().block(ob, oa, dim, dim);
+            const double var = um.dot(Pm * um) + uz.dot((Sp[a] + Sp[b]) * uz);
+            const double e = nm - nz;
+            ok[a][b] = ok[b][a] = e * e <= gate1 * var;
+        }
+    // Largest mutually consistent subset: exhaustive for small m, greedy otherwise.
+    std::vector<size_t> best;
+    if (m <= kExhaustiveCoreSize)
+    {
+        for (uint32_t mask = 1; mask < (1u << m); ++mask)
+        {
+            if (static_cast<size_t>(__builtin_popcount(mask)) <= best.size()) continue;
+            std::vector<size_t> set;
+            bool good = true;
+            for (size_t a = 0; a < m && good; ++a)
+            {
+                if (!(mask & (1u << a))) continue;
+                for (size_t b : set) good = good && ok[a][b];
+                set.push_back(a);
+            }
+            if (good) best = set;
+        }
+        return best;
+    }
+    std::vector<size_t> set(m);
+    for (size_t k = 0; k < m; ++k) set[k] = k;
+    while (set.size() > 1)
+    {
+        size_t worst = 0, worst_bad = 0;
+        for (size_t i = 0; i < set.size(); ++i)
+        {
+            size_t bad = 0;
+            for (size_t j : set) bad += !ok[set[i]][j];
+            if (bad > worst_bad) worst_bad = bad, worst = i;
+        }
+        if (worst_bad == 0) break;
+        set.erase(set.begin() + static_cast<std::ptrdiff_t>(worst));
+    }
+    return set;
+}
+
+int agreeingEvidence(LandmarkRecord& r, const Eigen::VectorXd& p_world, double agreement_m)
+{
+    const Eigen::VectorXd& pw = p_world;
+    if (r.mismatch > 0 && r.ev_p.size() == pw.size() && (pw - r.ev_p).norm() <= agreement_m)
+    {
+        r.ev_p = (r.ev_p * r.mismatch + pw) / (r.mismatch + 1);
+        ++r.mismatch;
+    }
+    else
+    {
+        r.mismatch = 1;
+        r.ev_p = pw;
+    }
+    return r.mismatch;
+}
+
+bool countMiss(LandmarkRecord& r, int ev, const BackendParams& p)
+{
+    if (r.weak_miss == 0)
+    {
+        // Streak begins: judge the track record before this miss.
+        const size_t att = r.attempts - (ev == 1 && r.key >= 0 ? 1 : 0);
+        r.weak_reliable =
+            att >= static_cast<size_t>(p.quality_min_attempts) &&
+            static_cast<double>(r.hits) >= p.outgoing_weak_min_hit_ratio * static_cast<double>(att);
+    }
+    ++r.weak_miss;
+    if (ev == 2)
+        ++r.miss;
+    else
+        r.miss = 0;
+    if (r.miss >= p.outgoing_evidence_steps ||
+        (p.outgoing_weak_steps > 0 && r.weak_miss >= p.outgoing_weak_steps &&
+         (p.outgoing_weak_min_hit_ratio <= 0 || r.weak_reliable)))
+    {
+        r.weak_miss = 0;
+        return true;
+    }
+    return false;
+}
+
+bool RigidGroups::confirms(LandmarkId id, const Eigen::VectorXd& p_old,
+                           const Eigen::VectorXd& p_new, size_t step, int min_group, int dim)
+{
+    if (p_.static_floor_band_m > 0 && dim == 3 && p_old[2] < p_.static_floor_band_m)
+        return false;  // room structure (floor) does not move
+    if (min_group <= 1) return true;
+    const size_t win = static_cast<size_t>(p_.ingoing_group_window_steps);
+    for (auto it = pending_moves_.begin(); it != pending_moves_.end();)
+        it = step - it->second.step > win ? pending_moves_.erase(it) : std::next(it);
+    pending_moves_[id] = PendingMove{p_old, p_new, step};
+    // A rigid body keeps every mutual distance: the group is a clique of pairwise consistent
+    // moves (greedy, in id order: deterministic), not a set of pairs with this landmark only.
+    const auto consistent = [&](const PendingMove& a, const PendingMove& b)
+    {
+        const double d_old = (a.p_old - b.p_old).norm();
+        if (!(d_old <= p_.ingoing_group_extent_m &&
+              std::abs((a.p_new - b.p_new).norm() - d_old) <= p_.ingoing_group_tolerance_m))
+            return false;
+        // Things people move in a room stay upright (carried, pushed, turned about the
+        // vertical): the height difference of two of their points is kept too. Without it a
+        // pair is constrained by its distance alone.
+        if (dim != 3) return true;
+        const double dz_old = a.p_old[2] - b.p_old[2], dz_new = a.p_new[2] - b.p_new[2];
+        return std::abs(dz_new - dz_old) <= p_.ingoing_group_tolerance_m;
+    };
+    const PendingMove& self = pending_moves_.at(id);
+    std::vector<const PendingMove*> group{&self};
+    for (const auto& [other, pm] : pending_moves_)
+    {
+        if (other == id) continue;
+        bool ok = true;
+        for (const PendingMove* g : group) ok = ok && consistent(*g, pm);
+        if (ok) group.push_back(&pm);
+    }
+    return static_cast<int>(group.size()) >= min_group;
+}
+
+bool PoseConfirmation::confirmed(bool updated, size_t step, const BackendParams& p)
+{
+    if (updated) last_confirmed_step_ = step;
+    const bool pose_confirmed =
+        !p.relative_consistency ||
+        (has_confirmed_ &&
+         step - last_confirmed_step_ <= static_cast<size_t>(p.pose_confirmation_steps));
+    has_confirmed_ = has_confirmed_ || updated;
+    return pose_confirmed;
+}
+
+void ChangeDetector::configure(const BackendParams& p, const InnovationGates& gates, Policy policy)
+{
+    p_ = p;
+    gates_ = gates;
+    policy_ = policy;
+    analyse_ = policy_ != Policy::Naive && policy_ != Policy::Gated;
+    groups_.configure(p);
+}
+
+std::vector<StaticVerdict> ChangeDetector::judge(const core::Step& step,
+                                                 const std::vector<StaticObservation>& statics,
+                                                 const StaticGate& gate,
+                                                 const LandmarkMap& map) const
+{
+    const auto& act = gate.act;
+    const size_t n_pass = gate.n_pass;
+    std::vector<bool> in_core(statics.size(), false);
+    const bool use_core =
+        analyse_ && p_.relative_consistency && n_pass < act.size() && act.size() >= 2;
+    size_t core_size = 0;
+    if (use_core)
+    {
+        if (act.size() == statics.size())
+        {
+            const auto core = consistentCore(step, statics, map, p_.gate_probability);
+            for (size_t k : core) in_core[k] = true;
+            core_size = core.size();
+        }
+        else
+        {
+            std::vector<StaticObservation> sub;
+            for (size_t k : act) sub.push_back(statics[k]);
+            const auto core = consistentCore(step, sub, map, p_.gate_probability);
+            for (size_t k : core) in_core[act[k]] = true;
+            core_size = core.size();
+        }
+    }
+    std::vector<StaticVerdict> v(statics.size());
+    for (size_t k : act)
+    {
+        bool& accept = v[k].accept;
+        bool& evidence = v[k].evidence;
+        if (policy_ == Policy::Naive)
+            accept = true, evidence = false;
+        else if (policy_ == Policy::Gated)
+            accept = gate.pass[k], evidence = false;  // a gate failure is an outlier, nothing more
+        else if (core_size >= 2)
+            // A core of mutually consistent landmarks: its members update the filter even when
+            // they fail the individual gate (the robot drifted: loop closure); the others moved.
+            accept = in_core[k], evidence = !in_core[k];
+        else
+            // No core: the individual gate decides; a failure counts as evidence only when
+            // another landmark of this step confirms the robot pose.
+            accept = gate.pass[k],
+            evidence = !gate.pass[k] && (n_pass > 0 || !p_.relative_consistency);
+    }
+    return v;
+}
+
+void ChangeDetector::countIngoing(const core::Step& step, const StepAssociation& a,
+                                  const std::vector<StaticVerdict>& verdicts,
+                                  const StaticGate& gate, StepObservations& obs, LandmarkMap& map,
+                                  const VisibilityEvidence& vis)
+{
+    for (size_t k : gate.act)
+    {
+        if (verdicts[k].accept || !verdicts[k].evidence) continue;
+        const auto& so = obs.statics[k];
+        LandmarkRecord& r = map.at(so.id);
+        const auto& z = step.observations[so.obs];
+        if (!z.descriptor.empty() && r.n_acc < static_cast<size_t>(p_.prune_min_observations))
+            continue;  // not confirmed yet: possibly created from a wrong match
+        if (vis.oldPlaceStillThere(r, map, step))
+        {
+            // Its old place is in view and still shows its surface: the landmark is still
+            // there, this observation is of a look-alike (no move evidence).
+            r.mismatch = 0;
+            continue;
+        }
+        const int count = evidence(r, z, step, map);
+        const bool group =
+            !a.by_descriptor || groups_.confirms(so.id, map.filter().landmarkMean(r.key), r.ev_p,
+                                                 step.index, p_.ingoing_min_group, map.dim());
+        if (count >= p_.evidence_steps && group) obs.ingoing.emplace_back(so.id, so.obs);
+    }
+}
+
+void ChangeDetector::declareIngoing(const ObservationList& ingoing, const core::Step& step,
+                                    LandmarkMap& map, std::vector<LandmarkId>& assoc) const
+{
+    for (const auto& [id, i] : ingoing)
+    {
+        map.declareIngoing(map.at(id), step.observations[i], step);
+        assoc[i] = id;
+    }
+}
+
+void ChangeDetector::declareRefound(const ObservationList& refound, const core::Step& step,
+                                    LandmarkMap& map) const
+{
+    for (const auto& [id, i] : refound)
+        map.declareRefound(map.at(id), step.observations[i], step, gates_[3]);
+}
+
+int ChangeDetector::evidence(LandmarkRecord& r, const core::LandmarkObservation& z,
+                             const core::Step& step, const LandmarkMap& map)
+{
+    if (z.descriptor.empty()) return ++r.mismatch;
+    const Eigen::VectorXd pw = inverseObservation(map.model(), map.filter().robotMean(), z.z,
+                                                  step.T_robot_sensor, nullptr, nullptr);
+    return agreeingEvidence(r, pw, p_.ingoing_agreement_m);
+}
+
+bool ChangeDetector::refoundConfirmed(LandmarkId id, LandmarkRecord& r,
+                                      const core::LandmarkObservation& z, const core::Step& step,
+                                      const LandmarkMap& map)
+{
+    // Descriptor matches can be wrong: a lost landmark is found again only when the matched
+    // observations agree in position over evidence_steps steps.
+    const int count = z.descriptor.empty() ? 0 : evidence(r, z, step, map);
+    const int need = p_.refound_evidence_steps > 0 ? p_.refound_evidence_steps : p_.evidence_steps;
+    const int min_group = p_.refound_min_group > 0 ? p_.refound_min_group : p_.ingoing_min_group;
+    const bool group = !z.descriptor.empty() &&
+                       groups_.confirms(id, r.last_p, r.ev_p, step.index, min_group, map.dim());
+    return z.descriptor.empty() || (count >= need && group);
+}
+
+}  // namespace dekf::backend

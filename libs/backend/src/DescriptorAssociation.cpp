@@ -1,0 +1,201 @@
+#include <dekf/backend/Association.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+#include <string>
+
+namespace dekf::backend
+{
+using core::LandmarkId;
+
+std::vector<LandmarkId> DescriptorAssociation::associate(const core::Step& step, LandmarkMap& map,
+                                                         std::vector<double>& dist) const
+{
+    const EkfSlam& main = map.filter();
+    // Brute force over every known landmark's kept views (static, dynamic and lost ones: a
+    // landmark found again elsewhere must match globally), as one float matrix product.
+    const size_t M = step.observations.size();
+    std::vector<LandmarkId> ids(M, core::kNoId);
+    dist.assign(M, std::numeric_limits<double>::infinity());
+    Eigen::Index dd = -1;
+    for (size_t i = 0; i < M; ++i)
+    {
+        const auto& z = step.observations[i];
+        if (z.id != core::kNoId) continue;
+        if (z.descriptor.empty())
+            throw std::runtime_error(step.source + ": observation " + std::to_string(i) +
+                                     " has neither a landmark ID nor a descriptor (backend "
+                                     "association = descriptor)");
+        if (dd < 0) dd = static_cast<Eigen::Index>(z.descriptor.size());
+        if (static_cast<Eigen::Index>(z.descriptor.size()) != dd)
+            throw std::runtime_error(
+                step.source + ": observation " + std::to_string(i) + " has a descriptor of size " +
+                std::to_string(z.descriptor.size()) + ", expected " + std::to_string(dd));
+        for (float v : z.descriptor)
+            if (!std::isfinite(v))
+                throw std::runtime_error(step.source + ": observation " + std::to_string(i) +
+                                         " has a non-finite descriptor value");
+    }
+    if (dd < 0) return ids;
+    std::vector<LandmarkId> owner_id;
+    size_t rows = 0;
+    for (const auto& [id, r] : map.records())
+        if (!r.ignored && !r.desc.empty()) rows += r.desc.size();
+    Eigen::MatrixXf D(static_cast<Eigen::Index>(rows), dd);
+    std::vector<int> row_lm;
+    row_lm.reserve(rows);
+    Eigen::Index row = 0;
+    for (const auto& [id, r] : map.records())
+    {
+        if (r.ignored || r.desc.empty()) continue;
+        for (const auto& d : r.desc)
+        {
+            if (static_cast<Eigen::Index>(d.size()) != dd)
+                throw std::runtime_error(step.source + ": descriptor size " + std::to_string(dd) +
+                                         " differs from the map's (" + std::to_string(d.size()) +
+                                         ")");
+            D.row(row++) = Eigen::Map<const Eigen::RowVectorXf>(d.data(), dd);
+            row_lm.push_back(static_cast<int>(owner_id.size()));
+        }
+        owner_id.push_back(id);
+    }
+    std::vector<size_t> qi;
+    for (size_t i = 0; i < M; ++i)
+        if (step.observations[i].id == core::kNoId) qi.push_back(i);
+    Eigen::MatrixXf Q(static_cast<Eigen::Index>(qi.size()), dd);
+    for (size_t k = 0; k < qi.size(); ++k)
+        Q.row(static_cast<Eigen::Index>(k)) =
+            Eigen::Map<const Eigen::RowVectorXf>(step.observations[qi[k]].descriptor.data(), dd);
+    struct Cand
+    {
+        double d;
+        size_t obs;
+        int lm;
+    };
+    std::vector<Cand> cands;
+    std::vector<bool> lm_taken(owner_id.size(), false);  // landmarks of the guided stage
+    const double ratio = p_.descriptor_ratio, dmax = p_.descriptor_max_distance;
+    if (rows > 0)
+    {
+        const Eigen::VectorXf qn = Q.rowwise().squaredNorm();
+        const Eigen::RowVectorXf dn = D.rowwise().squaredNorm().transpose();
+        Eigen::MatrixXf G = -2.0f * (Q * D.transpose());
+        G.colwise() += qn;
+        G.rowwise() += dn;
+        // Scanned per observation below: one contiguous column per observation (exact copy).
+        const Eigen::MatrixXf Gt = G.transpose();
+        // Guided stage (guided_radius_m > 0): near located landmarks first.
+        std::vector<bool> guided_done(qi.size(), false);
+        if (p_.guided_radius_m > 0)
+        {
+            std::vector<Eigen::VectorXd> lp(owner_id.size());
+            std::vector<char> located(owner_id.size(), 0);
+            for (size_t o = 0; o < owner_id.size(); ++o)
+            {
+                const LandmarkRecord& r = map.at(owner_id[o]);
+                if (r.key >= 0)
+                    lp[o] = main.landmarkMean(r.key), located[o] = 1;
+                else if (r.has_filter)
+                    lp[o] = r.xf.tail(map.dim()), located[o] = 1;
+            }
+            // Per observation the landmark views' minimum distance, for the near landmarks.
+            std::vector<Cand> near;
+            const double r2 = p_.guided_radius_m * p_.guided_radius_m;
+            for (size_t k = 0; k < qi.size(); ++k)
+            {
+                const Eigen::VectorXd pw =
+                    inverseObservation(map.model(), main.robotMean(), step.observations[qi[k]].z,
+                                       step.T_robot_sensor, nullptr, nullptr);
+                std::vector<double> dmin(owner_id.size(), std::numeric_limits<double>::infinity());
+                for (Eigen::Index j = 0; j < Gt.rows(); ++j)
+                {
+                    const int lm = row_lm[static_cast<size_t>(j)];
+                    if (!located[static_cast<size_t>(lm)]) continue;
+                    dmin[static_cast<size_t>(lm)] =
+                        std::min(dmin[static_cast<size_t>(lm)],
+                                 static_cast<double>(Gt(j, static_cast<Eigen::Index>(k))));
+                }
+                for (size_t o = 0; o < owner_id.size(); ++o)
+                {
+                    if (!located[o] || !std::isfinite(dmin[o])) continue;
+                    if ((lp[o] - pw).squaredNorm() > r2) continue;
+                    const double d = std::sqrt(std::max(0.0, dmin[o]));
+                    if (d <= dmax) near.push_back({d, k, static_cast<int>(o)});
+                }
+            }
+            std::sort(near.begin(), near.end(),
+                      [](const Cand& a, const Cand& b) {
+                          return a.d < b.d ||
+                                 (a.d == b.d && (a.obs < b.obs || (a.obs == b.obs && a.lm < b.lm)));
+                      });
+            for (const auto& c : near)
+            {
+                if (guided_done[c.obs] || lm_taken[static_cast<size_t>(c.lm)]) continue;
+                guided_done[c.obs] = true;
+                lm_taken[static_cast<size_t>(c.lm)] = true;
+                ids[qi[c.obs]] = owner_id[static_cast<size_t>(c.lm)];
+                dist[qi[c.obs]] = c.d;
+            }
+        }
+        for (size_t k = 0; k < qi.size(); ++k)
+        {
+            if (guided_done[k]) continue;
+            // Nearest and second nearest distinct landmark (min over its views).
+            double b1 = std::numeric_limits<double>::infinity(), b2 = b1;
+            int l1 = -1, cur = -1;
+            double cur_min = b1;
+            auto flush = [&]
+            {
+                if (cur < 0) return;
+                if (cur_min < b1)
+                    b2 = b1, b1 = cur_min, l1 = cur;
+                else if (cur_min < b2)
+                    b2 = cur_min;
+            };
+            for (Eigen::Index j = 0; j < Gt.rows(); ++j)
+            {
+                const int lm = row_lm[static_cast<size_t>(j)];
+                if (lm != cur)
+                {
+                    flush();
+                    cur = lm;
+                    cur_min = std::numeric_limits<double>::infinity();
+                }
+                cur_min =
+                    std::min(cur_min, static_cast<double>(Gt(j, static_cast<Eigen::Index>(k))));
+            }
+            flush();
+            const double d1 = std::sqrt(std::max(0.0, b1));
+            const double d2 = std::sqrt(std::max(0.0, b2));
+            const size_t i = qi[k];
+            dist[i] = d1;
+            if (l1 < 0 || d1 > dmax) continue;  // new landmark
+            if (std::isfinite(b2) && !(d1 < ratio * d2))
+            {
+                ids[i] = kAmbiguous;  // dropped
+                continue;
+            }
+            cands.push_back({d1, i, l1});
+        }
+    }
+    // One observation per landmark: greedy by distance.
+    std::sort(cands.begin(), cands.end(),
+              [](const Cand& a, const Cand& b)
+              { return a.d < b.d || (a.d == b.d && a.obs < b.obs); });
+    std::vector<bool> used = lm_taken;  // landmarks taken in the guided stage stay taken
+    for (const auto& c : cands)
+    {
+        if (used[static_cast<size_t>(c.lm)])
+        {
+            ids[c.obs] = kAmbiguous;  // a closer observation took this landmark
+            continue;
+        }
+        used[static_cast<size_t>(c.lm)] = true;
+        ids[c.obs] = owner_id[static_cast<size_t>(c.lm)];
+    }
+    return ids;
+}
+
+}  // namespace dekf::backend

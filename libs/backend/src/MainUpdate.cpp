@@ -1,0 +1,64 @@
+#include <dekf/backend/MainUpdate.h>
+
+#include <Eigen/Cholesky>
+
+namespace dekf::backend
+{
+StaticGate gateStatics(const core::Step& step, std::vector<StaticObservation>& statics,
+                       const LandmarkMap& map, const InnovationGates& gates)
+{
+    StaticGate g;
+    g.pass.assign(statics.size(), false);
+    g.active.assign(statics.size(), true);
+    for (size_t k = 0; k < statics.size(); ++k)
+    {
+        auto& so = statics[k];
+        so.nu = innovation(map.model(), step.observations[so.obs].z, so.pred.z_hat);
+        const double d2 = so.nu.dot(so.pred.S.llt().solve(so.nu));
+        g.pass[k] = d2 <= gates[map.dim()];
+        g.n_pass += g.pass[k];
+    }
+    for (size_t k = 0; k < statics.size(); ++k) g.act.push_back(k);
+    return g;
+}
+
+std::vector<EkfSlam::Measurement> acceptStatics(const core::Step& step, const StepAssociation& a,
+                                                const std::vector<StaticVerdict>& verdicts,
+                                                const StaticGate& gate,
+                                                std::vector<StaticObservation>& statics,
+                                                LandmarkMap& map, const VisibilityEvidence& vis,
+                                                const BackendParams& p, core::BackendStats& stats,
+                                                std::vector<core::LandmarkId>& assoc)
+{
+    std::vector<EkfSlam::Measurement> accepted;
+    for (size_t k : gate.act)
+    {
+        auto& so = statics[k];
+        if (!verdicts[k].accept)
+        {
+            ++stats.observations_gated;
+            assoc[so.obs] = core::kNoId;  // associations() reports used observations only
+            continue;
+        }
+        LandmarkRecord& r = map.at(so.id);
+        const auto& z = step.observations[so.obs];
+        r.mismatch = 0;
+        vis.confirmed(r);
+        if (z.size_px > 0 && z.z.size() == 3) r.size_depth = z.size_px * z.z[2];
+        if (a.by_descriptor && !z.descriptor.empty()) learnDescriptor(r, z.descriptor, p);
+        accepted.push_back(EkfSlam::Measurement{std::move(so.pred), std::move(so.nu), z.R});
+        if (r.state != core::LandmarkState::Existing)
+            map.setState(r, core::LandmarkState::Existing, step);
+    }
+    return accepted;
+}
+
+void updateMainFilter(EkfSlam& filter, const std::vector<EkfSlam::Measurement>& accepted,
+                      core::BackendStats& stats)
+{
+    stats.observations_used += accepted.size();
+    filter.update(accepted);
+    filter.checkHealth("after update");
+}
+
+}  // namespace dekf::backend

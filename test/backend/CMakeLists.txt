@@ -4,3 +4,7 @@ dekf_add_test(test_state_analysis SOURCES test_state_analysis.cpp DEPS dekf_back
 dekf_add_test(test_paper_study SOURCES test_paper_study.cpp DEPS dekf_app LABEL integration)
 dekf_add_test(test_association SOURCES test_association.cpp DEPS dekf_backend dekf_frontend dekf_simulation LABEL integration)
 dekf_add_test(test_rgbd_backend SOURCES test_rgbd_backend.cpp DEPS dekf_backend LABEL integration)
+# Issue 12, item 6: the backend's phases, each in isolation on tiny hand-made maps.
+dekf_add_test(test_phase_association SOURCES test_phase_association.cpp DEPS dekf_backend LABEL unit)
+dekf_add_test(test_phase_change_detection SOURCES test_phase_change_detection.cpp DEPS dekf_backend LABEL unit)
+dekf_add_test(test_phase_map_management SOURCES test_phase_map_management.cpp DEPS dekf_backend LABEL unit)

@@ -1,0 +1,265 @@
+// Issue 12, item 6: the change-detection phase in isolation (evidence counting, rigid groups,
+// pose confirmation, the relative-consistency core, the verdicts) and the expected-set
+// strategies (field of view, depth image).
+#include "phase_fixtures.h"
+
+#include <dekf/backend/ChangeDetection.h>
+#include <dekf/backend/MainUpdate.h>
+#include <dekf/backend/VisibilityEvidence.h>
+#include <gtest/gtest.h>
+
+using namespace dekf;
+using namespace dekf::backend;
+using namespace dekf::backend::test;
+
+namespace
+{
+constexpr auto kRB = core::ObservationModel::RangeBearing2D;
+constexpr auto k3D = core::ObservationModel::Point3D;
+}  // namespace
+
+TEST(PhaseChangeDetection, AgreeingEvidenceCountsOnlyAgreeingPositions)
+{
+    LandmarkRecord r;
+    const double agree = 0.15;
+    EXPECT_EQ(agreeingEvidence(r, Eigen::Vector3d(1, 0, 0), agree), 1);
+    EXPECT_EQ(agreeingEvidence(r, Eigen::Vector3d(1.1, 0, 0), agree), 2);
+    EXPECT_NEAR(r.ev_p[0], 1.05, 1e-12);  // running mean
+    EXPECT_EQ(agreeingEvidence(r, Eigen::Vector3d(1.0, 0.1, 0), agree), 3);
+    // A position far from the running mean restarts the count there.
+    EXPECT_EQ(agreeingEvidence(r, Eigen::Vector3d(3, 0, 0), agree), 1);
+    EXPECT_EQ(r.ev_p, Eigen::VectorXd(Eigen::Vector3d(3, 0, 0)));
+}
+
+TEST(PhaseChangeDetection, StrongMissesMakeALandmarkOutgoing)
+{
+    BackendParams p;  // outgoing_evidence_steps = 5, no weak misses
+    LandmarkRecord r;
+    for (int k = 1; k < p.outgoing_evidence_steps; ++k) EXPECT_FALSE(countMiss(r, 2, p)) << k;
+    EXPECT_TRUE(countMiss(r, 2, p));
+    // A weak miss (surface still there) breaks the strong streak.
+    LandmarkRecord s;
+    for (int k = 0; k < 10; ++k) EXPECT_FALSE(countMiss(s, k % 2 ? 1 : 2, p)) << k;
+}
+
+TEST(PhaseChangeDetection, WeakMissesCountOnlyForReliableLandmarks)
+{
+    BackendParams p;
+    p.outgoing_weak_steps = 3;
+    p.outgoing_weak_min_hit_ratio = 0.5;
+    p.quality_min_attempts = 10;
+    LandmarkRecord reliable;
+    reliable.attempts = 20;
+    reliable.hits = 15;
+    EXPECT_FALSE(countMiss(reliable, 1, p));
+    EXPECT_FALSE(countMiss(reliable, 1, p));
+    EXPECT_TRUE(countMiss(reliable, 1, p));
+    EXPECT_EQ(reliable.weak_miss, 0);
+    LandmarkRecord unreliable;  // found in 5 of 20 views
+    unreliable.attempts = 20;
+    unreliable.hits = 5;
+    for (int k = 0; k < 6; ++k) EXPECT_FALSE(countMiss(unreliable, 1, p)) << k;
+}
+
+TEST(PhaseChangeDetection, RigidGroupNeedsMutuallyConsistentPartners)
+{
+    BackendParams p;
+    p.ingoing_group_window_steps = 10;
+    RigidGroups g;
+    g.configure(p);
+    const Eigen::Vector3d t(0.5, 0.3, 0);  // the object moved by t
+    const Eigen::Vector3d a(1, 1, 0.5), b(1.3, 1, 0.5), c(1, 1.2, 0.7), d(1.1, 1.1, 0.6);
+    EXPECT_TRUE(g.confirms(1, a, a + t, 0, 1, 3));  // min_group 1: alone
+    EXPECT_FALSE(g.confirms(1, a, a + t, 0, 3, 3));
+    EXPECT_FALSE(g.confirms(2, b, b + t, 0, 3, 3));
+    // Landmark 4 moved elsewhere: not a partner of the others.
+    EXPECT_FALSE(g.confirms(4, d, d + Eigen::Vector3d(-1, 0, 0), 1, 3, 3));
+    EXPECT_TRUE(g.confirms(3, c, c + t, 1, 3, 3));
+    // The pending moves expire after the window.
+    EXPECT_FALSE(g.confirms(5, a, a + t, 20, 2, 3));
+    // Floor band: room structure never moves.
+    p.static_floor_band_m = 0.1;
+    g.configure(p);
+    EXPECT_FALSE(g.confirms(6, Eigen::Vector3d(0, 0, 0.05), Eigen::Vector3d(1, 0, 0.05), 0, 1, 3));
+}
+
+TEST(PhaseChangeDetection, PoseConfirmationNeedsARecentUpdate)
+{
+    BackendParams p;
+    p.pose_confirmation_steps = 2;
+    PoseConfirmation c;
+    EXPECT_FALSE(c.confirmed(false, 0, p));
+    EXPECT_FALSE(c.confirmed(true, 1, p));  // the first update confirms from the next step on
+    EXPECT_TRUE(c.confirmed(false, 2, p));
+    EXPECT_TRUE(c.confirmed(false, 3, p));
+    EXPECT_FALSE(c.confirmed(false, 4, p));
+    EXPECT_TRUE(c.confirmed(true, 5, p));
+    p.relative_consistency = false;
+    PoseConfirmation off;
+    EXPECT_TRUE(off.confirmed(false, 0, p));
+}
+
+namespace
+{
+/// Four range-bearing landmarks around the origin; observations of them all, the one of
+/// landmark 3 displaced by `shift_m` (it moved).
+struct CoreWorld
+{
+    LandmarkMap map = makeMap(kRB);
+    core::Step step = makeStep(kRB, 1);
+    std::vector<StaticObservation> statics;
+    explicit CoreWorld(double shift_m)
+    {
+        const std::vector<Eigen::Vector2d> z0 = {{4, 0.3}, {6, -0.8}, {5, 1.5}, {7, 2.5}};
+        for (size_t k = 0; k < z0.size(); ++k)
+            addLandmark(map, static_cast<core::LandmarkId>(k + 1), makeObs(z0[k], 0.01), step);
+        for (size_t k = 0; k < z0.size(); ++k)
+        {
+            Eigen::Vector2d z = z0[k];
+            if (k == 2) z[0] += shift_m;
+            step.observations.push_back(makeObs(z, 0.01));
+            const auto id = static_cast<core::LandmarkId>(k + 1);
+            statics.push_back({id,
+                               k,
+                               map.filter().predict(map.at(id).key, kRB, step.T_robot_sensor,
+                                                    step.observations.back().R),
+                               {}});
+        }
+    }
+};
+}  // namespace
+
+TEST(PhaseChangeDetection, ConsistentCoreLeavesTheMovedLandmarkOut)
+{
+    CoreWorld still(0.0);
+    EXPECT_EQ(consistentCore(still.step, still.statics, still.map, 0.999),
+              (std::vector<size_t>{0, 1, 2, 3}));
+    CoreWorld moved(1.0);
+    EXPECT_EQ(consistentCore(moved.step, moved.statics, moved.map, 0.999),
+              (std::vector<size_t>{0, 1, 3}));
+}
+
+TEST(PhaseChangeDetection, VerdictsByPolicy)
+{
+    BackendParams p;
+    InnovationGates gates;
+    gates.set(p.gate_probability);
+    CoreWorld w(1.0);
+    StaticGate gate = gateStatics(w.step, w.statics, w.map, gates);
+    ASSERT_EQ(gate.pass, (std::vector<bool>{true, true, false, true}));
+    ChangeDetector d;
+    d.configure(p, gates, Policy::Dynamic);
+    auto v = d.judge(w.step, w.statics, gate, w.map);
+    EXPECT_TRUE(v[0].accept && v[1].accept && v[3].accept);
+    EXPECT_FALSE(v[2].accept);
+    EXPECT_TRUE(v[2].evidence);
+    d.configure(p, gates, Policy::Gated);  // a gate failure is an outlier, no evidence
+    v = d.judge(w.step, w.statics, gate, w.map);
+    EXPECT_FALSE(v[2].accept);
+    EXPECT_FALSE(v[2].evidence);
+    d.configure(p, gates, Policy::Naive);  // everything updates
+    v = d.judge(w.step, w.statics, gate, w.map);
+    EXPECT_TRUE(v[2].accept);
+}
+
+TEST(PhaseChangeDetection, IngoingAfterEvidenceSteps)
+{
+    BackendParams p;  // evidence_steps = 3
+    InnovationGates gates;
+    gates.set(p.gate_probability);
+    ChangeDetector d;
+    d.configure(p, gates, Policy::Dynamic);
+    FieldOfViewEvidence vis;
+    vis.configure(p);
+    for (int k = 1; k <= p.evidence_steps; ++k)
+    {
+        CoreWorld w(1.0);
+        w.map.at(3).mismatch = k - 1;  // earlier steps' evidence
+        StepObservations obs;
+        obs.statics = w.statics;
+        StaticGate gate = gateStatics(w.step, obs.statics, w.map, gates);
+        const auto v = d.judge(w.step, obs.statics, gate, w.map);
+        d.countIngoing(w.step, StepAssociation{}, v, gate, obs, w.map, vis);
+        if (k < p.evidence_steps)
+            EXPECT_TRUE(obs.ingoing.empty()) << k;
+        else
+            EXPECT_EQ(obs.ingoing, (ObservationList{{3, 2}}));
+    }
+}
+
+TEST(PhaseVisibilityEvidence, FieldOfViewMissesDeclareOutgoing)
+{
+    BackendParams p;  // outgoing_evidence_steps = 5
+    FieldOfViewEvidence vis;
+    vis.configure(p);
+    auto map = makeMap(kRB);
+    auto step = makeStep(kRB);
+    step.fov.max_range_m = 10.0;
+    step.fov.fov_h_rad = M_PI;
+    addLandmark(map, 1, makeObs(Eigen::Vector2d(5, 0), 0.01), step);     // in view
+    addLandmark(map, 2, makeObs(Eigen::Vector2d(5, M_PI), 0.01), step);  // behind
+    addLandmark(map, 3, makeObs(Eigen::Vector2d(5, 0.3), 0.01), step);   // in view, seen
+    for (int k = 0; k < p.outgoing_evidence_steps; ++k)
+    {
+        step.index = static_cast<size_t>(k + 1);
+        vis.beginStep(step, map);
+        vis.outgoing(step, map, {3}, true);
+    }
+    EXPECT_EQ(map.at(1).state, core::LandmarkState::Outgoing);
+    EXPECT_TRUE(map.at(1).lost);
+    EXPECT_EQ(map.at(2).miss, 0);
+    EXPECT_EQ(map.at(3).miss, 0);
+    EXPECT_EQ(map.filter().numLandmarks(), 2u);
+    // gated: no analysis at all.
+    auto map2 = makeMap(kRB);
+    addLandmark(map2, 1, makeObs(Eigen::Vector2d(5, 0), 0.01), step);
+    vis.outgoing(step, map2, {}, false);
+    EXPECT_EQ(map2.at(1).miss, 0);
+}
+
+namespace
+{
+/// A 64 x 48 depth image of a wall at `wall_m`, camera on the robot's origin looking along +x
+/// (optical frame Z forward).
+core::Step depthStep(double wall_m)
+{
+    auto step = makeStep(k3D);
+    auto f = std::make_shared<core::RgbdFrame>();
+    f->width = 64;
+    f->height = 48;
+    f->fx = f->fy = 50;
+    f->cx = 32;
+    f->cy = 24;
+    f->T_robot_camera = mrpt::poses::CPose3D(0, 0, 0, -M_PI / 2, 0, -M_PI / 2);
+    f->depth_m.assign(64 * 48, static_cast<float>(wall_m));
+    step.T_robot_sensor = f->T_robot_camera;
+    step.fov.max_range_m = 8.0;
+    step.rgbd = f;
+    return step;
+}
+}  // namespace
+
+TEST(PhaseVisibilityEvidence, DepthImageTellsSurfaceGoneOccludedAndOutOfView)
+{
+    BackendParams p;
+    DepthImageEvidence vis;
+    vis.configure(p);
+    auto map = makeMap(k3D);
+    const auto step = depthStep(2.0);
+    ASSERT_TRUE(DepthImageEvidence::usable(step, k3D));
+    EXPECT_FALSE(DepthImageEvidence::usable(step, kRB));
+    const Eigen::MatrixXd P = Eigen::Matrix3d::Identity() * 1e-6;
+    const Eigen::MatrixXd R = Eigen::Matrix3d::Identity() * 1e-6;
+    Vec3 uvz;
+    // On the wall (2 m ahead, world x forward): its surface is there.
+    EXPECT_EQ(vis.evidence(Eigen::Vector3d(2, 0, 0), P, R, step, map, &uvz), 1);
+    EXPECT_NEAR(uvz[0], 32, 1e-6);
+    EXPECT_NEAR(uvz[2], 2, 1e-9);
+    // In front of the wall, the wall behind it: gone.
+    EXPECT_EQ(vis.evidence(Eigen::Vector3d(1, 0, 0), P, R, step, map), 2);
+    // Behind the wall: occluded, no evidence.
+    EXPECT_EQ(vis.evidence(Eigen::Vector3d(3, 0, 0), P, R, step, map), 0);
+    // Outside the image (far to the side) or behind the camera: not in view.
+    EXPECT_EQ(vis.evidence(Eigen::Vector3d(2, 5, 0), P, R, step, map), -1);
+    EXPECT_EQ(vis.evidence(Eigen::Vector3d(-2, 0, 0), P, R, step, map), -1);
+}

@@ -263,3 +263,79 @@ TEST(PhaseVisibilityEvidence, DepthImageTellsSurfaceGoneOccludedAndOutOfView)
     EXPECT_EQ(vis.evidence(Eigen::Vector3d(2, 5, 0), P, R, step, map), -1);
     EXPECT_EQ(vis.evidence(Eigen::Vector3d(-2, 0, 0), P, R, step, map), -1);
 }
+
+namespace
+{
+/// Ten landmarks of 3-D points 2-4 m ahead; the step observes them from the map's robot with
+/// `shift_all` added to every observation (the filter's pose is that far off: drift) and
+/// `shift_moved` added to the last `n_moved` (an object carried away).
+struct ConsensusWorld
+{
+    LandmarkMap map = makeMap(k3D);
+    core::Step step = makeStep(k3D, 1);
+    std::vector<StaticObservation> statics;
+    ConsensusWorld(const Eigen::Vector3d& shift_all, const Eigen::Vector3d& shift_moved,
+                   size_t n_moved)
+    {
+        std::vector<Eigen::Vector3d> pts;
+        for (int k = 0; k < 10; ++k)
+            pts.emplace_back(2.0 + 0.2 * k, -1.5 + 0.33 * k, 0.1 + 0.15 * (k % 4));
+        for (size_t k = 0; k < pts.size(); ++k)
+            addLandmark(map, static_cast<core::LandmarkId>(k + 1), makeObs(pts[k], 0.005), step);
+        for (size_t k = 0; k < pts.size(); ++k)
+        {
+            Eigen::Vector3d z = pts[k] + shift_all;
+            if (k + n_moved >= pts.size()) z += shift_moved;
+            step.observations.push_back(makeObs(z, 0.005));
+            const auto id = static_cast<core::LandmarkId>(k + 1);
+            statics.push_back({id,
+                               k,
+                               map.filter().predict(map.at(id).key, k3D, step.T_robot_sensor,
+                                                    step.observations.back().R),
+                               {}});
+        }
+    }
+};
+}  // namespace
+
+TEST(PhaseChangeDetection, PoseConsensusMakesAMovedMinorityEvidenceAndDriftNot)
+{
+    BackendParams p;
+    // As config/rgbd.ini: without the consensus every gate failure below would be evidence.
+    p.relative_consistency = false;
+    InnovationGates gates;
+    gates.set(p.gate_probability);
+    ChangeDetector d;
+    d.configure(p, gates, Policy::Dynamic);
+
+    // An object (3 of 10 landmarks) carried 0.5 m: only its landmarks are evidence.
+    ConsensusWorld moved(Eigen::Vector3d::Zero(), Eigen::Vector3d(0.5, 0.2, 0), 3);
+    StaticGate gate = gateStatics(moved.step, moved.statics, moved.map, gates);
+    auto v = d.judge(moved.step, moved.statics, gate, moved.map);
+    EXPECT_TRUE(d.consensusConfirms());
+    for (size_t k = 0; k < v.size(); ++k)
+    {
+        EXPECT_EQ(v[k].accept, k < 7) << k;
+        EXPECT_EQ(v[k].evidence, k >= 7) << k;
+    }
+
+    // The filter's pose 0.3 m off (every landmark fails its gate by the same rigid error): the
+    // majority says the robot is elsewhere, so no failure is evidence of a move.
+    ConsensusWorld drift(Eigen::Vector3d(-0.3, 0.1, 0), Eigen::Vector3d::Zero(), 0);
+    gate = gateStatics(drift.step, drift.statics, drift.map, gates);
+    ASSERT_EQ(gate.n_pass, 0u);
+    v = d.judge(drift.step, drift.statics, gate, drift.map);
+    EXPECT_TRUE(d.consensus().confirmed);
+    EXPECT_FALSE(d.consensusConfirms());
+    for (const auto& x : v) EXPECT_FALSE(x.evidence);
+
+    // Drift and a moved object at once: still no evidence (the pose is not confirmed).
+    ConsensusWorld both(Eigen::Vector3d(-0.3, 0.1, 0), Eigen::Vector3d(0.5, 0.2, 0), 3);
+    gate = gateStatics(both.step, both.statics, both.map, gates);
+    v = d.judge(both.step, both.statics, gate, both.map);
+    for (const auto& x : v) EXPECT_FALSE(x.evidence);
+    size_t inliers = 0;
+    for (size_t k = 0; k < 7; ++k) inliers += d.consensus().inlier[k];
+    EXPECT_EQ(inliers, 7u);
+    EXPECT_FALSE(d.consensus().inlier[8]);
+}

@@ -1,5 +1,6 @@
 #include <dekf/backend/ChangeDetection.h>
 #include <dekf/core/Trajectory.h>
+#include <mrpt/math/CMatrixFixed.h>
 
 #include <Eigen/Cholesky>
 #include <cmath>
@@ -192,18 +193,50 @@ void ChangeDetector::configure(const BackendParams& p, const InnovationGates& ga
     policy_ = policy;
     analyse_ = policy_ != Policy::Naive && policy_ != Policy::Gated;
     groups_.configure(p);
+    pose_gate2_ = core::chi2Quantile(p.gate_probability, 3);
 }
 
 std::vector<StaticVerdict> ChangeDetector::judge(const core::Step& step,
                                                  const std::vector<StaticObservation>& statics,
-                                                 const StaticGate& gate,
-                                                 const LandmarkMap& map) const
+                                                 const StaticGate& gate, const LandmarkMap& map)
 {
     const auto& act = gate.act;
     const size_t n_pass = gate.n_pass;
+    // 3-D points: which pose the majority of the frame's matches supports (drift is not a move).
+    by_consensus_ = analyse_ && map.model() == core::ObservationModel::Point3D;
+    consensus_ = {};
+    consensus_confirms_ = false;
+    if (by_consensus_)
+    {
+        std::vector<ConsensusMatch> ms;
+        ms.reserve(act.size());
+        for (size_t k : act)
+        {
+            const auto& z = step.observations[statics[k].obs];
+            const auto& r = map.at(statics[k].id);
+            ConsensusMatch m;
+            m.z = z.z.head<3>();
+            m.R = z.R.topLeftCorner<3, 3>();
+            m.l = map.filter().landmarkMean(r.key).head<3>();
+            m.P_l = map.filter().landmarkCov(r.key).topLeftCorner<3, 3>();
+            ms.push_back(m);
+        }
+        Eigen::Isometry3d T_rs;
+        T_rs.matrix() =
+            step.T_robot_sensor.getHomogeneousMatrixVal<mrpt::math::CMatrixDouble44>().asEigen();
+        const Vec3 x = map.filter().robotMean();
+        consensus_ = findPoseConsensus(x, T_rs, ms, ConsensusParams{}, step.index);
+        if (consensus_.confirmed)
+        {
+            Vec3 d = consensus_.pose - x;
+            d[2] = std::atan2(std::sin(d[2]), std::cos(d[2]));
+            const Mat3 S = map.filter().robotCov() + consensus_.cov;
+            consensus_confirms_ = d.dot(S.llt().solve(d)) <= pose_gate2_;
+        }
+    }
     std::vector<bool> in_core(statics.size(), false);
-    const bool use_core =
-        analyse_ && p_.relative_consistency && n_pass < act.size() && act.size() >= 2;
+    const bool use_core = analyse_ && !by_consensus_ && p_.relative_consistency &&
+                          n_pass < act.size() && act.size() >= 2;
     size_t core_size = 0;
     if (use_core)
     {
@@ -223,14 +256,22 @@ std::vector<StaticVerdict> ChangeDetector::judge(const core::Step& step,
         }
     }
     std::vector<StaticVerdict> v(statics.size());
-    for (size_t k : act)
+    for (size_t i = 0; i < act.size(); ++i)
     {
+        const size_t k = act[i];
         bool& accept = v[k].accept;
         bool& evidence = v[k].evidence;
         if (policy_ == Policy::Naive)
             accept = true, evidence = false;
         else if (policy_ == Policy::Gated)
             accept = gate.pass[k], evidence = false;  // a gate failure is an outlier, nothing more
+        else if (by_consensus_)
+        {
+            // The individual gate decides the update; a failure is evidence of a move only when
+            // the frame's majority confirms the filter's pose and this match is not part of it.
+            accept = gate.pass[k];
+            evidence = !gate.pass[k] && consensus_confirms_ && !consensus_.inlier[i];
+        }
         else if (core_size >= 2)
             // A core of mutually consistent landmarks: its members update the filter even when
             // they fail the individual gate (the robot drifted: loop closure); the others moved.

@@ -8,6 +8,7 @@
 
 #include <dekf/backend/BackendParams.h>
 #include <dekf/backend/LandmarkMap.h>
+#include <dekf/backend/PoseConsensus.h>
 #include <dekf/backend/StepObservations.h>
 #include <dekf/backend/VisibilityEvidence.h>
 
@@ -80,10 +81,13 @@ class ChangeDetector
     bool analyses() const { return analyse_; }
 
     /// Verdicts on the active static observations (same indices as `statics`): by policy,
-    /// the relative-consistency core, or the individual gate.
+    /// then for 3-D points the frame's pose consensus (PoseConsensus.h: a gate failure is
+    /// evidence only when a majority of the frame's matches confirms the filter's pose and the
+    /// observation is not one of them), for 2-D observations the relative-consistency core or
+    /// the individual gate.
     std::vector<StaticVerdict> judge(const core::Step& step,
                                      const std::vector<StaticObservation>& statics,
-                                     const StaticGate& gate, const LandmarkMap& map) const;
+                                     const StaticGate& gate, const LandmarkMap& map);
     /// Ingoing evidence of the rejected active observations (none where `vis` finds the old
     /// place still showing the landmark: a look-alike was matched); landmarks with enough of it
     /// join obs.ingoing.
@@ -113,8 +117,13 @@ class ChangeDetector
     bool refoundConfirmed(core::LandmarkId id, LandmarkRecord& r,
                           const core::LandmarkObservation& z, const core::Step& step,
                           const LandmarkMap& map);
-    /// PoseConfirmation::confirmed.
+    /// Whether misses count at this step: PoseConfirmation::confirmed. (Requiring the pose
+    /// consensus here too was measured worse: docs/backend.md, issue 12.)
     bool poseConfirmed(bool updated, size_t step) { return pose_.confirmed(updated, step, p_); }
+    /// The pose consensus of the last judge() on 3-D points (empty otherwise).
+    const PoseConsensus& consensus() const { return consensus_; }
+    /// True when the consensus of the last judge() confirms the filter's robot pose.
+    bool consensusConfirms() const { return consensus_confirms_; }
 
    private:
     BackendParams p_;
@@ -123,6 +132,11 @@ class ChangeDetector
     bool analyse_ = true;
     RigidGroups groups_;
     PoseConfirmation pose_;
+    /// 3-D points: the pose consensus decides (set by judge()).
+    bool by_consensus_ = false;
+    bool consensus_confirms_ = false;
+    PoseConsensus consensus_;
+    double pose_gate2_ = 0;  ///< chi-square bound (3 DoF) of consensus pose against the filter's
 };
 
 }  // namespace dekf::backend

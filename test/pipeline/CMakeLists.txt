@@ -17,3 +17,12 @@ if(TARGET dekf_frontend_rgbd AND TARGET dekf_static_map)
     LABEL integration)
   add_dependencies(test_pipeline_motion dekf-slam dekf-simulate)
 endif()
+
+# Issue 12: odometry drift of decimetres at the loop is not read as objects moving.
+if(TARGET dekf_frontend_rgbd AND TARGET dekf_static_map)
+  dekf_add_test(test_pipeline_drift
+    SOURCES test_pipeline_drift.cpp
+    DEPS dekf_core dekf_test_support
+    LABEL integration)
+  add_dependencies(test_pipeline_drift dekf-slam dekf-simulate)
+endif()

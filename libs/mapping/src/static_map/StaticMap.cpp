@@ -386,6 +386,10 @@ struct StaticMap::Impl
     {
         if (q.z() < p.floor_band_m) return true;
         const Eigen::Vector3d x = q.cast<double>();
+        // A point on a dominant plane is structure only near the extent the plane was fitted
+        // on (its inliers' bounding box, one keyframe up to plane_max_depth_m): 0.2 m, ten
+        // voxels of the default 2 cm grid, takes in the plane's noisy border without extending
+        // a wall or a table top to other surfaces in its plane far away.
         constexpr double kBoxMargin = 0.2;
         for (const auto& pl : planes)
         {

@@ -4,6 +4,7 @@
 #include <dekf/core/Progress.h>
 #include <glob.h>
 #include <mrpt/system/filesystem.h>
+#include "TableText.h"
 
 #include <algorithm>
 #include <atomic>
@@ -65,20 +66,8 @@ std::string num(double v, const char* fmt = "%.4f")
     return b;
 }
 
-std::string csvQuote(const std::string& s)
-{
-    if (s.find_first_of(",\"\n") == std::string::npos) return s;
-    std::string q = "\"";
-    for (char c : s) q += c == '"' ? std::string("\"\"") : std::string(1, c == '\n' ? ' ' : c);
-    return q + "\"";
-}
-
-std::string mdCell(const std::string& s)
-{
-    std::string o;
-    for (char c : s) o += c == '|' ? std::string("\\|") : std::string(1, c == '\n' ? ' ' : c);
-    return o;
-}
+using detail::csvQuote;
+using detail::mdCell;
 }  // namespace
 
 std::vector<std::string> BatchRunner::expandRawlogs(const std::vector<std::string>& args,

@@ -3,6 +3,7 @@
 #include <dekf/core/Json.h>
 #include <dekf/core/Progress.h>
 #include <dekf/core/Trajectory.h>
+#include "TableText.h"
 #ifdef DEKF_HAVE_RGBD_SIM
 #include <dekf/simulation/rgbd/RgbdSimulator.h>
 #endif
@@ -56,20 +57,8 @@ std::string fmt(double v, int prec = 4)
     return b;
 }
 
-std::string csvQuote(const std::string& s)
-{
-    if (s.find_first_of(",\"\n") == std::string::npos) return s;
-    std::string q = "\"";
-    for (char c : s) q += c == '"' ? std::string("\"\"") : std::string(1, c == '\n' ? ' ' : c);
-    return q + "\"";
-}
-
-std::string mdCell(const std::string& s)
-{
-    std::string o;
-    for (char c : s) o += c == '|' ? std::string("\\|") : std::string(1, c == '\n' ? ' ' : c);
-    return o;
-}
+using detail::csvQuote;
+using detail::mdCell;
 
 double ratio(size_t a, size_t b)
 {

@@ -1,0 +1,26 @@
+#pragma once
+/// \file TableText.h
+/// Cell text of the tables the apps write (batch summary, RGB-D study): CSV and Markdown.
+
+#include <string>
+
+namespace dekf::app::detail
+{
+/// A CSV field: quoted (quotes doubled, newlines as spaces) when it holds a comma, quote or
+/// newline.
+inline std::string csvQuote(const std::string& s)
+{
+    if (s.find_first_of(",\"\n") == std::string::npos) return s;
+    std::string q = "\"";
+    for (char c : s) q += c == '"' ? std::string("\"\"") : std::string(1, c == '\n' ? ' ' : c);
+    return q + "\"";
+}
+
+/// A Markdown table cell: '|' escaped, newlines as spaces.
+inline std::string mdCell(const std::string& s)
+{
+    std::string o;
+    for (char c : s) o += c == '|' ? std::string("\\|") : std::string(1, c == '\n' ? ' ' : c);
+    return o;
+}
+}  // namespace dekf::app::detail

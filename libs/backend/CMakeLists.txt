@@ -20,6 +20,7 @@ dekf_add_library(dekf_backend
     src/MapManagement.cpp
     src/DynamicEkfBackend.cpp
     src/PoseConsensus.cpp
+    src/MovedObjectSearch.cpp
   DEPS
     dekf_core mrpt::slam mrpt::math
 )

@@ -12,6 +12,7 @@ void Associator::configure(const BackendParams& p)
     kind_ = p.association == "nn"           ? Association::NearestNeighbour
             : p.association == "descriptor" ? Association::Descriptor
                                             : Association::Jcbb;
+    alternatives_ = p.moved_object_search;
     mahalanobis_.configure(p, kind_ == Association::Jcbb);
     descriptor_.configure(p);
 }
@@ -39,10 +40,11 @@ StepAssociation Associator::associate(const core::Step& step, LandmarkMap& map) 
     if (a.by_descriptor && map.model() != core::ObservationModel::Point3D)
         throw std::runtime_error(step.source +
                                  ": descriptor association needs Point3D observations");
-    const AssociationStrategy& strategy =
-        a.by_descriptor ? static_cast<const AssociationStrategy&>(descriptor_) : mahalanobis_;
     std::vector<double> distance;
-    const auto assoc = strategy.associate(step, map, distance);
+    const auto assoc =
+        a.by_descriptor
+            ? descriptor_.associate(step, map, distance, alternatives_ ? &a.alternatives : nullptr)
+            : mahalanobis_.associate(step, map, distance);
     for (size_t i = 0; i < M; ++i)
         if (ids[i] == core::kNoId) ids[i] = assoc[i];
     if (a.by_descriptor) a.distance = std::move(distance);

@@ -63,6 +63,7 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
     DEKF_LOAD(cfg, section, *this, refound_evidence_steps);
     DEKF_LOAD(cfg, section, *this, refound_min_group);
     DEKF_LOAD(cfg, section, *this, ingoing_old_place_check);
+    DEKF_LOAD(cfg, section, *this, moved_object_search);
     DEKF_LOAD(cfg, section, *this, ingoing_group_extent_m);
     DEKF_LOAD(cfg, section, *this, ingoing_group_tolerance_m);
     DEKF_LOAD(cfg, section, *this, ingoing_group_window_steps);

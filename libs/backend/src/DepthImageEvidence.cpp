@@ -58,8 +58,15 @@ bool DepthImageEvidence::oldPlaceStillThere(const LandmarkRecord& r, const Landm
                                             const core::Step& step) const
 {
     return p_.ingoing_old_place_check &&
-           evidence(map.filter().landmarkMean(r.key), map.filter().landmarkCov(r.key), r.last_R,
-                    step, map) == 1;
+           placeStillThere(map.filter().landmarkMean(r.key), map.filter().landmarkCov(r.key),
+                           r.last_R, step, map);
+}
+
+bool DepthImageEvidence::placeStillThere(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l,
+                                         const Eigen::MatrixXd& R, const core::Step& step,
+                                         const LandmarkMap& map) const
+{
+    return evidence(l, P_l, R, step, map) == 1;
 }
 
 int DepthImageEvidence::evidence(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l,

@@ -1,6 +1,7 @@
 #include <dekf/backend/Association.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -10,8 +11,26 @@ namespace dekf::backend
 {
 using core::LandmarkId;
 
-std::vector<LandmarkId> DescriptorAssociation::associate(const core::Step& step, LandmarkMap& map,
-                                                         std::vector<double>& dist) const
+namespace
+{
+/// Keeps `top` the nearest (distance, landmark) pairs, nearest first; on a tie the one inserted
+/// first stays ahead.
+template <size_t N>
+void insertNearest(std::array<std::pair<double, int>, N>& top, double d, int lm)
+{
+    for (size_t t = 0; t < N; ++t)
+        if (d < top[t].first)
+        {
+            for (size_t u = N - 1; u > t; --u) top[u] = top[u - 1];
+            top[t] = {d, lm};
+            return;
+        }
+}
+}  // namespace
+
+std::vector<LandmarkId> DescriptorAssociation::associate(
+    const core::Step& step, LandmarkMap& map, std::vector<double>& dist,
+    std::vector<std::vector<std::pair<LandmarkId, double>>>* alternatives) const
 {
     const EkfSlam& main = map.filter();
     // Brute force over every known landmark's kept views (static, dynamic and lost ones: a
@@ -38,6 +57,7 @@ std::vector<LandmarkId> DescriptorAssociation::associate(const core::Step& step,
                 throw std::runtime_error(step.source + ": observation " + std::to_string(i) +
                                          " has a non-finite descriptor value");
     }
+    if (alternatives) alternatives->assign(M, {});
     if (dd < 0) return ids;
     std::vector<LandmarkId> owner_id;
     size_t rows = 0;
@@ -86,12 +106,11 @@ std::vector<LandmarkId> DescriptorAssociation::associate(const core::Step& step,
         G.rowwise() += dn;
         // Scanned per observation below: one contiguous column per observation (exact copy).
         const Eigen::MatrixXf Gt = G.transpose();
-        // Guided stage (guided_radius_m > 0): near located landmarks first.
-        std::vector<bool> guided_done(qi.size(), false);
-        if (p_.guided_radius_m > 0)
-        {
-            std::vector<Eigen::VectorXd> lp(owner_id.size());
-            std::vector<char> located(owner_id.size(), 0);
+        // Where the landmarks are: the guided stage's located ones (main and individual filters)
+        // and, for the alternatives, the fixed places of parked and lost ones too.
+        std::vector<Eigen::VectorXd> lp(owner_id.size());
+        std::vector<char> located(owner_id.size(), 0), placed(owner_id.size(), 0);
+        if (p_.guided_radius_m > 0 || alternatives)
             for (size_t o = 0; o < owner_id.size(); ++o)
             {
                 const LandmarkRecord& r = map.at(owner_id[o]);
@@ -99,7 +118,14 @@ std::vector<LandmarkId> DescriptorAssociation::associate(const core::Step& step,
                     lp[o] = main.landmarkMean(r.key), located[o] = 1;
                 else if (r.has_filter)
                     lp[o] = r.xf.tail(map.dim()), located[o] = 1;
+                else if (r.last_p.size() == map.dim())
+                    lp[o] = r.last_p;
+                placed[o] = lp[o].size() > 0;
             }
+        // Guided stage (guided_radius_m > 0): near located landmarks first.
+        std::vector<bool> guided_done(qi.size(), false);
+        if (p_.guided_radius_m > 0)
+        {
             // Per observation the landmark views' minimum distance, for the near landmarks.
             std::vector<Cand> near;
             const double r2 = p_.guided_radius_m * p_.guided_radius_m;
@@ -141,25 +167,37 @@ std::vector<LandmarkId> DescriptorAssociation::associate(const core::Step& step,
         }
         for (size_t k = 0; k < qi.size(); ++k)
         {
-            if (guided_done[k]) continue;
-            // Nearest and second nearest distinct landmark (min over its views).
-            double b1 = std::numeric_limits<double>::infinity(), b2 = b1;
-            int l1 = -1, cur = -1;
-            double cur_min = b1;
+            if (guided_done[k] && !alternatives) continue;
+            // The nearest distinct landmarks (min over each one's views), nearest first; on a
+            // tie the one met first (map order) stays ahead.
+            std::array<std::pair<double, int>, 2> top;
+            top.fill({std::numeric_limits<double>::infinity(), -1});
+            int cur = -1;
+            double cur_min = std::numeric_limits<double>::infinity();
             auto flush = [&]
             {
-                if (cur < 0) return;
-                if (cur_min < b1)
-                    b2 = b1, b1 = cur_min, l1 = cur;
-                else if (cur_min < b2)
-                    b2 = cur_min;
+                if (cur >= 0) insertNearest(top, cur_min, cur);
             };
+            // Alternatives: the nearest by appearance among the landmarks away from the
+            // observed point (farther than ingoing_agreement_m; a landmark there, such as one
+            // made from this surface at an earlier step, is no move candidate).
+            std::array<std::pair<double, int>, kAppearanceAlternatives> alt;
+            alt.fill({std::numeric_limits<double>::infinity(), -1});
+            Eigen::VectorXd pw;
+            const double r2_alt = p_.ingoing_agreement_m * p_.ingoing_agreement_m;
+            if (alternatives)
+                pw = inverseObservation(map.model(), main.robotMean(), step.observations[qi[k]].z,
+                                        step.T_robot_sensor, nullptr, nullptr);
             for (Eigen::Index j = 0; j < Gt.rows(); ++j)
             {
                 const int lm = row_lm[static_cast<size_t>(j)];
                 if (lm != cur)
                 {
                     flush();
+                    if (alternatives && cur >= 0 &&
+                        !(placed[static_cast<size_t>(cur)] &&
+                          (lp[static_cast<size_t>(cur)] - pw).squaredNorm() <= r2_alt))
+                        insertNearest(alt, cur_min, cur);
                     cur = lm;
                     cur_min = std::numeric_limits<double>::infinity();
                 }
@@ -167,6 +205,21 @@ std::vector<LandmarkId> DescriptorAssociation::associate(const core::Step& step,
                     std::min(cur_min, static_cast<double>(Gt(j, static_cast<Eigen::Index>(k))));
             }
             flush();
+            if (alternatives)
+            {
+                if (cur >= 0 && !(placed[static_cast<size_t>(cur)] &&
+                                  (lp[static_cast<size_t>(cur)] - pw).squaredNorm() <= r2_alt))
+                    insertNearest(alt, cur_min, cur);
+                for (const auto& [d2, lm] : alt)
+                {
+                    const double d = std::sqrt(std::max(0.0, d2));
+                    if (lm >= 0 && d <= dmax)
+                        (*alternatives)[qi[k]].emplace_back(owner_id[static_cast<size_t>(lm)], d);
+                }
+            }
+            if (guided_done[k]) continue;
+            const double b1 = top[0].first, b2 = top[1].first;
+            const int l1 = top[0].second;
             const double d1 = std::sqrt(std::max(0.0, b1));
             const double d2 = std::sqrt(std::max(0.0, b2));
             const size_t i = qi[k];

@@ -31,6 +31,7 @@ void DynamicEkfBackend::setParams(const BackendParams& p)
     map_.setPolicy(policy_);
     associator_.configure(p);
     detector_.configure(p, gates_, policy_);
+    moved_.configure(p, gates_[3]);
     fov_evidence_.configure(p);
     depth_evidence_.configure(p);
     individual_.configure(p, gates_);
@@ -91,6 +92,8 @@ void DynamicEkfBackend::process(const core::Step& step)
     const auto accepted =
         acceptStatics(step, a, verdicts, gate, obs.statics, map_, vis, params_, stats_, assoc_);
     detector_.countIngoing(step, a, verdicts, gate, obs, map_, vis);
+    if (detector_.analyses() && params_.moved_object_search)
+        moved_.search(step, a, assoc_, detector_.consensusConfirms(), obs, map_, vis);
     updateMainFilter(map_.filter(), accepted, stats_);
 
     // Change detection, outgoing: landmarks expected in view (from the updated pose) but not

@@ -84,6 +84,13 @@ void LandmarkMap::declareIngoing(LandmarkRecord& r, const core::LandmarkObservat
                                  const core::Step& step)
 {
     removeFromMain(r);
+    if (r.parked)
+    {
+        // Evicted into a fixed map point, found moved: its place is the old one.
+        r.parked = false;
+        r.has_old_place = true;
+        r.p_old = r.last_p;
+    }
     r.mismatch = 0;
     r.miss = 0;
     switch (policy_)

@@ -56,7 +56,14 @@ class DescriptorAssociation final : public AssociationStrategy
    public:
     void configure(const BackendParams& p) { p_ = p; }
     std::vector<core::LandmarkId> associate(const core::Step& step, LandmarkMap& map,
-                                            std::vector<double>& distance) const override;
+                                            std::vector<double>& distance) const override
+    {
+        return associate(step, map, distance, nullptr);
+    }
+    /// As above; `alternatives` (when given) receives StepAssociation::alternatives.
+    std::vector<core::LandmarkId> associate(
+        const core::Step& step, LandmarkMap& map, std::vector<double>& distance,
+        std::vector<std::vector<std::pair<core::LandmarkId, double>>>* alternatives) const;
 
    private:
     BackendParams p_;
@@ -72,6 +79,7 @@ class Associator
 
    private:
     Association kind_ = Association::Jcbb;
+    bool alternatives_ = false;  ///< fill StepAssociation::alternatives (moved_object_search)
     MahalanobisAssociation mahalanobis_;
     DescriptorAssociation descriptor_;
 };

@@ -95,6 +95,12 @@ struct BackendParams
     /// place is in view and its depth still shows the landmark's surface (a look-alike was
     /// matched, the landmark did not move).
     bool ingoing_old_place_check = false;
+    /// Descriptor mode, experimental (off: docs/backend.md, "Moved-object search", measured):
+    /// search the candidate pairs of the last ingoing_group_window_steps frames for an upright
+    /// rigid move that carries at least ingoing_min_group map landmarks onto observations of
+    /// similar appearance (MovedObjectSearch.h); a move explaining candidates of evidence_steps
+    /// frames makes the landmarks it explains ingoing, whatever the association matched them to.
+    bool moved_object_search = false;
     /// Descriptor mode, landmarks already declared outgoing (their old place was seen empty):
     /// found again elsewhere after this many agreeing matched observations (0: evidence_steps)
     /// and with refound_min_group - 1 rigid partners (0: ingoing_min_group). The outgoing

@@ -33,6 +33,7 @@
 #include <dekf/backend/IndividualFilters.h>
 #include <dekf/backend/LandmarkMap.h>
 #include <dekf/backend/MapManagement.h>
+#include <dekf/backend/MovedObjectSearch.h>
 #include <dekf/backend/VisibilityEvidence.h>
 #include <dekf/core/Stages.h>
 
@@ -83,6 +84,7 @@ class DynamicEkfBackend : public core::Backend
     // The phases (each configured from params_).
     Associator associator_;
     ChangeDetector detector_;
+    MovedObjectSearch moved_;
     FieldOfViewEvidence fov_evidence_;
     DepthImageEvidence depth_evidence_;
     IndividualFilters individual_;

@@ -13,6 +13,12 @@
 
 namespace dekf::backend
 {
+/// Nearest landmarks by appearance kept per observation (StepAssociation::alternatives): the
+/// right one among a couple of nearer look-alikes. In the trace of a moved shelf seen again
+/// (random scene 6 of the tuning block) it was the nearest in 14 of the first 40
+/// re-observations; more alternatives add look-alikes faster than right ones.
+constexpr size_t kAppearanceAlternatives = 3;
+
 /// Association phase: a landmark per observation.
 struct StepAssociation
 {
@@ -24,6 +30,11 @@ struct StepAssociation
     /// The observations without ID were associated by appearance (descriptor association):
     /// evidence must agree in position and moves come in rigid groups.
     bool by_descriptor = false;
+    /// Descriptor association: per observation its nearest landmarks by appearance (at most
+    /// kAppearanceAlternatives, each within descriptor_max_distance, nearest first), whatever
+    /// the association chose. The moved-object search (MovedObjectSearch.h) looks for a rigid
+    /// move among them.
+    std::vector<std::vector<std::pair<core::LandmarkId, double>>> alternatives;
 };
 
 /// An observation of a landmark of the main filter, with its prediction.

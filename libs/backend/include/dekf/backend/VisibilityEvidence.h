@@ -33,6 +33,11 @@ class VisibilityEvidence
     /// still shows its surface (ingoing_old_place_check: a look-alike was matched).
     virtual bool oldPlaceStillThere(const LandmarkRecord& r, const LandmarkMap& map,
                                     const core::Step& step) const = 0;
+    /// Whether a place (mean `l`, covariance `P_l`, observation noise `R`) is in view and the
+    /// step's data still shows a surface there (false when the step cannot tell).
+    virtual bool placeStillThere(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l,
+                                 const Eigen::MatrixXd& R, const core::Step& step,
+                                 const LandmarkMap& map) const = 0;
     /// Outgoing analysis (after the update): the landmarks not observed at this step that were
     /// expected count a miss; enough of them declare the landmark outgoing. `analyse` false
     /// (gated): only the map-management bookkeeping.
@@ -61,6 +66,11 @@ class FieldOfViewEvidence final : public VisibilityEvidence
     {
         return false;
     }
+    bool placeStillThere(const Eigen::VectorXd&, const Eigen::MatrixXd&, const Eigen::MatrixXd&,
+                         const core::Step&, const LandmarkMap&) const override
+    {
+        return false;
+    }
 
    protected:
     bool checksParked() const override { return false; }
@@ -78,6 +88,9 @@ class DepthImageEvidence final : public VisibilityEvidence
     void confirmed(LandmarkRecord& r) const override;
     bool oldPlaceStillThere(const LandmarkRecord& r, const LandmarkMap& map,
                             const core::Step& step) const override;
+    bool placeStillThere(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l,
+                         const Eigen::MatrixXd& R, const core::Step& step,
+                         const LandmarkMap& map) const override;
     /// Depth evidence at a landmark's predicted pixel: -1 not in view, 0 occluded or no depth,
     /// 1 its surface is there, 2 the surface around it is farther (gone), 3 farther but a
     /// quarter or more of the window still at its depth (an edge: gone or not, the depth cannot

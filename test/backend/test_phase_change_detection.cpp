@@ -77,10 +77,30 @@ TEST(PhaseChangeDetection, RigidGroupNeedsMutuallyConsistentPartners)
     EXPECT_TRUE(g.confirms(3, c, c + t, 1, 3, 3));
     // The pending moves expire after the window.
     EXPECT_FALSE(g.confirms(5, a, a + t, 20, 2, 3));
-    // Floor band: room structure never moves.
+    // The floor is room structure and never moves: a landmark 5 cm up known to 2 cm is on it,
+    // one 3 cm up known to 3 mm (a box's bottom edge) is not.
     p.static_floor_band_m = 0.1;
     g.configure(p);
-    EXPECT_FALSE(g.confirms(6, Eigen::Vector3d(0, 0, 0.05), Eigen::Vector3d(1, 0, 0.05), 0, 1, 3));
+    EXPECT_FALSE(g.confirms(6, Eigen::Vector3d(0, 0, 0.05), Eigen::Vector3d(1, 0, 0.05), 0, 1, 3,
+                            0.02 * 0.02));
+    EXPECT_TRUE(g.confirms(7, Eigen::Vector3d(0, 0, 0.03), Eigen::Vector3d(1, 0, 0.03), 0, 1, 3,
+                           0.003 * 0.003));
+}
+
+TEST(PhaseChangeDetection, OnTheFloorIsWithinTheLandmarksOwnHeightGate)
+{
+    BackendParams p;
+    p.gate_probability = 0.999;  // gate 3.29 sigma (1 DoF)
+    p.static_floor_band_m = 0.05;
+    EXPECT_TRUE(onFloor(0.004, 0.0015 * 0.0015, p));   // a floor landmark: 2.7 sigma
+    EXPECT_TRUE(onFloor(-0.003, 0.001 * 0.001, p));    // below the floor is the floor too
+    EXPECT_FALSE(onFloor(0.006, 0.0015 * 0.0015, p));  // 4 sigma above it
+    EXPECT_FALSE(onFloor(0.03, 0.002 * 0.002, p));     // a shelf's bottom board
+    // A poorly known height does not make a landmark far up the floor: the band bounds the gate.
+    EXPECT_FALSE(onFloor(0.08, 0.05 * 0.05, p));
+    EXPECT_TRUE(onFloor(0.04, 0.05 * 0.05, p));
+    p.static_floor_band_m = 0;  // no floor test
+    EXPECT_FALSE(onFloor(0.0, 0.01, p));
 }
 
 TEST(PhaseChangeDetection, PoseConfirmationNeedsARecentUpdate)

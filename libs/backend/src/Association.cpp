@@ -90,11 +90,15 @@ StepObservations sortObservations(const core::Step& step, const StepAssociation&
         if (r.parked)
         {
             // Found again: back into the main filter when within the gate of its parked place
-            // (robot, parked and observation covariances); otherwise no evidence either way.
+            // (robot, parked and observation covariances); otherwise a candidate move, judged
+            // like a main-filter landmark failing its gate (ChangeDetector::countParkedIngoing).
             if (map.withinFrozenGate(r.last_p, r.last_P, z, step.T_robot_sensor, gates[3]))
                 out.unpark.emplace_back(id, i);
             else
+            {
                 assoc[i] = core::kNoId;
+                out.parked_moved.emplace_back(id, i);
+            }
             continue;
         }
         if (r.lost)

@@ -138,10 +138,18 @@ bool countMiss(LandmarkRecord& r, int ev, const BackendParams& p)
     return false;
 }
 
-bool RigidGroups::confirms(LandmarkId id, const Eigen::VectorXd& p_old,
-                           const Eigen::VectorXd& p_new, size_t step, int min_group, int dim)
+bool onFloor(double z, double var_z, const BackendParams& p)
 {
-    if (p_.static_floor_band_m > 0 && dim == 3 && p_old[2] < p_.static_floor_band_m)
+    if (!(p.static_floor_band_m > 0)) return false;
+    const double gate = std::sqrt(core::chi2Quantile(p.gate_probability, 1) * std::max(0.0, var_z));
+    return z < std::min(p.static_floor_band_m, gate);
+}
+
+bool RigidGroups::confirms(LandmarkId id, const Eigen::VectorXd& p_old,
+                           const Eigen::VectorXd& p_new, size_t step, int min_group, int dim,
+                           double var_z_old)
+{
+    if (dim == 3 && onFloor(p_old[2], var_z_old, p_))
         return false;  // room structure (floor) does not move
     if (min_group <= 1) return true;
     const size_t win = static_cast<size_t>(p_.ingoing_group_window_steps);
@@ -307,9 +315,35 @@ void ChangeDetector::countIngoing(const core::Step& step, const StepAssociation&
         }
         const int count = evidence(r, z, step, map);
         const bool group =
-            !a.by_descriptor || groups_.confirms(so.id, map.filter().landmarkMean(r.key), r.ev_p,
-                                                 step.index, p_.ingoing_min_group, map.dim());
+            !a.by_descriptor ||
+            groups_.confirms(so.id, map.filter().landmarkMean(r.key), r.ev_p, step.index,
+                             p_.ingoing_min_group, map.dim(),
+                             map.dim() == 3 ? map.filter().landmarkCov(r.key)(2, 2) : 0.0);
         if (count >= p_.evidence_steps && group) obs.ingoing.emplace_back(so.id, so.obs);
+    }
+}
+
+void ChangeDetector::countParkedIngoing(const core::Step& step, const StepAssociation& a,
+                                        StepObservations& obs, LandmarkMap& map,
+                                        const VisibilityEvidence& vis)
+{
+    if (!analyse_ || !a.by_descriptor || !by_consensus_ || !consensus_confirms_) return;
+    for (const auto& [id, i] : obs.parked_moved)
+    {
+        LandmarkRecord& r = map.at(id);
+        if (r.n_acc < static_cast<size_t>(p_.prune_min_observations) ||
+            r.last_P.rows() != map.dim())
+            continue;
+        if (p_.ingoing_old_place_check &&
+            vis.placeStillThere(r.last_p, r.last_P, r.last_R, step, map))
+        {
+            r.mismatch = 0;  // still there: a look-alike was matched
+            continue;
+        }
+        const int count = evidence(r, step.observations[i], step, map);
+        const bool group = groups_.confirms(id, r.last_p, r.ev_p, step.index, p_.ingoing_min_group,
+                                            map.dim(), r.last_P(2, 2));
+        if (count >= p_.evidence_steps && group) obs.ingoing.emplace_back(id, i);
     }
 }
 
@@ -349,7 +383,8 @@ bool ChangeDetector::refoundConfirmed(LandmarkId id, LandmarkRecord& r,
     const int need = p_.refound_evidence_steps > 0 ? p_.refound_evidence_steps : p_.evidence_steps;
     const int min_group = p_.refound_min_group > 0 ? p_.refound_min_group : p_.ingoing_min_group;
     const bool group = !z.descriptor.empty() &&
-                       groups_.confirms(id, r.last_p, r.ev_p, step.index, min_group, map.dim());
+                       groups_.confirms(id, r.last_p, r.ev_p, step.index, min_group, map.dim(),
+                                        r.last_P.rows() == 3 ? r.last_P(2, 2) : 0.0);
     return z.descriptor.empty() || (count >= need && group);
 }
 

@@ -92,6 +92,7 @@ void DynamicEkfBackend::process(const core::Step& step)
     const auto accepted =
         acceptStatics(step, a, verdicts, gate, obs.statics, map_, vis, params_, stats_, assoc_);
     detector_.countIngoing(step, a, verdicts, gate, obs, map_, vis);
+    detector_.countParkedIngoing(step, a, obs, map_, vis);
     if (detector_.analyses() && params_.moved_object_search)
         moved_.search(step, a, assoc_, detector_.consensusConfirms(), obs, map_, vis);
     updateMainFilter(map_.filter(), accepted, stats_);

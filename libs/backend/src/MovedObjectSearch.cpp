@@ -1,3 +1,4 @@
+#include <dekf/backend/ChangeDetection.h>
 #include <dekf/backend/Models.h>
 #include <dekf/backend/MovedObjectSearch.h>
 #include <dekf/backend/VisibilityEvidence.h>
@@ -183,7 +184,7 @@ void MovedObjectSearch::search(const core::Step& step, const StepAssociation& a,
             else
                 continue;
             // The floor is room structure, not a movable object.
-            if (p_.static_floor_band_m > 0 && l.z() < p_.static_floor_band_m) continue;
+            if (onFloor(l.z(), P_l(2, 2), p_)) continue;
             if (r.n_acc < static_cast<size_t>(p_.prune_min_observations)) continue;
             // Not where the landmark is: a move, not a re-observation.
             const Eigen::Vector3d dv = pw.head<3>() - l;

@@ -110,8 +110,10 @@ struct BackendParams
     double ingoing_group_extent_m = 1.5;
     double ingoing_group_tolerance_m = 0.05;
     int ingoing_group_window_steps = 10;
-    /// Landmarks whose height above the floor (world z = 0, the robot's ground plane) is below
-    /// this are room structure: never declared moved. 0: off.
+    /// Landmarks on the floor (world z = 0, the robot's ground plane) are room structure: never
+    /// declared moved. On the floor: the height within its own chi-square gate (onFloor,
+    /// ChangeDetection.h) and below this bound, which keeps a landmark of poorly known height
+    /// from counting as floor far above it. 0: no floor test.
     double static_floor_band_m = 0.0;
     /// Cap on the observations used in the main-filter update per step (0: no cap); chosen
     /// spread over the image (grid cells) and by detector response.

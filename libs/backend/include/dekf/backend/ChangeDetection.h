@@ -40,14 +40,22 @@ bool countMiss(LandmarkRecord& r, int ev, const BackendParams& p);
 
 /// Moves of descriptor-associated landmarks come in rigid groups (ingoing_min_group): pending
 /// moves of the last ingoing_group_window_steps steps, and the clique test on them.
+/// Room structure: a landmark on the floor (world z = 0, the robot's ground plane) never moves.
+/// On the floor: its height below the chi-square gate (1 DoF, gate_probability) of its own
+/// height variance `var_z`, and below static_floor_band_m (0: no floor test). A floor landmark's
+/// height is its estimation error; a box's bottom edge 3 cm up, known to a few millimetres, is
+/// not the floor.
+bool onFloor(double z, double var_z, const BackendParams& p);
+
 class RigidGroups
 {
    public:
     void configure(const BackendParams& p) { p_ = p; }
     /// Records the move of landmark `id` from `p_old` to `p_new` at `step`; true when it has at
-    /// least min_group - 1 rigid partners (and its old place is not in the floor band).
+    /// least min_group - 1 rigid partners (and its old place, height variance `var_z_old`, is not
+    /// on the floor: onFloor).
     bool confirms(core::LandmarkId id, const Eigen::VectorXd& p_old, const Eigen::VectorXd& p_new,
-                  size_t step, int min_group, int dim);
+                  size_t step, int min_group, int dim, double var_z_old = 0);
 
    private:
     struct PendingMove
@@ -94,6 +102,11 @@ class ChangeDetector
     void countIngoing(const core::Step& step, const StepAssociation& a,
                       const std::vector<StaticVerdict>& verdicts, const StaticGate& gate,
                       StepObservations& obs, LandmarkMap& map, const VisibilityEvidence& vis);
+    /// The same for parked landmarks matched outside the gate of their place (obs.parked_moved;
+    /// descriptor association on 3-D points, while the frame's pose consensus confirms the
+    /// filter's pose).
+    void countParkedIngoing(const core::Step& step, const StepAssociation& a, StepObservations& obs,
+                            LandmarkMap& map, const VisibilityEvidence& vis);
     /// Declares the landmarks of `ingoing` moved (in order) and reports their observations.
     void declareIngoing(const ObservationList& ingoing, const core::Step& step, LandmarkMap& map,
                         std::vector<core::LandmarkId>& assoc) const;
@@ -107,9 +120,10 @@ class ChangeDetector
                  const LandmarkMap& map);
     /// RigidGroups::confirms with the map's dimension.
     bool groupConfirms(core::LandmarkId id, const Eigen::VectorXd& p_old,
-                       const Eigen::VectorXd& p_new, size_t step, int min_group, int dim)
+                       const Eigen::VectorXd& p_new, size_t step, int min_group, int dim,
+                       double var_z_old = 0)
     {
-        return groups_.confirms(id, p_old, p_new, step, min_group, dim);
+        return groups_.confirms(id, p_old, p_new, step, min_group, dim, var_z_old);
     }
     /// A lost landmark matched by observation z: found again once the matches agree in
     /// position over refound_evidence_steps steps with refound_min_group rigid partners (always

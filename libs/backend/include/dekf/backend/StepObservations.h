@@ -58,8 +58,10 @@ struct StepObservations
     ObservationList ingoing;                 ///< static landmarks found moved at this step
     ObservationList refound;                 ///< lost landmarks observed again
     ObservationList unpark;                  ///< parked landmarks, back into the filter
-    std::vector<size_t> new_candidates;      ///< descriptor association: unmatched
-    std::set<core::LandmarkId> seen;         ///< landmarks observed at this step
+    /// Parked landmarks matched outside the gate of their place: evidence that they moved.
+    ObservationList parked_moved;
+    std::vector<size_t> new_candidates;  ///< descriptor association: unmatched
+    std::set<core::LandmarkId> seen;     ///< landmarks observed at this step
 };
 
 /// The main filter's gate on `statics` (same indices).

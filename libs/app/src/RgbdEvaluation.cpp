@@ -501,6 +501,23 @@ void RgbdEvaluator::retain(const std::vector<core::LandmarkEstimate>& alive,
     }
 }
 
+bool RgbdEvaluator::inImage(const Eigen::Vector3d& pw, size_t frame) const
+{
+    const auto& cp = gt_.camera[frame];
+    const Eigen::Vector3d pc = cp.q.toRotationMatrix().transpose() * (pw - cp.p);
+    if (pc.z() < p_.rgbd_min_view_depth_m || pc.z() > p_.rgbd_max_view_depth_m) return false;
+    const double u = cam_.fx * pc.x() / pc.z() + cam_.cx;
+    const double v = cam_.fy * pc.y() / pc.z() + cam_.cy;
+    const double mg = p_.rgbd_view_margin_px;
+    return u >= mg && v >= mg && u <= cam_.width - 1 - mg && v <= cam_.height - 1 - mg;
+}
+
+bool RgbdEvaluator::reidentifiable(const Eigen::Vector3d& pw, const Eigen::Vector3d& vw,
+                                   double cos_max, size_t frame) const
+{
+    return inImage(pw, frame) && (gt_.camera[frame].p - pw).normalized().dot(vw) >= cos_max;
+}
+
 std::vector<MoveVisibility> RgbdEvaluator::visibility(size_t last_frame)
 {
     const auto& moves = gt_.moves;
@@ -519,16 +536,7 @@ std::vector<MoveVisibility> RgbdEvaluator::visibility(size_t last_frame)
         const auto box = boxAt(sized.at(m.object_id), m.from);
         const Eigen::Vector3d c(box.x_m, box.y_m, box.base_z_m + box.size_z_m / 2);
         for (size_t f = m.frame; f <= last_frame && f < gt_.camera.size(); ++f)
-        {
-            const auto& cp = gt_.camera[f];
-            const Eigen::Vector3d pc = cp.q.toRotationMatrix().transpose() * (c - cp.p);
-            if (pc.z() < p_.rgbd_min_view_depth_m || pc.z() > p_.rgbd_max_view_depth_m) continue;
-            const double u = cam_.fx * pc.x() / pc.z() + cam_.cx;
-            const double v = cam_.fy * pc.y() / pc.z() + cam_.cy;
-            const double mg = p_.rgbd_view_margin_px;
-            if (u < mg || v < mg || u > cam_.width - 1 - mg || v > cam_.height - 1 - mg) continue;
-            ++vis[j].old_place_frames;
-        }
+            if (inImage(c, f)) ++vis[j].old_place_frames;
     }
 
     // Ingoing: the object's label on enough of the label image after the move (the label PNGs,
@@ -603,18 +611,9 @@ std::vector<MoveVisibility> RgbdEvaluator::visibility(size_t last_frame)
                 size_t seen = 0;
                 for (size_t f = m.frame; f <= end && f < gt_.camera.size() && seen < N; ++f)
                 {
+                    if (!reidentifiable(pw, vw, cos_max, f)) continue;
                     const auto& cp = gt_.camera[f];
-                    const Eigen::Matrix3d R = cp.q.toRotationMatrix();
-                    const Eigen::Vector3d pc = R.transpose() * (pw - cp.p);
-                    if (pc.z() < p_.rgbd_min_view_depth_m || pc.z() > p_.rgbd_max_view_depth_m)
-                        continue;
-                    const double u = cam_.fx * pc.x() / pc.z() + cam_.cx;
-                    const double v = cam_.fy * pc.y() / pc.z() + cam_.cy;
-                    const double mg = p_.rgbd_view_margin_px;
-                    if (u < mg || v < mg || u > cam_.width - 1 - mg || v > cam_.height - 1 - mg)
-                        continue;
                     const Eigen::Vector3d to_cam = cp.p - pw;
-                    if (to_cam.normalized().dot(vw) < cos_max) continue;
                     setSceneAt(gt_.frames[f].time_s);
                     sim::SurfaceHit hit;
                     const Eigen::Vector3d dir = -to_cam.normalized();
@@ -654,17 +653,9 @@ std::vector<MoveVisibility> RgbdEvaluator::visibility(size_t last_frame)
                 size_t seen = 0;
                 for (size_t f = m.frame; f <= end && f < gt_.camera.size() && seen < N; ++f)
                 {
+                    if (!reidentifiable(pw, vw, cos_max, f)) continue;
                     const auto& cp = gt_.camera[f];
-                    const Eigen::Vector3d pc = cp.q.toRotationMatrix().transpose() * (pw - cp.p);
-                    if (pc.z() < p_.rgbd_min_view_depth_m || pc.z() > p_.rgbd_max_view_depth_m)
-                        continue;
-                    const double u = cam_.fx * pc.x() / pc.z() + cam_.cx;
-                    const double v = cam_.fy * pc.y() / pc.z() + cam_.cy;
-                    const double mg = p_.rgbd_view_margin_px;
-                    if (u < mg || v < mg || u > cam_.width - 1 - mg || v > cam_.height - 1 - mg)
-                        continue;
                     const Eigen::Vector3d to_cam = cp.p - pw;
-                    if (to_cam.normalized().dot(vw) < cos_max) continue;
                     setSceneAt(gt_.frames[f].time_s);
                     sim::SurfaceHit hit;
                     if (scene_->castRay(cp.p, -to_cam.normalized(), hit) &&

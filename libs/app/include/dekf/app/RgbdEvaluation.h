@@ -235,6 +235,13 @@ class RgbdEvaluator
     void setSceneAt(double t_s);
     uint16_t labelFromImage(size_t frame, double u, double v);
     std::vector<MoveVisibility> visibility(size_t last_frame);
+    /// Whether world point `pw` is in the true camera of `frame`: within the depth range and in
+    /// the image shrunk by rgbd_view_margin_px (no occlusion test).
+    bool inImage(const Eigen::Vector3d& pw, size_t frame) const;
+    /// inImage, and seen from within the re-identification angle (cosine `cos_max`) of the mean
+    /// direction `vw` it was mapped from.
+    bool reidentifiable(const Eigen::Vector3d& pw, const Eigen::Vector3d& vw, double cos_max,
+                        size_t frame) const;
     /// The label PNG of `frame` (cached), or null when there is none.
     const std::vector<uint16_t>* labelImage(size_t frame, int& w, int& h);
 

@@ -58,12 +58,9 @@ std::string fileStem(const std::string& path)
     return name;
 }
 
-std::string num(double v, const char* fmt = "%.4f")
+std::string num(double v, int decimals = 4)
 {
-    if (!std::isfinite(v)) return "";
-    char b[64];
-    std::snprintf(b, sizeof(b), fmt, v);
-    return b;
+    return detail::fixedNumber(v, decimals, "");
 }
 
 using detail::csvQuote;
@@ -224,23 +221,21 @@ void BatchRunner::writeSummary(const std::vector<BatchRow>& rows, const std::str
     {
         const auto& f = r.figures;
         csv << csvQuote(r.rawlog) << "," << csvQuote(r.out_dir) << "," << (r.ok ? "ok" : "error")
-            << "," << (r.ok ? std::to_string(f.frames) : "") << ","
-            << (r.ok ? num(f.fps, "%.2f") : "") << "," << csvQuote(f.policy) << ","
-            << num(f.ate_rmse_m) << "," << num(f.landmark_error_mean_m) << ","
-            << num(f.map_contamination, "%.5f") << "," << num(f.ingoing_precision, "%.3f") << ","
-            << num(f.ingoing_recall, "%.3f") << "," << num(f.outgoing_precision, "%.3f") << ","
-            << num(f.outgoing_recall, "%.3f") << "," << num(r.wall_s, "%.2f") << ","
-            << csvQuote(r.error) << "\n";
+            << "," << (r.ok ? std::to_string(f.frames) : "") << "," << (r.ok ? num(f.fps, 2) : "")
+            << "," << csvQuote(f.policy) << "," << num(f.ate_rmse_m) << ","
+            << num(f.landmark_error_mean_m) << "," << num(f.map_contamination, 5) << ","
+            << num(f.ingoing_precision, 3) << "," << num(f.ingoing_recall, 3) << ","
+            << num(f.outgoing_precision, 3) << "," << num(f.outgoing_recall, 3) << ","
+            << num(r.wall_s, 2) << "," << csvQuote(r.error) << "\n";
         auto dash = [](const std::string& s) { return s.empty() ? std::string("-") : s; };
         md << "| " << mdCell(r.rawlog) << " | "
            << (r.ok ? std::string("ok") : "error: " + mdCell(r.error)) << " | "
-           << (r.ok ? std::to_string(f.frames) : "-") << " | "
-           << dash(r.ok ? num(f.fps, "%.1f") : "") << " | " << dash(f.policy) << " | "
-           << dash(num(f.ate_rmse_m)) << " | " << dash(num(f.landmark_error_mean_m)) << " | "
-           << dash(num(f.map_contamination, "%.5f")) << " | "
-           << dash(num(f.ingoing_precision, "%.2f")) << " / " << dash(num(f.ingoing_recall, "%.2f"))
-           << " | " << dash(num(f.outgoing_precision, "%.2f")) << " / "
-           << dash(num(f.outgoing_recall, "%.2f")) << " |\n";
+           << (r.ok ? std::to_string(f.frames) : "-") << " | " << dash(r.ok ? num(f.fps, 1) : "")
+           << " | " << dash(f.policy) << " | " << dash(num(f.ate_rmse_m)) << " | "
+           << dash(num(f.landmark_error_mean_m)) << " | " << dash(num(f.map_contamination, 5))
+           << " | " << dash(num(f.ingoing_precision, 2)) << " / " << dash(num(f.ingoing_recall, 2))
+           << " | " << dash(num(f.outgoing_precision, 2)) << " / "
+           << dash(num(f.outgoing_recall, 2)) << " |\n";
     }
     core::writeFileAtomic(out_dir + "/batch_summary.csv", csv.str());
     core::writeFileAtomic(out_dir + "/batch_summary.md", md.str());

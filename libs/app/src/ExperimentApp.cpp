@@ -23,6 +23,8 @@
 #include <sstream>
 #include <thread>
 
+#include "TableText.h"
+
 namespace dekf::app
 {
 void ExperimentParams::load(const core::Config& cfg, const std::string& s)
@@ -52,12 +54,9 @@ void ExperimentParams::load(const core::Config& cfg, const std::string& s)
 
 namespace
 {
-std::string fmt(double v, int prec = 3)
+std::string fmt(double v, int decimals = 3)
 {
-    if (!std::isfinite(v)) return "n/a";
-    char b[64];
-    std::snprintf(b, sizeof(b), "%.*f", prec, v);
-    return b;
+    return detail::fixedNumber(v, decimals, "n/a");
 }
 
 double meanLandmarkError(const std::vector<core::LandmarkEstimate>& lms,

@@ -41,20 +41,13 @@ std::string resolve(const std::string& base_dir, const std::string& p)
     return (fs::path(base_dir) / p).lexically_normal().string();
 }
 
-std::string num(double v, const char* fmt = "%.6f")
+std::string num(double v, int decimals = 6)
 {
-    if (!std::isfinite(v)) return "";
-    char b[64];
-    std::snprintf(b, sizeof(b), fmt, v);
-    return b;
+    return detail::fixedNumber(v, decimals, "");
 }
-
-std::string fmt(double v, int prec = 4)
+std::string fmt(double v, int decimals = 4)
 {
-    if (!std::isfinite(v)) return "n/a";
-    char b[64];
-    std::snprintf(b, sizeof(b), "%.*f", prec, v);
-    return b;
+    return detail::fixedNumber(v, decimals, "n/a");
 }
 
 using detail::csvQuote;
@@ -401,13 +394,13 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
                 << "," << num(f.map_contamination);
             for (const auto* c : {&f.ingoing, &f.outgoing})
                 csv << "," << c->correct << "," << c->wrong << "," << c->expected << "," << c->found
-                    << "," << num(c->precision(), "%.4f") << "," << num(c->recall(), "%.4f");
+                    << "," << num(c->precision(), 4) << "," << num(c->recall(), 4);
             for (const auto* c : {&f.ingoing_objects, &f.outgoing_objects})
                 csv << "," << c->expected << "," << c->found << "," << c->declared << ","
-                    << c->declared_wrong << "," << num(c->precision(), "%.4f") << ","
-                    << num(c->recall(), "%.4f");
-            csv << "," << f.false_dynamic_objects << "," << num(f.runtime_s, "%.3f") << ","
-                << num(f.fps, "%.2f") << ",ok,\n";
+                    << c->declared_wrong << "," << num(c->precision(), 4) << ","
+                    << num(c->recall(), 4);
+            csv << "," << f.false_dynamic_objects << "," << num(f.runtime_s, 3) << ","
+                << num(f.fps, 2) << ",ok,\n";
         }
         else
             csv << std::string(31, ',') << "error," << csvQuote(r.error) << "\n";

@@ -2,6 +2,8 @@
 /// \file TableText.h
 /// Cell text of the tables the apps write (batch summary, RGB-D study): CSV and Markdown.
 
+#include <cmath>
+#include <cstdio>
 #include <string>
 
 namespace dekf::app::detail
@@ -22,5 +24,13 @@ inline std::string mdCell(const std::string& s)
     std::string o;
     for (char c : s) o += c == '|' ? std::string("\\|") : std::string(1, c == '\n' ? ' ' : c);
     return o;
+}
+/// `v` with `decimals` decimals; `missing` when it is not finite (CSV: empty, reports: "n/a").
+inline std::string fixedNumber(double v, int decimals, const char* missing)
+{
+    if (!std::isfinite(v)) return missing;
+    char b[64];
+    std::snprintf(b, sizeof(b), "%.*f", decimals, v);
+    return b;
 }
 }  // namespace dekf::app::detail

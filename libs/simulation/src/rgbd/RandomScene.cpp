@@ -361,8 +361,7 @@ void RandomSceneParams::load(const Config& cfg)
 void generateRandomScene(Config& cfg, const RandomSceneParams& p, uint64_t seed)
 {
     for (const auto& s : cfg.sections())
-        if (s == "room" || s == "robot" || s == "odometry" || s == "objects" || s == "events" ||
-            s.rfind("object_", 0) == 0 || s.rfind("event_", 0) == 0)
+        if (RgbdScenario::isSceneSection(s))
             throw core::ConfigError(cfg.origin() + ": section [" + s +
                                     "] is drawn by [random]; remove it from the file");
     // Scene draws are independent of the sensor noise, which the simulator draws from `seed`.

@@ -44,6 +44,17 @@ int RgbdScenario::objectIndex(const std::string& name) const
     return -1;
 }
 
+bool RgbdScenario::isSceneSection(const std::string& s)
+{
+    return s == "room" || s == "robot" || s == "odometry" || s == "objects" || s == "events" ||
+           s.rfind("object_", 0) == 0 || s.rfind("event_", 0) == 0;
+}
+
+bool RgbdScenario::isScenarioSection(const std::string& s)
+{
+    return isSceneSection(s) || s == "camera" || s == "output";
+}
+
 CameraParams RgbdScenario::loadCamera(const Config& cfg, double room_height_m)
 {
     const std::string S = "camera";

@@ -118,13 +118,6 @@ class GzWriter : public mrpt::io::CStream
     uint64_t pos_ = 0;
 };
 
-bool isSimulatorSection(const std::string& s)
-{
-    return s == "room" || s == "robot" || s == "camera" || s == "odometry" || s == "objects" ||
-           s == "events" || s == "output" || s.rfind("object_", 0) == 0 ||
-           s.rfind("event_", 0) == 0;
-}
-
 bool containsLabel(const RenderBuffers& b, uint16_t id)
 {
     return std::find(b.labels.begin(), b.labels.end(), id) != b.labels.end();
@@ -487,7 +480,7 @@ void simulateRgbd(const dekf::core::Config& file_cfg, const std::string& out_raw
         // (the caller's final checkAllUsed() still covers the whole file).
         core::Config mine = cfg;
         for (const auto& s : cfg.sections())
-            if (!isSimulatorSection(s) && s != "random") mine.markSectionUsed(s);
+            if (!RgbdScenario::isScenarioSection(s) && s != "random") mine.markSectionUsed(s);
         mine.checkAllUsed();
     }
     RgbdSimulator sim(std::move(scenario), seed);
@@ -516,6 +509,6 @@ void simulateRgbd(const dekf::core::Config& file_cfg, const std::string& out_raw
         "; dekf-simulate rgbd: scenario in effect (for the evaluation)\n" + cfg.effective());
     // The caller checks the file's keys: the simulator's sections were checked on the copy.
     for (const auto& s : file_cfg.sections())
-        if (isSimulatorSection(s) || s == "random") file_cfg.markSectionUsed(s);
+        if (RgbdScenario::isScenarioSection(s) || s == "random") file_cfg.markSectionUsed(s);
 }
 }  // namespace dekf::sim

@@ -128,6 +128,12 @@ struct RgbdScenario
     static CameraParams loadCamera(const core::Config& cfg, double room_height_m);
     /// Index of the object called `name`, or -1.
     int objectIndex(const std::string& name) const;
+    /// Sections of the scene itself: [room], [robot], [odometry], [objects], [events],
+    /// [object_*], [event_*] (what a random scene draws; [camera] and [output] are the
+    /// sensor's and the files').
+    static bool isSceneSection(const std::string& section);
+    /// Every section the scenario reads: the scene's, [camera] and [output].
+    static bool isScenarioSection(const std::string& section);
 };
 
 }  // namespace dekf::sim

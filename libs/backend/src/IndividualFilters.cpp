@@ -73,8 +73,9 @@ bool IndividualFilters::updateOne(LandmarkRecord& r, const core::LandmarkObserva
         // Every agreeing observation joins the pending moves (a partner of a rigid group need
         // not have reached evidence_steps itself); the landmark itself must have.
         const bool group =
-            z.descriptor.empty() || detector.groupConfirms(r.id, r.xf.tail(dim), r.ev_p, step.index,
-                                                           p_.ingoing_min_group, dim);
+            z.descriptor.empty() ||
+            detector.groupConfirms(r.id, r.xf.tail(dim), r.ev_p, step.index, p_.ingoing_min_group,
+                                   dim, dim == 3 ? r.Pf(r.Pf.rows() - 1, r.Pf.cols() - 1) : 0.0);
         if (count >= p_.evidence_steps && group)
         {
             // Moved again: restart its filter at the new place.

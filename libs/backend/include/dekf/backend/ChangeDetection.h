@@ -55,7 +55,7 @@ class RigidGroups
     /// least min_group - 1 rigid partners (and its old place, height variance `var_z_old`, is not
     /// on the floor: onFloor).
     bool confirms(core::LandmarkId id, const Eigen::VectorXd& p_old, const Eigen::VectorXd& p_new,
-                  size_t step, int min_group, int dim, double var_z_old = 0);
+                  size_t step, int min_group, int dim, double var_z_old);
 
    private:
     struct PendingMove
@@ -121,7 +121,7 @@ class ChangeDetector
     /// RigidGroups::confirms with the map's dimension.
     bool groupConfirms(core::LandmarkId id, const Eigen::VectorXd& p_old,
                        const Eigen::VectorXd& p_new, size_t step, int min_group, int dim,
-                       double var_z_old = 0)
+                       double var_z_old)
     {
         return groups_.confirms(id, p_old, p_new, step, min_group, dim, var_z_old);
     }

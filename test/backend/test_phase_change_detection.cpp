@@ -16,6 +16,19 @@ namespace
 {
 constexpr auto kRB = core::ObservationModel::RangeBearing2D;
 constexpr auto k3D = core::ObservationModel::Point3D;
+
+/// Adds the observation `z` (sigma per axis) of map landmark `id` to the step, and the landmark
+/// with its prediction to `statics`.
+void observeStatic(LandmarkMap& map, core::Step& step, std::vector<StaticObservation>& statics,
+                   core::LandmarkId id, const Eigen::VectorXd& z, double sigma)
+{
+    step.observations.push_back(makeObs(z, sigma));
+    statics.push_back({id,
+                       step.observations.size() - 1,
+                       map.filter().predict(map.at(id).key, map.model(), step.T_robot_sensor,
+                                            step.observations.back().R),
+                       {}});
+}
 }  // namespace
 
 TEST(PhaseChangeDetection, AgreeingEvidenceCountsOnlyAgreeingPositions)
@@ -137,13 +150,7 @@ struct CoreWorld
         {
             Eigen::Vector2d z = z0[k];
             if (k == 2) z[0] += shift_m;
-            step.observations.push_back(makeObs(z, 0.01));
-            const auto id = static_cast<core::LandmarkId>(k + 1);
-            statics.push_back({id,
-                               k,
-                               map.filter().predict(map.at(id).key, kRB, step.T_robot_sensor,
-                                                    step.observations.back().R),
-                               {}});
+            observeStatic(map, step, statics, static_cast<core::LandmarkId>(k + 1), z, 0.01);
         }
     }
 };
@@ -306,13 +313,7 @@ struct ConsensusWorld
         {
             Eigen::Vector3d z = pts[k] + shift_all;
             if (k + n_moved >= pts.size()) z += shift_moved;
-            step.observations.push_back(makeObs(z, 0.005));
-            const auto id = static_cast<core::LandmarkId>(k + 1);
-            statics.push_back({id,
-                               k,
-                               map.filter().predict(map.at(id).key, k3D, step.T_robot_sensor,
-                                                    step.observations.back().R),
-                               {}});
+            observeStatic(map, step, statics, static_cast<core::LandmarkId>(k + 1), z, 0.005);
         }
     }
 };

@@ -9,20 +9,15 @@ if(TARGET dekf_frontend_rgbd AND TARGET dekf_static_map)
   add_dependencies(test_pipeline_rgbd dekf-slam dekf-simulate)
 endif()
 
-# Issue 11: another robot's odometry, and no odometry (visual odometry), with the shipped config.
+# Issue 11 (motion): another robot's odometry, and no odometry (visual odometry), with the
+# shipped config. Issue 12 (drift): odometry drift of decimetres at the loop is not read as
+# objects moving.
 if(TARGET dekf_frontend_rgbd AND TARGET dekf_static_map)
-  dekf_add_test(test_pipeline_motion
-    SOURCES test_pipeline_motion.cpp
-    DEPS dekf_core dekf_test_support
-    LABEL integration)
-  add_dependencies(test_pipeline_motion dekf-slam dekf-simulate)
-endif()
-
-# Issue 12: odometry drift of decimetres at the loop is not read as objects moving.
-if(TARGET dekf_frontend_rgbd AND TARGET dekf_static_map)
-  dekf_add_test(test_pipeline_drift
-    SOURCES test_pipeline_drift.cpp
-    DEPS dekf_core dekf_test_support
-    LABEL integration)
-  add_dependencies(test_pipeline_drift dekf-slam dekf-simulate)
+  foreach(name motion drift)
+    dekf_add_test(test_pipeline_${name}
+      SOURCES test_pipeline_${name}.cpp
+      DEPS dekf_core dekf_test_support
+      LABEL integration)
+    add_dependencies(test_pipeline_${name} dekf-slam dekf-simulate)
+  endforeach()
 endif()

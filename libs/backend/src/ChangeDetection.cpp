@@ -306,21 +306,28 @@ void ChangeDetector::countIngoing(const core::Step& step, const StepAssociation&
         const auto& z = step.observations[so.obs];
         if (!z.descriptor.empty() && r.n_acc < static_cast<size_t>(p_.prune_min_observations))
             continue;  // not confirmed yet: possibly created from a wrong match
-        if (vis.oldPlaceStillThere(r, map, step))
-        {
-            // Its old place is in view and still shows its surface: the landmark is still
-            // there, this observation is of a look-alike (no move evidence).
-            r.mismatch = 0;
-            continue;
-        }
-        const int count = evidence(r, z, step, map);
-        const bool group =
-            !a.by_descriptor ||
-            groups_.confirms(so.id, map.filter().landmarkMean(r.key), r.ev_p, step.index,
-                             p_.ingoing_min_group, map.dim(),
-                             map.dim() == 3 ? map.filter().landmarkCov(r.key)(2, 2) : 0.0);
-        if (count >= p_.evidence_steps && group) obs.ingoing.emplace_back(so.id, so.obs);
+        if (moveConfirmed(so.id, r, z, map.filter().landmarkMean(r.key),
+                          map.filter().landmarkCov(r.key), a.by_descriptor, step, map, vis))
+            obs.ingoing.emplace_back(so.id, so.obs);
     }
+}
+
+bool ChangeDetector::moveConfirmed(LandmarkId id, LandmarkRecord& r,
+                                   const core::LandmarkObservation& z, const Eigen::VectorXd& l,
+                                   const Eigen::MatrixXd& P_l, bool rigid, const core::Step& step,
+                                   const LandmarkMap& map, const VisibilityEvidence& vis)
+{
+    if (p_.ingoing_old_place_check && vis.placeStillThere(l, P_l, r.last_R, step, map))
+    {
+        // Its old place is in view and still shows its surface: the landmark is still there,
+        // this observation is of a look-alike (no move evidence).
+        r.mismatch = 0;
+        return false;
+    }
+    const int count = evidence(r, z, step, map);
+    const bool group = !rigid || groups_.confirms(id, l, r.ev_p, step.index, p_.ingoing_min_group,
+                                                  map.dim(), map.dim() == 3 ? P_l(2, 2) : 0.0);
+    return count >= p_.evidence_steps && group;
 }
 
 void ChangeDetector::countParkedIngoing(const core::Step& step, const StepAssociation& a,
@@ -334,16 +341,8 @@ void ChangeDetector::countParkedIngoing(const core::Step& step, const StepAssoci
         if (r.n_acc < static_cast<size_t>(p_.prune_min_observations) ||
             r.last_P.rows() != map.dim())
             continue;
-        if (p_.ingoing_old_place_check &&
-            vis.placeStillThere(r.last_p, r.last_P, r.last_R, step, map))
-        {
-            r.mismatch = 0;  // still there: a look-alike was matched
-            continue;
-        }
-        const int count = evidence(r, step.observations[i], step, map);
-        const bool group = groups_.confirms(id, r.last_p, r.ev_p, step.index, p_.ingoing_min_group,
-                                            map.dim(), r.last_P(2, 2));
-        if (count >= p_.evidence_steps && group) obs.ingoing.emplace_back(id, i);
+        if (moveConfirmed(id, r, step.observations[i], r.last_p, r.last_P, true, step, map, vis))
+            obs.ingoing.emplace_back(id, i);
     }
 }
 

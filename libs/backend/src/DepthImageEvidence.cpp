@@ -54,14 +54,6 @@ void DepthImageEvidence::confirmed(LandmarkRecord& r) const
     r.hit_views.push_back(cam_w_);
 }
 
-bool DepthImageEvidence::oldPlaceStillThere(const LandmarkRecord& r, const LandmarkMap& map,
-                                            const core::Step& step) const
-{
-    return p_.ingoing_old_place_check &&
-           placeStillThere(map.filter().landmarkMean(r.key), map.filter().landmarkCov(r.key),
-                           r.last_R, step, map);
-}
-
 bool DepthImageEvidence::placeStillThere(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l,
                                          const Eigen::MatrixXd& R, const core::Step& step,
                                          const LandmarkMap& map) const

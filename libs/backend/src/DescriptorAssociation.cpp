@@ -174,10 +174,7 @@ std::vector<LandmarkId> DescriptorAssociation::associate(
             top.fill({std::numeric_limits<double>::infinity(), -1});
             int cur = -1;
             double cur_min = std::numeric_limits<double>::infinity();
-            auto flush = [&]
-            {
-                if (cur >= 0) insertNearest(top, cur_min, cur);
-            };
+
             // Alternatives: the nearest by appearance among the landmarks away from the
             // observed point (farther than ingoing_agreement_m; a landmark there, such as one
             // made from this surface at an earlier step, is no move candidate).
@@ -188,16 +185,20 @@ std::vector<LandmarkId> DescriptorAssociation::associate(
             if (alternatives)
                 pw = inverseObservation(map.model(), main.robotMean(), step.observations[qi[k]].z,
                                         step.T_robot_sensor, nullptr, nullptr);
+            auto flush = [&]
+            {
+                if (cur < 0) return;
+                insertNearest(top, cur_min, cur);
+                if (alternatives && !(placed[static_cast<size_t>(cur)] &&
+                                      (lp[static_cast<size_t>(cur)] - pw).squaredNorm() <= r2_alt))
+                    insertNearest(alt, cur_min, cur);
+            };
             for (Eigen::Index j = 0; j < Gt.rows(); ++j)
             {
                 const int lm = row_lm[static_cast<size_t>(j)];
                 if (lm != cur)
                 {
                     flush();
-                    if (alternatives && cur >= 0 &&
-                        !(placed[static_cast<size_t>(cur)] &&
-                          (lp[static_cast<size_t>(cur)] - pw).squaredNorm() <= r2_alt))
-                        insertNearest(alt, cur_min, cur);
                     cur = lm;
                     cur_min = std::numeric_limits<double>::infinity();
                 }
@@ -206,17 +207,12 @@ std::vector<LandmarkId> DescriptorAssociation::associate(
             }
             flush();
             if (alternatives)
-            {
-                if (cur >= 0 && !(placed[static_cast<size_t>(cur)] &&
-                                  (lp[static_cast<size_t>(cur)] - pw).squaredNorm() <= r2_alt))
-                    insertNearest(alt, cur_min, cur);
                 for (const auto& [d2, lm] : alt)
                 {
                     const double d = std::sqrt(std::max(0.0, d2));
                     if (lm >= 0 && d <= dmax)
                         (*alternatives)[qi[k]].emplace_back(owner_id[static_cast<size_t>(lm)], d);
                 }
-            }
             if (guided_done[k]) continue;
             const double b1 = top[0].first, b2 = top[1].first;
             const int l1 = top[0].second;

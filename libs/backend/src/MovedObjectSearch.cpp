@@ -121,7 +121,6 @@ void MovedObjectSearch::configure(const BackendParams& p, double gate2_3dof)
     rp_.extent_m = p.ingoing_group_extent_m;
     rp_.min_inliers = static_cast<size_t>(std::max(p.ingoing_min_group, 1));
     pool_.clear();
-    last_moves_.clear();
 }
 
 void MovedObjectSearch::search(const core::Step& step, const StepAssociation& a,
@@ -129,7 +128,6 @@ void MovedObjectSearch::search(const core::Step& step, const StepAssociation& a,
                                StepObservations& obs, LandmarkMap& map,
                                const VisibilityEvidence& vis)
 {
-    last_moves_.clear();
     const size_t win = static_cast<size_t>(p_.ingoing_group_window_steps);
     if (!a.by_descriptor || a.alternatives.empty() || !pose_confirmed) return;
     const EkfSlam& main = map.filter();
@@ -142,7 +140,6 @@ void MovedObjectSearch::search(const core::Step& step, const StepAssociation& a,
     // one the map took for a landmark there may be of that landmark's surface moved in (a
     // landmark made from the object's first views at its new place).
     std::set<LandmarkId> placed, taken;
-    std::vector<char> eligible(step.observations.size(), 1);
     for (core::LandmarkId id : assoc)
         if (id >= 0) placed.insert(id);
     std::set<size_t> obs_taken;
@@ -151,13 +148,12 @@ void MovedObjectSearch::search(const core::Step& step, const StepAssociation& a,
         {
             taken.insert(id);
             obs_taken.insert(i);
-            eligible[i] = 0;
         }
 
     std::vector<MoveCandidate> cands;
     for (size_t i = 0; i < a.alternatives.size(); ++i)
     {
-        if (!eligible[i] || a.alternatives[i].empty()) continue;
+        if (obs_taken.count(i) || a.alternatives[i].empty()) continue;
         const auto& z = step.observations[i];
         Eigen::MatrixXd G_x, G_z;
         const Eigen::VectorXd pw =
@@ -245,7 +241,6 @@ void MovedObjectSearch::search(const core::Step& step, const StepAssociation& a,
             taken.insert(mc.id);
             obs_taken.insert(mc.obs);
         }
-        last_moves_.push_back(mv);
         // The next search runs without this move's observations and landmarks.
         std::vector<MoveCandidate> left;
         for (const auto& mc : rest)

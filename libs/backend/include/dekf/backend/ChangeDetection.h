@@ -140,6 +140,15 @@ class ChangeDetector
     bool consensusConfirms() const { return consensus_confirms_; }
 
    private:
+    /// A landmark (place `l`, covariance `P_l`) observed as z outside its gate: no evidence
+    /// while its place still shows its surface (ingoing_old_place_check); otherwise true once
+    /// the agreeing observations reach evidence_steps and, with `rigid`, the move has its rigid
+    /// partners.
+    bool moveConfirmed(core::LandmarkId id, LandmarkRecord& r, const core::LandmarkObservation& z,
+                       const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l, bool rigid,
+                       const core::Step& step, const LandmarkMap& map,
+                       const VisibilityEvidence& vis);
+
     BackendParams p_;
     InnovationGates gates_;
     Policy policy_ = Policy::Dynamic;

@@ -81,14 +81,11 @@ class MovedObjectSearch
     void search(const core::Step& step, const StepAssociation& a,
                 const std::vector<core::LandmarkId>& assoc, bool pose_confirmed,
                 StepObservations& obs, LandmarkMap& map, const VisibilityEvidence& vis);
-    /// Moves found at the last search (for tests and diagnostics).
-    const std::vector<RigidMove>& lastMoves() const { return last_moves_; }
 
    private:
     BackendParams p_;
     RigidMoveParams rp_;
     std::vector<MoveCandidate> pool_;  ///< candidates of the window's steps
-    std::vector<RigidMove> last_moves_;
 };
 
 }  // namespace dekf::backend

@@ -29,12 +29,9 @@ class VisibilityEvidence
     virtual void beginStep(const core::Step& step, const LandmarkMap& map) = 0;
     /// Landmark r (main filter) observed within its gate: confirmed (pruning, match quality).
     virtual void confirmed(LandmarkRecord& r) const = 0;
-    /// A landmark of the main filter failing its gate: whether its old place is in view and
-    /// still shows its surface (ingoing_old_place_check: a look-alike was matched).
-    virtual bool oldPlaceStillThere(const LandmarkRecord& r, const LandmarkMap& map,
-                                    const core::Step& step) const = 0;
     /// Whether a place (mean `l`, covariance `P_l`, observation noise `R`) is in view and the
-    /// step's data still shows a surface there (false when the step cannot tell).
+    /// step's data still shows a surface there (false when the step cannot tell): a landmark
+    /// failing its gate whose old place does is still there (ingoing_old_place_check).
     virtual bool placeStillThere(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l,
                                  const Eigen::MatrixXd& R, const core::Step& step,
                                  const LandmarkMap& map) const = 0;
@@ -61,11 +58,6 @@ class FieldOfViewEvidence final : public VisibilityEvidence
    public:
     void beginStep(const core::Step&, const LandmarkMap&) override {}
     void confirmed(LandmarkRecord& r) const override { ++r.n_acc; }
-    bool oldPlaceStillThere(const LandmarkRecord&, const LandmarkMap&,
-                            const core::Step&) const override
-    {
-        return false;
-    }
     bool placeStillThere(const Eigen::VectorXd&, const Eigen::MatrixXd&, const Eigen::MatrixXd&,
                          const core::Step&, const LandmarkMap&) const override
     {
@@ -86,8 +78,6 @@ class DepthImageEvidence final : public VisibilityEvidence
 
     void beginStep(const core::Step& step, const LandmarkMap& map) override;
     void confirmed(LandmarkRecord& r) const override;
-    bool oldPlaceStillThere(const LandmarkRecord& r, const LandmarkMap& map,
-                            const core::Step& step) const override;
     bool placeStillThere(const Eigen::VectorXd& l, const Eigen::MatrixXd& P_l,
                          const Eigen::MatrixXd& R, const core::Step& step,
                          const LandmarkMap& map) const override;

@@ -3,6 +3,7 @@
 dekf_add_library(dekf_backend
   SOURCES
     src/Models.cpp
+    src/Se3Models.cpp
     src/EkfSlam.cpp
     src/Visibility.cpp
     src/BackendParams.cpp

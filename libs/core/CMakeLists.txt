@@ -9,6 +9,7 @@ dekf_add_library(dekf_core
     src/Trajectory.cpp
     src/GroundTruth.cpp
     src/Gnuplot.cpp
+    src/SO3.cpp
   DEPS
     mrpt::config mrpt::system mrpt::poses Eigen3::Eigen
 )

@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Eigenvalues>
+#include <iostream>
 #include <random>
 
 using namespace dekf;
@@ -400,4 +401,153 @@ TEST(EkfSlam, InPlaceStorageMatchesDenseReference)
     f.reset(Vec3::Zero(), P0);
     EXPECT_EQ(f.stateSize(), 3);
     EXPECT_EQ(Eigen::MatrixXd(f.P()), Eigen::MatrixXd(P0));
+}
+
+namespace
+{
+/// A hand-held camera (issue 13): a loop of radius 2 m with +-15 deg roll and pitch and
+/// +-0.3 m height, 6-DoF increments with noise, 3-D points seen in a frustum.
+struct HandHeldRun
+{
+    std::vector<double> nees;  ///< pose NEES (6 DoF) per step
+    double final_position_error_m = 0;
+    double dead_reckoning_error_m = 0;  ///< the increments chained, no landmarks
+    double min_eigen = 1;
+    double max_asymmetry = 0;
+};
+
+Pose3 handHeldPose(int step, int steps)
+{
+    const double s = 2 * M_PI * step / steps;
+    Pose3 T = Pose3::Identity();
+    T.translation() = Vec3(2 * std::cos(s), 2 * std::sin(s), 1.2 + 0.3 * std::sin(3 * s));
+    const Eigen::Matrix3d yaw = Eigen::AngleAxisd(s + M_PI / 2, Vec3::UnitZ()).toRotationMatrix();
+    const double roll = 15 * M_PI / 180 * std::sin(2 * s),
+                 pitch = 15 * M_PI / 180 * std::cos(5 * s);
+    T.linear() = yaw * Eigen::AngleAxisd(pitch, Vec3::UnitY()).toRotationMatrix() *
+                 Eigen::AngleAxisd(roll, Vec3::UnitX()).toRotationMatrix();
+    return T;
+}
+
+HandHeldRun runHandHeld(unsigned seed, int steps)
+{
+    std::mt19937 rng(seed);
+    std::normal_distribution<double> n(0, 1);
+    std::uniform_real_distribution<double> un(-1, 1);
+    // Points on the walls, floor and ceiling of a 10 x 10 x 3 m room around the loop.
+    std::vector<Vec3> lms;
+    for (int i = 0; i < 120; ++i)
+    {
+        const double a = un(rng) * M_PI, h = 1.5 + 1.5 * un(rng);
+        lms.emplace_back(5 * std::cos(a), 5 * std::sin(a), h);
+    }
+    // Camera optical frame (Z forward) on a robot frame with X forward.
+    const mrpt::poses::CPose3D T_rs(0, 0, 0, -M_PI / 2, 0, -M_PI / 2);
+    const double st = 0.01, sphi = 0.5 * M_PI / 180;
+    const Mat6 Q = (Vec6() << st * st, st * st, st * st, sphi * sphi, sphi * sphi, sphi * sphi)
+                       .finished()
+                       .asDiagonal();
+    const Eigen::Matrix3d R = Eigen::Vector3d(1e-4, 1e-4, 4e-4).asDiagonal();
+    EkfSlam f(3, PoseKind::Se3);
+    Pose3 truth = handHeldPose(0, steps);
+    f.resetSe3(truth, Mat6::Zero());
+    HandHeldRun out;
+    Pose3 dead = truth;
+    for (int k = 1; k <= steps; ++k)
+    {
+        const Pose3 next = handHeldPose(k, steps);
+        // The true increment, then its noisy reading: e_t added, e_phi on the right.
+        const Pose3 inc = truth.inverse() * next;
+        Vec6 u;
+        u.head<3>() = inc.translation() + st * Vec3(n(rng), n(rng), n(rng));
+        u.tail<3>() = logSO3(inc.linear() * expSO3(sphi * Vec3(n(rng), n(rng), n(rng))));
+        truth = next;
+        dead = composeSe3(dead, u);
+        f.predictIncrementSe3(u, Q);
+        std::vector<EkfSlam::Measurement> ms;
+        for (size_t i = 0; i < lms.size(); ++i)
+        {
+            const Vec3 c = pointInSensorSe3(truth, lms[i], T_rs);
+            if (c.z() < 0.3 || c.z() > 6 || std::abs(c.x()) > 0.6 * c.z() ||
+                std::abs(c.y()) > 0.45 * c.z())
+                continue;
+            const Vec3 z = c + Vec3(0.01 * n(rng), 0.01 * n(rng), 0.02 * n(rng));
+            const auto key = static_cast<EkfSlam::Key>(i);
+            if (!f.has(key))
+            {
+                f.addLandmark(key, core::ObservationModel::Point3D, z, R, T_rs);
+                continue;
+            }
+            auto p = f.predict(key, core::ObservationModel::Point3D, T_rs, R);
+            ms.push_back({p, z - p.z_hat, R});
+        }
+        f.update(ms);
+        f.checkHealth("hand-held");
+        const Vec6 e = localSe3(f.robotPose(), truth);
+        out.nees.push_back(e.dot(f.robotCovariance().ldlt().solve(e)));
+        if (k % 100 == 0)
+        {
+            out.min_eigen = std::min(out.min_eigen, minEigen(f.P()));
+            out.max_asymmetry =
+                std::max(out.max_asymmetry, (f.P() - f.P().transpose()).cwiseAbs().maxCoeff());
+        }
+    }
+    out.final_position_error_m = (f.robotPose().translation() - truth.translation()).norm();
+    out.dead_reckoning_error_m = (dead.translation() - truth.translation()).norm();
+    return out;
+}
+}  // namespace
+
+TEST(EkfSlamSe3, HandHeldLoopIsConsistentAndPositiveDefinite)
+{
+    // 10 Monte Carlo runs of a 300-step hand-held loop. The mean NEES over the runs, per step,
+    // is chi-square with 6 x 10 DoF divided by 10: its 95 % band is [4.05, 8.33].
+    constexpr int kRuns = 10, kSteps = 300, kEarly = 100;
+    std::vector<double> mean(kSteps, 0);
+    double worst_final = 0, slam_final = 0, dead_final = 0;
+    for (int r = 0; r < kRuns; ++r)
+    {
+        const HandHeldRun run = runHandHeld(1000 + r, kSteps);
+        for (int k = 0; k < kSteps; ++k) mean[k] += run.nees[k] / kRuns;
+        worst_final = std::max(worst_final, run.final_position_error_m);
+        slam_final += run.final_position_error_m / kRuns;
+        dead_final += run.dead_reckoning_error_m / kRuns;
+        EXPECT_GT(run.min_eigen, 0.0) << "run " << r;
+        EXPECT_LT(run.max_asymmetry, 1e-12) << "run " << r;
+    }
+    int inside_early = 0;
+    double avg_early = 0, avg = 0;
+    for (int k = 0; k < kSteps; ++k)
+    {
+        if (k < kEarly)
+        {
+            inside_early += (mean[k] >= 4.05 && mean[k] <= 8.33);
+            avg_early += mean[k] / kEarly;
+        }
+        avg += mean[k] / kSteps;
+    }
+    std::cout << "se3 hand-held loop: mean NEES " << avg_early << " over the first " << kEarly
+              << " steps (" << inside_early << " inside the 95 % band), " << avg
+              << " over the loop (6 expected); final position error " << slam_final << " m mean, "
+              << worst_final << " m worst, against " << dead_final
+              << " m for the increments alone\n";
+    // Consistent while the map is young; over the loop the EKF's linearisation at changing
+    // estimates gains information it does not have (the known EKF-SLAM overconfidence), which
+    // is bounded here to a factor of two.
+    EXPECT_GE(inside_early, 0.85 * kEarly);
+    EXPECT_LT(avg, 2 * 6.0);
+    // The map corrects the drift of the increments.
+    EXPECT_LT(slam_final, 0.5 * dead_final);
+}
+
+TEST(EkfSlamSe3, PlanarOnlyCallsRefuseTheSe3Pose)
+{
+    EkfSlam f(3, PoseKind::Se3);
+    EXPECT_THROW(f.robotMean(), std::logic_error);
+    EXPECT_THROW(f.predictIncrement(Vec3::Zero(), Mat3::Zero()), std::logic_error);
+    EXPECT_THROW(EkfSlam(2, PoseKind::Se3), std::invalid_argument);
+    EkfSlam planar(3);
+    EXPECT_THROW(planar.resetSe3(Pose3::Identity(), Mat6::Zero()), std::logic_error);
+    EXPECT_EQ(planar.poseDim(), 3);
+    EXPECT_EQ(f.poseDim(), 6);
 }

@@ -8,10 +8,16 @@
 
 namespace dekf::backend
 {
-EkfSlam::EkfSlam(int landmark_dim) : dim_(landmark_dim)
+EkfSlam::EkfSlam(int landmark_dim, PoseKind pose)
+    : pose_kind_(pose), pd_(backend::poseDim(pose)), dim_(landmark_dim)
 {
     if (dim_ != 2 && dim_ != 3) throw std::invalid_argument("EkfSlam: landmark_dim must be 2 or 3");
-    reset(Vec3::Zero(), Mat3::Zero());
+    if (pose == PoseKind::Se3 && dim_ != 3)
+        throw std::invalid_argument("EkfSlam: a 6-DoF pose needs 3-D point landmarks");
+    if (pose == PoseKind::Planar)
+        reset(Vec3::Zero(), Mat3::Zero());
+    else
+        resetSe3(Pose3::Identity(), Mat6::Zero());
 }
 
 namespace
@@ -41,6 +47,7 @@ void mirrorLower(Eigen::Block<Eigen::MatrixXd> P)
 
 void EkfSlam::reset(const Vec3& x0, const Mat3& P0)
 {
+    requirePlanar("reset");
     x_ = x0;
     const Eigen::Index cap = kPoseDim + kInitialLandmarkCapacity * dim_;
     if (Pbuf_.rows() < cap) Pbuf_.resize(cap, cap);
@@ -48,6 +55,24 @@ void EkfSlam::reset(const Vec3& x0, const Mat3& P0)
     upper_valid_ = true;
     keys_.clear();
     slot_.clear();
+}
+
+void EkfSlam::resetSe3(const Pose3& x0, const Mat6& P0)
+{
+    if (pose_kind_ != PoseKind::Se3) throw std::logic_error("EkfSlam::resetSe3: se3 pose only");
+    pose_ = x0;
+    x_ = Vec6::Zero();
+    const Eigen::Index cap = kPoseDimSe3 + kInitialLandmarkCapacity * dim_;
+    if (Pbuf_.rows() < cap) Pbuf_.resize(cap, cap);
+    Pw() = P0;
+    upper_valid_ = true;
+    keys_.clear();
+    slot_.clear();
+}
+
+Pose3 EkfSlam::robotPose() const
+{
+    return pose_kind_ == PoseKind::Planar ? poseFromPlanar(x_.head<kPoseDim>()) : pose_;
 }
 
 void EkfSlam::reserveState(Eigen::Index n)
@@ -80,8 +105,8 @@ EkfSlam::CovView EkfSlam::P() const
 
 Eigen::MatrixXd EkfSlam::robotColumns() const
 {
-    Eigen::MatrixXd C = Pbuf_.topLeftCorner(x_.size(), kPoseDim);
-    C.topRows<kPoseDim>() = robotCov();
+    Eigen::MatrixXd C = Pbuf_.topLeftCorner(x_.size(), pd_);
+    C.topRows(pd_) = robotCovariance();
     return C;
 }
 
@@ -99,24 +124,52 @@ void EkfSlam::landmarkColumnsTimes(Eigen::Index off, const Eigen::MatrixXd& A,
         out.bottomRows(below).noalias() = Pbuf_.block(off + dim_, off, below, dim_) * A.transpose();
 }
 
-void EkfSlam::predictRobot(const Vec3& x_new, const Mat3& F_x, const Mat3& Q)
+template <int N>
+void EkfSlam::propagateRobot(const Eigen::Matrix<double, N, N>& F_x,
+                             const Eigen::Matrix<double, N, N>& Q)
 {
     // P_rr <- F P_rr F^T + Q ; P_lr <- P_lr F^T (landmarks are static: identity motion).
     const Eigen::Index n = x_.size();
     auto P = Pw();
-    const Mat3 P_rr = robotCov();
-    P.topLeftCorner<kPoseDim, kPoseDim>() = F_x * P_rr * F_x.transpose() + Q;
-    if (n > kPoseDim)
+    const Eigen::Matrix<double, N, N> P_rr =
+        Pbuf_.topLeftCorner<N, N>().template selfadjointView<Eigen::Lower>();
+    P.template topLeftCorner<N, N>() = F_x * P_rr * F_x.transpose() + Q;
+    if (n > N)
     {
-        const Eigen::MatrixXd P_lr = P.bottomLeftCorner(n - kPoseDim, kPoseDim) * F_x.transpose();
-        P.bottomLeftCorner(n - kPoseDim, kPoseDim) = P_lr;
+        const Eigen::MatrixXd P_lr = P.bottomLeftCorner(n - N, N) * F_x.transpose();
+        P.bottomLeftCorner(n - N, N) = P_lr;
         upper_valid_ = false;
     }
+}
+
+void EkfSlam::predictRobot(const Vec3& x_new, const Mat3& F_x, const Mat3& Q)
+{
+    propagateRobot<kPoseDim>(F_x, Q);
     x_.head<kPoseDim>() = x_new;
+}
+
+void EkfSlam::predictIncrementSe3(const Vec6& u, const Mat6& Q_u)
+{
+    if (pose_kind_ != PoseKind::Se3)
+        throw std::logic_error("EkfSlam::predictIncrementSe3: se3 pose only");
+    Mat6 F_x, F_u;
+    const Pose3 next = composeSe3(pose_, u, &F_x, &F_u);
+    propagateRobot<kPoseDimSe3>(F_x, F_u * Q_u * F_u.transpose());
+    pose_ = next;
+}
+
+void EkfSlam::foldSe3()
+{
+    const Vec6 delta = x_.head<kPoseDimSe3>();
+    pose_ = retractSe3(pose_, delta);
+    x_.head<kPoseDimSe3>().setZero();
+    // The error is now about the corrected pose: e' = G e (no added noise).
+    propagateRobot<kPoseDimSe3>(resetJacobianSe3(delta), Mat6::Zero());
 }
 
 void EkfSlam::predictIncrement(const Vec3& u, const Mat3& Q_u)
 {
+    requirePlanar("predictIncrement");
     Mat3 F_x, F_u;
     const Vec3 x_new = composePose(robotMean(), u, &F_x, &F_u);
     predictRobot(x_new, F_x, F_u * Q_u * F_u.transpose());
@@ -124,6 +177,7 @@ void EkfSlam::predictIncrement(const Vec3& u, const Mat3& Q_u)
 
 void EkfSlam::predictWheels(double ds_r, double ds_l, double b, const Mat2& Q_w)
 {
+    requirePlanar("predictWheels");
     Mat3 F_x;
     Mat32 F_w;
     const Vec3 x_new = wheelMotion(robotMean(), ds_r, ds_l, b, &F_x, &F_w);
@@ -157,14 +211,19 @@ void EkfSlam::addLandmarks(const std::vector<NewLandmark>& lms, core::Observatio
     // one at a time gives, in one pass.
     const Eigen::Index n = x_.size();
     const Eigen::Index k = static_cast<Eigen::Index>(lms.size()) * dim_;
-    Eigen::MatrixXd G_x_all(k, kPoseDim);
+    Eigen::MatrixXd G_x_all(k, pd_);
     Eigen::VectorXd l_all(k);
     Eigen::MatrixXd noise = Eigen::MatrixXd::Zero(k, k);
     for (size_t a = 0; a < lms.size(); ++a)
     {
         Eigen::MatrixXd G_x, G_z;
         const Eigen::Index o = static_cast<Eigen::Index>(a) * dim_;
-        l_all.segment(o, dim_) = inverseObservation(model, robotMean(), lms[a].z, T_rs, &G_x, &G_z);
+        if (pose_kind_ == PoseKind::Planar)
+            l_all.segment(o, dim_) =
+                inverseObservation(model, robotMean(), lms[a].z, T_rs, &G_x, &G_z);
+        else
+            l_all.segment(o, dim_) =
+                inverseObservationSe3(model, pose_, lms[a].z, T_rs, &G_x, &G_z);
         G_x_all.middleRows(o, dim_) = G_x;
         noise.block(o, o, dim_, dim_) = G_z * lms[a].R * G_z.transpose();
     }
@@ -172,7 +231,10 @@ void EkfSlam::addLandmarks(const std::vector<NewLandmark>& lms, core::Observatio
     reserveState(n + k);
     const Eigen::MatrixXd P_lx = G_x_all * robotColumns().transpose();  // k x n
     Pbuf_.block(n, 0, k, n) = P_lx;
-    Pbuf_.block(n, n, k, k) = G_x_all * robotCov() * G_x_all.transpose() + noise;
+    if (pose_kind_ == PoseKind::Planar)
+        Pbuf_.block(n, n, k, k) = G_x_all * robotCov() * G_x_all.transpose() + noise;
+    else
+        Pbuf_.block(n, n, k, k) = G_x_all * robotCovariance() * G_x_all.transpose() + noise;
     upper_valid_ = false;
     x_.conservativeResize(n + k);
     x_.tail(k) = l_all;
@@ -205,9 +267,9 @@ void EkfSlam::compact(const std::vector<bool>& drop)
     {
         Eigen::Index src, dst, len;
     };
-    std::vector<Run> runs{{0, 0, kPoseDim}};
+    std::vector<Run> runs{{0, 0, pd_}};
     std::vector<Key> kept;
-    Eigen::Index m = kPoseDim;
+    Eigen::Index m = pd_;
     for (size_t s = 0; s < keys_.size(); ++s)
     {
         if (drop[s]) continue;
@@ -254,6 +316,18 @@ EkfSlam::Prediction EkfSlam::predict(Key k, core::ObservationModel model,
     Prediction p;
     p.key = k;
     const Eigen::Index off = landmarkOffset(slotOf(k));
+    if (pose_kind_ == PoseKind::Se3)
+    {
+        p.z_hat = predictObservationSe3(model, pose_, x_.segment(off, dim_), T_rs, &p.H_x, &p.H_l);
+        const Mat6 P_rr = robotCovariance();
+        const auto P_rl = Pbuf_.block(off, 0, dim_, pd_).transpose();
+        const Eigen::MatrixXd P_ll =
+            Pbuf_.block(off, off, dim_, dim_).selfadjointView<Eigen::Lower>();
+        const Eigen::MatrixXd cross = p.H_x * P_rl * p.H_l.transpose();
+        p.S = p.H_x * P_rr * p.H_x.transpose() + cross + cross.transpose() +
+              p.H_l * P_ll * p.H_l.transpose() + R;
+        return p;
+    }
     p.z_hat = predictObservation(model, robotMean(), x_.segment(off, dim_), T_rs, &p.H_x, &p.H_l);
     const Mat3 P_rr = robotCov();
     const auto P_rl = Pbuf_.block(off, 0, dim_, kPoseDim).transpose();
@@ -277,7 +351,7 @@ void EkfSlam::update(const std::vector<Measurement>& ms)
     std::vector<Eigen::Index> offs;
     Eigen::Index row = 0;
     const Eigen::MatrixXd P_xr = robotColumns();
-    Eigen::MatrixXd PHt_l(n, kPoseDim);
+    Eigen::MatrixXd PHt_l(n, dim_);
     for (const auto& me : ms)
     {
         const Eigen::Index d = me.nu.size();
@@ -297,7 +371,7 @@ void EkfSlam::update(const std::vector<Measurement>& ms)
     for (size_t i = 0; i < ms.size(); ++i)
     {
         const Eigen::Index d = ms[i].nu.size();
-        S.middleRows(row, d).noalias() = ms[i].pred.H_x * PHt.topRows(kPoseDim);
+        S.middleRows(row, d).noalias() = ms[i].pred.H_x * PHt.topRows(pd_);
         S.middleRows(row, d).noalias() += ms[i].pred.H_l * PHt.middleRows(offs[i], dim_);
         row += d;
     }
@@ -312,9 +386,10 @@ void EkfSlam::update(const std::vector<Measurement>& ms)
     const Eigen::MatrixXd Wt = llt.matrixL().solve(PHt.transpose());  // m x n
     const Eigen::VectorXd Linv_nu = llt.matrixL().solve(nu);
     x_.noalias() += Wt.transpose() * Linv_nu;
-    x_[2] = wrapAngle(x_[2]);
+    if (pose_kind_ == PoseKind::Planar) x_[2] = wrapAngle(x_[2]);
     Pw().selfadjointView<Eigen::Lower>().rankUpdate(Wt.transpose(), -1.0);
     upper_valid_ = false;
+    if (pose_kind_ == PoseKind::Se3) foldSe3();
 }
 
 Eigen::VectorXd EkfSlam::landmarkMean(Key k) const

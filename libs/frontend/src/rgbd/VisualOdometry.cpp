@@ -1,6 +1,7 @@
 /// \file VisualOdometry.cpp
 /// Frame-to-frame RGB-D motion from feature matches (see VisualOdometry.h).
 
+#include <dekf/core/SO3.h>
 #include <dekf/core/Trajectory.h>
 #include <dekf/frontend/rgbd/VisualOdometry.h>
 
@@ -39,20 +40,8 @@ VisualOdometryParams VisualOdometryParams::load(const core::Config& cfg, const s
 
 namespace
 {
-Eigen::Matrix3d skew(const Eigen::Vector3d& v)
-{
-    Eigen::Matrix3d m;
-    m << 0, -v.z(), v.y(), v.z(), 0, -v.x(), -v.y(), v.x(), 0;
-    return m;
-}
-
-/// SO(3) exponential of a rotation vector.
-Eigen::Matrix3d expSO3(const Eigen::Vector3d& w)
-{
-    const double a = w.norm();
-    if (a < 1e-12) return Eigen::Matrix3d::Identity() + skew(w);
-    return Eigen::AngleAxisd(a, w / a).toRotationMatrix();
-}
+using core::expSO3;
+using core::skew;
 
 /// Rigid transform (no scale) taking `src` onto `dst` in the least-squares sense.
 Eigen::Isometry3d fitRigid(const Eigen::Matrix3Xd& src, const Eigen::Matrix3Xd& dst)

@@ -3,7 +3,11 @@
 /// The main EKF over the robot pose and the landmarks it holds (method.md section 2, first
 /// factor). The state layout is written once here:
 ///
-///     x = [ x_robot (kPoseDim) | l_0 (dim) | l_1 (dim) | ... ]
+///     x = [ x_robot (poseDim) | l_0 (dim) | l_1 (dim) | ... ]
+///
+/// The robot is the paper's planar pose (x, y, theta), or under PoseKind::Se3 the error state
+/// of a 6-DoF pose (Se3Models.h): its rows of x are zero between calls, the pose itself is
+/// robotPose(), and every update folds its correction into that pose (error-state reset).
 ///
 /// Landmarks are addressed by a caller-chosen Key; landmarkOffset(slot) gives their rows.
 /// Covariance updates are symmetrised after each step and checked for negative diagonals.
@@ -16,11 +20,13 @@
 /// the next call that changes the filter.
 
 #include <dekf/backend/Models.h>
+#include <dekf/backend/Se3Models.h>
 #include <dekf/core/Types.h>
 
 #include <Eigen/Core>
 #include <cstdint>
 #include <stdexcept>
+#include <string>
 #include <unordered_map>
 #include <vector>
 
@@ -37,21 +43,29 @@ class EkfSlam
    public:
     using Key = int64_t;
 
-    explicit EkfSlam(int landmark_dim = 2);
+    /// Se3 needs 3-D point landmarks (landmark_dim 3).
+    explicit EkfSlam(int landmark_dim = 2, PoseKind pose = PoseKind::Planar);
 
-    /// Clears the map and sets the robot prior.
+    /// Clears the map and sets the robot prior (planar).
     void reset(const Vec3& x0, const Mat3& P0);
+    /// Clears the map and sets the robot prior (se3: P0 over the error state).
+    void resetSe3(const Pose3& x0, const Mat6& P0);
 
+    PoseKind poseKind() const { return pose_kind_; }
+    int poseDim() const { return pd_; }
     int landmarkDim() const { return dim_; }
     size_t numLandmarks() const { return keys_.size(); }
     Eigen::Index landmarkOffset(size_t slot) const
     {
-        return kPoseDim + static_cast<Eigen::Index>(slot) * dim_;
+        return pd_ + static_cast<Eigen::Index>(slot) * dim_;
     }
     Eigen::Index stateSize() const { return x_.size(); }
 
-    /// Prediction with an odometry increment u and its covariance Q_u (robot frame).
+    /// Prediction with an odometry increment u and its covariance Q_u (robot frame; planar).
     void predictIncrement(const Vec3& u, const Mat3& Q_u);
+    /// Prediction with a 6-DoF increment u = (d_t, d_phi) and the covariance of its error
+    /// (Se3Models.h; se3).
+    void predictIncrementSe3(const Vec6& u, const Mat6& Q_u);
     /// Prediction with wheel travel (eq. 8) and its covariance Q_w over (ds_r, ds_l).
     void predictWheels(double ds_r, double ds_l, double wheel_base_m, const Mat2& Q_w);
 
@@ -82,7 +96,7 @@ class EkfSlam
     {
         Key key = 0;
         Eigen::VectorXd z_hat;
-        Eigen::MatrixXd H_x;  ///< d x kPoseDim
+        Eigen::MatrixXd H_x;  ///< d x poseDim()
         Eigen::MatrixXd H_l;  ///< d x dim
         Eigen::MatrixXd S;    ///< d x d, H P H^T + R
     };
@@ -99,10 +113,24 @@ class EkfSlam
     /// Joint EKF update with all measurements of a step.
     void update(const std::vector<Measurement>& ms);
 
-    Vec3 robotMean() const { return x_.head<kPoseDim>(); }
+    /// Planar pose (x, y, theta) and its covariance (planar only: std::logic_error under se3,
+    /// whose pose is robotPose()).
+    Vec3 robotMean() const
+    {
+        requirePlanar("robotMean");
+        return x_.head<kPoseDim>();
+    }
     Mat3 robotCov() const
     {
+        requirePlanar("robotCov");
         return Pbuf_.topLeftCorner<kPoseDim, kPoseDim>().selfadjointView<Eigen::Lower>();
+    }
+    /// The robot pose in the world, in either kind (planar: z = 0, level).
+    Pose3 robotPose() const;
+    /// Covariance of the robot rows of x, poseDim() x poseDim() (se3: of the error state).
+    Eigen::MatrixXd robotCovariance() const
+    {
+        return Pbuf_.topLeftCorner(pd_, pd_).selfadjointView<Eigen::Lower>();
     }
     Eigen::VectorXd landmarkMean(Key k) const;
     Eigen::MatrixXd landmarkCov(Key k) const;
@@ -118,9 +146,20 @@ class EkfSlam
     void checkHealth(const char* where) const;
 
    private:
+    void requirePlanar(const char* what) const
+    {
+        if (pose_kind_ != PoseKind::Planar)
+            throw std::logic_error(std::string("EkfSlam::") + what + ": planar pose only");
+    }
+    /// P_rr <- F P_rr F^T + Q and P_lr <- P_lr F^T for a robot block of N rows.
+    template <int N>
+    void propagateRobot(const Eigen::Matrix<double, N, N>& F_x,
+                        const Eigen::Matrix<double, N, N>& Q);
     void predictRobot(const Vec3& x_new, const Mat3& F_x, const Mat3& Q);
+    /// Se3: folds the robot rows of x into pose_ and zeroes them (error-state reset).
+    void foldSe3();
     Eigen::Block<Eigen::MatrixXd> Pw() { return Pbuf_.topLeftCorner(x_.size(), x_.size()); }
-    /// Robot block and robot-landmark cross covariance, P(0:n, 0:kPoseDim), from the lower
+    /// Robot block and robot-landmark cross covariance, P(0:n, 0:poseDim), from the lower
     /// triangle.
     Eigen::MatrixXd robotColumns() const;
     /// P(0:n, off:off+dim) * A^T (A: d x dim) from the lower triangle.
@@ -131,7 +170,10 @@ class EkfSlam
     /// Keeps the landmarks whose slot is not marked in `drop`, in order (in place).
     void compact(const std::vector<bool>& drop);
 
+    PoseKind pose_kind_;
+    int pd_;  ///< robot rows of the state
     int dim_;
+    Pose3 pose_ = Pose3::Identity();  ///< se3: the pose the error state is about
     Eigen::VectorXd x_;
     /// capacity x capacity; P is its top-left stateSize() corner, lower triangle valid (the
     /// strict upper one too while upper_valid_).

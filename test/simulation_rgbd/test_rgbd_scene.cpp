@@ -52,7 +52,7 @@ TEST(RgbdScene, CameraMountFollowsMrptConventions)
     cam.height_m = 0.8;
     cam.tilt_down_deg = 10;
     // Robot at (1, 2) facing +y: the optical axis points +y and down by 10 degrees.
-    const auto T = cameraPoseInWorld(cam, 1, 2, M_PI / 2);
+    const auto T = cameraPoseInWorld(cam, 1, 2, M_PI / 2, 0.0);
     const Eigen::Vector3d z = T.rotation().col(2), x = T.rotation().col(0);
     EXPECT_NEAR(z.x(), 0, 1e-12);
     EXPECT_NEAR(z.y(), std::cos(10 * M_PI / 180), 1e-12);
@@ -80,7 +80,7 @@ TEST(RgbdScene, DepthFollowsTheNoiseModel)
     cam.disparity_step_px = 0;
     cam.depth_noise_coeff_per_m = 0.003;
     RenderBuffers buf;
-    scene.render(pinholeFrom(cam), cameraPoseInWorld(cam, 2.9, 2.5, 0), buf, 2, false);
+    scene.render(pinholeFrom(cam), cameraPoseInWorld(cam, 2.9, 2.5, 0, 0.0), buf, 2, false);
     SensorFrame f;
     applySensorModel(cam, buf, 7, 0, f);
     double sum = 0, sum2 = 0;
@@ -116,7 +116,7 @@ TEST(RgbdScene, GrazingSurfacesHaveNoDepth)
     cam.cy_px = 59.5;
     cam.max_incidence_deg = 75;
     RenderBuffers buf;
-    scene.render(pinholeFrom(cam), cameraPoseInWorld(cam, 1, 2.5, 0.3), buf, 1, false);
+    scene.render(pinholeFrom(cam), cameraPoseInWorld(cam, 1, 2.5, 0.3, 0.0), buf, 1, false);
     SensorFrame f;
     applySensorModel(cam, buf, 1, 0, f);
     size_t grazing = 0;
@@ -136,7 +136,7 @@ TEST(RgbdScene, NoiseIsIndependentOfThreadsAndSeeded)
 {
     const auto sc = RgbdScenario::load(testConfig());
     RgbdScene scene(sc.room, sc.objects);
-    const auto T = cameraPoseInWorld(sc.camera, 1.5, 1.2, 0.3);
+    const auto T = cameraPoseInWorld(sc.camera, 1.5, 1.2, 0.3, 0.0);
     RenderBuffers a, b;
     scene.render(pinholeFrom(sc.camera), T, a, 1, false);
     scene.render(pinholeFrom(sc.camera), T, b, 3, false);
@@ -253,7 +253,7 @@ TEST(RgbdScene, DepthDiscontinuitiesHaveNoDepth)
     cam.tilt_down_deg = 0;
     cam.height_m = 1.0;
     RenderBuffers buf;
-    scene.render(pinholeFrom(cam), cameraPoseInWorld(cam, 1.0, 2.5, 0), buf, 1, false);
+    scene.render(pinholeFrom(cam), cameraPoseInWorld(cam, 1.0, 2.5, 0, 0.0), buf, 1, false);
     SensorFrame on, off;
     applySensorModel(cam, buf, 1, 0, on);
     cam.depth_edge_ratio = 0;

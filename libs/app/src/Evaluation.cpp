@@ -1,5 +1,6 @@
 #include <dekf/app/Evaluation.h>
 #include <dekf/backend/Models.h>
+#include <dekf/backend/Se3Models.h>
 #include <dekf/backend/Visibility.h>
 
 #include <Eigen/Cholesky>
@@ -135,16 +136,40 @@ Evaluation evaluate(const std::vector<StepRecord>& steps,
         if (match[i] < 0) continue;
         const auto& g = gt.robot[static_cast<size_t>(match[i])];
         const auto& r = steps[i].robot;
-        const double e = std::hypot(r.x[0] - g.p.x(), r.x[1] - g.p.y());
+        // A 6-DoF estimate (pose = se3) is judged in 3-D, a planar one in the plane.
+        const double e = r.full ? (r.T.translation() - g.p).norm()
+                                : std::hypot(r.x[0] - g.p.x(), r.x[1] - g.p.y());
         ev.robot_error_per_step[i] = e;
         sum_err += e;
         ev.robot_error_max_m = std::max(ev.robot_error_max_m, e);
         ++ev.matched_steps;
-        auto s = core::planarPose(steps[i].t, r.x[0], r.x[1], r.x[2]);
+        core::StampedPose s = core::planarPose(steps[i].t, r.x[0], r.x[1], r.x[2]);
+        if (r.full)
+        {
+            s.p = r.T.translation();
+            s.q = Eigen::Quaterniond(r.T.linear()).normalized();
+        }
         auto gr = g;
         gr.t = steps[i].t;
         est.push_back(s);
         ref.push_back(gr);
+        if (r.full)
+        {
+            // NEES over the 6-DoF error (Se3Models.h convention).
+            backend::Pose3 G = backend::Pose3::Identity();
+            G.linear() = g.q.normalized().toRotationMatrix();
+            G.translation() = g.p;
+            const backend::Vec6 d = backend::localSe3(r.T, G);
+            const Eigen::LDLT<backend::Mat6> ldlt(r.P6);
+            if (ldlt.info() == Eigen::Success && r.P6.determinant() > 1e-30)
+            {
+                const double nees = d.dot(ldlt.solve(d));
+                ev.nees_per_step[i] = nees;
+                sum_nees += nees;
+                ++ev.nees_steps;
+            }
+            continue;
+        }
         const Eigen::Vector3d d(r.x[0] - g.p.x(), r.x[1] - g.p.y(),
                                 backend::wrapAngle(r.x[2] - g.yaw()));
         const Eigen::LLT<Eigen::Matrix3d> llt(r.P);

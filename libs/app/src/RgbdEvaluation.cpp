@@ -69,6 +69,15 @@ FrameAnchor firstPoseAnchor(const std::vector<StepRecord>& steps, const core::Tr
             std::lower_bound(gt.begin(), gt.end(), s.t - max_dt,
                              [](const core::StampedPose& p, double t) { return p.t < t; });
         if (it == gt.end() || std::abs(it->t - s.t) > max_dt) continue;
+        if (s.robot.full)
+        {
+            // A 6-DoF estimate: the whole first pose.
+            a.R = it->q.normalized().toRotationMatrix() * s.robot.T.linear().transpose();
+            a.t = it->p - a.R * s.robot.T.translation();
+            a.yaw_rad = std::atan2(a.R(1, 0), a.R(0, 0));
+            a.full = true;
+            break;
+        }
         a.yaw_rad = it->yaw() - s.robot.x[2];
         a.R = Eigen::AngleAxisd(a.yaw_rad, Eigen::Vector3d::UnitZ()).toRotationMatrix();
         a.t = it->p - a.R * Eigen::Vector3d(s.robot.x[0], s.robot.x[1], 0);
@@ -85,6 +94,24 @@ std::vector<StepRecord> anchoredSteps(const std::vector<StepRecord>& steps, cons
     J.topLeftCorner<2, 2>() = a.R.topLeftCorner<2, 2>();
     for (auto& s : out)
     {
+        if (s.robot.full)
+        {
+            // T <- A T; the translation error turns with A, the rotation error (body) does not.
+            s.robot.T.linear() = a.R * s.robot.T.linear();
+            s.robot.T.translation() = a(s.robot.T.translation());
+            const Eigen::Matrix3d& R = s.robot.T.linear();
+            s.robot.x = Eigen::Vector3d(s.robot.T.translation().x(), s.robot.T.translation().y(),
+                                        std::atan2(R(1, 0), R(0, 0)));
+            Eigen::Matrix<double, 6, 6> B = Eigen::Matrix<double, 6, 6>::Identity();
+            B.topLeftCorner<3, 3>() = a.R;
+            s.robot.P6 = B * s.robot.P6 * B.transpose();
+            s.robot.P.topLeftCorner<2, 2>() = a.R.topLeftCorner<2, 2>() *
+                                              s.robot.P.topLeftCorner<2, 2>() *
+                                              a.R.topLeftCorner<2, 2>().transpose();
+            s.robot.P.block<2, 1>(0, 2) = a.R.topLeftCorner<2, 2>() * s.robot.P.block<2, 1>(0, 2);
+            s.robot.P.block<1, 2>(2, 0) = s.robot.P.block<2, 1>(0, 2).transpose();
+            continue;
+        }
         const Eigen::Vector3d p = a(Eigen::Vector3d(s.robot.x[0], s.robot.x[1], 0));
         s.robot.x = Eigen::Vector3d(p.x(), p.y(), s.robot.x[2] + a.yaw_rad);
         s.robot.P = J * s.robot.P * J.transpose();

@@ -124,7 +124,18 @@ void writeRunFiles(const RunResult& r, const std::string& dir)
 {
     core::Trajectory traj;
     for (const auto& s : r.steps)
-        traj.push_back(core::planarPose(s.t, s.robot.x[0], s.robot.x[1], s.robot.x[2]));
+    {
+        if (!s.robot.full)
+        {
+            traj.push_back(core::planarPose(s.t, s.robot.x[0], s.robot.x[1], s.robot.x[2]));
+            continue;
+        }
+        core::StampedPose p;
+        p.t = s.t;
+        p.p = s.robot.T.translation();
+        p.q = Eigen::Quaterniond(s.robot.T.linear()).normalized();
+        traj.push_back(p);
+    }
     std::ostringstream tum;
     tum << "# timestamp tx ty tz qx qy qz qw\n";
     for (const auto& p : traj) tum << core::formatTumLine(p) << "\n";
@@ -202,8 +213,7 @@ core::Trajectory sensorTrajectory(const RunResult& r)
     out.reserve(r.steps.size());
     for (const auto& s : r.steps)
     {
-        const mrpt::poses::CPose3D T_world_robot(s.robot.x[0], s.robot.x[1], 0.0, s.robot.x[2], 0.0,
-                                                 0.0);
+        const mrpt::poses::CPose3D T_world_robot = core::worldRobotPose(s.robot);
         const mrpt::poses::CPose3D T_world_sensor = T_world_robot + s.T_robot_sensor;
         core::StampedPose p;
         p.t = s.t;
@@ -267,6 +277,13 @@ core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>
     j.set("covariance_sizes", cov);
     j.set("observations_used", r.stats.observations_used);
     j.set("observations_gated", r.stats.observations_gated);
+    j.set("pose", r.stats.full_pose ? "se3" : "planar");
+    if (r.stats.full_pose)
+    {
+        // Steps the 6-DoF pose was predicted without a 6-DoF motion (Prediction.h).
+        j.set("motion_prior_steps", r.stats.motion_prior_steps);
+        j.set("motion_planar_steps", r.stats.motion_planar_steps);
+    }
     size_t n_static = 0, n_dyn = 0;
     for (const auto& l : r.landmarks) (l.cls == core::LandmarkClass::Static ? n_static : n_dyn)++;
     j.set("landmarks_static", n_static);
@@ -573,14 +590,16 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
         res.mapping_s += std::chrono::duration<double>(d - c).count();
         res.steps.push_back(makeStepRecord(step, backend->robot()));
         res.motion.add(step);
+        for (auto& e : backend->takeEvents()) res.events.push_back(e);
+        const auto st = backend->stats();
         if (step.motion.reported && step.index > 0 &&
             step.motion.source == core::MotionSource::None && res.motion.none == 1 && !quiet)
             std::cerr << "dekf-slam: warning: " << step.source << ": no motion for this frame ("
-                      << step.motion.why_none
-                      << "); the pose is carried over unchanged. Frames without motion are "
-                         "counted in summary.json (frames_without_motion)\n";
-        for (auto& e : backend->takeEvents()) res.events.push_back(e);
-        const auto st = backend->stats();
+                      << step.motion.why_none << "); "
+                      << (st.full_pose ? "the pose is predicted by the constant-velocity prior"
+                                       : "the pose is carried over unchanged")
+                      << ". Frames without motion are counted in summary.json "
+                         "(frames_without_motion)\n";
         res.landmark_count.push_back(st.static_landmarks + st.dynamic_landmarks);
         res.step_stats.push_back(st);
 #ifdef DEKF_HAVE_RGBD_SIM
@@ -830,7 +849,7 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
             if (m.disagreements) std::printf(", disagreed with odometry on %zu", m.disagreements);
             std::printf("\n");
         }
-        if (m.planarViolated())
+        if (m.planarViolated() && !res.stats.full_pose)  // se3 models the tilt
             std::fprintf(stderr,
                          "dekf-slam: warning: the sensor does not move in a plane (visual "
                          "odometry: roll up to %.1f deg, pitch %.1f deg, height change %.2f m; "
@@ -841,9 +860,11 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
     if (res.motion.none > 0)
         std::fprintf(stderr,
                      "dekf-slam: warning: %zu of %zu frames had no motion (first: %s: %s); their "
-                     "pose was carried over unchanged\n",
+                     "pose was %s\n",
                      res.motion.none, res.steps.size() > 0 ? res.steps.size() - 1 : 0,
-                     res.motion.first_none_source.c_str(), res.motion.first_none_reason.c_str());
+                     res.motion.first_none_source.c_str(), res.motion.first_none_reason.c_str(),
+                     res.stats.full_pose ? "predicted by the constant-velocity prior (pose = se3)"
+                                         : "carried over unchanged");
     if (!output_errors.empty())
         throw std::runtime_error("writing the renders/plots into '" + out_dir +
                                  "' failed (the other outputs are valid): " + all_errors);

@@ -38,6 +38,9 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
     policy =
         cfg.getChoice(section, "policy", policy, {"dynamic", "as_new", "ignore", "naive", "gated"});
     association = cfg.getChoice(section, "association", association, {"nn", "jcbb", "descriptor"});
+    pose = cfg.getChoice(section, "pose", pose, {"planar", "se3"});
+    DEKF_LOAD(cfg, section, *this, se3_prior_std_m_per_s);
+    DEKF_LOAD(cfg, section, *this, se3_prior_std_deg_per_s);
     DEKF_LOAD(cfg, section, *this, gate_probability);
     DEKF_LOAD(cfg, section, *this, new_landmark_probability);
     DEKF_LOAD(cfg, section, *this, evidence_steps);
@@ -147,6 +150,8 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
         cfg.fail(section, "dynamic_retire_steps", "violates dynamic_retire_steps >= 0");
     core::checkNonNegative(cfg, section, "initial_std_xy_m", initial_std_xy_m);
     core::checkNonNegative(cfg, section, "initial_std_theta_deg", initial_std_theta_deg);
+    core::checkPositive(cfg, section, "se3_prior_std_m_per_s", se3_prior_std_m_per_s);
+    core::checkPositive(cfg, section, "se3_prior_std_deg_per_s", se3_prior_std_deg_per_s);
 }
 
 void InnovationGates::set(double probability)

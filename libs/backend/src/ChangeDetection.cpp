@@ -202,6 +202,7 @@ void ChangeDetector::configure(const BackendParams& p, const InnovationGates& ga
     analyse_ = policy_ != Policy::Naive && policy_ != Policy::Gated;
     groups_.configure(p);
     pose_gate2_ = core::chi2Quantile(p.gate_probability, 3);
+    pose_gate2_se3_ = core::chi2Quantile(p.gate_probability, 6);
 }
 
 std::vector<StaticVerdict> ChangeDetector::judge(const core::Step& step,
@@ -232,14 +233,28 @@ std::vector<StaticVerdict> ChangeDetector::judge(const core::Step& step,
         Eigen::Isometry3d T_rs;
         T_rs.matrix() =
             step.T_robot_sensor.getHomogeneousMatrixVal<mrpt::math::CMatrixDouble44>().asEigen();
-        const Vec3 x = map.filter().robotMean();
-        consensus_ = findPoseConsensus(x, T_rs, ms, ConsensusParams{}, step.index);
-        if (consensus_.confirmed)
+        if (map.filter().poseKind() == PoseKind::Planar)
         {
-            Vec3 d = consensus_.pose - x;
-            d[2] = std::atan2(std::sin(d[2]), std::cos(d[2]));
-            const Mat3 S = map.filter().robotCov() + consensus_.cov;
-            consensus_confirms_ = d.dot(S.llt().solve(d)) <= pose_gate2_;
+            const Vec3 x = map.filter().robotMean();
+            consensus_ = findPoseConsensus(x, T_rs, ms, ConsensusParams{}, step.index);
+            if (consensus_.confirmed)
+            {
+                Vec3 d = consensus_.pose - x;
+                d[2] = std::atan2(std::sin(d[2]), std::cos(d[2]));
+                const Mat3 S = map.filter().robotCov() + consensus_.cov;
+                consensus_confirms_ = d.dot(S.llt().solve(d)) <= pose_gate2_;
+            }
+        }
+        else
+        {
+            const Pose3 x = map.filter().robotPose();
+            consensus_ = findPoseConsensusSe3(x, T_rs, ms, ConsensusParams{}, step.index);
+            if (consensus_.confirmed)
+            {
+                const Vec6 d = localSe3(x, consensus_.T);
+                const Mat6 S = map.filter().robotCovariance() + consensus_.cov6;
+                consensus_confirms_ = d.dot(S.llt().solve(d)) <= pose_gate2_se3_;
+            }
         }
     }
     std::vector<bool> in_core(statics.size(), false);
@@ -367,8 +382,8 @@ int ChangeDetector::evidence(LandmarkRecord& r, const core::LandmarkObservation&
                              const core::Step& step, const LandmarkMap& map)
 {
     if (z.descriptor.empty()) return ++r.mismatch;
-    const Eigen::VectorXd pw = inverseObservation(map.model(), map.filter().robotMean(), z.z,
-                                                  step.T_robot_sensor, nullptr, nullptr);
+    const Eigen::VectorXd pw =
+        map.filter().observeInverse(map.model(), z.z, step.T_robot_sensor, nullptr, nullptr);
     return agreeingEvidence(r, pw, p_.ingoing_agreement_m);
 }
 

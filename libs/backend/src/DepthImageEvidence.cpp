@@ -33,10 +33,15 @@ void DepthImageEvidence::beginStep(const core::Step& step, const LandmarkMap& ma
     cam_w_ = Eigen::Vector3d::Zero();
     if (view_d_ > 0)
     {
-        const Vec3 x = map.filter().robotMean();
-        const double c = std::cos(x[2]), sn = std::sin(x[2]);
         const auto& T = step.T_robot_sensor;
-        cam_w_ << x[0] + c * T.x() - sn * T.y(), x[1] + sn * T.x() + c * T.y(), T.z();
+        if (map.filter().poseKind() == PoseKind::Planar)
+        {
+            const Vec3 x = map.filter().robotMean();
+            const double c = std::cos(x[2]), sn = std::sin(x[2]);
+            cam_w_ << x[0] + c * T.x() - sn * T.y(), x[1] + sn * T.x() + c * T.y(), T.z();
+        }
+        else
+            cam_w_ = map.filter().robotPose() * Vec3(T.x(), T.y(), T.z());
     }
     want_look_ = p_.outgoing_weak_steps > 0 && p_.outgoing_weak_appearance;
     can_look_ = want_look_ && static_cast<bool>(step.rgbd->describe);

@@ -131,9 +131,8 @@ std::vector<LandmarkId> DescriptorAssociation::associate(
             const double r2 = p_.guided_radius_m * p_.guided_radius_m;
             for (size_t k = 0; k < qi.size(); ++k)
             {
-                const Eigen::VectorXd pw =
-                    inverseObservation(map.model(), main.robotMean(), step.observations[qi[k]].z,
-                                       step.T_robot_sensor, nullptr, nullptr);
+                const Eigen::VectorXd pw = main.observeInverse(
+                    map.model(), step.observations[qi[k]].z, step.T_robot_sensor, nullptr, nullptr);
                 std::vector<double> dmin(owner_id.size(), std::numeric_limits<double>::infinity());
                 for (Eigen::Index j = 0; j < Gt.rows(); ++j)
                 {
@@ -183,8 +182,8 @@ std::vector<LandmarkId> DescriptorAssociation::associate(
             Eigen::VectorXd pw;
             const double r2_alt = p_.ingoing_agreement_m * p_.ingoing_agreement_m;
             if (alternatives)
-                pw = inverseObservation(map.model(), main.robotMean(), step.observations[qi[k]].z,
-                                        step.T_robot_sensor, nullptr, nullptr);
+                pw = main.observeInverse(map.model(), step.observations[qi[k]].z,
+                                         step.T_robot_sensor, nullptr, nullptr);
             auto flush = [&]
             {
                 if (cur < 0) return;

@@ -27,6 +27,8 @@ void DynamicEkfBackend::setParams(const BackendParams& p)
 {
     params_ = p;
     policy_ = policyFromString(p.policy);
+    pose_kind_ = p.pose == "se3" ? PoseKind::Se3 : PoseKind::Planar;
+    se3_prediction_.configure(p.se3_prior_std_m_per_s, p.se3_prior_std_deg_per_s);
     gates_.set(p.gate_probability);
     map_.setPolicy(policy_);
     associator_.configure(p);
@@ -42,6 +44,19 @@ void DynamicEkfBackend::initialise(const core::Step& step)
 {
     const double sxy = params_.initial_std_xy_m;
     const double sth = params_.initial_std_theta_deg * M_PI / 180.0;
+    if (pose_kind_ == PoseKind::Se3)
+    {
+        // The planar prior keys, level and at z = 0: the first pose defines the world.
+        Mat6 P0 = Mat6::Zero();
+        P0.diagonal() << sxy * sxy, sxy * sxy, sxy * sxy, sth * sth, sth * sth, sth * sth;
+        map_.resetSe3(step.model,
+                      poseFromPlanar(Vec3(params_.initial_x_m, params_.initial_y_m,
+                                          params_.initial_theta_deg * M_PI / 180.0)),
+                      P0);
+        se3_prediction_.reset();
+        initialised_ = true;
+        return;
+    }
     map_.reset(
         step.model,
         Vec3(params_.initial_x_m, params_.initial_y_m, params_.initial_theta_deg * M_PI / 180.0),
@@ -62,7 +77,20 @@ void DynamicEkfBackend::process(const core::Step& step)
     if (step.model != map_.model())
         throw std::invalid_argument(
             step.source + ": observation model changed within a run (landmark dimension fixed)");
-    predictMotions(map_.filter(), step.motions);
+    if (pose_kind_ == PoseKind::Planar)
+        predictMotions(map_.filter(), step.motions);
+    else
+        switch (se3_prediction_.predict(map_.filter(), step))
+        {
+            case Se3MotionUsed::Velocity:
+                ++stats_.motion_prior_steps;
+                break;
+            case Se3MotionUsed::Planar:
+                ++stats_.motion_planar_steps;
+                break;
+            default:
+                break;
+        }
     const size_t M = step.observations.size();
     assoc_.assign(step.sensed ? M : 0, core::kNoId);
     if (!step.sensed)
@@ -123,8 +151,23 @@ void DynamicEkfBackend::process(const core::Step& step)
 core::RobotEstimate DynamicEkfBackend::robot() const
 {
     core::RobotEstimate e;
-    e.x = map_.filter().robotMean();
-    e.P = map_.filter().robotCov();
+    const EkfSlam& f = map_.filter();
+    if (f.poseKind() == PoseKind::Planar)
+    {
+        e.x = f.robotMean();
+        e.P = f.robotCov();
+        return e;
+    }
+    e.full = true;
+    e.T = f.robotPose();
+    e.P6 = f.robotCovariance();
+    const Eigen::Matrix3d& R = e.T.linear();
+    e.x = Vec3(e.T.translation().x(), e.T.translation().y(), std::atan2(R(1, 0), R(0, 0)));
+    // (x, y, yaw) to first order: yaw moves by the world-z component of R delta_theta.
+    Eigen::Matrix<double, 3, 6> J = Eigen::Matrix<double, 3, 6>::Zero();
+    J(0, 0) = J(1, 1) = 1;
+    J.block<1, 3>(2, 3) = R.row(2);
+    e.P = J * e.P6 * J.transpose();
     return e;
 }
 
@@ -185,9 +228,11 @@ core::BackendStats DynamicEkfBackend::stats() const
     for (const auto& [id, r] : map_.records())
         if (r.cls == LandmarkClass::Dynamic) ++s.dynamic_landmarks;
     s.main_covariance_side = static_cast<size_t>(map_.filter().stateSize());
-    s.individual_covariance_side = static_cast<size_t>(kPoseDim + map_.dim());
+    const size_t pd = static_cast<size_t>(map_.filter().poseDim());
+    s.full_pose = map_.filter().poseKind() == PoseKind::Se3;
+    s.individual_covariance_side = pd + static_cast<size_t>(map_.dim());
     s.traditional_covariance_side =
-        kPoseDim + (s.static_landmarks + s.dynamic_landmarks) * static_cast<size_t>(map_.dim());
+        pd + (s.static_landmarks + s.dynamic_landmarks) * static_cast<size_t>(map_.dim());
     return s;
 }
 

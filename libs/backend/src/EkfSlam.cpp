@@ -338,6 +338,24 @@ EkfSlam::Prediction EkfSlam::predict(Key k, core::ObservationModel model,
     return p;
 }
 
+Eigen::VectorXd EkfSlam::observe(core::ObservationModel model, const Eigen::VectorXd& l,
+                                 const mrpt::poses::CPose3D& T_rs, Eigen::MatrixXd* H_x,
+                                 Eigen::MatrixXd* H_l) const
+{
+    if (pose_kind_ == PoseKind::Planar)
+        return predictObservation(model, x_.head<kPoseDim>(), l, T_rs, H_x, H_l);
+    return predictObservationSe3(model, pose_, l, T_rs, H_x, H_l);
+}
+
+Eigen::VectorXd EkfSlam::observeInverse(core::ObservationModel model, const Eigen::VectorXd& z,
+                                        const mrpt::poses::CPose3D& T_rs, Eigen::MatrixXd* G_x,
+                                        Eigen::MatrixXd* G_z) const
+{
+    if (pose_kind_ == PoseKind::Planar)
+        return inverseObservation(model, x_.head<kPoseDim>(), z, T_rs, G_x, G_z);
+    return inverseObservationSe3(model, pose_, z, T_rs, G_x, G_z);
+}
+
 void EkfSlam::update(const std::vector<Measurement>& ms)
 {
     if (ms.empty()) return;

@@ -11,11 +11,16 @@ using core::LandmarkState;
 void syncIndividual(LandmarkRecord& r, const EkfSlam& main, int dim)
 {
     // Approximation: the robot part comes from the main filter each step, and the
-    // robot-landmark cross covariance of the individual filter is reset to zero.
-    r.xf.head<kPoseDim>() = main.robotMean();
-    r.Pf.topLeftCorner<kPoseDim, kPoseDim>() = main.robotCov();
-    r.Pf.topRightCorner(kPoseDim, dim).setZero();
-    r.Pf.bottomLeftCorner(dim, kPoseDim).setZero();
+    // robot-landmark cross covariance of the individual filter is reset to zero. Under se3 the
+    // robot part is the error state about the main filter's pose: zero.
+    const int pd = main.poseDim();
+    if (main.poseKind() == PoseKind::Planar)
+        r.xf.head<kPoseDim>() = main.robotMean();
+    else
+        r.xf.head(pd).setZero();
+    r.Pf.topLeftCorner(pd, pd) = main.robotCovariance();
+    r.Pf.topRightCorner(pd, dim).setZero();
+    r.Pf.bottomLeftCorner(dim, pd).setZero();
 }
 
 void initIndividual(LandmarkRecord& r, const LandmarkMap& map, const core::LandmarkObservation& z,
@@ -23,15 +28,19 @@ void initIndividual(LandmarkRecord& r, const LandmarkMap& map, const core::Landm
 {
     const EkfSlam& main = map.filter();
     const int dim = map.dim();
+    const int pd = main.poseDim();
     Eigen::MatrixXd G_x, G_z;
-    const Vec3 x = main.robotMean();
     const Eigen::VectorXd l =
-        inverseObservation(map.model(), x, z.z, step.T_robot_sensor, &G_x, &G_z);
-    r.xf.resize(kPoseDim + dim);
-    r.Pf.setZero(kPoseDim + dim, kPoseDim + dim);
+        main.observeInverse(map.model(), z.z, step.T_robot_sensor, &G_x, &G_z);
+    r.xf.resize(pd + dim);
+    r.Pf.setZero(pd + dim, pd + dim);
     r.xf.tail(dim) = l;
-    r.Pf.bottomRightCorner(dim, dim) =
-        G_x * main.robotCov() * G_x.transpose() + G_z * z.R * G_z.transpose();
+    if (main.poseKind() == PoseKind::Planar)
+        r.Pf.bottomRightCorner(dim, dim) =
+            G_x * main.robotCov() * G_x.transpose() + G_z * z.R * G_z.transpose();
+    else
+        r.Pf.bottomRightCorner(dim, dim) =
+            G_x * main.robotCovariance() * G_x.transpose() + G_z * z.R * G_z.transpose();
     syncIndividual(r, main, dim);
     r.has_filter = true;
     r.lost = false;
@@ -44,10 +53,15 @@ void predictIndividual(const LandmarkRecord& r, const LandmarkMap& map, const co
                        Eigen::MatrixXd& S)
 {
     const int dim = map.dim();
+    const EkfSlam& main = map.filter();
+    const int pd = main.poseDim();
     Eigen::MatrixXd H_x, H_l;
-    z_hat = predictObservation(map.model(), r.xf.head<kPoseDim>(), r.xf.tail(dim),
-                               step.T_robot_sensor, &H_x, &H_l);
-    H.resize(dim, kPoseDim + dim);
+    if (main.poseKind() == PoseKind::Planar)
+        z_hat = predictObservation(map.model(), r.xf.head<kPoseDim>(), r.xf.tail(dim),
+                                   step.T_robot_sensor, &H_x, &H_l);
+    else  // the robot part is zero after the sync: the main filter's pose
+        z_hat = main.observe(map.model(), r.xf.tail(dim), step.T_robot_sensor, &H_x, &H_l);
+    H.resize(dim, pd + dim);
     H << H_x, H_l;
     S = H * r.Pf * H.transpose() + R;
 }

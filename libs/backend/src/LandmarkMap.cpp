@@ -17,6 +17,16 @@ void LandmarkMap::reset(core::ObservationModel model, const Vec3& x0, const Mat3
     main_.reset(x0, P0);
 }
 
+void LandmarkMap::resetSe3(core::ObservationModel model, const Pose3& x0, const Mat6& P0)
+{
+    model_ = model;
+    dim_ = landmarkDim(model_);
+    if (model_ != core::ObservationModel::Point3D)
+        throw std::invalid_argument("[backend] pose = se3 needs 3-D point observations (RGB-D)");
+    main_ = EkfSlam(dim_, PoseKind::Se3);
+    main_.resetSe3(x0, P0);
+}
+
 size_t LandmarkMap::filterLandmarks() const
 {
     size_t n = main_.numLandmarks();
@@ -165,10 +175,20 @@ Vec3 LandmarkMap::pointPrediction(const Eigen::VectorXd& l, const Eigen::MatrixX
                                   const Eigen::MatrixXd& R,
                                   const mrpt::poses::CPose3D& T_robot_sensor, Mat3& S) const
 {
-    Mat3 H_x, H_l;
-    const Vec3 p =
-        pointInSensor(main_.robotMean(), Vec3(l[0], l[1], l[2]), T_robot_sensor, &H_x, &H_l);
-    S = H_x * main_.robotCov() * H_x.transpose() + H_l * P_l * H_l.transpose();
+    Vec3 p;
+    if (main_.poseKind() == PoseKind::Planar)
+    {
+        Mat3 H_x, H_l;
+        p = pointInSensor(main_.robotMean(), Vec3(l[0], l[1], l[2]), T_robot_sensor, &H_x, &H_l);
+        S = H_x * main_.robotCov() * H_x.transpose() + H_l * P_l * H_l.transpose();
+    }
+    else
+    {
+        Mat36 H_x;
+        Mat3 H_l;
+        p = pointInSensorSe3(main_.robotPose(), Vec3(l[0], l[1], l[2]), T_robot_sensor, &H_x, &H_l);
+        S = H_x * main_.robotCovariance() * H_x.transpose() + H_l * P_l * H_l.transpose();
+    }
     if (R.rows() == 3 && R.cols() == 3) S += R;
     return p;
 }

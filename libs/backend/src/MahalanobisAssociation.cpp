@@ -53,7 +53,7 @@ std::vector<LandmarkId> MahalanobisAssociation::associate(const core::Step& step
         for (size_t j = 0; j < N; ++j)
         {
             const Eigen::Index row = static_cast<Eigen::Index>(j) * dim;
-            H.block(row, 0, dim, kPoseDim) = preds[j].H_x;
+            H.block(row, 0, dim, main.poseDim()) = preds[j].H_x;
             H.block(row, main.landmarkOffset(main.slotOf(preds[j].key)), dim, dim) = preds[j].H_l;
             for (int k = 0; k < dim; ++k) Y(j, k) = preds[j].z_hat[k];
         }

@@ -131,9 +131,10 @@ void MovedObjectSearch::search(const core::Step& step, const StepAssociation& a,
     const size_t win = static_cast<size_t>(p_.ingoing_group_window_steps);
     if (!a.by_descriptor || a.alternatives.empty() || !pose_confirmed) return;
     const EkfSlam& main = map.filter();
-    const Vec3 x = main.robotMean();
+    // The robot's position uncertainty (planar: x and y; se3: its translation rows).
     Eigen::Matrix3d P_robot = Eigen::Matrix3d::Zero();
-    P_robot.topLeftCorner<2, 2>() = main.robotCov().topLeftCorner<2, 2>();
+    const int n_pos = main.poseKind() == PoseKind::Planar ? 2 : 3;
+    P_robot.topLeftCorner(n_pos, n_pos) = main.robotCovariance().topLeftCorner(n_pos, n_pos);
 
     // Landmarks taken where they are at this step (an observation updated them there), and
     // those already moved by this step's analysis: not candidates. Any other observation is:
@@ -157,7 +158,7 @@ void MovedObjectSearch::search(const core::Step& step, const StepAssociation& a,
         const auto& z = step.observations[i];
         Eigen::MatrixXd G_x, G_z;
         const Eigen::VectorXd pw =
-            inverseObservation(map.model(), x, z.z, step.T_robot_sensor, &G_x, &G_z);
+            main.observeInverse(map.model(), z.z, step.T_robot_sensor, &G_x, &G_z);
         const Eigen::Matrix3d R_w = (G_z * z.R * G_z.transpose()).topLeftCorner<3, 3>();
         for (const auto& alt : a.alternatives[i])
         {

@@ -1,4 +1,5 @@
 #include <dekf/backend/PoseConsensus.h>
+#include <dekf/backend/Se3Models.h>
 #include <dekf/core/Trajectory.h>
 
 #include <Eigen/Cholesky>
@@ -154,6 +155,139 @@ PoseConsensus findPoseConsensus(const Eigen::Vector3d& x_pred,
     out.inliers = countInliers(ms, best, gate2, &out.inlier);
     out.pose = best;
     if (std::abs(info.determinant()) > 1e-12) out.cov = info.inverse();
+    out.confirmed = out.inliers >= need;
+    return out;
+}
+
+namespace
+{
+/// Squared Mahalanobis residual of a robot-frame match under the 6-DoF pose x, with
+/// (optionally) the residual l - x q, its information and the Jacobian of x q over the error.
+double residual2Se3(const RobotFrameMatch& r, const Pose3& x, Eigen::Vector3d* e = nullptr,
+                    Eigen::Matrix3d* W = nullptr, Mat36* J = nullptr)
+{
+    const Eigen::Matrix3d& R = x.linear();
+    const Eigen::Matrix3d S = R * r.Rq * R.transpose() + r.m->P_l;
+    const Eigen::Vector3d d = r.m->l - x * r.q;
+    const Eigen::LLT<Eigen::Matrix3d> llt(S);
+    if (e) *e = d;
+    if (W) *W = llt.solve(Eigen::Matrix3d::Identity());
+    if (J)
+    {
+        J->leftCols<3>().setIdentity();
+        J->rightCols<3>() = -R * skew(r.q);
+    }
+    return d.dot(llt.solve(d));
+}
+
+size_t countInliersSe3(const std::vector<RobotFrameMatch>& ms, const Pose3& x, double gate2,
+                       std::vector<bool>* inlier = nullptr)
+{
+    size_t n = 0;
+    if (inlier) inlier->assign(ms.size(), false);
+    for (size_t i = 0; i < ms.size(); ++i)
+    {
+        const bool in = residual2Se3(ms[i], x) <= gate2;
+        n += in;
+        if (inlier) (*inlier)[i] = in;
+    }
+    return n;
+}
+
+/// The rigid pose mapping three robot-frame points onto their landmarks; false when either
+/// triangle is too small to fix a rotation (a side under min_dist, or nearly collinear).
+bool threePointPose(const RobotFrameMatch& a, const RobotFrameMatch& b, const RobotFrameMatch& c,
+                    double min_dist, Pose3& x)
+{
+    const auto fixes =
+        [&](const Eigen::Vector3d& p, const Eigen::Vector3d& q, const Eigen::Vector3d& r)
+    {
+        const Eigen::Vector3d u = q - p, v = r - p;
+        return u.norm() >= min_dist && v.norm() >= min_dist && (r - q).norm() >= min_dist &&
+               u.cross(v).norm() >= min_dist * std::max(u.norm(), v.norm());
+    };
+    if (!fixes(a.q, b.q, c.q) || !fixes(a.m->l, b.m->l, c.m->l)) return false;
+    const std::vector<Eigen::Vector3d> src{a.q, b.q, c.q}, dst{a.m->l, b.m->l, c.m->l};
+    const core::RigidAlignment al = core::alignRigid(src, dst);
+    x = Pose3::Identity();
+    x.linear() = al.R;
+    x.translation() = al.t;
+    return x.matrix().allFinite();
+}
+}  // namespace
+
+PoseConsensus findPoseConsensusSe3(const Pose3& x_pred, const Eigen::Isometry3d& T_robot_sensor,
+                                   const std::vector<ConsensusMatch>& matches,
+                                   const ConsensusParams& p, uint64_t seed)
+{
+    PoseConsensus out;
+    const auto planarOf = [](const Pose3& T)
+    {
+        const Eigen::Matrix3d& R = T.linear();
+        return Eigen::Vector3d(T.translation().x(), T.translation().y(),
+                               std::atan2(R(1, 0), R(0, 0)));
+    };
+    out.T = x_pred;
+    out.pose = planarOf(x_pred);
+    out.inlier.assign(matches.size(), false);
+    const size_t n = matches.size();
+    const size_t need = std::max<size_t>(static_cast<size_t>(std::max(p.min_inliers, 0)),
+                                         static_cast<size_t>(std::ceil(p.min_share * n)));
+    // Three points fix a 6-DoF pose: one more is needed to test it.
+    if (n < 4 || n < need) return out;
+
+    const Eigen::Matrix3d Rrs = T_robot_sensor.rotation();
+    std::vector<RobotFrameMatch> ms;
+    ms.reserve(n);
+    for (const auto& m : matches)
+        ms.push_back({T_robot_sensor * m.z, Rrs * m.R * Rrs.transpose(), &m});
+    const double gate2 = core::chi2Quantile(p.inlier_probability, 3);
+
+    Pose3 best = x_pred;
+    size_t best_n = countInliersSe3(ms, x_pred, gate2);
+    std::mt19937_64 rng(seed);
+    std::uniform_int_distribution<size_t> pick(0, n - 1);
+    for (int it = 0; it < p.iterations; ++it)
+    {
+        const size_t i = pick(rng), j = pick(rng), k = pick(rng);
+        if (i == j || j == k || i == k) continue;
+        Pose3 x;
+        if (!threePointPose(ms[i], ms[j], ms[k], p.min_pair_distance_m, x)) continue;
+        const size_t c = countInliersSe3(ms, x, gate2);
+        if (c > best_n)
+        {
+            best_n = c;
+            best = x;
+        }
+    }
+
+    std::vector<bool> in;
+    Mat6 info = Mat6::Zero();
+    for (int it = 0; it <= p.refine_iterations; ++it)
+    {
+        countInliersSe3(ms, best, gate2, &in);
+        Mat6 H = Mat6::Zero();
+        Vec6 g = Vec6::Zero();
+        for (size_t i = 0; i < n; ++i)
+        {
+            if (!in[i]) continue;
+            Eigen::Vector3d e;
+            Eigen::Matrix3d W;
+            Mat36 J;
+            residual2Se3(ms[i], best, &e, &W, &J);
+            H += J.transpose() * W * J;
+            g += J.transpose() * W * e;
+        }
+        info = H;
+        if (it == p.refine_iterations) break;
+        const Eigen::LDLT<Mat6> ldlt(H);
+        if (ldlt.info() != Eigen::Success || !(std::abs(H.determinant()) > 1e-12)) break;
+        best = retractSe3(best, ldlt.solve(g));
+    }
+    out.inliers = countInliersSe3(ms, best, gate2, &out.inlier);
+    out.T = best;
+    out.pose = planarOf(best);
+    if (std::abs(info.determinant()) > 1e-12) out.cov6 = info.inverse();
     out.confirmed = out.inliers >= need;
     return out;
 }

@@ -38,8 +38,7 @@ void FieldOfViewEvidence::judgeMissing(core::LandmarkId, LandmarkRecord& r, cons
     // Cheap test on the mean first: most of the map is far outside the sensor's view.
     {
         const Eigen::VectorXd l = r.key >= 0 ? main.landmarkMean(r.key) : r.xf.tail(map.dim());
-        const Eigen::VectorXd z0 =
-            predictObservation(model, main.robotMean(), l, step.T_robot_sensor, nullptr, nullptr);
+        const Eigen::VectorXd z0 = main.observe(model, l, step.T_robot_sensor, nullptr, nullptr);
         core::SensorFieldOfView wide = step.fov;
         wide.max_range_m = kPretestRangeFactor * wide.max_range_m + kPretestRangeMarginM;
         wide.fov_h_rad = std::min(2 * M_PI, wide.fov_h_rad + kPretestAngleMarginRad);

@@ -60,4 +60,12 @@ Registry<Mapping>& mappingRegistry()
     static auto* r = new Registry<Mapping>("mapping");
     return *r;
 }
+mrpt::poses::CPose3D worldRobotPose(const RobotEstimate& r)
+{
+    if (!r.full) return mrpt::poses::CPose3D(r.x[0], r.x[1], 0.0, r.x[2], 0.0, 0.0);
+    mrpt::math::CMatrixDouble44 M;
+    M.asEigen() = r.T.matrix();
+    return mrpt::poses::CPose3D(M);
+}
+
 }  // namespace dekf::core

@@ -836,6 +836,14 @@ void RgbdFrontend::makeMotion(const Pending& p, const VoFrame& cur, const Eigen:
             vis_why = "visual odometry failed: " + e.why;
     }
 
+    // The full 6-DoF motion, for a backend that estimates the 6-DoF pose (pose = se3).
+    if (vis)
+    {
+        step.motion6.valid = true;
+        step.motion6.delta = vis->delta6;
+        step.motion6.cov = vis->cov6;
+    }
+
     // Odometry as a planar pose increment, uncorrected and corrected by the online calibration
     // (for fusion and as the fallback of `fused`).
     std::optional<std::pair<Eigen::Vector3d, Eigen::Matrix3d>> odo_raw, odo_cal;

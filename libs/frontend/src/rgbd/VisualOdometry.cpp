@@ -270,6 +270,14 @@ PlanarMotion planarRobotMotion(const Eigen::Isometry3d& T_rc, const Eigen::Isome
     out.cov = 0.5 * (out.cov + out.cov.transpose());
     const Eigen::Matrix3d Rm = out.T_robot.linear();
     out.delta = Eigen::Vector3d(tr.x(), tr.y(), std::atan2(Rm(1, 0), Rm(0, 0)));
+    // The same error as (e_t, e_phi): exp(xi) T has R Exp(R^T phi) and t + rho - [t]x phi.
+    Eigen::Matrix<double, 6, 6> J6 = Eigen::Matrix<double, 6, 6>::Zero();
+    J6.topLeftCorner<3, 3>() = St;
+    J6.topRightCorner<3, 3>().setIdentity();
+    J6.bottomLeftCorner<3, 3>() = Rm.transpose();
+    out.cov6 = J6 * Cr * J6.transpose();
+    out.cov6 = 0.5 * (out.cov6 + out.cov6.transpose());
+    out.delta6 << tr, core::logSO3(Rm);
     return out;
 }
 

@@ -1407,7 +1407,7 @@ void StaticMap::update(const core::Step& step, const core::Backend& backend)
         throw std::runtime_error(step.source + ": RGB-D frame with invalid intrinsics");
     const auto r = backend.robot();
     if (!r.x.allFinite()) throw std::runtime_error(step.source + ": robot estimate is not finite");
-    const mrpt::poses::CPose3D T_world_robot(r.x.x(), r.x.y(), 0.0, r.x.z(), 0.0, 0.0);
+    const mrpt::poses::CPose3D T_world_robot = core::worldRobotPose(r);
     const mrpt::poses::CPose3D T_world_camera = T_world_robot + f.T_robot_camera;
     if (!m.isKeyframe(T_world_camera)) return;
     m.have_keyframe = true;

@@ -268,7 +268,8 @@ class ViewCheck
     size_t pixels(size_t k, uint16_t id)
     {
         const auto& f = path_.frames.at(k);
-        scene_.render(pin_, cameraPoseInWorld(cam_, f.x, f.y, f.theta), buf_, 2, true);
+        scene_.render(pin_, cameraPoseInWorld(cam_, f.x, f.y, f.theta, f.t_ns * 1e-9), buf_, 2,
+                      true);
         return static_cast<size_t>(std::count(buf_.labels.begin(), buf_.labels.end(), id));
     }
     size_t imagePixels() const { return static_cast<size_t>(pin_.width) * pin_.height; }

@@ -88,6 +88,10 @@ CameraParams RgbdScenario::loadCamera(const Config& cfg, double room_height_m)
     DEKF_LOAD(cfg, S, p, depth_edge_ratio);
     DEKF_LOAD(cfg, S, p, depth_dropout_prob);
     DEKF_LOAD(cfg, S, p, color_noise_sigma);
+    p.path = cfg.getChoice(S, "path", p.path, {"robot", "handheld"});
+    DEKF_LOAD(cfg, S, p, handheld_tilt_deg);
+    DEKF_LOAD(cfg, S, p, handheld_height_m);
+    DEKF_LOAD(cfg, S, p, handheld_period_s);
     checkPositive(cfg, S, "fx_px", p.fx_px);
     checkPositive(cfg, S, "fy_px", p.fy_px);
     checkRange(cfg, S, "cx_px", p.cx_px, 0, p.width_px - 1);
@@ -108,6 +112,13 @@ CameraParams RgbdScenario::loadCamera(const Config& cfg, double room_height_m)
     checkNonNegative(cfg, S, "depth_edge_ratio", p.depth_edge_ratio);
     checkRange(cfg, S, "depth_dropout_prob", p.depth_dropout_prob, 0, 1);
     checkNonNegative(cfg, S, "color_noise_sigma", p.color_noise_sigma);
+    checkRange(cfg, S, "handheld_tilt_deg", p.handheld_tilt_deg, 0, 45);
+    checkNonNegative(cfg, S, "handheld_height_m", p.handheld_height_m);
+    checkPositive(cfg, S, "handheld_period_s", p.handheld_period_s);
+    if (p.path == "handheld" && !(p.height_m - p.handheld_height_m > 0.05 &&
+                                  p.height_m + p.handheld_height_m < room_height_m - 0.05))
+        cfg.fail(S, "handheld_height_m",
+                 "violates 0.05 < height_m -+ handheld_height_m < room height - 0.05");
     return p;
 }
 

@@ -652,12 +652,42 @@ Eigen::Isometry3d opticalInDepthFrame()
     return T;
 }
 
-Eigen::Isometry3d cameraPoseInWorld(const CameraParams& cam, double x, double y, double theta)
+namespace
 {
-    Eigen::Isometry3d T_world_robot = Eigen::Isometry3d::Identity();
-    T_world_robot.translation() = Eigen::Vector3d(x, y, 0);
-    T_world_robot.linear() = Eigen::AngleAxisd(theta, Eigen::Vector3d::UnitZ()).toRotationMatrix();
-    return T_world_robot * depthFrameOnRobot(cam) * opticalInDepthFrame();
+/// Hand-held motion: roll, pitch and height each follow a sine of their own period, the
+/// periods in ratios that never repeat together over a run (1 : 1.37 : 0.71 of
+/// handheld_period_s), with fixed phases so that the three do not start at zero together.
+constexpr double kPitchPeriodRatio = 1.37, kHeightPeriodRatio = 0.71;
+constexpr double kPitchPhaseRad = 1.0, kHeightPhaseRad = 2.0;
+}  // namespace
+
+Eigen::Isometry3d carrierPoseInWorld(const CameraParams& cam, double x, double y, double theta,
+                                     double t_s)
+{
+    Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+    T.translation() = Eigen::Vector3d(x, y, 0);
+    T.linear() = Eigen::AngleAxisd(theta, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+    if (cam.path != "handheld") return T;
+    const double w = 2 * M_PI / cam.handheld_period_s, a = cam.handheld_tilt_deg * M_PI / 180;
+    const double roll = a * std::sin(w * t_s);
+    const double pitch = a * std::sin(w / kPitchPeriodRatio * t_s + kPitchPhaseRad);
+    const double dz =
+        cam.handheld_height_m * std::sin(w / kHeightPeriodRatio * t_s + kHeightPhaseRad);
+    // Tilted about the mount point (the camera), not about the floor below it.
+    const Eigen::Vector3d pivot(cam.x_m, cam.y_m, cam.height_m);
+    Eigen::Isometry3d W = Eigen::Isometry3d::Identity();
+    W.linear() = (Eigen::AngleAxisd(pitch, Eigen::Vector3d::UnitY()) *
+                  Eigen::AngleAxisd(roll, Eigen::Vector3d::UnitX()))
+                     .toRotationMatrix();
+    W.translation() = pivot - W.linear() * pivot + Eigen::Vector3d(0, 0, dz);
+    return T * W;
+}
+
+Eigen::Isometry3d cameraPoseInWorld(const CameraParams& cam, double x, double y, double theta,
+                                    double t_s)
+{
+    return carrierPoseInWorld(cam, x, y, theta, t_s) * depthFrameOnRobot(cam) *
+           opticalInDepthFrame();
 }
 
 PinholeModel pinholeFrom(const CameraParams& cam)

@@ -198,8 +198,9 @@ void RgbdSimulator::setSceneAtFrame(size_t k)
 void RgbdSimulator::renderFrame(size_t k, RenderBuffers& out, bool labels_only) const
 {
     const auto& f = path_.frames.at(k);
-    scene_->render(pinholeFrom(sc_.camera), cameraPoseInWorld(sc_.camera, f.x, f.y, f.theta), out,
-                   threads(), labels_only);
+    scene_->render(pinholeFrom(sc_.camera),
+                   cameraPoseInWorld(sc_.camera, f.x, f.y, f.theta, f.t_ns * 1e-9), out, threads(),
+                   labels_only);
 }
 
 void RgbdSimulator::validate(const core::Config& cfg)
@@ -313,6 +314,7 @@ RgbdRunStats RgbdSimulator::run(const std::string& out_rawlog_path)
     ensureDirectory(mrpt::system::extractFileDirectory(P.rawlog));
     if (sc_.output.write_labels) ensureDirectory(P.labels_dir);
     const bool external = sc_.output.image_storage == "external";
+    const bool handheld = sc_.camera.path == "handheld";
     if (external) ensureDirectory(P.images_dir);
 
     mrpt::img::CImage::DISABLE_JPEG_COMPRESSION(true);
@@ -370,7 +372,8 @@ RgbdRunStats RgbdSimulator::run(const std::string& out_rawlog_path)
 
         const auto& f = path_.frames[k];
         auto t1 = Clock::now();
-        const Eigen::Isometry3d T_world_cam = cameraPoseInWorld(cam, f.x, f.y, f.theta);
+        const Eigen::Isometry3d T_world_cam =
+            cameraPoseInWorld(cam, f.x, f.y, f.theta, f.t_ns * 1e-9);
         scene_->render(pinholeFrom(cam), T_world_cam, buf, threads(), false);
         stats.render_s += secondsSince(t1);
 
@@ -408,7 +411,7 @@ RgbdRunStats RgbdSimulator::run(const std::string& out_rawlog_path)
                         throw std::runtime_error("cannot write image '" + file + "'");
                     scan->intensityImage.setExternalStorage(name);
                 }
-                arch << *odo;
+                if (!handheld) arch << *odo;  // a hand-held camera has no wheel odometry
                 arch << *scan;
                 if (!label_name.empty())
                 {
@@ -420,7 +423,19 @@ RgbdRunStats RgbdSimulator::run(const std::string& out_rawlog_path)
                 write_s += secondsSince(t2);
             });
 
-        tum << core::formatTumLine(core::planarPose(t, f.x, f.y, f.theta)) << "\n";
+        if (!handheld)
+            tum << core::formatTumLine(core::planarPose(t, f.x, f.y, f.theta)) << "\n";
+        else
+        {
+            // The carrier's pose: the tilted hand-held device.
+            const Eigen::Isometry3d T_world_carrier =
+                carrierPoseInWorld(cam, f.x, f.y, f.theta, f.t_ns * 1e-9);
+            core::StampedPose pr;
+            pr.t = t;
+            pr.p = T_world_carrier.translation();
+            pr.q = Eigen::Quaterniond(T_world_carrier.rotation());
+            tum << core::formatTumLine(pr) << "\n";
+        }
         core::StampedPose pc;
         pc.t = t;
         pc.p = T_world_cam.translation();

@@ -29,9 +29,12 @@ namespace dekf::app
 /// the robot elsewhere. Identity when the estimate starts at the true pose.
 struct FrameAnchor
 {
-    Eigen::Matrix3d R = Eigen::Matrix3d::Identity();  ///< rotation about z by `yaw_rad`
-    Eigen::Vector3d t = Eigen::Vector3d::Zero();      ///< t.z() = 0
+    /// Planar estimates: a rotation about z by `yaw_rad` and t.z() = 0. 6-DoF estimates
+    /// (`full`): the whole rigid transform of the first pose, `yaw_rad` its heading.
+    Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
+    Eigen::Vector3d t = Eigen::Vector3d::Zero();
     double yaw_rad = 0;
+    bool full = false;
     Eigen::Vector3d operator()(const Eigen::Vector3d& p) const { return R * p + t; }
     Eigen::Vector3d inverse(const Eigen::Vector3d& p) const { return R.transpose() * (p - t); }
 };

@@ -35,6 +35,17 @@ struct BackendParams
 {
     /// dynamic | as_new | ignore | naive | gated
     std::string policy = "dynamic";
+    /// planar: the paper's robot (x, y, theta) on the floor; se3: a full 6-DoF pose for a
+    /// hand-held or tilting camera (3-D point landmarks only; Se3Models.h).
+    std::string pose = "planar";
+    /// se3, steps without a 6-DoF motion (visual odometry failed, or planar odometry only):
+    /// constant velocity (the last 6-DoF motion per second), and a change of it with this
+    /// standard deviation per second of the gap, on each translation and rotation axis. Planar
+    /// odometry under se3 keeps its own covariance in the plane and takes these on z, roll and
+    /// pitch. The defaults are a hand-held camera's: it can speed up by 0.5 m/s and turn by
+    /// 30 deg/s within a second.
+    double se3_prior_std_m_per_s = 0.5;
+    double se3_prior_std_deg_per_s = 30;
     /// Association for observations without IDs: nn | jcbb | descriptor (IDs, when present,
     /// are used). Observations without ID that carry a descriptor are always associated by
     /// descriptor, whatever this key says.

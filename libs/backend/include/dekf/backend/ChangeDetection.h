@@ -160,6 +160,7 @@ class ChangeDetector
     bool consensus_confirms_ = false;
     PoseConsensus consensus_;
     double pose_gate2_ = 0;  ///< chi-square bound (3 DoF) of consensus pose against the filter's
+    double pose_gate2_se3_ = 0;  ///< the same, 6 DoF (pose = se3)
 };
 
 }  // namespace dekf::backend

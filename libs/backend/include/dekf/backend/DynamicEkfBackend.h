@@ -34,6 +34,7 @@
 #include <dekf/backend/LandmarkMap.h>
 #include <dekf/backend/MapManagement.h>
 #include <dekf/backend/MovedObjectSearch.h>
+#include <dekf/backend/Prediction.h>
 #include <dekf/backend/VisibilityEvidence.h>
 #include <dekf/core/Stages.h>
 
@@ -81,6 +82,8 @@ class DynamicEkfBackend : public core::Backend
     InnovationGates gates_;
     bool initialised_ = false;
     LandmarkMap map_;
+    PoseKind pose_kind_ = PoseKind::Planar;
+    Se3Prediction se3_prediction_;
     // The phases (each configured from params_).
     Associator associator_;
     ChangeDetector detector_;

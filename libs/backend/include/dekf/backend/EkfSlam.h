@@ -103,6 +103,17 @@ class EkfSlam
     Prediction predict(Key k, core::ObservationModel model,
                        const mrpt::poses::CPose3D& T_robot_sensor, const Eigen::MatrixXd& R) const;
 
+    /// Observation model from the current robot pose, in either kind: a landmark at l (in the
+    /// filter or not) as the sensor sees it, H_x over the robot rows (d x poseDim()).
+    Eigen::VectorXd observe(core::ObservationModel model, const Eigen::VectorXd& l,
+                            const mrpt::poses::CPose3D& T_robot_sensor, Eigen::MatrixXd* H_x,
+                            Eigen::MatrixXd* H_l) const;
+    /// Inverse observation model from the current robot pose: the world point of z, G_x over
+    /// the robot rows.
+    Eigen::VectorXd observeInverse(core::ObservationModel model, const Eigen::VectorXd& z,
+                                   const mrpt::poses::CPose3D& T_robot_sensor, Eigen::MatrixXd* G_x,
+                                   Eigen::MatrixXd* G_z) const;
+
     /// One accepted observation for the joint update.
     struct Measurement
     {

@@ -30,6 +30,8 @@ class LandmarkMap
 
     /// An empty map (main filter with landmarks of `model`) and the robot prior.
     void reset(core::ObservationModel model, const Vec3& x0, const Mat3& P0);
+    /// The same with a 6-DoF pose (pose = se3; 3-D points only).
+    void resetSe3(core::ObservationModel model, const Pose3& x0, const Mat6& P0);
     void setPolicy(Policy p) { policy_ = p; }
 
     core::ObservationModel model() const { return model_; }

@@ -52,6 +52,9 @@ struct PoseConsensus
     Eigen::Matrix3d cov = Eigen::Matrix3d::Identity();
     std::vector<bool> inlier;  ///< per match
     size_t inliers = 0;
+    /// findPoseConsensusSe3: the 6-DoF pose and the covariance of its error (Se3Models.h).
+    Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+    Eigen::Matrix<double, 6, 6> cov6 = Eigen::Matrix<double, 6, 6>::Identity();
 };
 
 /// Robust planar fit of the robot pose to `matches` seen from a sensor at `T_robot_sensor` on the
@@ -61,5 +64,13 @@ PoseConsensus findPoseConsensus(const Eigen::Vector3d& x_pred,
                                 const Eigen::Isometry3d& T_robot_sensor,
                                 const std::vector<ConsensusMatch>& matches,
                                 const ConsensusParams& p, uint64_t seed);
+
+/// The same for a 6-DoF pose (pose = se3): three-point rigid fits as hypotheses (the
+/// filter's pose first), a Gauss-Newton refit of (delta_t, delta_theta) over the inliers.
+/// Fills T and cov6; `pose` is its (x, y, yaw). Deterministic like the planar one.
+PoseConsensus findPoseConsensusSe3(const Eigen::Isometry3d& x_pred,
+                                   const Eigen::Isometry3d& T_robot_sensor,
+                                   const std::vector<ConsensusMatch>& matches,
+                                   const ConsensusParams& p, uint64_t seed);
 
 }  // namespace dekf::backend

@@ -9,6 +9,7 @@
 #include <mrpt/system/COutputLogger.h>
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <array>
 #include <cstdint>
 #include <map>
@@ -84,12 +85,21 @@ struct StateEvent
     LandmarkState to = LandmarkState::New;
 };
 
-/// Planar robot pose estimate.
+/// Robot pose estimate: planar, and under a 6-DoF backend (pose = se3) the full pose too.
 struct RobotEstimate
 {
-    Eigen::Vector3d x = Eigen::Vector3d::Zero();  ///< (x_m, y_m, theta_rad)
+    /// (x_m, y_m, theta_rad); for a 6-DoF pose its position in the plane and heading.
+    Eigen::Vector3d x = Eigen::Vector3d::Zero();
     Eigen::Matrix3d P = Eigen::Matrix3d::Zero();
+    /// The 6-DoF pose T_world_robot when the backend estimates one, with the covariance of
+    /// its error (translation in the world, rotation vector on the right).
+    bool full = false;
+    Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+    Eigen::Matrix<double, 6, 6> P6 = Eigen::Matrix<double, 6, 6>::Zero();
 };
+
+/// T_world_robot of an estimate: its full pose when it has one, else (x, y, 0, theta).
+mrpt::poses::CPose3D worldRobotPose(const RobotEstimate& r);
 
 /// Sizes and timing of the estimator, printed in the summary (method.md section 2).
 struct BackendStats
@@ -109,6 +119,12 @@ struct BackendStats
     /// Landmarks removed by pruning (weak) and by eviction (map bound), cumulative.
     size_t landmarks_pruned = 0;
     size_t landmarks_evicted = 0;
+    /// pose = se3: steps predicted by the constant-velocity prior (no motion came with them),
+    /// and steps with planar odometry only (lifted to 6-DoF).
+    size_t motion_prior_steps = 0;
+    size_t motion_planar_steps = 0;
+    /// The backend estimates a 6-DoF pose (pose = se3).
+    bool full_pose = false;
 };
 
 /// The estimator.

@@ -41,6 +41,17 @@ struct Motion
     double wheel_base_m = 0;
 };
 
+/// A 6-DoF motion since the previous step, from a frontend that estimates one (visual
+/// odometry): the robot's pose increment in the frame of the earlier pose, and the covariance
+/// of its error (backend Se3Models.h: translation error added, rotation error on the right).
+/// What `[backend] pose = se3` predicts with; the planar backend ignores it.
+struct Motion6
+{
+    bool valid = false;
+    Eigen::Matrix<double, 6, 1> delta = Eigen::Matrix<double, 6, 1>::Zero();  ///< (d_t, d_phi)
+    Eigen::Matrix<double, 6, 6> cov = Eigen::Matrix<double, 6, 6>::Zero();
+};
+
 /// How a landmark observation is parameterised.
 enum class ObservationModel
 {
@@ -146,6 +157,8 @@ struct Step
     mrpt::Clock::time_point stamp{};
     std::string source;           ///< "file.rawlog record 12" for messages
     std::vector<Motion> motions;  ///< odometry since the previous step, in order
+    /// 6-DoF motion since the previous step, when the frontend estimated one (pose = se3).
+    Motion6 motion6;
     ObservationModel model = ObservationModel::RangeBearing2D;
     mrpt::poses::CPose3D T_robot_sensor;  ///< sensor pose on the robot
     SensorFieldOfView fov;

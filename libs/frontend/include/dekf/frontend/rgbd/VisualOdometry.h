@@ -89,6 +89,10 @@ struct PlanarMotion
     Eigen::Vector3d delta = Eigen::Vector3d::Zero();  ///< (dx_m, dy_m, dyaw_rad), robot frame
     Eigen::Matrix3d cov = Eigen::Matrix3d::Identity();
     Eigen::Isometry3d T_robot = Eigen::Isometry3d::Identity();  ///< full 6-DoF robot motion
+    /// T_robot as (d_t, d_phi) with the covariance of its error (translation error added,
+    /// rotation error on the right: the backend's se3 convention, core::Motion6).
+    Eigen::Matrix<double, 6, 1> delta6 = Eigen::Matrix<double, 6, 1>::Zero();
+    Eigen::Matrix<double, 6, 6> cov6 = Eigen::Matrix<double, 6, 6>::Identity();
 };
 PlanarMotion planarRobotMotion(const Eigen::Isometry3d& T_robot_camera,
                                const Eigen::Isometry3d& T_prev_cur,

@@ -66,6 +66,14 @@ struct CameraParams
     double depth_edge_ratio = 0.05;
     double depth_dropout_prob = 0.0;  ///< share of valid depth pixels randomly dropped
     double color_noise_sigma = 2.0;   ///< Gaussian colour noise, 8-bit units
+    /// robot: the camera rides the robot base (wheel odometry recorded); handheld: a person
+    /// carries it along the same path, rolling and pitching by up to handheld_tilt_deg and
+    /// moving up and down by up to handheld_height_m around the mount height, each on its own
+    /// period (about handheld_period_s), and there is no wheel odometry (issue 13).
+    std::string path = "robot";
+    double handheld_tilt_deg = 15;
+    double handheld_height_m = 0.3;
+    double handheld_period_s = 8;
 };
 
 /// [odometry]: wheel encoders and their errors.

@@ -150,7 +150,14 @@ class RgbdScene
 };
 
 /// The optical-frame pose of the camera for a robot at (x, y, theta) (camera mount from params).
-Eigen::Isometry3d cameraPoseInWorld(const CameraParams& cam, double x, double y, double theta);
+/// Pose of the sensor's carrier at time t_s (s since the first frame) on the path pose
+/// (x, y, theta): the robot base, or under [camera] path = handheld the hand-held device,
+/// tilted and lifted (RgbdScenario.h).
+Eigen::Isometry3d carrierPoseInWorld(const CameraParams& cam, double x, double y, double theta,
+                                     double t_s);
+/// The camera's optical frame (X right, Y down, Z forward) in the world at that time.
+Eigen::Isometry3d cameraPoseInWorld(const CameraParams& cam, double x, double y, double theta,
+                                    double t_s);
 /// The mount as MRPT's sensorPose: the depth frame (+X forward, +Y left, +Z up) on the robot.
 Eigen::Isometry3d depthFrameOnRobot(const CameraParams& cam);
 /// Rotation from MRPT's depth frame to the optical frame: CPose3D(0,0,0,-90deg,0,-90deg).

@@ -22,6 +22,7 @@ dekf_add_library(dekf_backend
     src/DynamicEkfBackend.cpp
     src/PoseConsensus.cpp
     src/MovedObjectSearch.cpp
+    src/GroundPlane.cpp
   DEPS
     dekf_core mrpt::slam mrpt::math
 )

@@ -1,6 +1,7 @@
 dekf_add_test(test_models SOURCES test_models.cpp DEPS dekf_backend LABEL unit)
 dekf_add_test(test_ekf SOURCES test_ekf.cpp DEPS dekf_backend LABEL unit)
 dekf_add_test(test_se3_models SOURCES test_se3_models.cpp DEPS dekf_backend LABEL unit)
+dekf_add_test(test_ground_plane SOURCES test_ground_plane.cpp DEPS dekf_backend LABEL unit)
 dekf_add_test(test_pose_consensus SOURCES test_pose_consensus.cpp DEPS dekf_backend LABEL unit)
 dekf_add_test(test_moved_object_search SOURCES test_moved_object_search.cpp DEPS dekf_backend LABEL unit)
 dekf_add_test(test_state_analysis SOURCES test_state_analysis.cpp DEPS dekf_backend LABEL unit)

@@ -82,22 +82,16 @@ TEST(PhaseChangeDetection, RigidGroupNeedsMutuallyConsistentPartners)
     g.configure(p);
     const Eigen::Vector3d t(0.5, 0.3, 0);  // the object moved by t
     const Eigen::Vector3d a(1, 1, 0.5), b(1.3, 1, 0.5), c(1, 1.2, 0.7), d(1.1, 1.1, 0.6);
-    EXPECT_TRUE(g.confirms(1, a, a + t, 0, 1, 3, 0.0));  // min_group 1: alone
-    EXPECT_FALSE(g.confirms(1, a, a + t, 0, 3, 3, 0.0));
-    EXPECT_FALSE(g.confirms(2, b, b + t, 0, 3, 3, 0.0));
+    EXPECT_TRUE(g.confirms(1, a, a + t, 0, 1, 3, false));  // min_group 1: alone
+    EXPECT_FALSE(g.confirms(1, a, a + t, 0, 3, 3, false));
+    EXPECT_FALSE(g.confirms(2, b, b + t, 0, 3, 3, false));
     // Landmark 4 moved elsewhere: not a partner of the others.
-    EXPECT_FALSE(g.confirms(4, d, d + Eigen::Vector3d(-1, 0, 0), 1, 3, 3, 0.0));
-    EXPECT_TRUE(g.confirms(3, c, c + t, 1, 3, 3, 0.0));
+    EXPECT_FALSE(g.confirms(4, d, d + Eigen::Vector3d(-1, 0, 0), 1, 3, 3, false));
+    EXPECT_TRUE(g.confirms(3, c, c + t, 1, 3, 3, false));
     // The pending moves expire after the window.
-    EXPECT_FALSE(g.confirms(5, a, a + t, 20, 2, 3, 0.0));
-    // The floor is room structure and never moves: a landmark 5 cm up known to 2 cm is on it,
-    // one 3 cm up known to 3 mm (a box's bottom edge) is not.
-    p.static_floor_band_m = 0.1;
-    g.configure(p);
-    EXPECT_FALSE(g.confirms(6, Eigen::Vector3d(0, 0, 0.05), Eigen::Vector3d(1, 0, 0.05), 0, 1, 3,
-                            0.02 * 0.02));
-    EXPECT_TRUE(g.confirms(7, Eigen::Vector3d(0, 0, 0.03), Eigen::Vector3d(1, 0, 0.03), 0, 1, 3,
-                           0.003 * 0.003));
+    EXPECT_FALSE(g.confirms(5, a, a + t, 20, 2, 3, false));
+    // The floor is room structure and never moves (LandmarkMap::onFloor says which is).
+    EXPECT_FALSE(g.confirms(6, a, a + t, 0, 1, 3, true));
 }
 
 TEST(PhaseChangeDetection, OnTheFloorIsWithinTheLandmarksOwnHeightGate)

@@ -11,9 +11,9 @@ endif()
 
 # Issue 11 (motion): another robot's odometry, and no odometry (visual odometry), with the
 # shipped config. Issue 12 (drift): odometry drift of decimetres at the loop is not read as
-# objects moving.
+# objects moving. Issue 13 (handheld): a hand-held camera under pose = se3.
 if(TARGET dekf_frontend_rgbd AND TARGET dekf_static_map)
-  foreach(name motion drift)
+  foreach(name motion drift handheld)
     dekf_add_test(test_pipeline_${name}
       SOURCES test_pipeline_${name}.cpp
       DEPS dekf_core dekf_test_support

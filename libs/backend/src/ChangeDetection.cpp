@@ -147,10 +147,9 @@ bool onFloor(double z, double var_z, const BackendParams& p)
 
 bool RigidGroups::confirms(LandmarkId id, const Eigen::VectorXd& p_old,
                            const Eigen::VectorXd& p_new, size_t step, int min_group, int dim,
-                           double var_z_old)
+                           bool old_on_floor)
 {
-    if (dim == 3 && onFloor(p_old[2], var_z_old, p_))
-        return false;  // room structure (floor) does not move
+    if (dim == 3 && old_on_floor) return false;  // room structure (floor) does not move
     if (min_group <= 1) return true;
     const size_t win = static_cast<size_t>(p_.ingoing_group_window_steps);
     for (auto it = pending_moves_.begin(); it != pending_moves_.end();)
@@ -341,7 +340,7 @@ bool ChangeDetector::moveConfirmed(LandmarkId id, LandmarkRecord& r,
     }
     const int count = evidence(r, z, step, map);
     const bool group = !rigid || groups_.confirms(id, l, r.ev_p, step.index, p_.ingoing_min_group,
-                                                  map.dim(), map.dim() == 3 ? P_l(2, 2) : 0.0);
+                                                  map.dim(), map.onFloor(l, P_l, p_));
     return count >= p_.evidence_steps && group;
 }
 
@@ -396,9 +395,9 @@ bool ChangeDetector::refoundConfirmed(LandmarkId id, LandmarkRecord& r,
     const int count = z.descriptor.empty() ? 0 : evidence(r, z, step, map);
     const int need = p_.refound_evidence_steps > 0 ? p_.refound_evidence_steps : p_.evidence_steps;
     const int min_group = p_.refound_min_group > 0 ? p_.refound_min_group : p_.ingoing_min_group;
-    const bool group = !z.descriptor.empty() &&
-                       groups_.confirms(id, r.last_p, r.ev_p, step.index, min_group, map.dim(),
-                                        r.last_P.rows() == 3 ? r.last_P(2, 2) : 0.0);
+    const bool group =
+        !z.descriptor.empty() && groups_.confirms(id, r.last_p, r.ev_p, step.index, min_group,
+                                                  map.dim(), map.onFloor(r.last_p, r.last_P, p_));
     return z.descriptor.empty() || (count >= need && group);
 }
 

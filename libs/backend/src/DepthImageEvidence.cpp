@@ -134,7 +134,7 @@ void DepthImageEvidence::judgeMissing(core::LandmarkId id, LandmarkRecord& r,
     const Eigen::MatrixXd Pl = r.key >= 0 ? main.landmarkCov(r.key)
                                : r.parked ? r.last_P
                                           : Eigen::MatrixXd(r.Pf.bottomRightCorner(dim, dim));
-    const bool in_floor_band = dim == 3 && onFloor(l[2], Pl(2, 2), p_);
+    const bool in_floor_band = map.onFloor(l, Pl, p_);
     Vec3 uvz;
     int ev = evidence(l, Pl, r.last_R, step, map, &uvz);
     if (ev == 3)

@@ -91,6 +91,8 @@ void DynamicEkfBackend::process(const core::Step& step)
             default:
                 break;
         }
+    // se3: the floor is found in the map, not assumed at z = 0 (GroundPlane.h).
+    if (pose_kind_ == PoseKind::Se3 && step.sensed) map_.updateGround(gates_[1], step.index);
     const size_t M = step.observations.size();
     assoc_.assign(step.sensed ? M : 0, core::kNoId);
     if (!step.sensed)

@@ -86,10 +86,10 @@ bool IndividualFilters::updateOne(LandmarkRecord& r, const core::LandmarkObserva
         const int count = detector.evidence(r, z, step, map);
         // Every agreeing observation joins the pending moves (a partner of a rigid group need
         // not have reached evidence_steps itself); the landmark itself must have.
-        const bool group =
-            z.descriptor.empty() ||
-            detector.groupConfirms(r.id, r.xf.tail(dim), r.ev_p, step.index, p_.ingoing_min_group,
-                                   dim, dim == 3 ? r.Pf(r.Pf.rows() - 1, r.Pf.cols() - 1) : 0.0);
+        const bool group = z.descriptor.empty() ||
+                           detector.groupConfirms(
+                               r.id, r.xf.tail(dim), r.ev_p, step.index, p_.ingoing_min_group, dim,
+                               map.onFloor(r.xf.tail(dim), r.Pf.bottomRightCorner(dim, dim), p_));
         if (count >= p_.evidence_steps && group)
         {
             // Moved again: restart its filter at the new place.

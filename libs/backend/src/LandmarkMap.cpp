@@ -1,7 +1,9 @@
+#include <dekf/backend/ChangeDetection.h>
 #include <dekf/backend/IndividualFilters.h>
 #include <dekf/backend/LandmarkMap.h>
 
 #include <Eigen/Cholesky>
+#include <cmath>
 #include <stdexcept>
 
 namespace dekf::backend
@@ -25,6 +27,19 @@ void LandmarkMap::resetSe3(core::ObservationModel model, const Pose3& x0, const 
         throw std::invalid_argument("[backend] pose = se3 needs 3-D point observations (RGB-D)");
     main_ = EkfSlam(dim_, PoseKind::Se3);
     main_.resetSe3(x0, P0);
+    ground_.reset();
+}
+
+bool LandmarkMap::onFloor(const Eigen::VectorXd& l, const Eigen::MatrixXd& P,
+                          const BackendParams& p) const
+{
+    if (dim_ != 3 || l.size() != 3) return false;
+    const bool has_P = P.rows() == 3 && P.cols() == 3;
+    if (main_.poseKind() == PoseKind::Planar)
+        return backend::onFloor(l[2], has_P ? P(2, 2) : 0.0, p);
+    const auto [h, var] =
+        ground_.height(l.head<3>(), has_P ? Eigen::Matrix3d(P) : Eigen::Matrix3d::Zero());
+    return std::isfinite(h) && backend::onFloor(h, var, p);
 }
 
 size_t LandmarkMap::filterLandmarks() const

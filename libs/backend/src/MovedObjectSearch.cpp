@@ -181,7 +181,7 @@ void MovedObjectSearch::search(const core::Step& step, const StepAssociation& a,
             else
                 continue;
             // The floor is room structure, not a movable object.
-            if (onFloor(l.z(), P_l(2, 2), p_)) continue;
+            if (map.onFloor(l, P_l, p_)) continue;
             if (r.n_acc < static_cast<size_t>(p_.prune_min_observations)) continue;
             // Not where the landmark is: a move, not a re-observation.
             const Eigen::Vector3d dv = pw.head<3>() - l;

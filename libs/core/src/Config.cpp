@@ -54,11 +54,39 @@ Config::Config() : origin_("<empty>"), ini_(std::make_shared<mrpt::config::CConf
 
 Config Config::fromFile(const std::string& path, const std::vector<std::string>& overrides)
 {
+    Config c = fromFileWithBase(path, 0);
+    for (const auto& o : overrides) c.applyOverride(o);
+    return c;
+}
+
+Config Config::fromFileWithBase(const std::string& path, int depth)
+{
     std::ifstream f(path);
     if (!f) throw ConfigError("cannot read config file '" + path + "'");
     std::stringstream ss;
     ss << f.rdbuf();
-    return fromText(ss.str(), path, overrides);
+    Config own = fromText(ss.str(), path);
+    if (!own.hasKey("config", "base")) return own;
+    for (const auto& k : own.keys("config"))
+        if (k != "base")
+            throw ConfigError(path + ": unknown key [config] " + k + " = '" +
+                              own.rawValue("config", k) + "' (keys of this section: base)");
+    const std::string base = own.rawValue("config", "base");
+    if (base.empty()) throw ConfigError(path + ": [config] base = '': expected a file name");
+    if (depth >= kMaxBaseDepth)
+        throw ConfigError(path + ": [config] base = '" + base + "': more than " +
+                          std::to_string(kMaxBaseDepth) + " levels of base files (a cycle?)");
+    const std::string dir = mrpt::system::extractFileDirectory(path);
+    const std::string base_path =
+        base.front() == '/' || dir.empty() ? base : dir + (dir.back() == '/' ? "" : "/") + base;
+    Config c = fromFileWithBase(base_path, depth + 1);
+    for (const auto& s : own.sections())
+    {
+        if (s == "config") continue;
+        for (const auto& k : own.keys(s)) c.set(s, k, own.rawValue(s, k));
+    }
+    c.origin_ = path + " (base " + c.origin_ + ")";
+    return c;
 }
 
 Config Config::fromText(const std::string& ini_text, const std::string& origin,

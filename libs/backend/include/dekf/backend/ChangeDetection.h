@@ -52,10 +52,10 @@ class RigidGroups
    public:
     void configure(const BackendParams& p) { p_ = p; }
     /// Records the move of landmark `id` from `p_old` to `p_new` at `step`; true when it has at
-    /// least min_group - 1 rigid partners (and its old place, height variance `var_z_old`, is not
-    /// on the floor: onFloor).
+    /// least min_group - 1 rigid partners and its old place is not on the floor
+    /// (`old_on_floor`: LandmarkMap::onFloor).
     bool confirms(core::LandmarkId id, const Eigen::VectorXd& p_old, const Eigen::VectorXd& p_new,
-                  size_t step, int min_group, int dim, double var_z_old);
+                  size_t step, int min_group, int dim, bool old_on_floor);
 
    private:
     struct PendingMove
@@ -121,9 +121,9 @@ class ChangeDetector
     /// RigidGroups::confirms with the map's dimension.
     bool groupConfirms(core::LandmarkId id, const Eigen::VectorXd& p_old,
                        const Eigen::VectorXd& p_new, size_t step, int min_group, int dim,
-                       double var_z_old)
+                       bool old_on_floor)
     {
-        return groups_.confirms(id, p_old, p_new, step, min_group, dim, var_z_old);
+        return groups_.confirms(id, p_old, p_new, step, min_group, dim, old_on_floor);
     }
     /// A lost landmark matched by observation z: found again once the matches agree in
     /// position over refound_evidence_steps steps with refound_min_group rigid partners (always

@@ -7,6 +7,7 @@
 
 #include <dekf/backend/BackendParams.h>
 #include <dekf/backend/EkfSlam.h>
+#include <dekf/backend/GroundPlane.h>
 #include <dekf/backend/LandmarkRecord.h>
 #include <dekf/core/Stages.h>
 
@@ -39,6 +40,16 @@ class LandmarkMap
     Policy policy() const { return policy_; }
     EkfSlam& filter() { return main_; }
     const EkfSlam& filter() const { return main_; }
+    /// On the floor (ChangeDetection.h, onFloor), for a 3-D landmark at l with covariance P
+    /// (empty: exact): planar, by its world z; se3, by its height above the estimated ground
+    /// plane (never while none is known). 2-D landmarks never are.
+    bool onFloor(const Eigen::VectorXd& l, const Eigen::MatrixXd& P, const BackendParams& p) const;
+    /// se3: re-estimates the ground plane from the main filter's landmarks (GroundPlane.h).
+    void updateGround(double gate2_1dof, uint64_t seed)
+    {
+        ground_.estimate(main_, gate2_1dof, seed);
+    }
+    const GroundPlane& ground() const { return ground_; }
     Records& records() { return records_; }
     const Records& records() const { return records_; }
     LandmarkRecord& at(core::LandmarkId id) { return records_.at(id); }
@@ -85,6 +96,7 @@ class LandmarkMap
     Policy policy_ = Policy::Dynamic;
     core::ObservationModel model_ = core::ObservationModel::RangeBearing2D;
     int dim_ = 2;
+    GroundPlane ground_;
     EkfSlam main_;
     Records records_;
     EkfSlam::Key next_key_ = 0;

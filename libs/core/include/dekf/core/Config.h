@@ -32,8 +32,11 @@ class Config
    public:
     Config();
 
-    /// Loads `path`, then applies overrides of the form `section.key=value`.
+    /// Loads `path`, then applies overrides of the form `section.key=value`. A file with
+    /// `[config] base = OTHER.ini` (relative to its own folder) is OTHER with this file's keys
+    /// on top (bases may have bases, up to kMaxBaseDepth).
     static Config fromFile(const std::string& path, const std::vector<std::string>& overrides = {});
+    static constexpr int kMaxBaseDepth = 8;
     /// Builds from INI text (tests, embedded defaults). `origin` is used in error messages.
     static Config fromText(const std::string& ini_text, const std::string& origin = "<text>",
                            const std::vector<std::string>& overrides = {});
@@ -99,6 +102,7 @@ class Config
                            const std::string& why) const;
 
    private:
+    static Config fromFileWithBase(const std::string& path, int depth);
     std::string rawValue(const std::string& section, const std::string& key) const;
     void remember(const std::string& section, const std::string& key, const std::string& v) const;
 

@@ -1,6 +1,7 @@
 // Issue 2: the main EKF keeps P symmetric positive definite, marginalises landmarks exactly,
 // and the visibility model that defines the expected set behaves as specified.
 #include <dekf/backend/EkfSlam.h>
+#include <dekf/backend/Prediction.h>
 #include <dekf/backend/Visibility.h>
 #include <gtest/gtest.h>
 
@@ -550,4 +551,45 @@ TEST(EkfSlamSe3, PlanarOnlyCallsRefuseTheSe3Pose)
     EXPECT_THROW(planar.resetSe3(Pose3::Identity(), Mat6::Zero()), std::logic_error);
     EXPECT_EQ(planar.poseDim(), 3);
     EXPECT_EQ(f.poseDim(), 6);
+}
+
+TEST(EkfSlamSe3, PredictionWithoutMotionKeepsTheVelocityAndGrowsTheUncertainty)
+{
+    // A step without a 6-DoF motion (visual odometry failed) after one with: the pose moves on
+    // at the last velocity, and the prior's noise grows with the gap; planar odometry alone is
+    // composed in the plane with the prior on the other axes.
+    EkfSlam f(3, PoseKind::Se3);
+    f.resetSe3(Pose3::Identity(), Mat6::Zero());
+    Se3Prediction pred;
+    pred.configure(0.5, 30);
+    core::Step s;
+    s.stamp = mrpt::Clock::fromDouble(100.0);
+    EXPECT_EQ(pred.predict(f, s), Se3MotionUsed::None);
+    s.stamp = mrpt::Clock::fromDouble(100.1);
+    s.motion6.valid = true;
+    s.motion6.delta << 0.05, 0, 0, 0, 0, 0.02;  // 0.5 m/s forward, turning 0.2 rad/s
+    s.motion6.cov = Mat6::Identity() * 1e-8;
+    EXPECT_EQ(pred.predict(f, s), Se3MotionUsed::Motion6);
+    const Pose3 after_vo = f.robotPose();
+    const double var_vo = f.robotCovariance()(0, 0);
+    s.stamp = mrpt::Clock::fromDouble(100.3);  // a 0.2 s gap without a motion
+    s.motion6 = core::Motion6{};
+    EXPECT_EQ(pred.predict(f, s), Se3MotionUsed::Velocity);
+    const Vec6 moved = localSe3(after_vo, f.robotPose());
+    EXPECT_NEAR(moved.head<3>().norm(), 0.10, 1e-6);  // 0.5 m/s for 0.2 s
+    EXPECT_NEAR(moved[5], 0.04, 1e-6);
+    const double s_prior = 0.5 * 0.2;  // se3_prior_std_m_per_s times the gap
+    EXPECT_NEAR(f.robotCovariance()(0, 0) - var_vo, s_prior * s_prior, 1e-9);
+    // Planar odometry only: its own covariance in the plane, the prior's on z.
+    core::Motion m;
+    m.delta = Vec3(0.1, 0, 0);
+    m.cov = Eigen::Vector3d(1e-6, 1e-6, 1e-6).asDiagonal();
+    s.motions = {m};
+    s.stamp = mrpt::Clock::fromDouble(100.4);
+    const double var_z = f.robotCovariance()(2, 2);
+    EXPECT_EQ(pred.predict(f, s), Se3MotionUsed::Planar);
+    // At least the prior's (0.5 m/s for 0.1 s) on z; more through the pitch uncertainty times
+    // the 10 cm travelled. The pose stays level, at z = 0: the odometry says nothing of z.
+    EXPECT_GE(f.robotCovariance()(2, 2) - var_z, 0.05 * 0.05 - 1e-12);
+    EXPECT_NEAR(f.robotPose().translation().z(), 0.0, 1e-12);
 }

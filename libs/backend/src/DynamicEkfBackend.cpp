@@ -170,6 +170,10 @@ core::RobotEstimate DynamicEkfBackend::robot() const
     J(0, 0) = J(1, 1) = 1;
     J.block<1, 3>(2, 3) = R.row(2);
     e.P = J * e.P6 * J.transpose();
+    const GroundPlane& g = map_.ground();
+    e.has_floor = g.known();
+    e.up = g.known() ? g.normal() : Eigen::Vector3d(R.col(2));
+    e.floor_offset = g.known() ? g.offset() : 0.0;
     return e;
 }
 

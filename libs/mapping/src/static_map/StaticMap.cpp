@@ -224,6 +224,10 @@ struct KeyframeJob
     std::vector<core::LandmarkEstimate> dynamic;
     /// Pixels (u, v) of the step's observations associated with a dynamic landmark, in order.
     std::vector<std::pair<double, double>> dynamic_px;
+    /// Up and the floor at this keyframe (core::RobotEstimate): height = up . p + floor_offset.
+    Eigen::Vector3d up = Eigen::Vector3d::UnitZ();
+    double floor_offset = 0;
+    bool has_floor = true;
 };
 
 /// CPU seconds of the calling thread.
@@ -382,9 +386,15 @@ struct StaticMap::Impl
         return std::acos(c) * 180.0 / M_PI >= p.keyframe_min_rotation_deg;
     }
 
+    /// Up and the floor of the keyframe being processed (KeyframeJob).
+    Eigen::Vector3f up = Eigen::Vector3f::UnitZ();
+    float floor_offset = 0;
+    bool has_floor = true;
+    float height(const Eigen::Vector3f& q) const { return up.dot(q) + floor_offset; }
+
     bool isStructure(const Eigen::Vector3f& q) const
     {
-        if (q.z() < p.floor_band_m) return true;
+        if (has_floor && height(q) < p.floor_band_m) return true;
         const Eigen::Vector3d x = q.cast<double>();
         // A point on a dominant plane is structure only near the extent the plane was fitted
         // on (its inliers' bounding box, one keyframe up to plane_max_depth_m): 0.2 m, ten
@@ -485,7 +495,7 @@ void StaticMap::Impl::detectPlanes(const FrameGrid& g, size_t frame_index)
     pts.reserve(g.depth.size());
     for (size_t i = 0; i < g.depth.size(); ++i)
         if (g.depth[i] > 0 && g.depth[i] <= p.plane_max_depth_m &&
-            g.p_world[i].z() >= p.floor_band_m)
+            (!has_floor || height(g.p_world[i]) >= p.floor_band_m))
             pts.push_back(g.p_world[i].cast<double>());
     const size_t n_all = pts.size();
     if (n_all < 50) return;
@@ -494,6 +504,7 @@ void StaticMap::Impl::detectPlanes(const FrameGrid& g, size_t frame_index)
     // Walls and ceilings are level: a tilted plane through an object face and the wall strip
     // beside it must not pass as a wall.
     const double tilt = p.plane_max_tilt_deg * M_PI / 180.0;
+    const Eigen::Vector3d up_d = up.cast<double>();
     const double cos_tol = std::cos(tilt), sin_tol = std::sin(tilt);
     std::vector<uint8_t> used(n_all, 0);
     for (int k = 0; k < p.max_planes_per_keyframe; ++k)
@@ -516,8 +527,9 @@ void StaticMap::Impl::detectPlanes(const FrameGrid& g, size_t frame_index)
             const double len = nrm.norm();
             if (len < 1e-9) continue;
             nrm /= len;
-            const bool vertical = std::abs(nrm.z()) < sin_tol;
-            const bool horizontal = std::abs(nrm.z()) > cos_tol;
+            const double nz = up_d.dot(nrm);  // against up: level planes
+            const bool vertical = std::abs(nz) < sin_tol;
+            const bool horizontal = std::abs(nz) > cos_tol;
             if (!vertical && !horizontal) continue;
             const double d = -nrm.dot(a);
             size_t count = 0;
@@ -544,8 +556,9 @@ void StaticMap::Impl::detectPlanes(const FrameGrid& g, size_t frame_index)
         Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(C);
         Eigen::Vector3d nrm = es.eigenvectors().col(0).normalized();
         for (size_t i : in) used[i] = 1;
-        const bool vertical = std::abs(nrm.z()) < sin_tol;
-        const bool horizontal = std::abs(nrm.z()) > cos_tol;
+        const double nz = up_d.dot(nrm);
+        const bool vertical = std::abs(nz) < sin_tol;
+        const bool horizontal = std::abs(nz) > cos_tol;
         if (!vertical && !horizontal) continue;
         StructurePlane pl;
         pl.n = nrm;
@@ -581,10 +594,17 @@ void StaticMap::Impl::detectPlanes(const FrameGrid& g, size_t frame_index)
             }
             return best_run;
         };
-        const double extent = vertical
-                                  ? longestRun(nrm.cross(Eigen::Vector3d::UnitZ()).normalized())
-                                  : std::max(longestRun(Eigen::Vector3d::UnitX()),
-                                             longestRun(Eigen::Vector3d::UnitY()));
+        // Horizontal axes: x and y of a level world, else two orthogonal to up.
+        const Eigen::Vector3d h1 =
+            up_d == Eigen::Vector3d::UnitZ()
+                ? Eigen::Vector3d::UnitX()
+                : (std::abs(up_d.x()) < 0.9 ? up_d.cross(Eigen::Vector3d::UnitX())
+                                            : up_d.cross(Eigen::Vector3d::UnitY()))
+                      .normalized();
+        const Eigen::Vector3d h2 =
+            up_d == Eigen::Vector3d::UnitZ() ? Eigen::Vector3d::UnitY() : up_d.cross(h1);
+        const double extent = vertical ? longestRun(nrm.cross(up_d).normalized())
+                                       : std::max(longestRun(h1), longestRun(h2));
         if (extent < p.plane_min_extent_m) continue;
         pl.support = in.size();
         mergePlane(pl);
@@ -1232,6 +1252,9 @@ void StaticMap::Impl::processKeyframe(const KeyframeJob& job)
     ++stats.keyframes;
     if (fail_at_keyframe != 0 && stats.keyframes == fail_at_keyframe)
         throw std::runtime_error(fail_message);
+    up = job.up.cast<float>();
+    floor_offset = static_cast<float>(job.floor_offset);
+    has_floor = job.has_floor;
     const core::RgbdFrame& f = *job.frame;
     const mrpt::poses::CPose3D& T_world_camera = job.T_world_camera;
 
@@ -1420,6 +1443,9 @@ void StaticMap::update(const core::Step& step, const core::Backend& backend)
     job.T_world_camera = T_world_camera;
     job.step_index = step.index;
     job.source = step.source;
+    job.up = r.up;
+    job.floor_offset = r.floor_offset;
+    job.has_floor = r.has_floor;
     if (m.p.exclude_dynamic && !m.last_dynamic.empty())
     {
         job.dynamic = m.last_dynamic;

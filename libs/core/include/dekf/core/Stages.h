@@ -96,6 +96,12 @@ struct RobotEstimate
     bool full = false;
     Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
     Eigen::Matrix<double, 6, 6> P6 = Eigen::Matrix<double, 6, 6>::Zero();
+    /// Where "up" and the floor are in the world: planar, +z and z = 0; a 6-DoF backend gives
+    /// the floor it found (height = up . p + floor_offset), or has_floor false and up its
+    /// carrier's z axis.
+    Eigen::Vector3d up = Eigen::Vector3d::UnitZ();
+    double floor_offset = 0;
+    bool has_floor = true;
 };
 
 /// T_world_robot of an estimate: its full pose when it has one, else (x, y, 0, theta).

@@ -3,6 +3,8 @@
 #include <dekf/backend/Models.h>
 #include <gtest/gtest.h>
 
+#include "JacobianCheck.h"
+
 #include <functional>
 #include <random>
 
@@ -31,16 +33,7 @@ MatrixXd numericJacobian(const std::function<VectorXd(const VectorXd&)>& f, cons
     return J;
 }
 
-void expectClose(const MatrixXd& analytic, const MatrixXd& numeric, const char* what)
-{
-    ASSERT_EQ(analytic.rows(), numeric.rows()) << what;
-    ASSERT_EQ(analytic.cols(), numeric.cols()) << what;
-    const double err = (analytic - numeric).cwiseAbs().maxCoeff();
-    EXPECT_LT(err, 1e-6 * std::max(1.0, numeric.cwiseAbs().maxCoeff()))
-        << what << "\nanalytic:\n"
-        << analytic << "\nnumeric:\n"
-        << numeric;
-}
+using dekf::test::expectJacobianClose;
 
 const mrpt::poses::CPose3D kCamera(0.12, -0.05, 0.4, -90.0 * M_PI / 180, 0.0, -100.0 * M_PI / 180);
 }  // namespace
@@ -58,14 +51,16 @@ TEST_P(ModelJacobians, ComposePose)
     const Vec3 x = randomPose(), du(u(-1, 1), u(-1, 1), u(-0.5, 0.5));
     Mat3 F_x, F_u;
     composePose(x, du, &F_x, &F_u);
-    expectClose(F_x,
-                numericJacobian([&](const VectorXd& v) -> VectorXd { return composePose(v, du); },
-                                x, true, 2),
-                "F_x");
-    expectClose(F_u,
-                numericJacobian([&](const VectorXd& v) -> VectorXd { return composePose(x, v); },
-                                du, true, 2),
-                "F_u");
+    expectJacobianClose(
+        F_x,
+        numericJacobian([&](const VectorXd& v) -> VectorXd { return composePose(v, du); }, x, true,
+                        2),
+        "F_x");
+    expectJacobianClose(
+        F_u,
+        numericJacobian([&](const VectorXd& v) -> VectorXd { return composePose(x, v); }, du, true,
+                        2),
+        "F_u");
 }
 
 TEST_P(ModelJacobians, WheelMotionEq8)
@@ -75,16 +70,16 @@ TEST_P(ModelJacobians, WheelMotionEq8)
     Mat3 F_x;
     Mat32 F_w;
     wheelMotion(x, dr, dl, b, &F_x, &F_w);
-    expectClose(
+    expectJacobianClose(
         F_x,
         numericJacobian([&](const VectorXd& v) -> VectorXd { return wheelMotion(v, dr, dl, b); }, x,
                         true, 2),
         "F_x");
-    expectClose(F_w,
-                numericJacobian([&](const VectorXd& w) -> VectorXd
-                                { return wheelMotion(x, w[0], w[1], b); },
-                                Eigen::Vector2d(dr, dl), true, 2),
-                "F_w");
+    expectJacobianClose(F_w,
+                        numericJacobian([&](const VectorXd& w) -> VectorXd
+                                        { return wheelMotion(x, w[0], w[1], b); },
+                                        Eigen::Vector2d(dr, dl), true, 2),
+                        "F_w");
 }
 
 TEST_P(ModelJacobians, RangeBearing)
@@ -94,12 +89,12 @@ TEST_P(ModelJacobians, RangeBearing)
     Mat23 H_x;
     Mat2 H_l;
     rangeBearing(x, l, s, &H_x, &H_l);
-    expectClose(
+    expectJacobianClose(
         H_x,
         numericJacobian([&](const VectorXd& v) -> VectorXd { return rangeBearing(v, l, s); }, x,
                         true, 1),
         "H_x");
-    expectClose(
+    expectJacobianClose(
         H_l,
         numericJacobian([&](const VectorXd& v) -> VectorXd { return rangeBearing(x, v, s); }, l,
                         true, 1),
@@ -113,14 +108,16 @@ TEST_P(ModelJacobians, RangeBearingInverse)
     Mat23 G_x;
     Mat2 G_z;
     const Vec2 l = rangeBearingInverse(x, z, s, &G_x, &G_z);
-    expectClose(G_x,
-                numericJacobian(
-                    [&](const VectorXd& v) -> VectorXd { return rangeBearingInverse(v, z, s); }, x),
-                "G_x");
-    expectClose(G_z,
-                numericJacobian(
-                    [&](const VectorXd& v) -> VectorXd { return rangeBearingInverse(x, v, s); }, z),
-                "G_z");
+    expectJacobianClose(
+        G_x,
+        numericJacobian([&](const VectorXd& v) -> VectorXd { return rangeBearingInverse(v, z, s); },
+                        x),
+        "G_x");
+    expectJacobianClose(
+        G_z,
+        numericJacobian([&](const VectorXd& v) -> VectorXd { return rangeBearingInverse(x, v, s); },
+                        z),
+        "G_z");
     // Inverse and forward models agree.
     const Vec2 z2 = rangeBearing(x, l, s);
     EXPECT_NEAR(z2[0], z[0], 1e-9);
@@ -133,14 +130,16 @@ TEST_P(ModelJacobians, PointInSensor)
     const Vec3 p(u(-10, 10), u(-10, 10), u(0, 2));
     Mat3 H_x, H_l;
     pointInSensor(x, p, kCamera, &H_x, &H_l);
-    expectClose(H_x,
-                numericJacobian(
-                    [&](const VectorXd& v) -> VectorXd { return pointInSensor(v, p, kCamera); }, x),
-                "H_x");
-    expectClose(H_l,
-                numericJacobian(
-                    [&](const VectorXd& v) -> VectorXd { return pointInSensor(x, v, kCamera); }, p),
-                "H_l");
+    expectJacobianClose(
+        H_x,
+        numericJacobian([&](const VectorXd& v) -> VectorXd { return pointInSensor(v, p, kCamera); },
+                        x),
+        "H_x");
+    expectJacobianClose(
+        H_l,
+        numericJacobian([&](const VectorXd& v) -> VectorXd { return pointInSensor(x, v, kCamera); },
+                        p),
+        "H_l");
 }
 
 TEST_P(ModelJacobians, PointInSensorInverse)
@@ -148,12 +147,12 @@ TEST_P(ModelJacobians, PointInSensorInverse)
     const Vec3 x = randomPose(), z(u(-1, 1), u(-1, 1), u(0.5, 4));
     Mat3 G_x, G_z;
     const Vec3 p = pointInSensorInverse(x, z, kCamera, &G_x, &G_z);
-    expectClose(
+    expectJacobianClose(
         G_x,
         numericJacobian(
             [&](const VectorXd& v) -> VectorXd { return pointInSensorInverse(v, z, kCamera); }, x),
         "G_x");
-    expectClose(
+    expectJacobianClose(
         G_z,
         numericJacobian(
             [&](const VectorXd& v) -> VectorXd { return pointInSensorInverse(x, v, kCamera); }, z),

@@ -4,6 +4,8 @@
 #include <dekf/backend/Se3Models.h>
 #include <gtest/gtest.h>
 
+#include "JacobianCheck.h"
+
 #include <functional>
 #include <random>
 
@@ -30,16 +32,7 @@ MatrixXd numericJacobian(int n_in, const std::function<VectorXd(const VectorXd&)
     return J;
 }
 
-void expectClose(const MatrixXd& analytic, const MatrixXd& numeric, const char* what)
-{
-    ASSERT_EQ(analytic.rows(), numeric.rows()) << what;
-    ASSERT_EQ(analytic.cols(), numeric.cols()) << what;
-    const double err = (analytic - numeric).cwiseAbs().maxCoeff();
-    EXPECT_LT(err, 1e-6 * std::max(1.0, numeric.cwiseAbs().maxCoeff()))
-        << what << "\nanalytic:\n"
-        << analytic << "\nnumeric:\n"
-        << numeric;
-}
+using dekf::test::expectJacobianClose;
 
 const mrpt::poses::CPose3D kCamera(0.12, -0.05, 0.4, -90.0 * M_PI / 180, 0.0, -100.0 * M_PI / 180);
 }  // namespace
@@ -67,25 +60,25 @@ TEST_P(Se3Jacobians, ComposeSe3)
     du << v3(0.5), v3(0.4);
     Mat6 F_x, F_u;
     const Pose3 x1 = composeSe3(x, du, &F_x, &F_u);
-    expectClose(F_x,
-                numericJacobian(6,
-                                [&](const VectorXd& e) -> VectorXd
-                                { return localSe3(x1, composeSe3(retractSe3(x, e), du)); }),
-                "F_x");
-    expectClose(F_u,
-                numericJacobian(6,
-                                [&](const VectorXd& e) -> VectorXd
-                                {
-                                    // The increment's own error: translation added, rotation on the
-                                    // right.
-                                    Vec6 ue = du;
-                                    ue.head<3>() += e.head<3>();
-                                    const Pose3 xe = composeSe3(x, ue);
-                                    Pose3 out = xe;
-                                    out.linear() = xe.linear() * expSO3(e.tail<3>());
-                                    return localSe3(x1, out);
-                                }),
-                "F_u");
+    expectJacobianClose(F_x,
+                        numericJacobian(6,
+                                        [&](const VectorXd& e) -> VectorXd
+                                        { return localSe3(x1, composeSe3(retractSe3(x, e), du)); }),
+                        "F_x");
+    expectJacobianClose(F_u,
+                        numericJacobian(6,
+                                        [&](const VectorXd& e) -> VectorXd
+                                        {
+                                            // The increment's own error: translation added,
+                                            // rotation on the right.
+                                            Vec6 ue = du;
+                                            ue.head<3>() += e.head<3>();
+                                            const Pose3 xe = composeSe3(x, ue);
+                                            Pose3 out = xe;
+                                            out.linear() = xe.linear() * expSO3(e.tail<3>());
+                                            return localSe3(x1, out);
+                                        }),
+                        "F_u");
 }
 
 TEST_P(Se3Jacobians, PointInSensor)
@@ -96,12 +89,12 @@ TEST_P(Se3Jacobians, PointInSensor)
     Mat36 H_x;
     Mat3 H_l;
     pointInSensorSe3(x, l, kCamera, &H_x, &H_l);
-    expectClose(H_x,
-                numericJacobian(6,
-                                [&](const VectorXd& e) -> VectorXd
-                                { return pointInSensorSe3(retractSe3(x, e), l, kCamera); }),
-                "H_x");
-    expectClose(
+    expectJacobianClose(H_x,
+                        numericJacobian(6,
+                                        [&](const VectorXd& e) -> VectorXd
+                                        { return pointInSensorSe3(retractSe3(x, e), l, kCamera); }),
+                        "H_x");
+    expectJacobianClose(
         H_l,
         numericJacobian(
             3, [&](const VectorXd& e) -> VectorXd { return pointInSensorSe3(x, l + e, kCamera); }),
@@ -116,16 +109,17 @@ TEST_P(Se3Jacobians, PointInSensorInverse)
     Mat3 G_z;
     const Vec3 p = pointInSensorSe3Inverse(x, z, kCamera, &G_x, &G_z);
     EXPECT_LT((pointInSensorSe3(x, p, kCamera) - z).norm(), 1e-9);
-    expectClose(G_x,
-                numericJacobian(6,
-                                [&](const VectorXd& e) -> VectorXd
-                                { return pointInSensorSe3Inverse(retractSe3(x, e), z, kCamera); }),
-                "G_x");
-    expectClose(G_z,
-                numericJacobian(3,
-                                [&](const VectorXd& e) -> VectorXd
-                                { return pointInSensorSe3Inverse(x, z + e, kCamera); }),
-                "G_z");
+    expectJacobianClose(
+        G_x,
+        numericJacobian(6,
+                        [&](const VectorXd& e) -> VectorXd
+                        { return pointInSensorSe3Inverse(retractSe3(x, e), z, kCamera); }),
+        "G_x");
+    expectJacobianClose(G_z,
+                        numericJacobian(3,
+                                        [&](const VectorXd& e) -> VectorXd
+                                        { return pointInSensorSe3Inverse(x, z + e, kCamera); }),
+                        "G_z");
 }
 
 TEST_P(Se3Jacobians, ResetJacobian)

@@ -309,6 +309,18 @@ void EkfSlam::compact(const std::vector<bool>& drop)
     for (size_t i = 0; i < keys_.size(); ++i) slot_[keys_[i]] = i;
 }
 
+template <int N>
+void EkfSlam::innovationCovariance(Prediction& p, Eigen::Index off, const Eigen::MatrixXd& R) const
+{
+    const Eigen::Matrix<double, N, N> P_rr =
+        Pbuf_.topLeftCorner<N, N>().template selfadjointView<Eigen::Lower>();
+    const auto P_rl = Pbuf_.block(off, 0, dim_, N).transpose();
+    const Eigen::MatrixXd P_ll = Pbuf_.block(off, off, dim_, dim_).selfadjointView<Eigen::Lower>();
+    const Eigen::MatrixXd cross = p.H_x * P_rl * p.H_l.transpose();
+    p.S = p.H_x * P_rr * p.H_x.transpose() + cross + cross.transpose() +
+          p.H_l * P_ll * p.H_l.transpose() + R;
+}
+
 EkfSlam::Prediction EkfSlam::predict(Key k, core::ObservationModel model,
                                      const mrpt::poses::CPose3D& T_rs,
                                      const Eigen::MatrixXd& R) const
@@ -316,25 +328,11 @@ EkfSlam::Prediction EkfSlam::predict(Key k, core::ObservationModel model,
     Prediction p;
     p.key = k;
     const Eigen::Index off = landmarkOffset(slotOf(k));
-    if (pose_kind_ == PoseKind::Se3)
-    {
-        p.z_hat = predictObservationSe3(model, pose_, x_.segment(off, dim_), T_rs, &p.H_x, &p.H_l);
-        const Mat6 P_rr = robotCovariance();
-        const auto P_rl = Pbuf_.block(off, 0, dim_, pd_).transpose();
-        const Eigen::MatrixXd P_ll =
-            Pbuf_.block(off, off, dim_, dim_).selfadjointView<Eigen::Lower>();
-        const Eigen::MatrixXd cross = p.H_x * P_rl * p.H_l.transpose();
-        p.S = p.H_x * P_rr * p.H_x.transpose() + cross + cross.transpose() +
-              p.H_l * P_ll * p.H_l.transpose() + R;
-        return p;
-    }
-    p.z_hat = predictObservation(model, robotMean(), x_.segment(off, dim_), T_rs, &p.H_x, &p.H_l);
-    const Mat3 P_rr = robotCov();
-    const auto P_rl = Pbuf_.block(off, 0, dim_, kPoseDim).transpose();
-    const Eigen::MatrixXd P_ll = Pbuf_.block(off, off, dim_, dim_).selfadjointView<Eigen::Lower>();
-    const Eigen::MatrixXd cross = p.H_x * P_rl * p.H_l.transpose();
-    p.S = p.H_x * P_rr * p.H_x.transpose() + cross + cross.transpose() +
-          p.H_l * P_ll * p.H_l.transpose() + R;
+    p.z_hat = observe(model, x_.segment(off, dim_), T_rs, &p.H_x, &p.H_l);
+    if (pose_kind_ == PoseKind::Planar)
+        innovationCovariance<kPoseDim>(p, off, R);
+    else
+        innovationCovariance<kPoseDimSe3>(p, off, R);
     return p;
 }
 

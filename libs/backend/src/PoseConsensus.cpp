@@ -47,18 +47,47 @@ double residual2(const RobotFrameMatch& r, const Eigen::Vector3d& x, Eigen::Vect
     return d2;
 }
 
-size_t countInliers(const std::vector<RobotFrameMatch>& ms, const Eigen::Vector3d& x, double gate2,
-                    std::vector<bool>* inlier = nullptr)
+/// Matches whose residual under x (residual2 of the pose kind) is inside gate2.
+template <class Pose, class Residual2>
+size_t countInliersBy(const std::vector<RobotFrameMatch>& ms, const Pose& x, double gate2,
+                      Residual2 residual2_of, std::vector<bool>* inlier)
 {
     size_t n = 0;
     if (inlier) inlier->assign(ms.size(), false);
     for (size_t i = 0; i < ms.size(); ++i)
     {
-        const bool in = residual2(ms[i], x) <= gate2;
+        const bool in = residual2_of(ms[i], x) <= gate2;
         n += in;
         if (inlier) (*inlier)[i] = in;
     }
     return n;
+}
+
+size_t countInliers(const std::vector<RobotFrameMatch>& ms, const Eigen::Vector3d& x, double gate2,
+                    std::vector<bool>* inlier = nullptr)
+{
+    return countInliersBy(
+        ms, x, gate2,
+        [](const RobotFrameMatch& r, const Eigen::Vector3d& p) { return residual2(r, p); }, inlier);
+}
+
+/// The consensus' least size for n matches: min_inliers and min_share of them.
+size_t neededInliers(size_t n, const ConsensusParams& p)
+{
+    return std::max<size_t>(static_cast<size_t>(std::max(p.min_inliers, 0)),
+                            static_cast<size_t>(std::ceil(p.min_share * n)));
+}
+
+/// The matches with their observations in the robot frame.
+std::vector<RobotFrameMatch> inRobotFrame(const Eigen::Isometry3d& T_robot_sensor,
+                                          const std::vector<ConsensusMatch>& matches)
+{
+    const Eigen::Matrix3d Rrs = T_robot_sensor.rotation();
+    std::vector<RobotFrameMatch> ms;
+    ms.reserve(matches.size());
+    for (const auto& m : matches)
+        ms.push_back({T_robot_sensor * m.z, Rrs * m.R * Rrs.transpose(), &m});
+    return ms;
 }
 
 /// The planar pose that maps robot-frame points a, b onto world points A, B (x, y only).
@@ -85,15 +114,10 @@ PoseConsensus findPoseConsensus(const Eigen::Vector3d& x_pred,
     out.pose = x_pred;
     out.inlier.assign(matches.size(), false);
     const size_t n = matches.size();
-    const size_t need = std::max<size_t>(static_cast<size_t>(std::max(p.min_inliers, 0)),
-                                         static_cast<size_t>(std::ceil(p.min_share * n)));
+    const size_t need = neededInliers(n, p);
     if (n < 2 || n < need) return out;
 
-    const Eigen::Matrix3d Rrs = T_robot_sensor.rotation();
-    std::vector<RobotFrameMatch> ms;
-    ms.reserve(n);
-    for (const auto& m : matches)
-        ms.push_back({T_robot_sensor * m.z, Rrs * m.R * Rrs.transpose(), &m});
+    const std::vector<RobotFrameMatch> ms = inRobotFrame(T_robot_sensor, matches);
     const double gate2 = core::chi2Quantile(p.inlier_probability, 3);
 
     // Hypotheses: the filter's pose, then two-point fits (all pairs when few).
@@ -183,15 +207,9 @@ double residual2Se3(const RobotFrameMatch& r, const Pose3& x, Eigen::Vector3d* e
 size_t countInliersSe3(const std::vector<RobotFrameMatch>& ms, const Pose3& x, double gate2,
                        std::vector<bool>* inlier = nullptr)
 {
-    size_t n = 0;
-    if (inlier) inlier->assign(ms.size(), false);
-    for (size_t i = 0; i < ms.size(); ++i)
-    {
-        const bool in = residual2Se3(ms[i], x) <= gate2;
-        n += in;
-        if (inlier) (*inlier)[i] = in;
-    }
-    return n;
+    return countInliersBy(
+        ms, x, gate2, [](const RobotFrameMatch& r, const Pose3& p) { return residual2Se3(r, p); },
+        inlier);
 }
 
 /// The rigid pose mapping three robot-frame points onto their landmarks; false when either
@@ -231,16 +249,11 @@ PoseConsensus findPoseConsensusSe3(const Pose3& x_pred, const Eigen::Isometry3d&
     out.pose = planarOf(x_pred);
     out.inlier.assign(matches.size(), false);
     const size_t n = matches.size();
-    const size_t need = std::max<size_t>(static_cast<size_t>(std::max(p.min_inliers, 0)),
-                                         static_cast<size_t>(std::ceil(p.min_share * n)));
+    const size_t need = neededInliers(n, p);
     // Three points fix a 6-DoF pose: one more is needed to test it.
     if (n < 4 || n < need) return out;
 
-    const Eigen::Matrix3d Rrs = T_robot_sensor.rotation();
-    std::vector<RobotFrameMatch> ms;
-    ms.reserve(n);
-    for (const auto& m : matches)
-        ms.push_back({T_robot_sensor * m.z, Rrs * m.R * Rrs.transpose(), &m});
+    const std::vector<RobotFrameMatch> ms = inRobotFrame(T_robot_sensor, matches);
     const double gate2 = core::chi2Quantile(p.inlier_probability, 3);
 
     Pose3 best = x_pred;

@@ -162,6 +162,9 @@ class EkfSlam
         if (pose_kind_ != PoseKind::Planar)
             throw std::logic_error(std::string("EkfSlam::") + what + ": planar pose only");
     }
+    /// p.S = H P H^T + R from the robot (N rows) and landmark blocks at `off`.
+    template <int N>
+    void innovationCovariance(Prediction& p, Eigen::Index off, const Eigen::MatrixXd& R) const;
     /// P_rr <- F P_rr F^T + Q and P_lr <- P_lr F^T for a robot block of N rows.
     template <int N>
     void propagateRobot(const Eigen::Matrix<double, N, N>& F_x,

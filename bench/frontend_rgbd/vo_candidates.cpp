@@ -30,13 +30,6 @@ using Clock = std::chrono::steady_clock;
 
 namespace
 {
-Eigen::Isometry3d toIso(const core::StampedPose& s)
-{
-    Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
-    T.linear() = s.q.normalized().toRotationMatrix();
-    T.translation() = s.p;
-    return T;
-}
 
 struct Tally
 {
@@ -129,7 +122,7 @@ int main(int argc, char** argv)
             while (gt_i + 1 < gt.size() && gt[gt_i].t < ts - 1e-4) ++gt_i;
             if (std::abs(gt[gt_i].t - ts) > 1e-3)
                 throw std::runtime_error("no ground truth at frame time " + std::to_string(ts));
-            const Eigen::Isometry3d cur_gt = toIso(gt[gt_i]);
+            const Eigen::Isometry3d cur_gt = core::isometryOf(gt[gt_i]);
             const auto& f = *s.rgbd;
             cv::Mat bgr(f.height, f.width, CV_8UC3, const_cast<uint8_t*>(f.bgr.data()));
             cv::Mat grey;
@@ -191,7 +184,7 @@ int main(int argc, char** argv)
             prev_gt = cur_gt;
             ++k;
         }
-        const Eigen::Isometry3d first_gt = toIso(gt.front());
+        const Eigen::Isometry3d first_gt = core::isometryOf(gt.front());
         const Eigen::Isometry3d total_gt = first_gt.inverse() * prev_gt;
         std::printf("%s: %zu frames, %.2f m of camera path\n\n", rawlog.c_str(), k, path_m);
         std::printf(

@@ -242,15 +242,10 @@ TEST(TumImport, Fr1DeskSe3MotionAgreesWithGroundTruth)
     const core::Trajectory gt = core::readTum(d + "/desk9.gt_camera.tum");
     ASSERT_EQ(est.size(), 9u);
     ASSERT_EQ(gt.size(), 9u);
-    const auto iso = [](const core::StampedPose& p)
-    {
-        Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
-        T.linear() = p.q.normalized().toRotationMatrix();
-        T.translation() = p.p;
-        return T;
-    };
-    const Eigen::Isometry3d m_est = iso(est.front()).inverse() * iso(est.back());
-    const Eigen::Isometry3d m_gt = iso(gt.front()).inverse() * iso(gt.back());
+    const Eigen::Isometry3d m_est =
+        core::isometryOf(est.front()).inverse() * core::isometryOf(est.back());
+    const Eigen::Isometry3d m_gt =
+        core::isometryOf(gt.front()).inverse() * core::isometryOf(gt.back());
     const double dt = (m_est.translation() - m_gt.translation()).norm();
     const double dr =
         Eigen::AngleAxisd(m_gt.linear().transpose() * m_est.linear()).angle() * 180 / M_PI;

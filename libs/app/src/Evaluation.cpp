@@ -143,12 +143,8 @@ Evaluation evaluate(const std::vector<StepRecord>& steps,
         sum_err += e;
         ev.robot_error_max_m = std::max(ev.robot_error_max_m, e);
         ++ev.matched_steps;
-        core::StampedPose s = core::planarPose(steps[i].t, r.x[0], r.x[1], r.x[2]);
-        if (r.full)
-        {
-            s.p = r.T.translation();
-            s.q = Eigen::Quaterniond(r.T.linear()).normalized();
-        }
+        const core::StampedPose s = r.full ? core::stampedPose(steps[i].t, r.T)
+                                           : core::planarPose(steps[i].t, r.x[0], r.x[1], r.x[2]);
         auto gr = g;
         gr.t = steps[i].t;
         est.push_back(s);
@@ -156,10 +152,7 @@ Evaluation evaluate(const std::vector<StepRecord>& steps,
         if (r.full)
         {
             // NEES over the 6-DoF error (Se3Models.h convention).
-            backend::Pose3 G = backend::Pose3::Identity();
-            G.linear() = g.q.normalized().toRotationMatrix();
-            G.translation() = g.p;
-            const backend::Vec6 d = backend::localSe3(r.T, G);
+            const backend::Vec6 d = backend::localSe3(r.T, core::isometryOf(g));
             const Eigen::LDLT<backend::Mat6> ldlt(r.P6);
             if (ldlt.info() == Eigen::Success && r.P6.determinant() > 1e-30)
             {

@@ -130,11 +130,7 @@ void writeRunFiles(const RunResult& r, const std::string& dir)
             traj.push_back(core::planarPose(s.t, s.robot.x[0], s.robot.x[1], s.robot.x[2]));
             continue;
         }
-        core::StampedPose p;
-        p.t = s.t;
-        p.p = s.robot.T.translation();
-        p.q = Eigen::Quaterniond(s.robot.T.linear()).normalized();
-        traj.push_back(p);
+        traj.push_back(core::stampedPose(s.t, s.robot.T));
     }
     std::ostringstream tum;
     tum << "# timestamp tx ty tz qx qy qz qw\n";

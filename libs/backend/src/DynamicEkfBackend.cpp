@@ -164,7 +164,7 @@ core::RobotEstimate DynamicEkfBackend::robot() const
     e.T = f.robotPose();
     e.P6 = f.robotCovariance();
     const Eigen::Matrix3d& R = e.T.linear();
-    e.x = Vec3(e.T.translation().x(), e.T.translation().y(), std::atan2(R(1, 0), R(0, 0)));
+    e.x = planarFromPose(e.T);
     // (x, y, yaw) to first order: yaw moves by the world-z component of R delta_theta.
     Eigen::Matrix<double, 3, 6> J = Eigen::Matrix<double, 3, 6>::Zero();
     J(0, 0) = J(1, 1) = 1;

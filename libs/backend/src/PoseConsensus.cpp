@@ -239,14 +239,8 @@ PoseConsensus findPoseConsensusSe3(const Pose3& x_pred, const Eigen::Isometry3d&
                                    const ConsensusParams& p, uint64_t seed)
 {
     PoseConsensus out;
-    const auto planarOf = [](const Pose3& T)
-    {
-        const Eigen::Matrix3d& R = T.linear();
-        return Eigen::Vector3d(T.translation().x(), T.translation().y(),
-                               std::atan2(R(1, 0), R(0, 0)));
-    };
     out.T = x_pred;
-    out.pose = planarOf(x_pred);
+    out.pose = planarFromPose(x_pred);
     out.inlier.assign(matches.size(), false);
     const size_t n = matches.size();
     const size_t need = neededInliers(n, p);
@@ -299,7 +293,7 @@ PoseConsensus findPoseConsensusSe3(const Pose3& x_pred, const Eigen::Isometry3d&
     }
     out.inliers = countInliersSe3(ms, best, gate2, &out.inlier);
     out.T = best;
-    out.pose = planarOf(best);
+    out.pose = planarFromPose(best);
     if (std::abs(info.determinant()) > 1e-12) out.cov6 = info.inverse();
     out.confirmed = out.inliers >= need;
     return out;

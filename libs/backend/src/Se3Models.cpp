@@ -37,6 +37,12 @@ Pose3 poseFromPlanar(const Vec3& x)
     return p;
 }
 
+Vec3 planarFromPose(const Pose3& T)
+{
+    const Mat3& R = T.linear();
+    return Vec3(T.translation().x(), T.translation().y(), std::atan2(R(1, 0), R(0, 0)));
+}
+
 Pose3 toPose3(const mrpt::poses::CPose3D& p)
 {
     Pose3 out = Pose3::Identity();

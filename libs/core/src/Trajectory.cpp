@@ -17,6 +17,23 @@ double StampedPose::yaw() const
     return std::atan2(R(1, 0), R(0, 0));
 }
 
+StampedPose stampedPose(double t, const Eigen::Isometry3d& T)
+{
+    StampedPose p;
+    p.t = t;
+    p.p = T.translation();
+    p.q = Eigen::Quaterniond(T.linear()).normalized();
+    return p;
+}
+
+Eigen::Isometry3d isometryOf(const StampedPose& p)
+{
+    Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+    T.linear() = p.q.normalized().toRotationMatrix();
+    T.translation() = p.p;
+    return T;
+}
+
 StampedPose planarPose(double t, double x, double y, double theta)
 {
     StampedPose s;

@@ -423,24 +423,18 @@ RgbdRunStats RgbdSimulator::run(const std::string& out_rawlog_path)
                 write_s += secondsSince(t2);
             });
 
-        if (!handheld)
-            tum << core::formatTumLine(core::planarPose(t, f.x, f.y, f.theta)) << "\n";
-        else
+        const auto tumLine = [t](const Eigen::Isometry3d& T)
         {
-            // The carrier's pose: the tilted hand-held device.
-            const Eigen::Isometry3d T_world_carrier =
-                carrierPoseInWorld(cam, f.x, f.y, f.theta, f.t_ns * 1e-9);
-            core::StampedPose pr;
-            pr.t = t;
-            pr.p = T_world_carrier.translation();
-            pr.q = Eigen::Quaterniond(T_world_carrier.rotation());
-            tum << core::formatTumLine(pr) << "\n";
-        }
-        core::StampedPose pc;
-        pc.t = t;
-        pc.p = T_world_cam.translation();
-        pc.q = Eigen::Quaterniond(T_world_cam.rotation());
-        tum_cam << core::formatTumLine(pc) << "\n";
+            core::StampedPose p;
+            p.t = t;
+            p.p = T.translation();
+            p.q = Eigen::Quaterniond(T.rotation());
+            return core::formatTumLine(p) + "\n";
+        };
+        // The carrier: the robot base, or the tilted hand-held device.
+        tum << (handheld ? tumLine(carrierPoseInWorld(cam, f.x, f.y, f.theta, f.t_ns * 1e-9))
+                         : core::formatTumLine(core::planarPose(t, f.x, f.y, f.theta)) + "\n");
+        tum_cam << tumLine(T_world_cam);
         frames << mrpt::format("%zu,%.9f,", k, t)
                << (label_name.empty()
                        ? std::string()

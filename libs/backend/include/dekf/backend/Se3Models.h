@@ -9,14 +9,15 @@
 ///
 /// delta_t in the world frame (additive), delta_theta a rotation vector in the robot frame
 /// (right perturbation). After each update the filter folds delta into (R, t) and sets it back
-/// to zero (resetSe3), so delta stays small and no parameterisation has a singularity.
+/// to zero (resetJacobianSe3 carries the covariance), so delta stays small and no parameterisation
+/// has a singularity.
 ///
 /// An increment u = (d_t, d_phi) is the motion in the frame of the earlier pose: t' = t + R d_t,
 /// R' = R Exp(d_phi). Its covariance is over the same kind of error: d_t_true = d_t + e_t,
 /// Exp(d_phi_true) = Exp(d_phi) Exp(e_phi).
 ///
 /// Jacobians are named as in Models.h (F_x, F_u, H_x, H_l, G_x, G_z), always with respect to
-/// the error states; test/backend/test_models.cpp checks each against central differences
+/// the error states; test/backend/test_se3_models.cpp checks each against central differences
 /// taken through the same perturbations.
 
 #include <dekf/backend/Models.h>
@@ -60,6 +61,8 @@ Mat6 resetJacobianSe3(const Vec6& delta);
 
 /// The planar pose (x, y, theta) as a 6-DoF pose (z = 0, roll = pitch = 0).
 Pose3 poseFromPlanar(const Vec3& x);
+/// A 6-DoF pose's place in the plane and heading (x, y, yaw of its x axis).
+Vec3 planarFromPose(const Pose3& T);
 /// A CPose3D as a Pose3.
 Pose3 toPose3(const mrpt::poses::CPose3D& p);
 

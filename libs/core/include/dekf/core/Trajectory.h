@@ -22,6 +22,9 @@ using Trajectory = std::vector<StampedPose>;
 
 /// Planar pose (x, y, theta) at time t as a StampedPose with z = 0.
 StampedPose planarPose(double t, double x, double y, double theta);
+/// A rigid pose at time t as a StampedPose (quaternion of its linear part, normalised), and back.
+StampedPose stampedPose(double t, const Eigen::Isometry3d& T);
+Eigen::Isometry3d isometryOf(const StampedPose& p);
 
 /// "timestamp tx ty tz qx qy qz qw" per line; throws naming file and line on bad input.
 Trajectory readTum(const std::string& path);

@@ -12,3 +12,4 @@ dekf_add_test(test_rgbd_backend SOURCES test_rgbd_backend.cpp DEPS dekf_backend 
 dekf_add_test(test_phase_association SOURCES test_phase_association.cpp DEPS dekf_backend LABEL unit)
 dekf_add_test(test_phase_change_detection SOURCES test_phase_change_detection.cpp DEPS dekf_backend LABEL unit)
 dekf_add_test(test_phase_map_management SOURCES test_phase_map_management.cpp DEPS dekf_backend LABEL unit)
+dekf_add_test(test_individual_filters SOURCES test_individual_filters.cpp DEPS dekf_backend LABEL unit)

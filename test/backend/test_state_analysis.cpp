@@ -181,12 +181,15 @@ TEST(StateAnalysis, IngoingNeedsEvidenceSteps)
 
 TEST(StateAnalysis, DynamicLandmarksNeverChangeTheMainFilter)
 {
-    // `ignore` drops dynamic landmarks; `dynamic` tracks them in individual filters. The robot
-    // estimate must be the same bit for bit: the individual filters feed nothing back.
+    // `ignore` drops dynamic landmarks; `dynamic` tracks them in individual filters, held as
+    // consider rows of the main filter (IndividualFilters.h). The robot estimate must be the
+    // same: the individual filters feed nothing back. The consider rows enter the update's
+    // sums (P H^T over more rows), so the two agree to rounding, not bit for bit.
     const Outcome d = runScenario("dynamic");
     const Outcome i = runScenario("ignore");
     ASSERT_EQ(d.robot.size(), i.robot.size());
-    for (size_t k = 0; k < d.robot.size(); ++k) EXPECT_EQ(d.robot[k], i.robot[k]) << "step " << k;
+    for (size_t k = 0; k < d.robot.size(); ++k)
+        EXPECT_LT((d.robot[k] - i.robot[k]).cwiseAbs().maxCoeff(), 1e-9) << "step " << k;
     // ignore does not locate the moved landmark; dynamic does.
     EXPECT_FALSE(i.find(5)->located);
     EXPECT_TRUE(d.find(5)->located);
@@ -241,4 +244,75 @@ TEST(BackendParams, ValidationNamesTheKey)
     EXPECT_THROW(p.load(bad_policy, "backend"), core::ConfigError);
     const auto bad_gate = core::Config::fromText("[backend]\ngate_probability = 1.5\n", "t.ini");
     EXPECT_THROW(p.load(bad_gate, "backend"), core::ConfigError);
+}
+
+// Issue 14, item 1: a moved landmark that stays where it was put rejoins the main filter as a
+// static landmark at its new place; moved back, it leaves again and is found at its old place.
+TEST(StateAnalysis, SettledDynamicLandmarkRejoinsAndLeavesAgain)
+{
+    auto run = [](int rejoin, bool back)
+    {
+        BackendParams p;
+        p.policy = "dynamic";
+        p.dynamic_rejoin_observations = rejoin;
+        DynamicEkfBackend be;
+        be.setParams(p);
+        Scenario sc(7);
+        Outcome r;
+        std::vector<size_t> static_steps;  // steps after its first move found, static at the end
+        bool moved = false;
+        for (int k = 0; k < 70; ++k)
+        {
+            if (k == 20) sc.world().lm[5] += Vec2(0.0, 1.5);
+            if (back && k == 40) sc.world().lm[5] -= Vec2(0.0, 1.5);
+            be.process(sc.next());
+            for (auto& e : be.takeEvents())
+            {
+                moved = moved || (e.id == 5 && e.to == LandmarkState::Ingoing);
+                r.events.push_back(e);
+            }
+            for (const auto& l : be.landmarks())
+                if (l.id == 5 && l.cls == LandmarkClass::Static && moved)
+                    static_steps.push_back(static_cast<size_t>(k));
+        }
+        r.landmarks = be.landmarks();
+        r.final_error = (be.robot().x.head<2>() - sc.truth().head<2>()).norm();
+        return std::make_pair(r, static_steps);
+    };
+    auto count = [](const Outcome& r, LandmarkState to)
+    {
+        int n = 0;
+        for (const auto& e : r.events) n += e.id == 5 && e.to == to;
+        return n;
+    };
+    const Vec2 old_place(12.0, -4.0), new_place(12.0, -2.5);
+
+    // Without rejoining (the paper): dynamic to the end.
+    const auto [never, never_static] = run(0, false);
+    ASSERT_TRUE(never.find(5));
+    EXPECT_EQ(never.find(5)->cls, LandmarkClass::Dynamic);
+    EXPECT_TRUE(never_static.empty());
+
+    // Rejoins after 5 accepted observations at the new place, and stays static there.
+    const auto [once, once_static] = run(5, false);
+    EXPECT_EQ(count(once, LandmarkState::Ingoing), 1);
+    ASSERT_TRUE(once.find(5));
+    EXPECT_EQ(once.find(5)->cls, LandmarkClass::Static);
+    EXPECT_LT((once.find(5)->p_world.head<2>() - new_place).norm(), 0.2);
+    ASSERT_FALSE(once_static.empty());
+    EXPECT_LT(once_static.front(), 35u);  // the move at 20, 3 steps of evidence, 5 to settle
+    bool rejoined = false;
+    for (const auto& e : once.events)
+        rejoined = rejoined || (e.id == 5 && e.from == LandmarkState::Ingoing &&
+                                e.to == LandmarkState::Existing);
+    EXPECT_TRUE(rejoined);
+    EXPECT_LT(once.final_error, 0.3);
+
+    // Moved back to its old place: leaves again (a second ingoing), then rejoins there.
+    const auto [twice, twice_static] = run(5, true);
+    EXPECT_EQ(count(twice, LandmarkState::Ingoing), 2);
+    ASSERT_TRUE(twice.find(5));
+    EXPECT_EQ(twice.find(5)->cls, LandmarkClass::Static);
+    EXPECT_LT((twice.find(5)->p_world.head<2>() - old_place).norm(), 0.2);
+    EXPECT_LT(twice.final_error, 0.3);
 }

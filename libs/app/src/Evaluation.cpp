@@ -212,6 +212,27 @@ Evaluation evaluate(const std::vector<StepRecord>& steps,
             ++n_u;
         }
     }
+    // Dynamic landmarks: the individual filters' estimates at the end.
+    const int ldim = steps.empty() ? 2 : backend::landmarkDim(steps.back().model);
+    double sum_d = 0;
+    for (const auto& l : landmarks)
+    {
+        if (l.cls != core::LandmarkClass::Dynamic || !l.located) continue;
+        const auto it = gt.landmarks.find(l.id);
+        if (it == gt.landmarks.end()) continue;
+        const Eigen::VectorXd e = (l.p_world - it->second.at(t_end)).head(ldim);
+        const Eigen::MatrixXd C = l.cov.topLeftCorner(ldim, ldim);
+        const Eigen::LDLT<Eigen::MatrixXd> ldlt(C);
+        if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().array() > 0).all()) continue;
+        sum_d += e.norm();
+        ev.dynamic_nees_sum += e.dot(ldlt.solve(e));
+        ++ev.dynamic_evaluated;
+    }
+    if (ev.dynamic_evaluated)
+    {
+        ev.dynamic_error_mean_m = sum_d / static_cast<double>(ev.dynamic_evaluated);
+        ev.dynamic_nees_mean = ev.dynamic_nees_sum / static_cast<double>(ev.dynamic_evaluated);
+    }
     if (ev.landmarks_evaluated) ev.landmark_error_mean_m = sum_l / ev.landmarks_evaluated;
     if (n_u) ev.landmark_error_unmoved_mean_m = sum_u / n_u;
 

@@ -17,6 +17,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <limits>
 #include <map>
 #include <mutex>
 #include <set>
@@ -57,6 +58,28 @@ namespace
 std::string fmt(double v, int decimals = 3)
 {
     return detail::fixedNumber(v, decimals, "n/a");
+}
+
+/// Per seed (first_seed .. first_seed + seeds - 1) with both runs at K moved landmarks:
+/// f(other) - f(dynamic) in `diff` and f(other) in `other` (finite values only).
+template <typename F>
+void pairedWithDynamic(const std::vector<ExperimentRow>& rows, const ExperimentParams& ep, int K,
+                       const std::string& pol, F f, std::vector<double>& diff,
+                       std::vector<double>& other)
+{
+    for (int s = 0; s < ep.seeds; ++s)
+    {
+        const ExperimentRow *a = nullptr, *b = nullptr;
+        for (const auto& r : rows)
+            if (r.seed == ep.first_seed + s && r.moved == K)
+            {
+                if (r.policy == "dynamic") a = &r;
+                if (r.policy == pol) b = &r;
+            }
+        if (!a || !b || !std::isfinite(f(*a)) || !std::isfinite(f(*b))) continue;
+        diff.push_back(f(*b) - f(*a));
+        other.push_back(f(*b));
+    }
 }
 
 double meanLandmarkError(const std::vector<core::LandmarkEstimate>& lms,
@@ -221,19 +244,21 @@ std::vector<ExperimentRow> ExperimentApp::run(const std::string& config_path,
     csv << "seed,moved,policy,frames,runtime_s,robot_error_mean_m,robot_error_max_m,"
            "landmark_error_mean_m,landmark_error_unmoved_mean_m,ate_rmse_m,nees_mean,"
            "ingoing_correct,ingoing_wrong,ingoing_expected,ingoing_found,outgoing_correct,"
-           "outgoing_wrong,outgoing_expected,outgoing_found,static_landmarks,dynamic_landmarks\n";
+           "outgoing_wrong,outgoing_expected,outgoing_found,static_landmarks,dynamic_landmarks,"
+           "dynamic_evaluated,dynamic_error_mean_m,dynamic_nees_mean\n";
     for (const auto& r : rows)
     {
         char b[512];
         std::snprintf(
             b, sizeof(b),
             "%d,%d,%s,%zu,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%zu,%zu,%zu,%zu,%zu,%zu,%zu,%zu,%zu,%"
-            "zu\n",
+            "zu,%zu,%.6f,%.6f\n",
             r.seed, r.moved, r.policy.c_str(), r.frames, r.runtime_s, r.ev.robot_error_mean_m,
             r.ev.robot_error_max_m, r.ev.landmark_error_mean_m, r.ev.landmark_error_unmoved_mean_m,
             r.ev.ate_rmse_m, r.ev.nees_mean, r.ev.ingoing.correct, r.ev.ingoing.wrong,
             r.ev.ingoing.expected, r.ev.ingoing.found, r.ev.outgoing.correct, r.ev.outgoing.wrong,
-            r.ev.outgoing.expected, r.ev.outgoing.found, r.static_landmarks, r.dynamic_landmarks);
+            r.ev.outgoing.expected, r.ev.outgoing.found, r.static_landmarks, r.dynamic_landmarks,
+            r.ev.dynamic_evaluated, r.ev.dynamic_error_mean_m, r.ev.dynamic_nees_mean);
         csv << b;
     }
     core::writeFileAtomic(out_dir + "/results.csv", csv.str());
@@ -302,19 +327,7 @@ std::vector<ExperimentRow> ExperimentApp::run(const std::string& config_path,
             auto reduction = [&](auto f)
             {
                 std::vector<double> diff, other;
-                for (int s = 0; s < ep.seeds; ++s)
-                {
-                    const ExperimentRow *a = nullptr, *b = nullptr;
-                    for (const auto& r : rows)
-                        if (r.seed == ep.first_seed + s && r.moved == K)
-                        {
-                            if (r.policy == "dynamic") a = &r;
-                            if (r.policy == pol) b = &r;
-                        }
-                    if (!a || !b) continue;
-                    diff.push_back(f(*b) - f(*a));
-                    other.push_back(f(*b));
-                }
+                pairedWithDynamic(rows, ep, K, pol, f, diff, other);
                 const auto d = core::sampleStats(diff);
                 const auto o = core::sampleStats(other);
                 if (o.n == 0 || o.mean == 0) return std::string("n/a");
@@ -328,6 +341,86 @@ std::vector<ExperimentRow> ExperimentApp::run(const std::string& config_path,
                << reduction([](const ExperimentRow& r)
                             { return r.ev.landmark_error_unmoved_mean_m; })
                << " |\n";
+        }
+    }
+    // Issue 14: the paired comparison at every K, the worst seed and the consistency figures.
+    if (has_dyn)
+    {
+        md << "\n## `dynamic` against each policy at every K\n\n"
+           << "Mean of the per-seed paired difference other - dynamic (positive: `dynamic` has "
+              "the lower error) with its 95 % interval (Student t); the verdict is `better` or "
+              "`worse` when the interval excludes zero, else `same`.\n\n"
+           << "| K | against | robot error diff [m] | verdict | landmark error diff [m] | "
+              "verdict |\n|---|---|---|---|---|---|\n";
+        for (double kd : ep.moved_counts)
+        {
+            const int k = static_cast<int>(kd);
+            for (const auto& pol : ep.policies)
+            {
+                if (pol == "dynamic") continue;
+                auto paired = [&](auto f)
+                {
+                    std::vector<double> diff, other;
+                    pairedWithDynamic(rows, ep, k, pol, f, diff, other);
+                    const auto d = core::sampleStats(diff);
+                    const char* verdict = d.n < 2               ? "n/a"
+                                          : d.mean - d.ci95 > 0 ? "better"
+                                          : d.mean + d.ci95 < 0 ? "worse"
+                                                                : "same";
+                    return fmt(d.mean) + " ± " + fmt(d.ci95) + " | " + verdict;
+                };
+                md << "| " << k << " | " << pol << " | "
+                   << paired([](const ExperimentRow& r) { return r.ev.robot_error_mean_m; })
+                   << " | "
+                   << paired([](const ExperimentRow& r) { return r.ev.landmark_error_mean_m; })
+                   << " |\n";
+            }
+        }
+    }
+    const double kNaN = std::numeric_limits<double>::quiet_NaN();
+    md << "\n## Worst seed and consistency\n\n"
+       << "Worst seed: the largest robot error over the seeds against their median. NEES: robot "
+          "(pose dimension), mean over steps and seeds, and dynamic landmarks (landmark "
+          "dimension) at the end of each run, pooled; the 95 % band of the pooled dynamic mean "
+          "is chi-square(N d) / N over its N landmarks.\n\n"
+       << "| K | policy | median robot error [m] | worst seed | worst / median | robot NEES | "
+          "dynamic landmarks | dynamic NEES | band |\n|---|---|---|---|---|---|---|---|---|\n";
+    for (double kd : ep.moved_counts)
+    {
+        const int k = static_cast<int>(kd);
+        for (const auto& pol : ep.policies)
+        {
+            std::vector<std::pair<double, int>> err;
+            double nees_sum = 0, dyn_sum = 0;
+            size_t nees_n = 0, dyn_n = 0;
+            constexpr int ldim = 2;  // the 2-D study: range-bearing landmarks
+            for (const auto& r : rows)
+            {
+                if (r.moved != k || r.policy != pol) continue;
+                err.emplace_back(r.ev.robot_error_mean_m, r.seed);
+                if (std::isfinite(r.ev.nees_mean)) nees_sum += r.ev.nees_mean, ++nees_n;
+                dyn_sum += r.ev.dynamic_nees_sum;
+                dyn_n += r.ev.dynamic_evaluated;
+            }
+            if (err.empty()) continue;
+            std::sort(err.begin(), err.end());
+            const size_t m = err.size();
+            const double median =
+                m % 2 ? err[m / 2].first : 0.5 * (err[m / 2 - 1].first + err[m / 2].first);
+            md << "| " << k << " | " << pol << " | " << fmt(median) << " | " << err.back().second
+               << " (" << fmt(err.back().first) << " m) | "
+               << fmt(median > 0 ? err.back().first / median : kNaN, 2) << " | "
+               << fmt(nees_n ? nees_sum / static_cast<double>(nees_n) : kNaN, 2) << " | " << dyn_n
+               << " | ";
+            if (dyn_n)
+            {
+                const double dof = static_cast<double>(dyn_n * static_cast<size_t>(ldim));
+                const double nn = static_cast<double>(dyn_n);
+                md << fmt(dyn_sum / nn, 2) << " | " << fmt(core::chi2Quantile(0.025, dof) / nn, 2)
+                   << " - " << fmt(core::chi2Quantile(0.975, dof) / nn, 2) << " |\n";
+            }
+            else
+                md << "- | - |\n";
         }
     }
     // Detection quality.

@@ -269,7 +269,8 @@ core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>
         .set("main_covariance_side", r.stats.main_covariance_side)
         .set("individual_covariance_side", r.stats.individual_covariance_side)
         .set("individual_filters", r.stats.dynamic_landmarks)
-        .set("traditional_covariance_side", r.stats.traditional_covariance_side);
+        .set("traditional_covariance_side", r.stats.traditional_covariance_side)
+        .set("held_covariance_side", r.stats.held_covariance_side);
     j.set("covariance_sizes", cov);
     j.set("observations_used", r.stats.observations_used);
     j.set("observations_gated", r.stats.observations_gated);
@@ -332,6 +333,12 @@ core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>
         j.set("ate_rmse_m", ev->ate_rmse_m);
         j.set("rpe_trans_m", ev->rpe_trans_m);
         j.set("nees_mean", ev->nees_mean);
+        if (ev->dynamic_evaluated)
+        {
+            j.set("dynamic_landmarks_evaluated", ev->dynamic_evaluated);
+            j.set("dynamic_landmark_error_mean_m", ev->dynamic_error_mean_m);
+            j.set("dynamic_landmark_nees_mean", ev->dynamic_nees_mean);
+        }
         j.set("moved_landmarks", ev->moved_landmarks);
         j.set("ingoing_correct", ev->ingoing.correct);
         j.set("ingoing_wrong", ev->ingoing.wrong);

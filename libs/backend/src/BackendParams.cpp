@@ -50,6 +50,7 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
     if (pose_confirmation_steps < 0)
         cfg.fail(section, "pose_confirmation_steps", "violates pose_confirmation_steps >= 0");
     DEKF_LOAD(cfg, section, *this, dynamic_retire_steps);
+    DEKF_LOAD(cfg, section, *this, dynamic_rejoin_observations);
     DEKF_LOAD(cfg, section, *this, initial_x_m);
     DEKF_LOAD(cfg, section, *this, initial_y_m);
     DEKF_LOAD(cfg, section, *this, initial_theta_deg);
@@ -148,6 +149,9 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
         cfg.fail(section, "outgoing_evidence_steps", "violates outgoing_evidence_steps >= 1");
     if (dynamic_retire_steps < 0)
         cfg.fail(section, "dynamic_retire_steps", "violates dynamic_retire_steps >= 0");
+    if (dynamic_rejoin_observations < 0)
+        cfg.fail(section, "dynamic_rejoin_observations",
+                 "violates dynamic_rejoin_observations >= 0");
     core::checkNonNegative(cfg, section, "initial_std_xy_m", initial_std_xy_m);
     core::checkNonNegative(cfg, section, "initial_std_theta_deg", initial_std_theta_deg);
     core::checkPositive(cfg, section, "se3_prior_std_m_per_s", se3_prior_std_m_per_s);

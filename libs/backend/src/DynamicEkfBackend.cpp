@@ -91,6 +91,7 @@ void DynamicEkfBackend::process(const core::Step& step)
             default:
                 break;
         }
+    individual_.sync(map_);  // the prediction moved the robot block and the cross covariances
     // se3: the floor is found in the map, not assumed at z = 0 (GroundPlane.h).
     if (pose_kind_ == PoseKind::Se3 && step.sensed) map_.updateGround(gates_[1], step.index);
     const size_t M = step.observations.size();
@@ -126,6 +127,7 @@ void DynamicEkfBackend::process(const core::Step& step)
     if (detector_.analyses() && params_.moved_object_search)
         moved_.search(step, a, assoc_, detector_.consensusConfirms(), obs, map_, vis);
     updateMainFilter(map_.filter(), accepted, stats_);
+    individual_.sync(map_);  // the update moved them through their correlations
 
     // Change detection, outgoing: landmarks expected in view (from the updated pose) but not
     // observed, while the pose is confirmed. Under naive there is no change detection; under
@@ -229,12 +231,13 @@ core::BackendStats DynamicEkfBackend::stats() const
     core::BackendStats s = stats_;
     s.landmarks_pruned = manager_.pruned();
     s.landmarks_evicted = manager_.evicted();
-    s.static_landmarks = map_.filter().numLandmarks();
+    s.static_landmarks = map_.filter().numLandmarks() - map_.filter().numConsider();
     s.dynamic_landmarks = 0;
     for (const auto& [id, r] : map_.records())
         if (r.cls == LandmarkClass::Dynamic) ++s.dynamic_landmarks;
-    s.main_covariance_side = static_cast<size_t>(map_.filter().stateSize());
     const size_t pd = static_cast<size_t>(map_.filter().poseDim());
+    s.main_covariance_side = pd + s.static_landmarks * static_cast<size_t>(map_.dim());
+    s.held_covariance_side = static_cast<size_t>(map_.filter().stateSize());
     s.full_pose = map_.filter().poseKind() == PoseKind::Se3;
     s.individual_covariance_side = pd + static_cast<size_t>(map_.dim());
     s.traditional_covariance_side =

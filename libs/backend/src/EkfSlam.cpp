@@ -55,6 +55,7 @@ void EkfSlam::reset(const Vec3& x0, const Mat3& P0)
     upper_valid_ = true;
     keys_.clear();
     slot_.clear();
+    consider_.clear();
 }
 
 void EkfSlam::resetSe3(const Pose3& x0, const Mat6& P0)
@@ -68,6 +69,7 @@ void EkfSlam::resetSe3(const Pose3& x0, const Mat6& P0)
     upper_valid_ = true;
     keys_.clear();
     slot_.clear();
+    consider_.clear();
 }
 
 Pose3 EkfSlam::robotPose() const
@@ -238,10 +240,10 @@ void EkfSlam::addLandmarks(const std::vector<NewLandmark>& lms, core::Observatio
     upper_valid_ = false;
     x_.conservativeResize(n + k);
     x_.tail(k) = l_all;
-    for (const auto& lm : lms)
+    for (size_t a = 0; a < lms.size(); ++a)
     {
-        slot_[lm.key] = keys_.size();
-        keys_.push_back(lm.key);
+        slot_[lms[a].key] = keys_.size();
+        keys_.push_back(lms[a].key);
     }
 }
 
@@ -250,6 +252,7 @@ void EkfSlam::removeLandmark(Key k)
     std::vector<bool> drop(keys_.size(), false);
     drop[slotOf(k)] = true;
     compact(drop);
+    consider_.erase(k);
 }
 
 void EkfSlam::removeLandmarks(const std::vector<Key>& keys)
@@ -258,6 +261,7 @@ void EkfSlam::removeLandmarks(const std::vector<Key>& keys)
     std::vector<bool> drop(keys_.size(), false);
     for (Key k : keys) drop[slotOf(k)] = true;
     compact(drop);
+    for (Key k : keys) consider_.erase(k);
 }
 
 void EkfSlam::compact(const std::vector<bool>& drop)
@@ -406,6 +410,52 @@ void EkfSlam::update(const std::vector<Measurement>& ms)
     Pw().selfadjointView<Eigen::Lower>().rankUpdate(Wt.transpose(), -1.0);
     upper_valid_ = false;
     if (pose_kind_ == PoseKind::Se3) foldSe3();
+}
+
+void EkfSlam::setConsider(Key k, bool consider)
+{
+    slotOf(k);  // throws for an unknown key
+    if (consider)
+        consider_.insert(k);
+    else
+        consider_.erase(k);
+}
+
+void EkfSlam::considerUpdate(Key k, const Prediction& p, const Eigen::VectorXd& nu)
+{
+    if (!isConsider(k))
+        throw std::logic_error("EkfSlam::considerUpdate: landmark " + std::to_string(k) +
+                               " is not a consider landmark");
+    const Eigen::Index n = x_.size();
+    const Eigen::Index off = landmarkOffset(slotOf(k));
+    // PHt = P H^T (n x d) from the robot and landmark columns; S as predict() gave it.
+    Eigen::MatrixXd PHt = robotColumns() * p.H_x.transpose();
+    Eigen::MatrixXd PHt_l(n, p.H_l.rows());
+    landmarkColumnsTimes(off, p.H_l, PHt_l);
+    PHt += PHt_l;
+    const Eigen::LLT<Eigen::MatrixXd> llt(p.S);
+    if (llt.info() != Eigen::Success)
+        throw NumericalError("EkfSlam::considerUpdate: landmark " + std::to_string(k) +
+                             ": S is not positive definite");
+    // K_l = (P H^T)_l S^-1 (dim x d); D = K_l (H P) = K_l PHt^T (dim x n).
+    const Eigen::MatrixXd K_l = llt.solve(PHt.middleRows(off, dim_).transpose()).transpose();
+    const Eigen::MatrixXd D = K_l * PHt.transpose();
+    x_.segment(off, dim_) += K_l * nu;
+    // Rows off..off+dim of P (lower triangle: left of the block as rows, below it as columns);
+    // the block itself loses K_l S K_l^T (= D restricted to it).
+    Pbuf_.block(off, 0, dim_, off) -= D.leftCols(off);
+    const Eigen::Index below = n - off - dim_;
+    if (below > 0) Pbuf_.block(off + dim_, off, below, dim_) -= D.rightCols(below).transpose();
+    const Eigen::MatrixXd D_ll =
+        0.5 * (D.middleCols(off, dim_) + D.middleCols(off, dim_).transpose());
+    Pbuf_.block(off, off, dim_, dim_) -= D_ll;
+    upper_valid_ = false;
+}
+
+Eigen::MatrixXd EkfSlam::robotLandmarkCov(Key k) const
+{
+    const Eigen::Index off = landmarkOffset(slotOf(k));
+    return Pbuf_.block(off, 0, dim_, pd_).transpose();
 }
 
 Eigen::VectorXd EkfSlam::landmarkMean(Key k) const

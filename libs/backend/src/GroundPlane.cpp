@@ -41,7 +41,9 @@ void GroundPlane::estimate(const EkfSlam& main, double gate2, uint64_t seed)
     std::vector<Point> pts;
     pts.reserve(main.numLandmarks());
     for (const auto k : main.keys())
-        pts.push_back({main.landmarkMean(k).head<3>(), main.landmarkCov(k).topLeftCorner<3, 3>()});
+        if (!main.isConsider(k))  // dynamic landmarks are not structure
+            pts.push_back(
+                {main.landmarkMean(k).head<3>(), main.landmarkCov(k).topLeftCorner<3, 3>()});
     const size_t n_pts = pts.size();
     const size_t need = std::max(kMinInliers, static_cast<size_t>(std::ceil(kMinShare * n_pts)));
     if (n_pts < need || n_pts < 3) return;

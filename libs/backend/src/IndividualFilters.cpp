@@ -10,60 +10,42 @@ using core::LandmarkState;
 
 void syncIndividual(LandmarkRecord& r, const EkfSlam& main, int dim)
 {
-    // Approximation: the robot part comes from the main filter each step, and the
-    // robot-landmark cross covariance of the individual filter is reset to zero. Under se3 the
-    // robot part is the error state about the main filter's pose: zero.
+    if (r.fkey < 0) return;
     const int pd = main.poseDim();
+    r.xf.resize(pd + dim);
+    r.Pf.resize(pd + dim, pd + dim);
     if (main.poseKind() == PoseKind::Planar)
         r.xf.head<kPoseDim>() = main.robotMean();
     else
-        r.xf.head(pd).setZero();
+        r.xf.head(pd).setZero();  // the error state about the main filter's pose
+    r.xf.tail(dim) = main.landmarkMean(r.fkey);
     r.Pf.topLeftCorner(pd, pd) = main.robotCovariance();
-    r.Pf.topRightCorner(pd, dim).setZero();
-    r.Pf.bottomLeftCorner(dim, pd).setZero();
+    r.Pf.topRightCorner(pd, dim) = main.robotLandmarkCov(r.fkey);
+    r.Pf.bottomLeftCorner(dim, pd) = r.Pf.topRightCorner(pd, dim).transpose();
+    r.Pf.bottomRightCorner(dim, dim) = main.landmarkCov(r.fkey);
 }
 
-void initIndividual(LandmarkRecord& r, const LandmarkMap& map, const core::LandmarkObservation& z,
+void initIndividual(LandmarkRecord& r, LandmarkMap& map, const core::LandmarkObservation& z,
                     const core::Step& step)
 {
-    const EkfSlam& main = map.filter();
-    const int dim = map.dim();
-    const int pd = main.poseDim();
-    Eigen::MatrixXd G_x, G_z;
-    const Eigen::VectorXd l =
-        main.observeInverse(map.model(), z.z, step.T_robot_sensor, &G_x, &G_z);
-    r.xf.resize(pd + dim);
-    r.Pf.setZero(pd + dim, pd + dim);
-    r.xf.tail(dim) = l;
-    if (main.poseKind() == PoseKind::Planar)
-        r.Pf.bottomRightCorner(dim, dim) =
-            G_x * main.robotCov() * G_x.transpose() + G_z * z.R * G_z.transpose();
-    else
-        r.Pf.bottomRightCorner(dim, dim) =
-            G_x * main.robotCovariance() * G_x.transpose() + G_z * z.R * G_z.transpose();
-    syncIndividual(r, main, dim);
-    r.has_filter = true;
-    r.lost = false;
+    map.startIndividual(r, z, step);
+    syncIndividual(r, map.filter(), map.dim());
     r.mismatch = 0;
     r.miss = 0;
+    r.settle = 0;
 }
 
 void predictIndividual(const LandmarkRecord& r, const LandmarkMap& map, const core::Step& step,
                        const Eigen::MatrixXd& R, Eigen::VectorXd& z_hat, Eigen::MatrixXd& H,
                        Eigen::MatrixXd& S)
 {
-    const int dim = map.dim();
+    // The main filter's prediction of its consider landmark: its Jacobians and S.
     const EkfSlam& main = map.filter();
-    const int pd = main.poseDim();
-    Eigen::MatrixXd H_x, H_l;
-    if (main.poseKind() == PoseKind::Planar)
-        z_hat = predictObservation(map.model(), r.xf.head<kPoseDim>(), r.xf.tail(dim),
-                                   step.T_robot_sensor, &H_x, &H_l);
-    else  // the robot part is zero after the sync: the main filter's pose
-        z_hat = main.observe(map.model(), r.xf.tail(dim), step.T_robot_sensor, &H_x, &H_l);
-    H.resize(dim, pd + dim);
-    H << H_x, H_l;
-    S = H * r.Pf * H.transpose() + R;
+    const auto p = main.predict(r.fkey, map.model(), step.T_robot_sensor, R);
+    z_hat = p.z_hat;
+    H.resize(p.H_x.rows(), p.H_x.cols() + p.H_l.cols());
+    H << p.H_x, p.H_l;
+    S = p.S;
 }
 
 bool IndividualFilters::updateOne(LandmarkRecord& r, const core::LandmarkObservation& z,
@@ -99,12 +81,13 @@ bool IndividualFilters::updateOne(LandmarkRecord& r, const core::LandmarkObserva
         return false;
     }
     r.mismatch = 0;
-    const Eigen::MatrixXd PHt = r.Pf * H.transpose();
-    const Eigen::MatrixXd K = llt.solve(PHt.transpose()).transpose();
-    r.xf += K * nu;
-    r.Pf -= K * S * K.transpose();
-    r.Pf = 0.5 * (r.Pf + r.Pf.transpose()).eval();
-    // Only the landmark part is kept: the robot part is overwritten at the next sync.
+    EkfSlam::Prediction pred;
+    pred.key = r.fkey;
+    pred.H_x = H.leftCols(map.filter().poseDim());
+    pred.H_l = H.rightCols(dim);
+    pred.S = S;
+    map.filter().considerUpdate(r.fkey, pred, nu);
+    syncIndividual(r, map.filter(), dim);
     return true;
 }
 
@@ -116,28 +99,36 @@ void IndividualFilters::update(const ObservationList& dynamic, const core::Step&
     for (const auto& [id, i] : dynamic)
     {
         LandmarkRecord& r = map.at(id);
+        if (!r.has_filter) continue;  // rejoined earlier in this step
         syncIndividual(r, map.filter(), map.dim());
         const auto& z = step.observations[i];
         const bool updated = updateOne(r, z, step, map, detector, stats);
         if (!updated && r.state != LandmarkState::Ingoing) assoc[i] = core::kNoId;
-        if (updated)
+        if (!updated)
         {
-            ++r.n_acc;
-            if (a.by_descriptor && !z.descriptor.empty()) learnDescriptor(r, z.descriptor, p_);
+            r.settle = 0;  // not where its filter has it: not settled
+            continue;
         }
+        ++r.n_acc;
+        if (a.by_descriptor && !z.descriptor.empty()) learnDescriptor(r, z.descriptor, p_);
+        if (p_.dynamic_rejoin_observations > 0 && ++r.settle >= p_.dynamic_rejoin_observations)
+            map.rejoin(r, step);
     }
+}
+
+void IndividualFilters::sync(LandmarkMap& map) const
+{
+    for (auto& [id, r] : map.records())
+        if (r.has_filter) syncIndividual(r, map.filter(), map.dim());
 }
 
 void IndividualFilters::retire(const core::Step& step, LandmarkMap& map) const
 {
     if (p_.dynamic_retire_steps <= 0) return;
-    const int dim = map.dim();
     for (auto& [id, r] : map.records())
         if (r.has_filter && step.index - r.last_seen > static_cast<size_t>(p_.dynamic_retire_steps))
         {
-            r.last_p = r.xf.tail(dim);
-            r.last_P = r.Pf.bottomRightCorner(dim, dim);
-            r.has_filter = false;
+            map.endIndividual(r);
             r.lost = true;
         }
 }

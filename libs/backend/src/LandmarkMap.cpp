@@ -44,9 +44,7 @@ bool LandmarkMap::onFloor(const Eigen::VectorXd& l, const Eigen::MatrixXd& P,
 
 size_t LandmarkMap::filterLandmarks() const
 {
-    size_t n = main_.numLandmarks();
-    for (const auto& [id, r] : records_) n += r.has_filter;
-    return n;
+    return main_.numLandmarks();
 }
 
 void LandmarkMap::setState(LandmarkRecord& r, LandmarkState s, const core::Step& step)
@@ -81,14 +79,55 @@ std::vector<core::StateEvent> LandmarkMap::takeEvents()
     return e;
 }
 
+void LandmarkMap::startIndividual(LandmarkRecord& r, const core::LandmarkObservation& z,
+                                  const core::Step& step)
+{
+    if (r.fkey >= 0) main_.removeLandmark(r.fkey);
+    r.fkey = next_key_++;
+    main_.addLandmark(r.fkey, model_, z.z, z.R, step.T_robot_sensor);
+    main_.setConsider(r.fkey, true);
+    r.has_filter = true;
+    r.lost = false;
+}
+
+void LandmarkMap::rejoin(LandmarkRecord& r, const core::Step& step)
+{
+    if (r.fkey < 0) throw std::logic_error("LandmarkMap::rejoin: no individual filter");
+    // Its Schmidt updates never taught the robot or the map anything, and its cross
+    // covariances are those of one joint filter: as a static landmark it is counted once.
+    main_.setConsider(r.fkey, false);
+    r.key = r.fkey;
+    r.fkey = -1;
+    r.has_filter = false;
+    r.lost = false;
+    r.cls = LandmarkClass::Static;
+    r.has_old_place = false;
+    r.mismatch = 0;
+    r.miss = 0;
+    r.settle = 0;
+    setState(r, LandmarkState::Existing, step);
+}
+
+void LandmarkMap::endIndividual(LandmarkRecord& r)
+{
+    if (r.fkey >= 0)
+    {
+        r.last_p = main_.landmarkMean(r.fkey);
+        r.last_P = main_.landmarkCov(r.fkey);
+        main_.removeLandmark(r.fkey);
+        r.fkey = -1;
+    }
+    r.has_filter = false;
+}
+
 void LandmarkMap::addToMain(LandmarkRecord& r, const core::LandmarkObservation& z,
                             const core::Step& step)
 {
+    endIndividual(r);
     r.key = next_key_++;
     main_.addLandmark(r.key, model_, z.z, z.R, step.T_robot_sensor);
     r.cls = LandmarkClass::Static;
     r.lost = false;
-    r.has_filter = false;
 }
 
 void LandmarkMap::removeFromMain(LandmarkRecord& r)
@@ -149,10 +188,7 @@ void LandmarkMap::declareOutgoing(LandmarkRecord& r, const core::Step& step)
         r.p_old = r.last_p;
     }
     else if (r.has_filter)
-    {
-        r.last_p = r.xf.tail(dim_);
-        r.last_P = r.Pf.bottomRightCorner(dim_, dim_);
-    }
+        endIndividual(r);
     r.mismatch = 0;
     r.miss = 0;
     r.has_filter = false;

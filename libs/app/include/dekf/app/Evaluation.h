@@ -7,6 +7,7 @@
 #include <dekf/core/GroundTruth.h>
 #include <dekf/core/Stages.h>
 
+#include <limits>
 #include <set>
 #include <vector>
 
@@ -108,6 +109,13 @@ struct Evaluation
     size_t landmarks_evaluated = 0;
     double landmark_error_unmoved_mean_m = 0;  ///< static landmarks that never moved
     size_t moved_landmarks = 0;
+    /// Dynamic landmarks located at the end (individual filters), against their true place
+    /// then: mean error, and NEES over the landmark's dimension (its sum and count, for means
+    /// over runs; NaN mean when none).
+    size_t dynamic_evaluated = 0;
+    double dynamic_error_mean_m = std::numeric_limits<double>::quiet_NaN();
+    double dynamic_nees_sum = 0;
+    double dynamic_nees_mean = std::numeric_limits<double>::quiet_NaN();
     DetectionCounts ingoing, outgoing;
     std::vector<double> robot_error_per_step;  ///< NaN where unmatched
     std::vector<double> nees_per_step;         ///< NaN where P not invertible or unmatched

@@ -70,6 +70,11 @@ struct BackendParams
     int pose_confirmation_steps = 100;
     /// Steps without observation after which a dynamic landmark's filter is retired (0: never).
     int dynamic_retire_steps = 0;
+    /// A dynamic landmark whose individual filter accepted this many consecutive observations
+    /// (it stayed where it was put) rejoins the main filter as a static landmark at its new
+    /// place, with the cross covariances its filter kept (IndividualFilters.h); 0: never (the
+    /// paper).
+    int dynamic_rejoin_observations = 0;
     /// Robot prior.
     double initial_x_m = 0, initial_y_m = 0, initial_theta_deg = 0;
     double initial_std_xy_m = 0, initial_std_theta_deg = 0;

@@ -28,6 +28,7 @@
 #include <stdexcept>
 #include <string>
 #include <unordered_map>
+#include <unordered_set>
 #include <vector>
 
 namespace dekf::backend
@@ -121,8 +122,24 @@ class EkfSlam
         Eigen::VectorXd nu;  ///< innovation z - z_hat
         Eigen::MatrixXd R;
     };
-    /// Joint EKF update with all measurements of a step.
+    /// Joint EKF update with all measurements of a step. Consider landmarks (below) are
+    /// updated through their correlations like any other state.
     void update(const std::vector<Measurement>& ms);
+
+    /// Consider landmarks (Schmidt): landmarks held in the state, with their full cross
+    /// covariance, whose own observations update them alone (considerUpdate). The robot and
+    /// the other landmarks carry their uncertainty into the update but never learn from it,
+    /// so the rest of the filter is what it would be without them. The individual filters of
+    /// dynamic landmarks are these (IndividualFilters.h).
+    void setConsider(Key k, bool consider);
+    bool isConsider(Key k) const { return consider_.count(k) > 0; }
+    size_t numConsider() const { return consider_.size(); }
+    /// Schmidt update of consider landmark k with its prediction p (from predict()) and
+    /// innovation nu: x_l += K_l nu, P_l. -= K_l (H P), K_l the landmark rows of P H^T S^-1;
+    /// every other row of x and P unchanged.
+    void considerUpdate(Key k, const Prediction& p, const Eigen::VectorXd& nu);
+    /// Cross covariance of the robot rows and landmark k, poseDim() x dim.
+    Eigen::MatrixXd robotLandmarkCov(Key k) const;
 
     /// Planar pose (x, y, theta) and its covariance (planar only: std::logic_error under se3,
     /// whose pose is robotPose()).
@@ -195,6 +212,7 @@ class EkfSlam
     mutable bool upper_valid_ = true;
     std::vector<Key> keys_;
     std::unordered_map<Key, size_t> slot_;
+    std::unordered_set<Key> consider_;
 };
 
 }  // namespace dekf::backend

@@ -1,9 +1,16 @@
 #pragma once
 /// \file IndividualFilters.h
-/// Individual filters (method.md section 2, second factor): one EKF per dynamic landmark over
-/// (robot | landmark). Approximation (DynamicEkfBackend.h): the robot part is overwritten from
-/// the main filter before each use and the robot-landmark cross covariance reset to zero, so
-/// an update refines the landmark only.
+/// Individual filters (method.md section 2, second factor): one filter per dynamic landmark
+/// over (robot | landmark), in consider (Schmidt) form. The landmark is held in the main
+/// filter's state as a consider landmark (EkfSlam::setConsider), with its full cross covariance
+/// to the robot and the static landmarks:
+/// - the robot's predictions and the static landmarks' updates move it through its
+///   correlations, as in one joint filter;
+/// - its own observations update it alone (EkfSlam::considerUpdate): the robot's and the map's
+///   uncertainty is carried into them but never reduced by them, so nothing about a dynamic
+///   landmark flows into the robot or the static map, and nothing the robot knows is counted
+///   twice.
+/// The record's (xf, Pf) is a copy of the filter's (robot | landmark) blocks (syncIndividual).
 
 #include <dekf/backend/BackendParams.h>
 #include <dekf/backend/LandmarkMap.h>
@@ -15,10 +22,12 @@ namespace dekf::backend
 {
 class ChangeDetector;
 
-/// Robot part of r's filter from the main filter; cross covariance zero.
+/// r's (xf, Pf) from the main filter: robot mean (se3: zero error) and covariance, the
+/// landmark's mean, covariance and cross covariance with the robot.
 void syncIndividual(LandmarkRecord& r, const EkfSlam& main, int dim);
-/// Starts r's filter at the landmark observed as z (inverse model from the main robot).
-void initIndividual(LandmarkRecord& r, const LandmarkMap& map, const core::LandmarkObservation& z,
+/// Starts (or restarts) r's filter at the landmark observed as z (inverse model from the main
+/// robot, with its cross covariances).
+void initIndividual(LandmarkRecord& r, LandmarkMap& map, const core::LandmarkObservation& z,
                     const core::Step& step);
 /// Individual-filter prediction of the observation: z_hat, H = [H_x H_l], S.
 void predictIndividual(const LandmarkRecord& r, const LandmarkMap& map, const core::Step& step,
@@ -39,6 +48,8 @@ class IndividualFilters
     void update(const ObservationList& dynamic, const core::Step& step, const StepAssociation& a,
                 LandmarkMap& map, ChangeDetector& detector, core::BackendStats& stats,
                 std::vector<core::LandmarkId>& assoc) const;
+    /// Copies every filter's blocks into its record (after the main filter changed).
+    void sync(LandmarkMap& map) const;
     /// dynamic_retire_steps > 0: filters of landmarks unseen for longer are retired (lost).
     void retire(const core::Step& step, LandmarkMap& map) const;
 

@@ -56,7 +56,7 @@ class LandmarkMap
     const LandmarkRecord& at(core::LandmarkId id) const { return records_.at(id); }
     EkfSlam::Key newKey() { return next_key_++; }
     core::LandmarkId newInternalId() { return next_internal_id_++; }
-    /// Landmarks with a filter (main filter plus individual ones).
+    /// Landmarks with a filter (main filter, static and individual ones).
     size_t filterLandmarks() const;
 
     /// Records a state change (an event); a repeated Ingoing is an event too (moved again).
@@ -70,6 +70,15 @@ class LandmarkMap
     /// Marginalises it out of the main filter, keeping its last estimate (and, for a static
     /// landmark, its old place).
     void removeFromMain(LandmarkRecord& r);
+    /// Starts (or restarts) r's individual filter at observation z: a consider landmark in the
+    /// main filter (IndividualFilters.h).
+    void startIndividual(LandmarkRecord& r, const core::LandmarkObservation& z,
+                         const core::Step& step);
+    /// r's individual filter becomes a static landmark of the main filter where it is now
+    /// (dynamic_rejoin_observations): the consider mark is dropped, nothing else changes.
+    void rejoin(LandmarkRecord& r, const core::Step& step);
+    /// Ends r's individual filter, keeping its last estimate (last_p, last_P).
+    void endIndividual(LandmarkRecord& r);
     /// A static landmark found moved (at z): what it becomes is the policy's.
     void declareIngoing(LandmarkRecord& r, const core::LandmarkObservation& z,
                         const core::Step& step);

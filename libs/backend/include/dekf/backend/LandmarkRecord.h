@@ -33,8 +33,12 @@ struct LandmarkRecord
     size_t last_seen = 0;
     bool ignored = false;  ///< policy ignore: no longer used
     bool lost = false;     ///< outgoing and not found again yet (no position)
-    /// Individual filter (policy dynamic): state (robot | landmark) and covariance.
+    /// Individual filter (policy dynamic): its landmark's key among the main filter's consider
+    /// landmarks (IndividualFilters.h), and a copy of its (robot | landmark) state and
+    /// covariance.
     bool has_filter = false;
+    EkfSlam::Key fkey = -1;
+    int settle = 0;  ///< consecutive observations its individual filter accepted
     Eigen::VectorXd xf;
     Eigen::MatrixXd Pf;
     Eigen::VectorXd last_p;  ///< last known position

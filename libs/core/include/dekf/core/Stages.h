@@ -115,6 +115,9 @@ struct BackendStats
     size_t main_covariance_side = 0;         ///< N(l_s) Dim(l) + Dim(x)
     size_t individual_covariance_side = 0;   ///< Dim(l) + Dim(x), one per dynamic landmark
     size_t traditional_covariance_side = 0;  ///< N(l_s + l_d) Dim(l) + Dim(x)
+    /// Rows of the covariance the main filter holds: the static part and the individual
+    /// filters' landmarks, kept there as consider rows (backend IndividualFilters.h).
+    size_t held_covariance_side = 0;
     size_t observations_used = 0;
     size_t observations_gated = 0;
     /// Cumulative counts for the per-step diagnostics (steps.csv): observations received,

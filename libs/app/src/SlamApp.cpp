@@ -268,7 +268,7 @@ core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>
         .set("dynamic_landmarks", r.stats.dynamic_landmarks)
         .set("main_covariance_side", r.stats.main_covariance_side)
         .set("individual_covariance_side", r.stats.individual_covariance_side)
-        .set("individual_filters", r.stats.dynamic_landmarks)
+        .set("individual_filters", r.stats.individual_filters)
         .set("traditional_covariance_side", r.stats.traditional_covariance_side)
         .set("held_covariance_side", r.stats.held_covariance_side);
     j.set("covariance_sizes", cov);

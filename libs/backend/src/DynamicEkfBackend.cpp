@@ -238,6 +238,7 @@ core::BackendStats DynamicEkfBackend::stats() const
     const size_t pd = static_cast<size_t>(map_.filter().poseDim());
     s.main_covariance_side = pd + s.static_landmarks * static_cast<size_t>(map_.dim());
     s.held_covariance_side = static_cast<size_t>(map_.filter().stateSize());
+    s.individual_filters = map_.filter().numConsider();
     s.full_pose = map_.filter().poseKind() == PoseKind::Se3;
     s.individual_covariance_side = pd + static_cast<size_t>(map_.dim());
     s.traditional_covariance_side =

@@ -118,6 +118,8 @@ struct BackendStats
     /// Rows of the covariance the main filter holds: the static part and the individual
     /// filters' landmarks, kept there as consider rows (backend IndividualFilters.h).
     size_t held_covariance_side = 0;
+    /// Individual filters held (dynamic landmarks with a position; lost ones have none).
+    size_t individual_filters = 0;
     size_t observations_used = 0;
     size_t observations_gated = 0;
     /// Cumulative counts for the per-step diagnostics (steps.csv): observations received,

@@ -14,10 +14,10 @@
 /// set (FieldOfViewEvidence, DepthImageEvidence), chosen per step from what it carries.
 ///
 /// Approximations (also in docs/backend.md):
-///  - An individual filter's robot part is overwritten each step with the main filter's robot
-///    mean and covariance, and its robot-landmark cross covariance is reset to zero. Its update
-///    therefore only refines the landmark; the robot part of that update is discarded, so a
-///    dynamic landmark never informs the robot pose or the static map.
+///  - An individual filter is a consider landmark of the main filter (IndividualFilters.h):
+///    its own observations refine it alone (Schmidt update), so a dynamic landmark never
+///    informs the robot pose or the static map, while its cross covariances stay those of one
+///    joint filter.
 ///  - Removing a landmark from the main filter (when it turns dynamic) is marginalisation:
 ///    what its earlier observations told about the robot and the other landmarks is kept.
 ///  - The state analysis needs `evidence_steps` consecutive steps of the same evidence (a gate

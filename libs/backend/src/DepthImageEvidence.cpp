@@ -127,13 +127,10 @@ void DepthImageEvidence::judgeMissing(core::LandmarkId id, LandmarkRecord& r,
     // Occlusion-aware expected set (docs/backend.md): only a landmark whose pixel now shows a
     // farther surface counts as strong evidence of its absence.
     const EkfSlam& main = map.filter();
-    const int dim = map.dim();
-    const Eigen::VectorXd l = r.key >= 0 ? main.landmarkMean(r.key)
-                              : r.parked ? r.last_p
-                                         : Eigen::VectorXd(r.xf.tail(dim));
-    const Eigen::MatrixXd Pl = r.key >= 0 ? main.landmarkCov(r.key)
-                               : r.parked ? r.last_P
-                                          : Eigen::MatrixXd(r.Pf.bottomRightCorner(dim, dim));
+    // In the filter (static, or an individual filter's consider landmark), or parked.
+    const EkfSlam::Key k = r.key >= 0 ? r.key : r.fkey;
+    const Eigen::VectorXd l = k >= 0 ? main.landmarkMean(k) : r.last_p;
+    const Eigen::MatrixXd Pl = k >= 0 ? main.landmarkCov(k) : r.last_P;
     const bool in_floor_band = map.onFloor(l, Pl, p_);
     Vec3 uvz;
     int ev = evidence(l, Pl, r.last_R, step, map, &uvz);

@@ -117,7 +117,7 @@ std::vector<LandmarkId> DescriptorAssociation::associate(
                 if (r.key >= 0)
                     lp[o] = main.landmarkMean(r.key), located[o] = 1;
                 else if (r.has_filter)
-                    lp[o] = r.xf.tail(map.dim()), located[o] = 1;
+                    lp[o] = main.landmarkMean(r.fkey), located[o] = 1;
                 else if (r.last_p.size() == map.dim())
                     lp[o] = r.last_p;
                 placed[o] = lp[o].size() > 0;

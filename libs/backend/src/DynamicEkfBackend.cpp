@@ -91,7 +91,6 @@ void DynamicEkfBackend::process(const core::Step& step)
             default:
                 break;
         }
-    individual_.sync(map_);  // the prediction moved the robot block and the cross covariances
     // se3: the floor is found in the map, not assumed at z = 0 (GroundPlane.h).
     if (pose_kind_ == PoseKind::Se3 && step.sensed) map_.updateGround(gates_[1], step.index);
     const size_t M = step.observations.size();
@@ -127,7 +126,6 @@ void DynamicEkfBackend::process(const core::Step& step)
     if (detector_.analyses() && params_.moved_object_search)
         moved_.search(step, a, assoc_, detector_.consensusConfirms(), obs, map_, vis);
     updateMainFilter(map_.filter(), accepted, stats_);
-    individual_.sync(map_);  // the update moved them through their correlations
 
     // Change detection, outgoing: landmarks expected in view (from the updated pose) but not
     // observed, while the pose is confirmed. Under naive there is no change detection; under
@@ -200,8 +198,8 @@ std::vector<core::LandmarkEstimate> DynamicEkfBackend::landmarks() const
         }
         else if (r.has_filter)
         {
-            p = r.xf.tail(dim);
-            P = r.Pf.bottomRightCorner(dim, dim);
+            p = main.landmarkMean(r.fkey);
+            P = main.landmarkCov(r.fkey);
         }
         else
         {

@@ -240,10 +240,10 @@ void EkfSlam::addLandmarks(const std::vector<NewLandmark>& lms, core::Observatio
     upper_valid_ = false;
     x_.conservativeResize(n + k);
     x_.tail(k) = l_all;
-    for (size_t a = 0; a < lms.size(); ++a)
+    for (const auto& lm : lms)
     {
-        slot_[lms[a].key] = keys_.size();
-        keys_.push_back(lms[a].key);
+        slot_[lm.key] = keys_.size();
+        keys_.push_back(lm.key);
     }
 }
 

@@ -37,7 +37,7 @@ void FieldOfViewEvidence::judgeMissing(core::LandmarkId, LandmarkRecord& r, cons
     const EkfSlam& main = map.filter();
     // Cheap test on the mean first: most of the map is far outside the sensor's view.
     {
-        const Eigen::VectorXd l = r.key >= 0 ? main.landmarkMean(r.key) : r.xf.tail(map.dim());
+        const Eigen::VectorXd l = main.landmarkMean(r.key >= 0 ? r.key : r.fkey);
         const Eigen::VectorXd z0 = main.observe(model, l, step.T_robot_sensor, nullptr, nullptr);
         core::SensorFieldOfView wide = step.fov;
         wide.max_range_m = kPretestRangeFactor * wide.max_range_m + kPretestRangeMarginM;
@@ -49,21 +49,9 @@ void FieldOfViewEvidence::judgeMissing(core::LandmarkId, LandmarkRecord& r, cons
             return;
         }
     }
-    Eigen::VectorXd z_hat;
-    Eigen::MatrixXd S;
-    if (r.key >= 0)
-    {
-        const auto p = main.predict(r.key, model, step.T_robot_sensor, r.last_R);
-        z_hat = p.z_hat;
-        S = p.S;
-    }
-    else
-    {
-        syncIndividual(r, main, map.dim());
-        Eigen::MatrixXd H;
-        predictIndividual(r, map, step, r.last_R, z_hat, H, S);
-    }
-    if (expectedVisible(model, z_hat, S, step.fov, p_.visibility))
+    // A static landmark, or an individual filter's consider landmark.
+    const auto p = main.predict(r.key >= 0 ? r.key : r.fkey, model, step.T_robot_sensor, r.last_R);
+    if (expectedVisible(model, p.z_hat, p.S, step.fov, p_.visibility))
     {
         if (++r.miss >= p_.outgoing_evidence_steps) map.declareOutgoing(r, step);
     }

@@ -10,7 +10,6 @@
 ///   uncertainty is carried into them but never reduced by them, so nothing about a dynamic
 ///   landmark flows into the robot or the static map, and nothing the robot knows is counted
 ///   twice.
-/// The record's (xf, Pf) is a copy of the filter's (robot | landmark) blocks (syncIndividual).
 
 #include <dekf/backend/BackendParams.h>
 #include <dekf/backend/LandmarkMap.h>
@@ -22,18 +21,10 @@ namespace dekf::backend
 {
 class ChangeDetector;
 
-/// r's (xf, Pf) from the main filter: robot mean (se3: zero error) and covariance, the
-/// landmark's mean, covariance and cross covariance with the robot.
-void syncIndividual(LandmarkRecord& r, const EkfSlam& main, int dim);
 /// Starts (or restarts) r's filter at the landmark observed as z (inverse model from the main
 /// robot, with its cross covariances).
 void initIndividual(LandmarkRecord& r, LandmarkMap& map, const core::LandmarkObservation& z,
                     const core::Step& step);
-/// Individual-filter prediction of the observation: z_hat, H = [H_x H_l], S.
-void predictIndividual(const LandmarkRecord& r, const LandmarkMap& map, const core::Step& step,
-                       const Eigen::MatrixXd& R, Eigen::VectorXd& z_hat, Eigen::MatrixXd& H,
-                       Eigen::MatrixXd& S);
-
 class IndividualFilters
 {
    public:
@@ -48,8 +39,6 @@ class IndividualFilters
     void update(const ObservationList& dynamic, const core::Step& step, const StepAssociation& a,
                 LandmarkMap& map, ChangeDetector& detector, core::BackendStats& stats,
                 std::vector<core::LandmarkId>& assoc) const;
-    /// Copies every filter's blocks into its record (after the main filter changed).
-    void sync(LandmarkMap& map) const;
     /// dynamic_retire_steps > 0: filters of landmarks unseen for longer are retired (lost).
     void retire(const core::Step& step, LandmarkMap& map) const;
 

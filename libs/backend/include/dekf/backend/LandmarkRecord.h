@@ -34,13 +34,11 @@ struct LandmarkRecord
     bool ignored = false;  ///< policy ignore: no longer used
     bool lost = false;     ///< outgoing and not found again yet (no position)
     /// Individual filter (policy dynamic): its landmark's key among the main filter's consider
-    /// landmarks (IndividualFilters.h), and a copy of its (robot | landmark) state and
-    /// covariance.
+    /// landmarks (IndividualFilters.h), -1 without one; the filter's state and covariance are
+    /// the main filter's rows for that key.
     bool has_filter = false;
     EkfSlam::Key fkey = -1;
-    int settle = 0;  ///< consecutive observations its individual filter accepted
-    Eigen::VectorXd xf;
-    Eigen::MatrixXd Pf;
+    int settle = 0;          ///< consecutive observations its individual filter accepted
     Eigen::VectorXd last_p;  ///< last known position
     Eigen::MatrixXd last_P;
     Eigen::MatrixXd last_R;  ///< last observation noise (for the expected-set test)

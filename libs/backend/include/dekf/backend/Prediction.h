@@ -1,8 +1,8 @@
 #pragma once
 /// \file Prediction.h
 /// Prediction phase (method.md section 2, eq. 8): the main filter's robot pose moved by the
-/// step's odometry, in order. The landmarks are static in the main filter; dynamic landmarks
-/// take the predicted robot when their individual filters are synchronised.
+/// step's odometry, in order. The landmarks are static in the main filter; dynamic landmarks,
+/// its consider rows, follow the robot through their cross covariances.
 
 #include <dekf/backend/EkfSlam.h>
 #include <dekf/core/Types.h>

@@ -17,3 +17,9 @@ if(OpenCV_rgbd_FOUND OR TARGET opencv_rgbd)
 else()
   message(STATUS "OpenCV contrib rgbd module not found: vo_candidates not built")
 endif()
+
+# Issue 14: consistency (NEES) of the frontend's motion against the robot's ground truth.
+add_executable(motion_consistency motion_consistency.cpp)
+target_link_libraries(motion_consistency PRIVATE dekf_frontend_rgbd dekf_backend)
+target_compile_definitions(motion_consistency PRIVATE DEKF_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+dekf_set_warnings(motion_consistency)

@@ -184,9 +184,18 @@ TEST(RgbdStudy, TwoScenesTwoPoliciesGiveOneRowPerRunAReportAndTheSameResultsTwic
         EXPECT_LE(dyn, gat + 1e-4) << "seed " << seed;
     }
     const std::string md = readFile(s.out + "/report.md");
-    for (const char* h : {"## Change detection per object", "## Change detection per event",
-                          "## dynamic vs gated", "| dynamic | 2 |", "| gated | 2 |"})
+    for (const char* h :
+         {"## Change detection per object", "## Change detection per event", "## dynamic vs gated",
+          "| dynamic | 2 |", "| gated | 2 |", "## Consistency", "## `dynamic` against each policy"})
         EXPECT_NE(md.find(h), std::string::npos) << h;
+    // Issue 14: every run has its robot NEES; the paired comparison is in the report.
+    for (const auto& r : rows)
+    {
+        ASSERT_TRUE(r.count("nees_mean"));
+        EXPECT_GT(std::stod(r.at("nees_mean")), 0.0) << "seed " << r.at("seed");
+    }
+    EXPECT_NE(js.find("\"other_minus_dynamic\""), std::string::npos);
+    EXPECT_NE(js.find("\"robot_nees\""), std::string::npos);
 
     // Same seeds again, jobs = 1 this time: the parallel order must not change any figure.
     const std::string b = dir("b");

@@ -13,3 +13,5 @@ dekf_add_test(test_phase_association SOURCES test_phase_association.cpp DEPS dek
 dekf_add_test(test_phase_change_detection SOURCES test_phase_change_detection.cpp DEPS dekf_backend LABEL unit)
 dekf_add_test(test_phase_map_management SOURCES test_phase_map_management.cpp DEPS dekf_backend LABEL unit)
 dekf_add_test(test_individual_filters SOURCES test_individual_filters.cpp DEPS dekf_backend LABEL unit)
+# Issue 14, item 6: correlated re-observations (observation_decorrelation_m) keep the robot consistent.
+dekf_add_test(test_correlated_observations SOURCES test_correlated_observations.cpp DEPS dekf_backend LABEL integration)

@@ -42,6 +42,13 @@ struct WorldConfig
     double desc_noise = 0.01;
     int desc_dim = 64;
     Eigen::Vector3d odo_sd{0.005, 0.005, 0.004};
+    /// Share of each observation's error variance that is correlated from step to step (the
+    /// rest is white): per landmark a first-order Gauss-Markov error in the sensor frame whose
+    /// correlation falls as exp(-d / correlation_length_m) with the camera travel d. The
+    /// observation's R stays the total variance. 0: white only (and the random stream of the
+    /// white-only world unchanged).
+    double correlated_share = 0.0;
+    double correlation_length_m = 0.5;
 };
 
 class RgbdWorld
@@ -57,7 +64,8 @@ class RgbdWorld
     std::vector<std::vector<int>> visible_log;
     std::vector<std::vector<int>> hidden_log;  ///< in the frustum and range, occluded
 
-    RgbdWorld(const WorldConfig& c, uint32_t seed) : cfg(c), rng_(seed)
+    RgbdWorld(const WorldConfig& c, uint32_t seed)
+        : cfg(c), rng_(seed), corr_rng_(seed ^ 0x5bd1e995u)
     {
         mrpt::math::CMatrixDouble33 R;
         // camera Z = robot X, camera X = -robot Y, camera Y = -robot Z
@@ -91,6 +99,9 @@ class RgbdWorld
         boxes.push_back({{-1.2, 3.6, 0}, {-0.8, 4.0, 0.4}});
         for (int i = 0; i < 5; ++i) add({-1.15 + 0.3 * u(rng_), 3.6, 0.05 + 0.3 * u(rng_)}, b_);
         x_true = {cfg.radius_m, 0, M_PI / 2};
+        if (cfg.correlated_share > 0)
+            for (size_t j = 0; j < lms.size(); ++j)
+                corr_.emplace_back(n_(corr_rng_), n_(corr_rng_), n_(corr_rng_));
     }
 
     int objectA() const { return a_; }
@@ -135,6 +146,13 @@ class RgbdWorld
             const double dth = cfg.step_m / cfg.radius_m;
             const Eigen::Vector3d u(2 * cfg.radius_m * std::sin(dth / 2), 0, dth);
             x_true = backend::composePose(x_true, u);
+            if (cfg.correlated_share > 0)
+            {
+                const double rho = std::exp(-cfg.step_m / cfg.correlation_length_m);
+                const double w = std::sqrt(1 - rho * rho);
+                for (auto& b : corr_)
+                    b = rho * b + w * Eigen::Vector3d(n_(corr_rng_), n_(corr_rng_), n_(corr_rng_));
+            }
             core::Motion m;
             m.delta = u + Eigen::Vector3d(cfg.odo_sd[0] * n_(rng_), cfg.odo_sd[1] * n_(rng_),
                                           cfg.odo_sd[2] * n_(rng_));
@@ -168,6 +186,13 @@ class RgbdWorld
             const double sxy = 0.002 + 0.002 * pc.z(), sz = 0.003 + 0.003 * pc.z() * pc.z();
             core::LandmarkObservation o;
             o.z = pc + Eigen::Vector3d(sxy * n_(rng_), sxy * n_(rng_), sz * n_(rng_));
+            if (cfg.correlated_share > 0)
+            {
+                // Same total variance: white share sqrt(1 - c), correlated share sqrt(c).
+                const double c = cfg.correlated_share;
+                o.z = pc + std::sqrt(1 - c) * (o.z - pc) +
+                      std::sqrt(c) * corr_[j].cwiseProduct(Eigen::Vector3d(sxy, sxy, sz));
+            }
             o.R = Eigen::Vector3d(sxy * sxy, sxy * sxy, sz * sz).asDiagonal();
             size_t dj = j;
             if (cfg.wrong_desc_prob > 0 && u(rng_) < cfg.wrong_desc_prob)
@@ -279,6 +304,8 @@ class RgbdWorld
 
     std::mt19937 rng_;
     std::normal_distribution<double> n_{0, 1};
+    std::mt19937 corr_rng_;              ///< the correlated errors' own stream
+    std::vector<Eigen::Vector3d> corr_;  ///< per landmark, standard normal (correlated_share)
     int a_ = -1, b_ = -1;
 };
 

@@ -66,7 +66,10 @@ struct Pooled
     ObjectDetectionCounts in_obj, out_obj;
     size_t false_dynamic = 0, runs = 0, failed = 0, ate_over_limit = 0;
     double ate_max = std::numeric_limits<double>::quiet_NaN();
-    std::vector<double> ate, lm, cont, fdo;
+    std::vector<double> ate, lm, cont, fdo, nees;
+    double dyn_nees_sum = 0;
+    size_t dyn_n = 0;
+    int pose_dim = 3;
     void add(const RgbdStudyRow& r, double ate_limit)
     {
         if (!r.ok)
@@ -104,6 +107,10 @@ struct Pooled
         }
         if (std::isfinite(f.landmark_error_mean_m)) lm.push_back(f.landmark_error_mean_m);
         if (std::isfinite(f.map_contamination)) cont.push_back(f.map_contamination);
+        if (std::isfinite(f.nees_mean)) nees.push_back(f.nees_mean);
+        dyn_nees_sum += f.dynamic_nees_sum;
+        dyn_n += f.dynamic_evaluated;
+        pose_dim = f.pose_dim;
     }
 };
 
@@ -383,7 +390,8 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
            "ingoing_objects_declared,ingoing_objects_declared_wrong,ingoing_object_precision,"
            "ingoing_object_recall,outgoing_objects_expected,outgoing_objects_found,"
            "outgoing_objects_declared,outgoing_objects_declared_wrong,outgoing_object_precision,"
-           "outgoing_object_recall,false_dynamic_objects,runtime_s,fps,status,error\n";
+           "outgoing_object_recall,false_dynamic_objects,runtime_s,fps,status,error,nees_mean,"
+           "dynamic_evaluated,dynamic_nees_mean\n";
     for (const auto& r : rows)
     {
         const auto& f = r.fig;
@@ -400,10 +408,13 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
                     << c->declared_wrong << "," << num(c->precision(), 4) << ","
                     << num(c->recall(), 4);
             csv << "," << f.false_dynamic_objects << "," << num(f.runtime_s, 3) << ","
-                << num(f.fps, 2) << ",ok,\n";
+                << num(f.fps, 2) << ",ok,," << num(f.nees_mean) << "," << f.dynamic_evaluated << ","
+                << num(f.dynamic_evaluated ? f.dynamic_nees_sum / double(f.dynamic_evaluated)
+                                           : std::numeric_limits<double>::quiet_NaN())
+                << "\n";
         }
         else
-            csv << std::string(31, ',') << "error," << csvQuote(r.error) << "\n";
+            csv << std::string(31, ',') << "error," << csvQuote(r.error) << ",,,\n";
     }
     core::writeFileAtomic(out_dir + "/results.csv", csv.str());
 
@@ -475,6 +486,31 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
            << pr(q.in.correct, q.in.correct + q.in.wrong) << " | " << pr(q.in.found, q.in.expected)
            << " |\n";
     }
+    // Consistency: the robot's NEES (mean over the steps of each run, then over the runs) and
+    // the dynamic landmarks' at the end, pooled, against the 95 % chi-square band of a mean of N
+    // independent NEES (N runs, N landmarks). A run's mean over its steps varies less than one
+    // NEES does, so the robot band is the wider, conservative one.
+    md << "\n## Consistency\n\n"
+       << "Robot NEES: mean over the steps of each run, then over the runs (pose dimension d); "
+          "band: chi-square(N d) / N over the N runs. Dynamic landmarks: NEES (3 dof) at the "
+          "end, pooled over the runs; band chi-square(3 N) / N over its N landmarks.\n\n"
+       << "| policy | robot NEES | runs | band | dynamic landmarks | dynamic NEES | band |\n"
+       << "|---|---|---:|---|---:|---|---|\n";
+    auto band = [](size_t n, int d)
+    {
+        if (!n) return std::string("-");
+        const double dof = static_cast<double>(n) * d, nn = static_cast<double>(n);
+        return fmt(core::chi2Quantile(0.025, dof) / nn, 2) + " - " +
+               fmt(core::chi2Quantile(0.975, dof) / nn, 2);
+    };
+    for (const auto& pol : sp.policies)
+    {
+        const auto& q = pooled[pol];
+        md << "| " << pol << " | " << meanCi(core::sampleStats(q.nees), 2) << " | " << q.nees.size()
+           << " | " << band(q.nees.size(), q.pose_dim) << " | " << q.dyn_n << " | "
+           << (q.dyn_n ? fmt(q.dyn_nees_sum / static_cast<double>(q.dyn_n), 2) : std::string("-"))
+           << " | " << band(q.dyn_n, 3) << " |\n";
+    }
     for (const auto& pol : sp.policies)
     {
         const auto& q = pooled[pol];
@@ -491,7 +527,13 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
             .set("ingoing_objects", objectsJson(q.in_obj))
             .set("outgoing_objects", objectsJson(q.out_obj))
             .set("false_dynamic_objects", q.false_dynamic)
-            .set("false_dynamic_objects_per_scene", statsJson(core::sampleStats(q.fdo)));
+            .set("false_dynamic_objects_per_scene", statsJson(core::sampleStats(q.fdo)))
+            .set("robot_nees", statsJson(core::sampleStats(q.nees)))
+            .set("dynamic_landmarks_evaluated", q.dyn_n);
+        if (q.dyn_n)
+            o.set("dynamic_landmark_nees_mean", q.dyn_nees_sum / static_cast<double>(q.dyn_n));
+        else
+            o.setNull("dynamic_landmark_nees_mean");
         jp.set(pol, o);
     }
     js.set("policies", jp);
@@ -527,6 +569,59 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
         core::JsonObject dg;
         dg.set("ate_rmse_m", statsJson(sa)).set("map_contamination", statsJson(sc));
         js.set("dynamic_minus_gated", dg);
+    }
+    // Issue 14, item 5: dynamic against every other policy, paired per seed (other - dynamic).
+    if (std::find(sp.policies.begin(), sp.policies.end(), "dynamic") != sp.policies.end() && P > 1)
+    {
+        md << "\n## `dynamic` against each policy\n\n"
+           << "Mean of the per-seed paired difference other - dynamic (positive: `dynamic` has "
+              "the lower value) with its 95 % interval (Student t); the verdict is `better` or "
+              "`worse` when the interval excludes zero, else `same`.\n\n"
+           << "| against | scenes | ATE diff [m] | verdict | landmark error diff [m] | verdict | "
+              "map contamination diff | verdict |\n|---|---:|---|---|---|---|---|---|\n";
+        core::JsonObject dj;
+        for (size_t q = 0; q < P; ++q)
+        {
+            const std::string& pol = sp.policies[q];
+            if (pol == "dynamic") continue;
+            auto paired = [&](auto f, std::vector<double>& d)
+            {
+                for (size_t i = 0; i < S; ++i)
+                {
+                    const RgbdStudyRow *a = nullptr, *b = nullptr;
+                    for (size_t k = 0; k < P; ++k)
+                    {
+                        const auto& r = rows[i * P + k];
+                        if (r.policy == "dynamic") a = &r;
+                        if (r.policy == pol) b = &r;
+                    }
+                    if (!a || !b || !a->ok || !b->ok) continue;
+                    const double x = f(a->fig), y = f(b->fig);
+                    if (std::isfinite(x) && std::isfinite(y)) d.push_back(y - x);
+                }
+                return core::sampleStats(d);
+            };
+            auto verdict = [](const core::SampleStats& d)
+            {
+                return d.n < 2               ? "n/a"
+                       : d.mean - d.ci95 > 0 ? "better"
+                       : d.mean + d.ci95 < 0 ? "worse"
+                                             : "same";
+            };
+            std::vector<double> v1, v2, v3;
+            const auto da = paired([](const RunFigures& f) { return f.ate_rmse_m; }, v1);
+            const auto dl = paired([](const RunFigures& f) { return f.landmark_error_mean_m; }, v2);
+            const auto dc = paired([](const RunFigures& f) { return f.map_contamination; }, v3);
+            md << "| " << pol << " | " << da.n << " | " << meanCi(da) << " | " << verdict(da)
+               << " | " << meanCi(dl) << " | " << verdict(dl) << " | " << meanCi(dc, 5) << " | "
+               << verdict(dc) << " |\n";
+            core::JsonObject o;
+            o.set("ate_rmse_m", statsJson(da))
+                .set("landmark_error_mean_m", statsJson(dl))
+                .set("map_contamination", statsJson(dc));
+            dj.set(pol, o);
+        }
+        js.set("other_minus_dynamic", dj);
     }
     if (failed)
     {

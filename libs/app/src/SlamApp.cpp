@@ -441,14 +441,15 @@ std::vector<std::string> writePlots(const std::string& dir, const RunResult& r,
     const double t0 = r.steps.front().t;
     {
         std::ostringstream d;
-        d << "# time_s robot_position_error_m landmarks\n";
+        d << "# time_s robot_position_error_m landmarks robot_nees\n";
         char b[128];
         for (size_t i = 0; i < r.steps.size(); ++i)
         {
             const double e =
                 i < ev.robot_error_per_step.size() ? ev.robot_error_per_step[i] : std::nan("");
-            std::snprintf(b, sizeof(b), "%.6f %.6g %zu\n", r.steps[i].t - t0, e,
-                          i < r.landmark_count.size() ? r.landmark_count[i] : size_t{0});
+            const double nees = i < ev.nees_per_step.size() ? ev.nees_per_step[i] : std::nan("");
+            std::snprintf(b, sizeof(b), "%.6f %.6g %zu %.6g\n", r.steps[i].t - t0, e,
+                          i < r.landmark_count.size() ? r.landmark_count[i] : size_t{0}, nees);
             d << b;
         }
         core::writeFileAtomic(dir + "/plot_error.dat", d.str());
@@ -831,7 +832,11 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
         fig.outgoing_recall = ev->outgoing.recall();
         fig.ingoing = ev->ingoing;
         fig.outgoing = ev->outgoing;
+        fig.nees_mean = ev->nees_mean;
+        fig.dynamic_nees_sum = ev->dynamic_nees_sum;
+        fig.dynamic_evaluated = ev->dynamic_evaluated;
     }
+    fig.pose_dim = !res.steps.empty() && res.steps.back().robot.full ? 6 : 3;
     fig.runtime_s = res.runtime_s;
     if (!quiet)
     {

@@ -63,6 +63,7 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
     DEKF_LOAD(cfg, section, *this, descriptor_new_view_distance);
     DEKF_LOAD(cfg, section, *this, ingoing_agreement_m);
     DEKF_LOAD(cfg, section, *this, guided_radius_m);
+    DEKF_LOAD(cfg, section, *this, observation_decorrelation_m);
     DEKF_LOAD(cfg, section, *this, ingoing_min_group);
     DEKF_LOAD(cfg, section, *this, refound_evidence_steps);
     DEKF_LOAD(cfg, section, *this, refound_min_group);
@@ -121,6 +122,8 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
         cfg.fail(section, "ingoing_group_window_steps", "violates ingoing_group_window_steps >= 0");
     core::checkNonNegative(cfg, section, "static_floor_band_m", static_floor_band_m);
     core::checkNonNegative(cfg, section, "guided_radius_m", guided_radius_m);
+    core::checkNonNegative(cfg, section, "observation_decorrelation_m",
+                           observation_decorrelation_m);
     if (!(ingoing_agreement_m > 0))
         cfg.fail(section, "ingoing_agreement_m", "violates ingoing_agreement_m > 0");
     for (const auto& [key, v] :

@@ -1,5 +1,6 @@
 #include <dekf/backend/ChangeDetection.h>
 #include <dekf/backend/IndividualFilters.h>
+#include <dekf/backend/MainUpdate.h>
 
 #include <Eigen/Cholesky>
 #include <string>
@@ -50,7 +51,17 @@ bool IndividualFilters::updateOne(LandmarkRecord& r, const core::LandmarkObserva
         return false;
     }
     r.mismatch = 0;
-    main.considerUpdate(r.fkey, pred, nu);
+    // Correlated re-observations, as for the main filter's landmarks (MainUpdate.h).
+    const Eigen::Vector3d sp = sensorPoint(map.model(), pred.z_hat);
+    const double f =
+        decorrelationFactor(p_.observation_decorrelation_m, sp, r.has_update_point, r.update_point);
+    r.update_point = sp;
+    r.has_update_point = true;
+    if (f == 1.0)
+        main.considerUpdate(r.fkey, pred, nu);
+    else
+        main.considerUpdate(r.fkey, main.predict(r.fkey, map.model(), step.T_robot_sensor, f * z.R),
+                            nu);
     return true;
 }
 

@@ -1,6 +1,7 @@
 #include <dekf/backend/ChangeDetection.h>
 #include <dekf/backend/IndividualFilters.h>
 #include <dekf/backend/LandmarkMap.h>
+#include <dekf/backend/MainUpdate.h>
 
 #include <Eigen/Cholesky>
 #include <cmath>
@@ -86,6 +87,8 @@ void LandmarkMap::startIndividual(LandmarkRecord& r, const core::LandmarkObserva
     r.fkey = next_key_++;
     main_.addLandmark(r.fkey, model_, z.z, z.R, step.T_robot_sensor);
     main_.setConsider(r.fkey, true);
+    r.update_point = sensorPoint(model_, z.z);
+    r.has_update_point = true;
     r.has_filter = true;
     r.lost = false;
 }
@@ -126,6 +129,8 @@ void LandmarkMap::addToMain(LandmarkRecord& r, const core::LandmarkObservation& 
     endIndividual(r);
     r.key = next_key_++;
     main_.addLandmark(r.key, model_, z.z, z.R, step.T_robot_sensor);
+    r.update_point = sensorPoint(model_, z.z);
+    r.has_update_point = true;
     r.cls = LandmarkClass::Static;
     r.lost = false;
 }

@@ -2,8 +2,27 @@
 
 #include <Eigen/Cholesky>
 
+#include <algorithm>
+#include <cmath>
+
 namespace dekf::backend
 {
+Eigen::Vector3d sensorPoint(core::ObservationModel m, const Eigen::VectorXd& z_hat)
+{
+    if (m == core::ObservationModel::RangeBearing2D)
+        return {z_hat[0] * std::cos(z_hat[1]), z_hat[0] * std::sin(z_hat[1]), 0.0};
+    return z_hat.head<3>();
+}
+
+double decorrelationFactor(double decorrelation_m, const Eigen::Vector3d& now, bool has_last,
+                           const Eigen::Vector3d& last)
+{
+    if (!(decorrelation_m > 0) || !has_last) return 1.0;
+    const double d = (now - last).norm();
+    if (d >= decorrelation_m) return 1.0;
+    return std::min(kMaxDecorrelationInflation, decorrelation_m / std::max(d, 1e-12));
+}
+
 StaticGate gateStatics(const core::Step& step, std::vector<StaticObservation>& statics,
                        const LandmarkMap& map, const InnovationGates& gates)
 {
@@ -46,7 +65,15 @@ std::vector<EkfSlam::Measurement> acceptStatics(const core::Step& step, const St
         vis.confirmed(r);
         if (z.size_px > 0 && z.z.size() == 3) r.size_depth = z.size_px * z.z[2];
         if (a.by_descriptor && !z.descriptor.empty()) learnDescriptor(r, z.descriptor, p);
-        accepted.push_back(EkfSlam::Measurement{std::move(so.pred), std::move(so.nu), z.R});
+        // Correlated re-observations (observation_decorrelation_m): the view's change since
+        // the landmark's last accepted update decides how much of an observation is new.
+        const Eigen::Vector3d sp = sensorPoint(map.model(), so.pred.z_hat);
+        const double f = decorrelationFactor(p.observation_decorrelation_m, sp, r.has_update_point,
+                                             r.update_point);
+        r.update_point = sp;
+        r.has_update_point = true;
+        accepted.push_back(EkfSlam::Measurement{std::move(so.pred), std::move(so.nu),
+                                                f == 1.0 ? z.R : Eigen::MatrixXd(f * z.R)});
         if (r.state != core::LandmarkState::Existing)
             map.setState(r, core::LandmarkState::Existing, step);
     }

@@ -1,5 +1,7 @@
 #include <dekf/backend/MapManagement.h>
 
+#include <dekf/backend/MainUpdate.h>
+
 #include <algorithm>
 #include <cmath>
 #include <map>
@@ -156,6 +158,9 @@ void MapManager::createNew(const ObservationList& fresh, const core::Step& step,
         r.first_step = step.index;
         r.last_seen = step.index;
         r.last_R = z.R;
+        // The creating observation counts as its first update (observation_decorrelation_m).
+        r.update_point = sensorPoint(map.model(), z.z);
+        r.has_update_point = true;
         if (z.size_px > 0 && z.z.size() == 3) r.size_depth = z.size_px * z.z[2];
         r.key = map.newKey();
         r.cls = LandmarkClass::Static;

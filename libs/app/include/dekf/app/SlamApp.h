@@ -119,6 +119,12 @@ struct RunFigures
     double ingoing_recall = std::numeric_limits<double>::quiet_NaN();
     double outgoing_precision = std::numeric_limits<double>::quiet_NaN();
     double outgoing_recall = std::numeric_limits<double>::quiet_NaN();
+    /// Mean robot NEES over the steps (pose dimension) and the dynamic landmarks' mean NEES at
+    /// the end with their count (summary.json nees_mean, dynamic_landmark_nees_mean).
+    double nees_mean = std::numeric_limits<double>::quiet_NaN();
+    double dynamic_nees_sum = 0;
+    size_t dynamic_evaluated = 0;
+    int pose_dim = 3;
     double runtime_s = 0;  ///< pipeline time (summary.json runtime_s)
     /// Per-event counts (zero without ground truth).
     DetectionCounts ingoing, outgoing;

@@ -95,6 +95,16 @@ struct BackendParams
     /// Ingoing / re-found evidence counts only while the gate-failing observations agree with
     /// each other: world positions within this distance of the running mean, metres.
     double ingoing_agreement_m = 0.15;
+    /// Correlated re-observations: the error of a landmark's observation (the keypoint's
+    /// position on its texture, the depth quantisation) stays nearly the same while the view of
+    /// it barely changes, so two observations from almost the same place are not two
+    /// independent ones. An accepted observation's noise is inflated by
+    /// observation_decorrelation_m / d (at most kMaxDecorrelationInflation, never below 1),
+    /// where d is how far its predicted position in the sensor frame has moved since the
+    /// landmark's last accepted update (metres; range-bearing in Cartesian form). The information
+    /// per metre of viewpoint change is then bounded and does not grow with the frame rate.
+    /// 0: off (each observation independent).
+    double observation_decorrelation_m = 0.0;
     /// Descriptor association, guided stage: an observation whose world point lies within this
     /// distance of a located landmark (static or dynamic) whose descriptor is within
     /// descriptor_max_distance is that landmark's (the closest descriptor among those near);

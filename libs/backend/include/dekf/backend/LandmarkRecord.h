@@ -65,6 +65,10 @@ struct LandmarkRecord
     /// place is still checked for outgoing evidence.
     bool parked = false;
     Eigen::VectorXd ev_p;  ///< running mean of the gate-failing observations (world)
+    /// Predicted sensor-frame point of its last accepted main-filter update
+    /// (observation_decorrelation_m).
+    bool has_update_point = false;
+    Eigen::Vector3d update_point = Eigen::Vector3d::Zero();
 };
 
 /// L2 distance of descriptor `d` to the nearest of the landmark's kept views (infinity when

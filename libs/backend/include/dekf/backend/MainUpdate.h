@@ -14,6 +14,20 @@
 
 namespace dekf::backend
 {
+/// Largest noise inflation of a re-observation (observation_decorrelation_m): a landmark seen
+/// from a standing robot still counts, as one observation per this many frames.
+constexpr double kMaxDecorrelationInflation = 20.0;
+
+/// A predicted observation as a point in the sensor frame (range-bearing in Cartesian form):
+/// what the viewpoint change of observation_decorrelation_m is measured on.
+Eigen::Vector3d sensorPoint(core::ObservationModel m, const Eigen::VectorXd& z_hat);
+
+/// Noise inflation of an observation whose predicted sensor-frame point is `now`, when the
+/// landmark's last accepted update had it at `last` (observation_decorrelation_m). 1 when
+/// `decorrelation_m` is 0 or there was no earlier update.
+double decorrelationFactor(double decorrelation_m, const Eigen::Vector3d& now, bool has_last,
+                           const Eigen::Vector3d& last);
+
 /// Innovations (into `statics`) and the gate: pass, all active, n_pass.
 StaticGate gateStatics(const core::Step& step, std::vector<StaticObservation>& statics,
                        const LandmarkMap& map, const InnovationGates& gates);

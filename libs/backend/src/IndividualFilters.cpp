@@ -52,11 +52,8 @@ bool IndividualFilters::updateOne(LandmarkRecord& r, const core::LandmarkObserva
     }
     r.mismatch = 0;
     // Correlated re-observations, as for the main filter's landmarks (MainUpdate.h).
-    const Eigen::Vector3d sp = sensorPoint(map.model(), pred.z_hat);
     const double f =
-        decorrelationFactor(p_.observation_decorrelation_m, sp, r.has_update_point, r.update_point);
-    r.update_point = sp;
-    r.has_update_point = true;
+        takeDecorrelationFactor(r, map.model(), pred.z_hat, p_.observation_decorrelation_m);
     if (f == 1.0)
         main.considerUpdate(r.fkey, pred, nu);
     else

@@ -87,8 +87,7 @@ void LandmarkMap::startIndividual(LandmarkRecord& r, const core::LandmarkObserva
     r.fkey = next_key_++;
     main_.addLandmark(r.fkey, model_, z.z, z.R, step.T_robot_sensor);
     main_.setConsider(r.fkey, true);
-    r.update_point = sensorPoint(model_, z.z);
-    r.has_update_point = true;
+    setUpdatePoint(r, model_, z.z);
     r.has_filter = true;
     r.lost = false;
 }
@@ -129,8 +128,7 @@ void LandmarkMap::addToMain(LandmarkRecord& r, const core::LandmarkObservation& 
     endIndividual(r);
     r.key = next_key_++;
     main_.addLandmark(r.key, model_, z.z, z.R, step.T_robot_sensor);
-    r.update_point = sensorPoint(model_, z.z);
-    r.has_update_point = true;
+    setUpdatePoint(r, model_, z.z);
     r.cls = LandmarkClass::Static;
     r.lost = false;
 }

@@ -23,6 +23,22 @@ double decorrelationFactor(double decorrelation_m, const Eigen::Vector3d& now, b
     return std::min(kMaxDecorrelationInflation, decorrelation_m / std::max(d, 1e-12));
 }
 
+double takeDecorrelationFactor(LandmarkRecord& r, core::ObservationModel m,
+                               const Eigen::VectorXd& z_hat, double decorrelation_m)
+{
+    const Eigen::Vector3d sp = sensorPoint(m, z_hat);
+    const double f = decorrelationFactor(decorrelation_m, sp, r.has_update_point, r.update_point);
+    r.update_point = sp;
+    r.has_update_point = true;
+    return f;
+}
+
+void setUpdatePoint(LandmarkRecord& r, core::ObservationModel m, const Eigen::VectorXd& z)
+{
+    r.update_point = sensorPoint(m, z);
+    r.has_update_point = true;
+}
+
 StaticGate gateStatics(const core::Step& step, std::vector<StaticObservation>& statics,
                        const LandmarkMap& map, const InnovationGates& gates)
 {
@@ -67,11 +83,8 @@ std::vector<EkfSlam::Measurement> acceptStatics(const core::Step& step, const St
         if (a.by_descriptor && !z.descriptor.empty()) learnDescriptor(r, z.descriptor, p);
         // Correlated re-observations (observation_decorrelation_m): the view's change since
         // the landmark's last accepted update decides how much of an observation is new.
-        const Eigen::Vector3d sp = sensorPoint(map.model(), so.pred.z_hat);
-        const double f = decorrelationFactor(p.observation_decorrelation_m, sp, r.has_update_point,
-                                             r.update_point);
-        r.update_point = sp;
-        r.has_update_point = true;
+        const double f =
+            takeDecorrelationFactor(r, map.model(), so.pred.z_hat, p.observation_decorrelation_m);
         accepted.push_back(EkfSlam::Measurement{std::move(so.pred), std::move(so.nu),
                                                 f == 1.0 ? z.R : Eigen::MatrixXd(f * z.R)});
         if (r.state != core::LandmarkState::Existing)

@@ -159,8 +159,7 @@ void MapManager::createNew(const ObservationList& fresh, const core::Step& step,
         r.last_seen = step.index;
         r.last_R = z.R;
         // The creating observation counts as its first update (observation_decorrelation_m).
-        r.update_point = sensorPoint(map.model(), z.z);
-        r.has_update_point = true;
+        setUpdatePoint(r, map.model(), z.z);
         if (z.size_px > 0 && z.z.size() == 3) r.size_depth = z.size_px * z.z[2];
         r.key = map.newKey();
         r.cls = LandmarkClass::Static;

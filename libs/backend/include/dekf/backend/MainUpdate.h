@@ -28,6 +28,13 @@ Eigen::Vector3d sensorPoint(core::ObservationModel m, const Eigen::VectorXd& z_h
 double decorrelationFactor(double decorrelation_m, const Eigen::Vector3d& now, bool has_last,
                            const Eigen::Vector3d& last);
 
+/// An accepted observation of `r` with predicted observation `z_hat`: its decorrelation factor
+/// against r's last update point, which then moves to it.
+double takeDecorrelationFactor(LandmarkRecord& r, core::ObservationModel m,
+                               const Eigen::VectorXd& z_hat, double decorrelation_m);
+/// Observation `z` creates (or re-creates) `r`'s estimate: it is r's first update point.
+void setUpdatePoint(LandmarkRecord& r, core::ObservationModel m, const Eigen::VectorXd& z);
+
 /// Innovations (into `statics`) and the gate: pass, all active, n_pass.
 StaticGate gateStatics(const core::Step& step, std::vector<StaticObservation>& statics,
                        const LandmarkMap& map, const InnovationGates& gates);

@@ -1,5 +1,6 @@
 dekf_add_library(dekf_core
   SOURCES
+    src/AllocationLimit.cpp
     src/Config.cpp
     src/CommandLine.cpp
     src/Json.cpp
@@ -9,6 +10,7 @@ dekf_add_library(dekf_core
     src/Trajectory.cpp
     src/GroundTruth.cpp
     src/Gnuplot.cpp
+    src/Interrupt.cpp
     src/SO3.cpp
   DEPS
     mrpt::config mrpt::system mrpt::poses Eigen3::Eigen

@@ -1,11 +1,12 @@
 # Frontend stage: rawlog ingestion (range-bearing landmarks; RGB-D in features.cmake).
+find_package(ZLIB REQUIRED)  # the rawlog reader reads gz and plain files through zlib
 dekf_add_library(dekf_frontend
   SOURCES
     src/RawlogReader.cpp
     src/Odometry.cpp
     src/RangeBearingFrontend.cpp
   DEPS
-    dekf_core mrpt::obs mrpt::io mrpt::serialization
+    dekf_core mrpt::obs mrpt::io mrpt::serialization ZLIB::ZLIB
 )
 
 # Visual features (SURF and OpenCV detectors, depth processing): see features.cmake.

@@ -300,13 +300,21 @@ TEST(DekfSlam, BadCommandLineAndUnwritableOutput)
     EXPECT_NE(r.out.find("Usage: dekf-slam"), std::string::npos);
 }
 
-TEST(DekfSlam, TruncatedRawlogFailsNamingTheRecordAndKeepsOutputsValid)
+namespace
+{
+/// An uncompressed copy of smallRawlog() (MRPT reads plain and gz rawlogs) in `d`.
+std::string plainCopy(const std::string& d)
+{
+    const std::string plain = d + "/plain.rawlog";
+    EXPECT_EQ(std::system(("gzip -dc < " + smallRawlog() + " > " + plain).c_str()), 0);
+    return plain;
+}
+}  // namespace
+
+TEST(DekfSlam, TruncatedRawlogUnderStrictFailsNamingTheRecordAndKeepsOutputsValid)
 {
     const std::string d = dir("truncated");
-    // Uncompressed copy (MRPT reads plain and gz rawlogs), cut in the middle of a record.
-    const std::string plain = d + "/plain.rawlog";
-    ASSERT_EQ(std::system(("gzip -dc < " + smallRawlog() + " > " + plain).c_str()), 0);
-    const std::string bytes = readFile(plain);
+    const std::string bytes = readFile(plainCopy(d));
     ASSERT_GT(bytes.size(), 10000u);
     {
         std::ofstream f(d + "/cut.rawlog", std::ios::binary);
@@ -319,16 +327,99 @@ TEST(DekfSlam, TruncatedRawlogFailsNamingTheRecordAndKeepsOutputsValid)
         f << "{\"previous\": true}\n";
     }
     const auto r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + d +
-                      "/cut.rawlog --out " + out + " --quiet");
-    EXPECT_NE(r.code, 0);
+                      "/cut.rawlog --out " + out + " --quiet --strict");
+    EXPECT_EQ(r.code, 1);
     EXPECT_NE(r.out.find("cut.rawlog record "), std::string::npos) << r.out;
     EXPECT_NE(r.out.find("truncated"), std::string::npos) << r.out;
     EXPECT_EQ(readFile(out + "/summary.json"), "{\"previous\": true}\n");  // untouched
     // The plain (uncut) copy runs.
-    EXPECT_EQ(sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + plain +
-                 " --out " + d + "/ok --quiet")
+    EXPECT_EQ(sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + d +
+                 "/plain.rawlog --out " + d + "/ok --quiet --strict")
                   .code,
               0);
+}
+
+// Issue 15, item 1: without --strict a cut recording keeps every frame before the cut.
+TEST(DekfSlam, TruncatedRawlogKeepsTheFramesBeforeTheCutAndExitsWith3)
+{
+    const std::string d = dir("truncated_partial");
+    const std::string plain = plainCopy(d);
+    const std::string bytes = readFile(plain);
+    // Cut 9 bytes into the sensory frame closest to the middle: the frames before are whole.
+    const std::string sf =
+        std::string(1, static_cast<char>(0x80 | 24)) + "mrpt::obs::CSensoryFrame";
+    const size_t at = bytes.find(sf, bytes.size() / 2);
+    ASSERT_NE(at, std::string::npos);
+    {
+        std::ofstream f(d + "/cut.rawlog", std::ios::binary);
+        f.write(bytes.data(), static_cast<std::streamsize>(at + 9));
+    }
+    const auto whole = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " +
+                          plain + " --out " + d + "/whole --quiet");
+    ASSERT_EQ(whole.code, 0) << whole.out;
+    const std::string out = d + "/out";
+    const auto r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + d +
+                      "/cut.rawlog --out " + out + " --quiet");
+    EXPECT_EQ(r.code, 3) << r.out;
+    // Said on the terminal, even under --quiet: file, record, byte offset, what.
+    EXPECT_NE(r.out.find("cut.rawlog record "), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("(byte " + std::to_string(at) + "): truncated"), std::string::npos)
+        << r.out;
+    EXPECT_NE(r.out.find("input_complete: false"), std::string::npos) << r.out;
+    // Every output is there, for the frames before the cut (one pose per sensory frame), with
+    // the estimate of the whole run up to there.
+    for (const char* f : {"trajectory.tum", "landmarks.csv", "events.csv", "summary.json"})
+        EXPECT_TRUE(fs::exists(out + "/" + f)) << f;
+    const auto cut_traj = core::readTum(out + "/trajectory.tum");
+    const auto whole_traj = core::readTum(d + "/whole/trajectory.tum");
+    size_t frames_before = 0;
+    for (size_t p = bytes.find(sf); p != std::string::npos && p < at; p = bytes.find(sf, p + 1))
+        ++frames_before;
+    EXPECT_EQ(cut_traj.size(), frames_before);
+    ASSERT_LE(cut_traj.size(), whole_traj.size());
+    for (size_t i = 0; i < cut_traj.size(); ++i)  // the same estimate up to the cut
+        EXPECT_NEAR((cut_traj[i].p - whole_traj[i].p).norm(), 0.0, 1e-9) << i;
+    const std::string js = readFile(out + "/summary.json");
+    EXPECT_NE(js.find("\"input_complete\": false"), std::string::npos) << js;
+    EXPECT_NE(js.find("\"first_bad_record\": "), std::string::npos) << js;
+    EXPECT_NE(js.find("\"first_bad_byte_offset\": " + std::to_string(at)), std::string::npos) << js;
+    EXPECT_NE(js.find("\"frames\": " + std::to_string(frames_before)), std::string::npos) << js;
+    EXPECT_NE(readFile(d + "/whole/summary.json").find("\"input_complete\": true"),
+              std::string::npos);
+}
+
+// Issue 15, item 1: a corrupt record in the middle is skipped; reading goes on after it.
+TEST(DekfSlam, CorruptRecordInTheMiddleIsSkippedAndTheRestIsRead)
+{
+    const std::string d = dir("corrupt_middle");
+    std::string bytes = readFile(plainCopy(d));
+    // Break the class name of the action collection closest to a third of the file.
+    const std::string ac =
+        std::string(1, static_cast<char>(0x80 | 28)) + "mrpt::obs::CActionCollection";
+    const size_t at = bytes.find(ac, bytes.size() / 3);
+    ASSERT_NE(at, std::string::npos);
+    bytes[at + 1] = 'X';
+    bytes[at + 12] = 'Q';
+    {
+        std::ofstream f(d + "/mid.rawlog", std::ios::binary);
+        f.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+    }
+    const std::string out = d + "/out";
+    const auto r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + d +
+                      "/mid.rawlog --out " + out + " --quiet");
+    EXPECT_EQ(r.code, 3) << r.out;
+    EXPECT_NE(r.out.find("reading went on at byte"), std::string::npos) << r.out;
+    // Every frame is there: only one odometry increment was lost.
+    const auto gt = core::readTum(core::stripExtension(smallRawlog()) + ".gt.tum");
+    EXPECT_EQ(core::readTum(out + "/trajectory.tum").size(), gt.size());
+    const std::string js = readFile(out + "/summary.json");
+    EXPECT_NE(js.find("\"first_bad_byte_offset\": " + std::to_string(at)), std::string::npos) << js;
+    EXPECT_NE(js.find("\"resynchronised\": true"), std::string::npos) << js;
+    // --strict stops there.
+    EXPECT_EQ(sh(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini --rawlog " + d +
+                 "/mid.rawlog --out " + d + "/strict --quiet --strict")
+                  .code,
+              1);
 }
 
 TEST(DekfSlam, GarbageAndWrongObjectTypes)
@@ -500,4 +591,56 @@ TEST(DekfSlam, NanAndWrongObjectsInRawlogFailNamingTheRecord)
     EXPECT_NE(r.out.find("stray.rawlog record 12: unexpected object of class mrpt::poses::CPose2D"),
               std::string::npos)
         << r.out;
+}
+
+namespace
+{
+/// Starts `cmd` in the background, waits for `marker` to exist (the run has started its frame
+/// loop once config_effective.ini is written), then sends `sig`; the exit status.
+int interruptAfterStart(const std::string& cmd, const std::string& marker, const char* sig)
+{
+    const std::string script = "( " + cmd + " ) > /dev/null 2>&1 & p=$!; for i in $(seq 600); do " +
+                               "[ -e " + marker + " ] && break; sleep 0.05; done; sleep 0.3; " +
+                               "kill -" + sig + " $p; wait $p; exit $?";
+    return sh("bash -c '" + script + "'").code;
+}
+}  // namespace
+
+// Issue 15, item 4: SIGINT or SIGTERM stops the run after the frame in hand; the outputs of the
+// frames done are written and say so; the exit status is 128 + the signal.
+TEST(DekfSlam, InterruptWritesTheOutputsOfTheFramesDone)
+{
+    const std::string d = dir("interrupt");
+    const std::string rawlog = d + "/long.rawlog";
+    auto r = sh(kBin + "/dekf-simulate --config " + kSrc + "/config/paper.ini --out " + rawlog +
+                " --set vehicle.loops=100 --set moves.moved_count=0 --quiet");
+    ASSERT_EQ(r.code, 0) << r.out;
+    const std::string slam = kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini " +
+                             "--set render.enabled=false --quiet ";
+    const std::string out = d + "/single";
+    EXPECT_EQ(interruptAfterStart(slam + "--rawlog " + rawlog + " --out " + out,
+                                  out + "/config_effective.ini", "INT"),
+              130);
+    const std::string js = readFile(out + "/summary.json");
+    EXPECT_NE(js.find("\"interrupted\": true"), std::string::npos) << js;
+    EXPECT_NE(js.find("\"interrupted_by\": \"SIGINT\""), std::string::npos) << js;
+    EXPECT_NE(js.find("\"input_complete\": false"), std::string::npos) << js;
+    const auto traj = core::readTum(out + "/trajectory.tum");
+    const auto gt = core::readTum(core::stripExtension(rawlog) + ".gt.tum");
+    EXPECT_GT(traj.size(), 0u);
+    EXPECT_LT(traj.size(), gt.size());
+    EXPECT_NE(js.find("\"frames\": " + std::to_string(traj.size())), std::string::npos) << js;
+    for (const auto& f : fs::directory_iterator(out))  // no temporary left behind
+        EXPECT_NE(f.path().extension(), ".tmp") << f.path();
+
+    // A batch, one job: the run in hand stops and is "partial", the next is "not_run".
+    const std::string b = d + "/batch";
+    EXPECT_EQ(interruptAfterStart(
+                  slam + "--rawlog " + rawlog + " --rawlog " + smallRawlog() + " --out " + b,
+                  b + "/long/config_effective.ini", "TERM"),
+              143);
+    const std::string csv = readFile(b + "/batch_summary.csv");
+    EXPECT_NE(csv.find("long.rawlog," + b + "/long,partial,"), std::string::npos) << csv;
+    EXPECT_NE(csv.find(",not_run,"), std::string::npos) << csv;
+    EXPECT_NE(csv.find("interrupted by SIGTERM after "), std::string::npos) << csv;
 }

@@ -120,6 +120,37 @@ TEST(DekfSlamBatch, FailingRawlogGetsAnErrorRowOthersComplete)
     EXPECT_NE(readFile(out + "/o/batch_summary.md").find("error: "), std::string::npos);
 }
 
+// Issue 15, item 1: a run whose rawlog is cut is a "partial" row with its frames, and the
+// batch exits with 3 (1 when a run failed).
+TEST(DekfSlamBatch, CutRawlogGetsAPartialRowAndExitStatus3)
+{
+    const std::string raw = rawlogDir();
+    const std::string out = dir("partial");
+    const std::string cut = out + "/cut.rawlog";
+    ASSERT_EQ(std::system(("gzip -dc < " + raw + "/run1.rawlog | head -c 200000 > " + cut).c_str()),
+              0);
+    const auto r = sh(slam("--rawlog " + raw + "/run2.rawlog --rawlog " + cut + " --out " + out +
+                           "/o --jobs 2 --quiet"));
+    EXPECT_EQ(r.code, 3) << r.out;
+    EXPECT_NE(r.out.find("partial input: " + cut + " record "), std::string::npos) << r.out;
+    expectCompleteRun(out + "/o/run2");
+    expectCompleteRun(out + "/o/cut");
+    const auto csv = lines(readFile(out + "/o/batch_summary.csv"));
+    ASSERT_EQ(csv.size(), 3u);
+    EXPECT_NE(csv[1].find(",ok,"), std::string::npos) << csv[1];
+    EXPECT_NE(csv[2].find(",partial,"), std::string::npos) << csv[2];
+    EXPECT_NE(csv[2].find("truncated"), std::string::npos) << csv[2];
+    EXPECT_NE(readFile(out + "/o/batch_summary.md").find("partial: "), std::string::npos);
+    EXPECT_NE(readFile(out + "/o/cut/summary.json").find("\"input_complete\": false"),
+              std::string::npos);
+    // --strict: the cut rawlog is an error row, exit 1.
+    EXPECT_EQ(sh(slam("--rawlog " + raw + "/run2.rawlog --rawlog " + cut + " --out " + out +
+                      "/s --quiet --strict"))
+                  .code,
+              1);
+    EXPECT_NE(readFile(out + "/s/batch_summary.csv").find(",error,"), std::string::npos);
+}
+
 TEST(DekfSlamBatch, GlobListFileAndUniqueStems)
 {
     const std::string raw = rawlogDir();

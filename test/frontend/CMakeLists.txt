@@ -31,3 +31,9 @@ dekf_add_test(test_frontend_odometry
   SOURCES test_odometry.cpp
   DEPS dekf_frontend mrpt::obs
   LABEL unit)
+
+# Issue 15: the rawlog reader keeps the good part of a truncated or corrupt file.
+dekf_add_test(test_frontend_rawlog_reader
+  SOURCES test_rawlog_reader.cpp
+  DEPS dekf_frontend mrpt::obs mrpt::io mrpt::serialization
+  LABEL unit)

@@ -198,7 +198,8 @@ TEST(RgbdFrontendFormats, BadInputsNameFileAndRecord)
     // Missing file.
     EXPECT_NE(runToError(dir + "/nope.rawlog").find(dir + "/nope.rawlog"), std::string::npos);
 
-    // Truncated file.
+    // Truncated file, read strictly (not strict:
+    // RgbdFrontendSim.CutRawlogGivesTheFramesBeforeTheCut).
     {
         std::ifstream in(rawlog, std::ios::binary);
         const std::string bytes((std::istreambuf_iterator<char>(in)), {});
@@ -207,6 +208,7 @@ TEST(RgbdFrontendFormats, BadInputsNameFileAndRecord)
         for (const std::string prefetch : {"true", "false"})
         {
             auto f = makeFrontend(frontendConfig({"frontend.prefetch=" + prefetch}));
+            f->setStrictInput(true);
             f->open(cut);
             core::Step s;
             const std::string e = errorOf(

@@ -9,6 +9,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <fstream>
+#include <iterator>
 
 namespace dekf::frontend::test
 {
@@ -343,5 +345,66 @@ TEST(RgbdFrontendSim, VisualOdometryAloneDriftsLittle)
     EXPECT_EQ(visual, steps.size() - 1);
     EXPECT_GT(path, 8.0);
     EXPECT_LT(err / path, 0.01);
+}
+}  // namespace dekf::frontend::test
+
+namespace dekf::frontend::test
+{
+// Issue 15, item 1: a cut RGB-D rawlog (gz, as the simulator writes it) gives the frames before
+// the cut, the same as the whole file's, with and without the read-ahead thread, and says
+// where it was cut; strict reading throws naming the record.
+TEST(RgbdFrontendSim, CutRawlogGivesTheFramesBeforeTheCut)
+{
+    const std::string dir = freshDir("cut");
+    const std::string rawlog = simulate(dir);
+    const auto whole = runAll(rawlog, {"frontend.threads=1"});
+    ASSERT_GT(whole.size(), 80u);
+    const std::string cut = dir + "/cut.rawlog";
+    {
+        std::ifstream in(rawlog, std::ios::binary);
+        const std::string bytes{std::istreambuf_iterator<char>(in),
+                                std::istreambuf_iterator<char>()};
+        std::ofstream(cut, std::ios::binary)
+            .write(bytes.data(), static_cast<std::streamsize>(bytes.size() * 3 / 5));
+    }
+    for (const bool prefetch : {true, false})
+    {
+        SCOPED_TRACE(prefetch ? "prefetch" : "no prefetch");
+        auto fe =
+            makeFrontend(frontendConfig({"frontend.threads=1", std::string("frontend.prefetch=") +
+                                                                   (prefetch ? "true" : "false")}));
+        fe->open(cut);
+        core::Step s;
+        size_t k = 0;
+        while (fe->next(s))
+        {
+            ASSERT_LT(k, whole.size());
+            expectSameObservations(s, whole[k++]);
+        }
+        // The cut loses the frame it falls in, and perhaps the one waiting for its odometry.
+        EXPECT_GT(k, whole.size() / 2);
+        EXPECT_LT(k, whole.size() * 3 / 4);
+        const auto damage = fe->inputDamage();
+        ASSERT_EQ(damage.size(), 1u);
+        EXPECT_EQ(damage[0].file, cut);
+        EXPECT_FALSE(damage[0].resynchronised);
+        EXPECT_NE(damage[0].what.find("truncated"), std::string::npos) << damage[0].what;
+        EXPECT_GT(damage[0].record, 2 * k - 4);  // records: odometry and frame per step
+    }
+    auto strict = makeFrontend(frontendConfig({"frontend.threads=1"}));
+    strict->setStrictInput(true);
+    strict->open(cut);
+    core::Step s;
+    try
+    {
+        while (strict->next(s))
+        {
+        }
+        ADD_FAILURE() << "strict reading of a cut rawlog did not throw";
+    }
+    catch (const std::exception& e)
+    {
+        EXPECT_NE(std::string(e.what()).find("cut.rawlog record "), std::string::npos) << e.what();
+    }
 }
 }  // namespace dekf::frontend::test

@@ -1,5 +1,6 @@
 #include <dekf/app/BatchRunner.h>
 #include <dekf/core/GroundTruth.h>
+#include <dekf/core/Interrupt.h>
 #include <dekf/core/Json.h>
 #include <dekf/core/Progress.h>
 #include <glob.h>
@@ -114,7 +115,7 @@ std::vector<BatchRow> BatchRunner::run(const std::string& config_path,
                                        const std::vector<std::string>& rawlogs,
                                        const std::string& out_dir,
                                        const std::vector<std::string>& overrides, int jobs,
-                                       bool quiet)
+                                       bool quiet, bool strict)
 {
     // Problems common to every run fail once, before any run starts.
     SlamApp::checkConfig(config_path, overrides);
@@ -137,13 +138,21 @@ std::vector<BatchRow> BatchRunner::run(const std::string& config_path,
     {
         for (size_t i = next++; i < n; i = next++)
         {
+            if (core::interruptRequested())
+            {
+                rows[i].error = std::string("not run: ") + core::interruptSignalName();
+                state[i] = 2;
+                continue;
+            }
             state[i] = 1;
+            rows[i].started = true;
             const auto t0 = std::chrono::steady_clock::now();
             try
             {
                 rows[i].figures = SlamApp().run(config_path, rawlogs[i], dirs[i], overrides, true,
-                                                monitors[i].get());
+                                                monitors[i].get(), false, strict);
                 rows[i].ok = true;
+                rows[i].error = rows[i].figures.input_error;  // partial input: what was lost
             }
             catch (const std::exception& e)
             {
@@ -197,12 +206,16 @@ std::vector<BatchRow> BatchRunner::run(const std::string& config_path,
     writeSummary(rows, out_dir);
     if (!quiet)
     {
-        size_t ok = 0;
-        for (const auto& r : rows) ok += r.ok ? 1 : 0;
+        size_t ok = 0, partial = 0;
+        for (const auto& r : rows)
+        {
+            ok += r.ok && r.figures.input_complete ? 1 : 0;
+            partial += r.ok && !r.figures.input_complete ? 1 : 0;
+        }
         std::printf(
-            "dekf-slam: batch of %zu rawlogs (%zu jobs): %zu ok, %zu failed; table in "
-            "%s/batch_summary.csv and .md\n",
-            n, nthreads, ok, n - ok, out_dir.c_str());
+            "dekf-slam: batch of %zu rawlogs (%zu jobs): %zu ok, %zu partial input, %zu failed; "
+            "table in %s/batch_summary.csv and .md\n",
+            n, nthreads, ok, partial, n - ok - partial, out_dir.c_str());
     }
     return rows;
 }
@@ -220,16 +233,20 @@ void BatchRunner::writeSummary(const std::vector<BatchRow>& rows, const std::str
     for (const auto& r : rows)
     {
         const auto& f = r.figures;
-        csv << csvQuote(r.rawlog) << "," << csvQuote(r.out_dir) << "," << (r.ok ? "ok" : "error")
-            << "," << (r.ok ? std::to_string(f.frames) : "") << "," << (r.ok ? num(f.fps, 2) : "")
-            << "," << csvQuote(f.policy) << "," << num(f.ate_rmse_m) << ","
-            << num(f.landmark_error_mean_m) << "," << num(f.map_contamination, 5) << ","
-            << num(f.ingoing_precision, 3) << "," << num(f.ingoing_recall, 3) << ","
-            << num(f.outgoing_precision, 3) << "," << num(f.outgoing_recall, 3) << ","
-            << num(r.wall_s, 2) << "," << csvQuote(r.error) << "\n";
+        const std::string status = !r.started         ? "not_run"
+                                   : !r.ok            ? "error"
+                                   : f.input_complete ? "ok"
+                                                      : "partial";
+        csv << csvQuote(r.rawlog) << "," << csvQuote(r.out_dir) << "," << status << ","
+            << (r.ok ? std::to_string(f.frames) : "") << "," << (r.ok ? num(f.fps, 2) : "") << ","
+            << csvQuote(f.policy) << "," << num(f.ate_rmse_m) << "," << num(f.landmark_error_mean_m)
+            << "," << num(f.map_contamination, 5) << "," << num(f.ingoing_precision, 3) << ","
+            << num(f.ingoing_recall, 3) << "," << num(f.outgoing_precision, 3) << ","
+            << num(f.outgoing_recall, 3) << "," << num(r.wall_s, 2) << "," << csvQuote(r.error)
+            << "\n";
         auto dash = [](const std::string& s) { return s.empty() ? std::string("-") : s; };
         md << "| " << mdCell(r.rawlog) << " | "
-           << (r.ok ? std::string("ok") : "error: " + mdCell(r.error)) << " | "
+           << (status == "ok" ? status : status + ": " + mdCell(r.error)) << " | "
            << (r.ok ? std::to_string(f.frames) : "-") << " | " << dash(r.ok ? num(f.fps, 1) : "")
            << " | " << dash(f.policy) << " | " << dash(num(f.ate_rmse_m)) << " | "
            << dash(num(f.landmark_error_mean_m)) << " | " << dash(num(f.map_contamination, 5))

@@ -649,13 +649,25 @@ int ExperimentApp::main(int argc, const char* const* argv)
                                   << ": " << r.error << "\n";
                     ++failed;
                 }
+            size_t partial = 0;
+            for (const auto& r : rows)
+                if (r.ok && !r.fig.input_complete)
+                {
+                    if (partial++ == 0)
+                        std::cerr << "dekf-experiment: warning: seed " << r.seed << ", " << r.policy
+                                  << ": partial input: " << r.error << "\n";
+                }
+            if (partial)
+                std::cerr << "dekf-experiment: " << partial << " of " << rows.size()
+                          << " runs read only part of their rawlog (status \"partial\" in " << out
+                          << "/results.csv)\n";
             if (failed)
             {
                 std::cerr << "dekf-experiment: " << failed << " of " << rows.size()
                           << " runs failed (see " << out << "/results.csv)\n";
                 return 1;
             }
-            return 0;
+            return partial ? kExitPartialInput : 0;
         }
         if (!cl.has("out"))
             throw core::CommandLineError("missing required option --out\n" + cl.usage());

@@ -327,6 +327,7 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
                             shared.lock();
                         r.fig = SlamApp().run(sp.slam_config, rawlog, r.out_dir, o, true, &mon);
                         r.ok = true;
+                        r.error = r.fig.input_error;  // partial input: the first bad record
                     }
                     catch (const std::exception& e)
                     {
@@ -408,7 +409,8 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
                     << c->declared_wrong << "," << num(c->precision(), 4) << ","
                     << num(c->recall(), 4);
             csv << "," << f.false_dynamic_objects << "," << num(f.runtime_s, 3) << ","
-                << num(f.fps, 2) << ",ok,," << num(f.nees_mean) << "," << f.dynamic_evaluated << ","
+                << num(f.fps, 2) << "," << (f.input_complete ? "ok" : "partial") << ","
+                << csvQuote(r.error) << "," << num(f.nees_mean) << "," << f.dynamic_evaluated << ","
                 << num(f.dynamic_evaluated ? f.dynamic_nees_sum / double(f.dynamic_evaluated)
                                            : std::numeric_limits<double>::quiet_NaN())
                 << "\n";

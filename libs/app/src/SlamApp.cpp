@@ -3,6 +3,7 @@
 #include <dekf/core/CommandLine.h>
 #include <dekf/core/Gnuplot.h>
 #include <dekf/core/GroundTruth.h>
+#include <dekf/core/Interrupt.h>
 #include <dekf/core/Progress.h>
 #include <dekf/core/Trajectory.h>
 #include <mrpt/system/filesystem.h>
@@ -93,6 +94,19 @@ std::string MotionTally::dominantSource() const
             name = s;
         }
     return name;
+}
+
+std::string damageText(const core::InputDamage& d)
+{
+    std::string t = d.file + " record " + std::to_string(d.record) + " (byte " +
+                    std::to_string(d.byte_offset) + "): " + d.what;
+    if (d.resynchronised)
+        t += "; reading went on at byte " + std::to_string(d.byte_offset + d.bytes_skipped) + " (" +
+             std::to_string(d.bytes_skipped) +
+             (d.bytes_skipped == 1 ? " byte skipped)" : " bytes skipped)");
+    else
+        t += "; the input ends there";
+    return t;
 }
 
 void ensureWritableDir(const std::string& dir)
@@ -286,6 +300,29 @@ core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>
     j.set("landmarks_static", n_static);
     j.set("landmarks_dynamic", n_dyn);
     j.set("events", r.events.size());
+    j.set("input_complete", r.input_damage.empty() && r.interrupted.empty());
+    j.set("interrupted", !r.interrupted.empty());
+    if (!r.interrupted.empty()) j.set("interrupted_by", r.interrupted);
+    if (!r.input_damage.empty())
+    {
+        const core::InputDamage& d0 = r.input_damage.front();
+        j.set("first_bad_record", d0.record);
+        j.set("first_bad_byte_offset", static_cast<int64_t>(d0.byte_offset));
+        j.set("input_error", damageText(d0));
+        std::vector<core::JsonObject> all;
+        for (const auto& d : r.input_damage)
+        {
+            core::JsonObject o;
+            o.set("file", d.file)
+                .set("record", d.record)
+                .set("byte_offset", static_cast<int64_t>(d.byte_offset))
+                .set("what", d.what)
+                .set("resynchronised", d.resynchronised)
+                .set("bytes_skipped", static_cast<int64_t>(d.bytes_skipped));
+            all.push_back(o);
+        }
+        j.set("input_damage", all);
+    }
     if (r.motion.reported)
     {
         const MotionTally& m = r.motion;
@@ -463,7 +500,7 @@ std::vector<std::string> writePlots(const std::string& dir, const RunResult& r,
            << "/plot_error.dat' using 1:2 with lines lw 1.5 notitle\n"
            << "set title 'landmarks with a filter'\nset ylabel 'landmarks'\nplot '" << dir
            << "/plot_error.dat' using 1:3 with steps lw 1.5 notitle\nunset multiplot\n";
-        core::runGnuplot(gp.str(), dir + "/plot_error.gp");
+        core::runGnuplot(gp.str(), dir + "/plot_error.gp", dir + "/plot_error.png");
         written.push_back("plot_error.png");
     }
     {
@@ -500,7 +537,7 @@ std::vector<std::string> writePlots(const std::string& dir, const RunResult& r,
            << "'' using 1:5 with steps lw 2 title 'outgoing', '' using 1:2 axes x1y2 with steps "
               "lw 1 dt 2 title 'new (right axis)', '' using 1:3 axes x1y2 with steps lw 1 dt 3 "
               "title 'existing (right axis)'\n";
-        core::runGnuplot(gp.str(), dir + "/plot_states.gp");
+        core::runGnuplot(gp.str(), dir + "/plot_states.gp", dir + "/plot_states.png");
         written.push_back("plot_states.png");
     }
     return written;
@@ -514,7 +551,7 @@ void SlamApp::checkConfig(const std::string& config_path, const std::vector<std:
 
 RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlog_path,
                         const std::string& out_dir, const std::vector<std::string>& overrides,
-                        bool quiet, RunMonitor* monitor, bool verbose)
+                        bool quiet, RunMonitor* monitor, bool verbose, bool strict)
 {
     Pipeline pl = buildPipeline(config_path, overrides);
     const core::Config& cfg = pl.cfg;
@@ -556,6 +593,7 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
 #endif
         gt = core::GroundTruth::loadBeside(rawlog_path);
 
+    frontend->setStrictInput(strict);
     frontend->open(rawlog_path);
     RunResult res;
     res.policy = backend->policy();
@@ -564,6 +602,11 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
     core::Step step;
     while (true)
     {
+        if (core::interruptRequested())
+        {
+            res.interrupted = core::interruptSignalName();
+            break;
+        }
         const auto a = Clock::now();
         double eval_before_s = 0;
         if (!frontend->next(step)) break;
@@ -624,6 +667,18 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
             progress.update(res.steps.size(), frontend->fractionRead());
     }
     progress.finish();
+    res.input_damage = frontend->inputDamage();
+    // Said even under --quiet; a batch (monitor) says it in its own summary instead.
+    for (const auto& d : res.input_damage)
+        if (!monitor) std::cerr << "dekf-slam: warning: " << damageText(d) << "\n";
+    if (!res.input_damage.empty() && !monitor)
+        std::cerr << "dekf-slam: warning: the input was not read whole; the outputs in " << out_dir
+                  << " are those of the " << res.steps.size()
+                  << " frames read (summary.json input_complete: false)\n";
+    if (!res.interrupted.empty() && !monitor)
+        std::cerr << "dekf-slam: " << res.interrupted << ": stopped after " << res.steps.size()
+                  << " frames; writing their outputs into " << out_dir
+                  << " (summary.json interrupted: true)\n";
     res.runtime_s = since(t0) - res.evaluation_s;
     res.landmarks = backend->landmarks();
     res.stats = backend->stats();
@@ -837,6 +892,13 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
         fig.dynamic_evaluated = ev->dynamic_evaluated;
     }
     fig.pose_dim = !res.steps.empty() && res.steps.back().robot.full ? 6 : 3;
+    fig.interrupted = !res.interrupted.empty();
+    fig.input_complete = res.input_damage.empty() && !fig.interrupted;
+    if (!res.input_damage.empty())
+        fig.input_error = damageText(res.input_damage.front());
+    else if (fig.interrupted)
+        fig.input_error = "interrupted by " + res.interrupted + " after " +
+                          std::to_string(res.steps.size()) + " frames";
     fig.runtime_s = res.runtime_s;
     if (!quiet)
     {
@@ -900,6 +962,10 @@ int SlamApp::main(int argc, const char* const* argv)
         cl.addFlag("quiet", "print nothing but errors");
         cl.addFlag("verbose",
                    "also print the parameters in effect (always in DIR/config_effective.ini)");
+        cl.addFlag("strict",
+                   "a corrupt or truncated record is an error (exit 1); without it the run keeps "
+                   "the frames it can read, skips to the next readable record or stops there, "
+                   "and exits with 3");
         if (!cl.parse(argc, argv)) return 0;
         const auto rawlogs = BatchRunner::expandRawlogs(cl.getAll("rawlog"), cl.get("rawlog-list"));
         if (rawlogs.empty())
@@ -909,17 +975,42 @@ int SlamApp::main(int argc, const char* const* argv)
             throw core::CommandLineError("missing required option --out\n" + cl.usage());
         const int64_t jobs = cl.getInt("jobs", 1);
         if (jobs < 1) throw core::CommandLineError("option --jobs must be >= 1");
+        const bool strict = cl.has("strict");
+        core::installInterruptHandlers();
         if (rawlogs.size() == 1)
         {
-            run(cl.get("config"), rawlogs.front(), cl.get("out"), cl.getAll("set"), cl.has("quiet"),
-                nullptr, cl.has("verbose"));
-            return 0;
+            const RunFigures f =
+                run(cl.get("config"), rawlogs.front(), cl.get("out"), cl.getAll("set"),
+                    cl.has("quiet"), nullptr, cl.has("verbose"), strict);
+            if (f.interrupted) return 128 + core::interruptSignal();
+            return f.input_complete ? 0 : kExitPartialInput;
         }
         BatchRunner batch;
         const auto rows = batch.run(cl.get("config"), rawlogs, cl.get("out"), cl.getAll("set"),
-                                    static_cast<int>(jobs), cl.has("quiet"));
-        size_t failed = 0;
-        for (const auto& r : rows) failed += r.ok ? 0 : 1;
+                                    static_cast<int>(jobs), cl.has("quiet"), strict);
+        size_t failed = 0, partial = 0;
+        for (const auto& r : rows)
+        {
+            failed += r.ok ? 0 : 1;
+            partial += r.ok && !r.figures.input_complete ? 1 : 0;
+        }
+        if (partial)
+        {
+            for (const auto& r : rows)
+                if (r.ok && !r.figures.input_complete)
+                    std::cerr << "dekf-slam: warning: partial input: " << r.figures.input_error
+                              << "\n";
+            std::cerr << "dekf-slam: " << partial << " of " << rows.size()
+                      << " runs read only part of their input (status \"partial\" in "
+                      << cl.get("out") << "/batch_summary.csv)\n";
+        }
+        if (core::interruptRequested())
+        {
+            std::cerr << "dekf-slam: " << core::interruptSignalName()
+                      << ": the batch stopped; runs not started are \"not_run\" in "
+                      << cl.get("out") << "/batch_summary.csv\n";
+            return 128 + core::interruptSignal();
+        }
         if (failed)
         {
             for (const auto& r : rows)
@@ -928,7 +1019,7 @@ int SlamApp::main(int argc, const char* const* argv)
                       << cl.get("out") << "/batch_summary.csv)\n";
             return 1;
         }
-        return 0;
+        return partial ? kExitPartialInput : 0;
     }
     catch (const std::exception& e)
     {

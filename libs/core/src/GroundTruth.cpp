@@ -1,4 +1,5 @@
 #include <dekf/core/GroundTruth.h>
+#include <dekf/core/Json.h>
 #include <mrpt/system/filesystem.h>
 
 #include <algorithm>
@@ -153,8 +154,7 @@ void GroundTruth::writeBeside(const std::string& rawlog) const
     const std::string stem = stripExtension(rawlog);
     writeTum(stem + ".gt.tum", robot);
     {
-        std::ofstream f(stem + ".gt_landmarks.csv");
-        if (!f) throw std::runtime_error("cannot write '" + stem + ".gt_landmarks.csv'");
+        std::ostringstream f;
         f << "id,t_from,x,y,z\n";
         char b[160];
         for (const auto& [id, lt] : landmarks)
@@ -164,10 +164,10 @@ void GroundTruth::writeBeside(const std::string& rawlog) const
                               static_cast<long long>(id), t0, p.x(), p.y(), p.z());
                 f << b;
             }
+        writeFileAtomic(stem + ".gt_landmarks.csv", f.str());
     }
     {
-        std::ofstream f(stem + ".gt_moves.csv");
-        if (!f) throw std::runtime_error("cannot write '" + stem + ".gt_moves.csv'");
+        std::ostringstream f;
         f << "time,id,from_x,from_y,from_z,to_x,to_y,to_z\n";
         char b[256];
         for (const auto& m : moves)
@@ -177,6 +177,7 @@ void GroundTruth::writeBeside(const std::string& rawlog) const
                           m.to.x(), m.to.y(), m.to.z());
             f << b;
         }
+        writeFileAtomic(stem + ".gt_moves.csv", f.str());
     }
 }
 

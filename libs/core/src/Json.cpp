@@ -74,6 +74,12 @@ JsonObject& JsonObject::set(const std::string& key, const JsonObject& v)
     order_.emplace_back(key, 1);
     return *this;
 }
+JsonObject& JsonObject::set(const std::string& key, const std::vector<JsonObject>& v)
+{
+    arrays_.emplace_back(key, v);
+    order_.emplace_back(key, 2);
+    return *this;
+}
 JsonObject& JsonObject::setNull(const std::string& key)
 {
     items_.emplace_back(key, "null");
@@ -87,14 +93,23 @@ std::string JsonObject::dump(int indent, int level) const
     const std::string pad_end(static_cast<size_t>(indent * level), ' ');
     std::ostringstream o;
     o << "{\n";
-    size_t si = 0, ci = 0;
+    size_t si = 0, ci = 0, ai = 0;
     for (size_t k = 0; k < order_.size(); ++k)
     {
         o << pad << jsonEscape(order_[k].first) << ": ";
         if (order_[k].second == 0)
             o << items_[si++].second;
-        else
+        else if (order_[k].second == 1)
             o << children_[ci++].second.dump(indent, level + 1);
+        else
+        {
+            const auto& a = arrays_[ai++].second;
+            const std::string pad_item(static_cast<size_t>(indent * (level + 2)), ' ');
+            o << "[";
+            for (size_t i = 0; i < a.size(); ++i)
+                o << (i ? ",\n" : "\n") << pad_item << a[i].dump(indent, level + 2);
+            o << (a.empty() ? "]" : "\n" + pad + "]");
+        }
         o << (k + 1 < order_.size() ? ",\n" : "\n");
     }
     o << pad_end << "}";

@@ -1,3 +1,4 @@
+#include <dekf/core/Json.h>
 #include <dekf/core/Trajectory.h>
 
 #include <Eigen/Geometry>
@@ -85,11 +86,10 @@ std::string formatTumLine(const StampedPose& p)
 
 void writeTum(const std::string& path, const Trajectory& traj)
 {
-    std::ofstream f(path);
-    if (!f) throw std::runtime_error("cannot write trajectory '" + path + "'");
+    std::ostringstream f;
     f << "# timestamp tx ty tz qx qy qz qw\n";
     for (const auto& p : traj) f << formatTumLine(p) << "\n";
-    if (!f) throw std::runtime_error("error writing trajectory '" + path + "'");
+    writeFileAtomic(path, f.str());
 }
 
 std::vector<std::pair<size_t, size_t>> associateByTime(const Trajectory& est, const Trajectory& ref,

@@ -143,7 +143,7 @@ void RangeBearingFrontend::configure(const core::Config& cfg, const std::string&
 
 void RangeBearingFrontend::open(const std::string& path)
 {
-    reader_ = std::make_unique<RawlogReader>(path);
+    reader_ = std::make_unique<RawlogReader>(path, strict_input_);
     conv_ = std::make_unique<RangeBearingConverter>(params_);
 }
 
@@ -156,6 +156,11 @@ bool RangeBearingFrontend::next(core::Step& step)
         throw RawlogError(reader_->path() + ": no CObservationBearingRange found (" +
                           std::to_string(reader_->recordsRead()) + " records read)");
     return false;
+}
+
+std::vector<core::InputDamage> RangeBearingFrontend::inputDamage() const
+{
+    return reader_ ? reader_->damage() : std::vector<core::InputDamage>{};
 }
 
 double RangeBearingFrontend::fractionRead()

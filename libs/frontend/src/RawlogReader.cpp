@@ -1,41 +1,226 @@
+#include <dekf/core/AllocationLimit.h>
 #include <dekf/frontend/RawlogReader.h>
+#include <mrpt/obs/CActionCollection.h>
+#include <mrpt/obs/CObservation.h>
+#include <mrpt/obs/CSensoryFrame.h>
+#include <mrpt/rtti/CObject.h>
 #include <mrpt/serialization/CArchive.h>
 #include <mrpt/system/filesystem.h>
+#include <fcntl.h>
+#include <sys/wait.h>
+#include <unistd.h>
+#include <zlib.h>
+
+#include <algorithm>
+#include <cctype>
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <cstring>
+#include <thread>
 
 namespace dekf::frontend
 {
-/// Forwards reads and counts the bytes, to tell a clean end of file (no byte of the next
-/// record read) from a truncated record.
-class RawlogReader::CountingStream : public mrpt::io::CStream
+namespace
+{
+/// The file through zlib (plain files read as they are), so that the progress is the share of
+/// the compressed file read (gzoffset) and a corrupt compressed stream is told from its end.
+class GzFileStream : public mrpt::io::CStream
 {
    public:
-    explicit CountingStream(mrpt::io::CStream& s) : s_(s) {}
+    explicit GzFileStream(const std::string& path) : path_(path)
+    {
+        fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+        if (fd_ < 0) return;
+        f_ = gzdopen(fd_, "rb");
+        if (!f_)
+        {
+            ::close(fd_);
+            fd_ = -1;
+            return;
+        }
+        gzbuffer(f_, 1 << 14);  // small: zlib drops the output of a failing fetch
+    }
+    /// In a forked child: the file through a descriptor of its own at the same offset, so that
+    /// the child's reads do not move the parent's (a forked descriptor shares its offset).
+    bool detachFromParent()
+    {
+        const off_t pos = ::lseek(fd_, 0, SEEK_CUR);
+        const int nfd = ::open(path_.c_str(), O_RDONLY | O_CLOEXEC);
+        if (pos < 0 || nfd < 0 || ::lseek(nfd, pos, SEEK_SET) != pos) return false;
+        const bool ok = ::dup2(nfd, fd_) == fd_;
+        ::close(nfd);
+        return ok;
+    }
+    ~GzFileStream() override
+    {
+        if (f_) gzclose(f_);
+    }
+    GzFileStream(const GzFileStream&) = delete;
+    GzFileStream& operator=(const GzFileStream&) = delete;
+
+    bool isOpen() const { return f_ != nullptr; }
     size_t Read(void* buf, size_t n) override
     {
-        const size_t r = s_.Read(buf, n);
-        count_ += r;
-        return r;
+        if (!f_ || !error_.empty()) return 0;
+        auto* out = static_cast<unsigned char*>(buf);
+        size_t got = 0;
+        while (got < n)
+        {
+            const unsigned chunk = static_cast<unsigned>(std::min<size_t>(n - got, 1u << 30));
+            const int r = gzread(f_, out + got, chunk);
+            if (r < 0)
+            {
+                int code = 0;
+                const char* msg = gzerror(f_, &code);
+                error_ = msg && *msg ? msg : "zlib error " + std::to_string(code);
+                break;
+            }
+            if (r == 0) break;
+            got += static_cast<size_t>(r);
+        }
+        return got;
     }
     size_t Write(const void*, size_t) override { return 0; }
     uint64_t Seek(int64_t, CStream::TSeekOrigin) override { return 0; }
-    uint64_t getTotalBytesCount() const override { return s_.getTotalBytesCount(); }
-    uint64_t getPosition() const override { return s_.getPosition(); }
-    uint64_t count() const { return count_; }
+    uint64_t getTotalBytesCount() const override { return 0; }
+    uint64_t getPosition() const override { return f_ ? static_cast<uint64_t>(gztell(f_)) : 0; }
+    /// Bytes of the file (compressed) consumed so far.
+    uint64_t fileOffset() const { return f_ ? static_cast<uint64_t>(gzoffset(f_)) : 0; }
+    /// Why reading stopped before the end of the data ("" when it did not).
+    const std::string& error() const { return error_; }
 
    private:
-    mrpt::io::CStream& s_;
-    uint64_t count_ = 0;
+    std::string path_;
+    int fd_ = -1;  ///< owned by f_ (gzclose closes it)
+    gzFile f_ = nullptr;
+    std::string error_;
+};
+
+/// Rawlog records are action collections, sensory frames or observations.
+bool isRecordClass(const mrpt::rtti::TRuntimeClassId* c)
+{
+    return c != nullptr && (c->derivedFrom(CLASS_ID(mrpt::obs::CObservation)) ||
+                            c->derivedFrom(CLASS_ID(mrpt::obs::CSensoryFrame)) ||
+                            c->derivedFrom(CLASS_ID(mrpt::obs::CActionCollection)));
+}
+
+/// The message of an exception text. MRPT's carry a banner, "Message: ...", a location and a
+/// backtrace, nested for a rethrown one: keep the innermost message (else the first line).
+std::string messageLine(const std::string& text)
+{
+    std::string best;
+    for (size_t m = text.find("Message:"); m != std::string::npos; m = text.find("Message:", m + 8))
+    {
+        std::string line = text.substr(m + 8, text.find('\n', m) - (m + 8));
+        line.erase(0, line.find_first_not_of(' '));
+        if (!line.empty()) best = line;
+    }
+    if (best.empty()) best = text.substr(0, text.find('\n'));
+    // A corrupt record's text may quote its bytes: printable ASCII only (summary.json is UTF-8).
+    std::string out;
+    for (const char c : best)
+    {
+        const auto u = static_cast<unsigned char>(c);
+        if (u >= 0x20 && u < 0x7F)
+            out += c;
+        else
+        {
+            char b[8];
+            std::snprintf(b, sizeof(b), "\\x%02X", u);
+            out += b;
+        }
+    }
+    return out;
+}
+}  // namespace
+
+/// Serves the file's bytes with a push-back buffer in front, and keeps the bytes of the record
+/// being read: after a bad record, reading starts again one byte after the record's first
+/// byte without seeking (a gz stream cannot seek back).
+class RawlogReader::ReplayStream : public mrpt::io::CStream
+{
+   public:
+    explicit ReplayStream(GzFileStream& s) : s_(s) {}
+    size_t Read(void* buf, size_t n) override
+    {
+        auto* out = static_cast<uint8_t*>(buf);
+        size_t got = std::min(n, pending_.size() - head_);
+        if (got) std::memcpy(out, pending_.data() + head_, got);
+        head_ += got;
+        if (head_ == pending_.size()) pending_.clear(), head_ = 0;
+        if (got < n) got += s_.Read(out + got, n - got);
+        record_.insert(record_.end(), out, out + got);
+        offset_ += got;
+        return got;
+    }
+    size_t Write(const void*, size_t) override { return 0; }
+    uint64_t Seek(int64_t, CStream::TSeekOrigin) override { return 0; }
+    uint64_t getTotalBytesCount() const override { return 0; }
+    uint64_t getPosition() const override { return offset_; }
+
+    /// Starts a record: the bytes of the last one are forgotten.
+    void mark() { record_.clear(); }
+    size_t bytesSinceMark() const { return record_.size(); }
+    /// Puts the bytes read since mark(), but the first, back in front of the stream.
+    void rewindAfterFirst()
+    {
+        if (record_.empty()) return;
+        std::vector<uint8_t> p(record_.begin() + 1, record_.end());
+        p.insert(p.end(), pending_.begin() + static_cast<std::ptrdiff_t>(head_), pending_.end());
+        offset_ -= record_.size() - 1;
+        pending_.swap(p);
+        head_ = 0;
+        record_.clear();
+    }
+    /// Makes `n` bytes available to peek() (fewer at the end); returns how many there are.
+    size_t fill(size_t n)
+    {
+        while (pending_.size() - head_ < n)
+        {
+            if (head_ > 0)
+            {
+                pending_.erase(pending_.begin(),
+                               pending_.begin() + static_cast<std::ptrdiff_t>(head_));
+                head_ = 0;
+            }
+            const size_t old = pending_.size();
+            const size_t want = std::max<size_t>(n - old, size_t{1} << 16);
+            pending_.resize(old + want);
+            const size_t r = s_.Read(pending_.data() + old, want);
+            pending_.resize(old + r);
+            if (r == 0) break;
+        }
+        return pending_.size() - head_;
+    }
+    const uint8_t* peek() const { return pending_.data() + head_; }
+    /// Drops `n` <= fill(n) bytes.
+    void skip(size_t n)
+    {
+        head_ += n;
+        offset_ += n;
+    }
+    /// Offset of the next byte in the uncompressed stream.
+    uint64_t offset() const { return offset_; }
+
+   private:
+    GzFileStream& s_;
+    std::vector<uint8_t> pending_;
+    size_t head_ = 0;
+    std::vector<uint8_t> record_;
+    uint64_t offset_ = 0;
 };
 
 RawlogReader::~RawlogReader() = default;
 
-RawlogReader::RawlogReader(const std::string& path) : path_(path)
+RawlogReader::RawlogReader(const std::string& path, bool strict) : path_(path), strict_(strict)
 {
     if (!mrpt::system::fileExists(path)) throw RawlogError("rawlog '" + path + "' does not exist");
-    in_ = std::make_unique<mrpt::io::CFileGZInputStream>();
-    if (!in_->open(path)) throw RawlogError("cannot open rawlog '" + path + "'");
+    auto gz = std::make_unique<GzFileStream>(path);
+    if (!gz->isOpen()) throw RawlogError("cannot open rawlog '" + path + "'");
     size_ = mrpt::system::getFileSize(path);
-    counting_ = std::make_unique<CountingStream>(*in_);
+    file_ = std::move(gz);
+    replay_ = std::make_unique<ReplayStream>(static_cast<GzFileStream&>(*file_));
 }
 
 std::string RawlogReader::where() const
@@ -46,19 +231,29 @@ std::string RawlogReader::where() const
 double RawlogReader::fractionRead()
 {
     if (size_ == 0) return 1.0;
-    return std::min(1.0, static_cast<double>(in_->getPosition()) / size_);
+    const auto off = static_cast<const GzFileStream&>(*file_).fileOffset();
+    return std::min(1.0, static_cast<double>(off) / static_cast<double>(size_));
 }
 
-mrpt::serialization::CSerializable::Ptr RawlogReader::next()
+std::vector<core::InputDamage> RawlogReader::damage() const
 {
-    const size_t rec = record_++;
-    const uint64_t before = counting_->count();
+    std::lock_guard<std::mutex> lk(damage_mutex_);
+    return damage_;
+}
+
+mrpt::serialization::CSerializable::Ptr RawlogReader::readOne()
+{
+    replay_->mark();
+    const size_t refused_before = core::allocationsRefused();
     try
     {
-        auto obj = mrpt::serialization::archiveFrom(*counting_).ReadObject();
-        if (!obj)
-            throw RawlogError(path_ + " record " + std::to_string(rec) +
-                              ": empty (null) object in rawlog");
+        mrpt::serialization::CSerializable::Ptr obj;
+        {
+            const core::ScopedAllocationLimit cap(kMaxAllocationBytes);
+            obj = mrpt::serialization::archiveFrom(*replay_).ReadObject();
+        }
+        // A record of another class is the frontend's to report (it names what it expects).
+        if (!obj) throw RawlogError("empty (null) object in rawlog");
         return obj;
     }
     catch (const RawlogError&)
@@ -67,21 +262,169 @@ mrpt::serialization::CSerializable::Ptr RawlogReader::next()
     }
     catch (const mrpt::serialization::CExceptionEOF&)
     {
-        if (counting_->count() == before)
-        {
-            --record_;
-            return nullptr;  // clean end of file
-        }
-        throw RawlogError(path_ + " record " + std::to_string(rec) +
-                          ": truncated (file ends inside the record)");
+        if (replay_->bytesSinceMark() == 0 && gzError().empty()) return nullptr;  // clean end
+        throw RawlogError(endText());
     }
     catch (const std::exception& e)
     {
-        std::string msg = e.what();
-        // MRPT exception texts carry a long backtrace; keep the first line.
-        if (const auto nl = msg.find('\n'); nl != std::string::npos) msg = msg.substr(0, nl);
-        throw RawlogError(path_ + " record " + std::to_string(rec) +
-                          ": corrupt or truncated record (" + msg + ")");
+        // MRPT raises a plain exception, not CExceptionEOF, at an end inside an object.
+        if (!gzError().empty() || replay_->fill(1) == 0) throw RawlogError(endText());
+        if (core::allocationsRefused() != refused_before)
+            throw RawlogError("corrupt record (a field asks for " +
+                              std::to_string(core::lastRefusedAllocation()) +
+                              " bytes, above the limit of " + std::to_string(kMaxAllocationBytes) +
+                              " bytes for one field)");
+        throw RawlogError("corrupt record (" + messageLine(e.what()) + ")");
+    }
+}
+
+const std::string& RawlogReader::gzError() const
+{
+    return static_cast<const GzFileStream&>(*file_).error();
+}
+
+std::string RawlogReader::endText() const
+{
+    if (!gzError().empty())
+        return "the compressed data cannot be read beyond here (zlib: " + gzError() + ")";
+    return "truncated (file ends inside the record)";
+}
+
+bool RawlogReader::readsInChildProcess()
+{
+    // A candidate is bytes of unknown origin: garbage that looks like a record header reaches
+    // code paths of MRPT's deserialisers that crash on it (measured: a null sub-object in
+    // CActionRobotMovement2D::serializeFrom after a flipped gz stream). Decode it first in a
+    // forked copy of this process; only what decodes there without a signal is decoded here
+    // (same bytes, same result).
+    std::fflush(nullptr);
+    const pid_t pid = ::fork();
+    if (pid < 0) return true;  // cannot fork: decode here, as strict reading would
+    if (pid == 0)
+    {
+        int code = 3;
+        try
+        {
+            if (static_cast<GzFileStream&>(*file_).detachFromParent()) code = readOne() ? 0 : 2;
+        }
+        catch (...)
+        {
+        }
+        ::_exit(code);
+    }
+    int status = 0;
+    const auto t0 = std::chrono::steady_clock::now();
+    while (::waitpid(pid, &status, WNOHANG) == 0)
+    {
+        if (std::chrono::steady_clock::now() - t0 > std::chrono::seconds(kCandidateTimeoutS))
+        {
+            ::kill(pid, SIGKILL);
+            ::waitpid(pid, &status, 0);
+            return false;
+        }
+        std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    // A clean failure is reported by decoding here; a signal is not. Exit 3: the child could
+    // not reopen the file, so it decoded nothing; decode here.
+    return WIFEXITED(status);
+}
+
+mrpt::serialization::CSerializable::Ptr RawlogReader::resynchronise(core::InputDamage& d)
+{
+    replay_->rewindAfterFirst();
+    ReplayStream& r = *replay_;
+    size_t tried = 0;
+    for (;;)
+    {
+        // A candidate start: the length byte of a class name (| 0x80), then that many bytes
+        // naming a registered rawlog record class.
+        if (r.fill(1) == 0) return nullptr;
+        const uint8_t b = r.peek()[0];
+        const size_t len = b & 0x7F;
+        bool candidate = false;
+        if ((b & 0x80) && len >= 2 && len <= 120 && r.fill(1 + len) >= 1 + len)
+        {
+            const auto* p = reinterpret_cast<const char*>(r.peek() + 1);
+            candidate = std::all_of(
+                p, p + len,
+                [](char c)
+                { return std::isalnum(static_cast<unsigned char>(c)) || c == ':' || c == '_'; });
+            if (candidate)
+                candidate = isRecordClass(mrpt::rtti::findRegisteredClass(std::string(p, len)));
+        }
+        if (!candidate)
+        {
+            r.skip(1);
+            continue;
+        }
+        const uint64_t at = r.offset();
+        if (++tried > kMaxCandidates)
+        {
+            d.what += "; no record found in " + std::to_string(kMaxCandidates) +
+                      " places that look like one (garbage, e.g. a broken gz stream decoded on)";
+            return nullptr;
+        }
+        if (!readsInChildProcess())
+        {
+            r.skip(1);  // MRPT crashes (or hangs) decoding it: not a record start
+            continue;
+        }
+        try
+        {
+            if (auto obj = readOne())
+            {
+                d.resynchronised = true;
+                d.bytes_skipped = at - d.byte_offset;
+                return obj;
+            }
+            return nullptr;
+        }
+        catch (const RawlogError&)
+        {
+            r.rewindAfterFirst();  // not a record start after all: go on one byte later
+        }
+    }
+}
+
+mrpt::serialization::CSerializable::Ptr RawlogReader::next()
+{
+    if (ended_) return nullptr;
+    const size_t rec = record_++;
+    const uint64_t start = replay_->offset();
+    try
+    {
+        auto obj = readOne();
+        if (!obj) --record_;
+        return obj;
+    }
+    catch (const RawlogError& e)
+    {
+        const std::string what = e.what();
+        if (strict_) throw RawlogError(path_ + " record " + std::to_string(rec) + ": " + what);
+        core::InputDamage d;
+        d.file = path_;
+        d.record = rec;
+        d.byte_offset = start;
+        d.what = what;
+        auto obj = resynchronise(d);
+        if (!obj)
+        {
+            d.bytes_skipped = replay_->offset() - start;
+            if (!gzError().empty() && d.what.find("zlib") == std::string::npos)
+                d.what += "; nothing readable after it, and then " + endText();
+            ended_ = true;
+            // Nothing readable at all: there is no good part to keep.
+            if (rec == 0)
+                throw RawlogError(path_ + " record 0: " + what +
+                                  "; no readable record in the whole file");
+        }
+        else
+            ++record_;  // the bad part counts as one record, the object read is the next
+        {
+            std::lock_guard<std::mutex> lk(damage_mutex_);
+            damage_.push_back(d);
+        }
+        return obj;
     }
 }
 

@@ -1,7 +1,9 @@
 #include <dekf/core/Gnuplot.h>
+#include <dekf/core/Json.h>
 #include <dekf/mapping/LandmarkMapPlot.h>
 
 #include <fstream>
+#include <sstream>
 #include <stdexcept>
 
 namespace dekf::mapping
@@ -37,10 +39,10 @@ std::vector<std::string> LandmarkMapPlot::write(const std::string& out_dir)
     // landmarks.csv is written by the application before the mapping products.
     const std::string data = out_dir + "/map_topdown.dat";
     {
-        std::ofstream f(data);
-        if (!f) throw std::runtime_error("cannot write '" + data + "'");
+        std::ostringstream f;
         f << "x,y\n";
         for (const auto& p : path_) f << p.x() << "," << p.y() << "\n";
+        core::writeFileAtomic(data, f.str());
     }
     const std::string script =
         "set terminal pngcairo noenhanced size " + std::to_string(params_.image_width_px) + "," +
@@ -59,7 +61,8 @@ std::vector<std::string> LandmarkMapPlot::write(const std::string& out_dir)
         "points pt 9 ps 1.6 lc rgb '#d62728' title 'dynamic (new place)', \\\n"
         "  '' using (strcol(5) eq 'dynamic' && strcol(6) eq 'outgoing' ? $2 : 1/0):3 every ::1 "
         "with points pt 8 ps 1.6 lc rgb '#ff7f0e' title 'dynamic (left, last place)'\n";
-    core::runGnuplot("set datafile separator ','\n" + script, out_dir + "/map_topdown.gp");
+    core::runGnuplot("set datafile separator ','\n" + script, out_dir + "/map_topdown.gp",
+                     out_dir + "/" + params_.file);
     return {params_.file};
 }
 

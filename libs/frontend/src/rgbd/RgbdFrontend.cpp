@@ -302,6 +302,11 @@ mrpt::serialization::CSerializable::Ptr RgbdFrontend::readNext(std::string& wher
     return obj;
 }
 
+std::vector<core::InputDamage> RgbdFrontend::inputDamage() const
+{
+    return reader_view_ ? reader_view_->damage() : std::vector<core::InputDamage>{};
+}
+
 void RgbdFrontend::configure(const core::Config& cfg, const std::string& section)
 {
     params_.load(cfg, section);
@@ -320,7 +325,9 @@ void RgbdFrontend::open(const std::string& path)
 {
     if (!detector_) detector_ = createDetector(params_.detector, core::Config());
     prefetcher_.reset();
-    reader_ = std::make_unique<RawlogReader>(path);
+    reader_view_ = nullptr;
+    reader_ = std::make_unique<RawlogReader>(path, strict_input_);
+    reader_view_ = reader_.get();
     path_ = path;
     records_read_ = 0;
     fraction_read_ = 0;

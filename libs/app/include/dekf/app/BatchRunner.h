@@ -16,8 +16,9 @@ struct BatchRow
 {
     std::string rawlog;
     std::string out_dir;
+    bool started = false;  ///< false: not run (the batch was interrupted before it)
     bool ok = false;
-    std::string error;  ///< one line; empty when ok
+    std::string error;  ///< one line: why it failed, or (ok, partial input) the first bad record
     double wall_s = 0;
     RunFigures figures;
 };
@@ -37,9 +38,12 @@ class BatchRunner
 
     /// Runs every rawlog (`jobs` at a time) and writes the summary table; returns the rows in
     /// the input order. Throws only for problems common to all runs (config, out folder).
+    /// `strict` as in SlamApp::run; a run that read only part of its input has the status
+    /// "partial" and its first bad record in the error column.
     std::vector<BatchRow> run(const std::string& config_path,
                               const std::vector<std::string>& rawlogs, const std::string& out_dir,
-                              const std::vector<std::string>& overrides, int jobs, bool quiet);
+                              const std::vector<std::string>& overrides, int jobs, bool quiet,
+                              bool strict = false);
 
     /// Writes OUT/batch_summary.csv and OUT/batch_summary.md.
     static void writeSummary(const std::vector<BatchRow>& rows, const std::string& out_dir);

@@ -43,7 +43,7 @@ struct RgbdStudyRow
     int seed = 0;
     std::string policy;
     bool ok = false;
-    std::string error;  ///< one line; empty when ok
+    std::string error;  ///< one line: why it failed, or (ok, partial input) the first bad record
     std::string out_dir;
     double wall_s = 0;
     RunFigures fig;

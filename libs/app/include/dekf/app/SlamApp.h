@@ -86,6 +86,10 @@ struct RunResult
     std::vector<size_t> landmark_count;  ///< landmarks with a filter after each step
     /// Backend statistics after each step (steps.csv); may be empty.
     std::vector<core::BackendStats> step_stats;
+    /// What the frontend could not read (empty: the whole input was read).
+    std::vector<core::InputDamage> input_damage;
+    /// The signal that stopped the run before the end of its input ("SIGINT"; empty: none).
+    std::string interrupted;
 };
 
 /// Writes trajectory.tum, landmarks.csv, events.csv, (with step_stats) steps.csv and (RGB-D
@@ -133,6 +137,12 @@ struct RunFigures
     bool has_objects = false;
     ObjectDetectionCounts ingoing_objects, outgoing_objects;
     size_t false_dynamic_objects = 0;
+    /// False when part of the input could not be read (summary.json input_complete); the
+    /// outputs are those of the frames read. `input_error` names the first bad record.
+    bool input_complete = true;
+    std::string input_error;
+    /// Stopped by SIGINT/SIGTERM (core/Interrupt.h); input_complete is then false.
+    bool interrupted = false;
 };
 
 /// Progress of a run read by another thread (batch progress line).
@@ -142,17 +152,30 @@ struct RunMonitor
     std::atomic<double> fraction{0.0};  ///< of the input read, 0..1
 };
 
+/// Exit status of dekf-slam and dekf-experiment when part of an input could not be read: the
+/// outputs are valid and cover the frames read (README, "Exit status").
+constexpr int kExitPartialInput = 3;
+
+/// One line for the terminal and tables: "FILE record N (byte X): what; ...".
+std::string damageText(const core::InputDamage& d);
+
 class SlamApp
 {
    public:
-    /// Returns the process exit code; prints errors to stderr.
+    /// Returns the process exit code (kExitPartialInput when part of an input could not be
+    /// read but the outputs are valid); prints errors to stderr.
     int main(int argc, const char* const* argv);
     /// Runs with parsed arguments; throws on any error. With `monitor`, progress goes there
     /// instead of the terminal. Thread-safe: each call owns its stages.
     /// `verbose` prints the parameters in effect (they are always in config_effective.ini).
+    /// Not `strict`, a corrupt or truncated record does not stop the run: the frontend goes on
+    /// at the next readable record or ends the input there, the outputs are those of the
+    /// frames read, and the figures say input_complete = false (exit status 3 of main()).
+    /// `strict` throws instead, naming the record.
     RunFigures run(const std::string& config_path, const std::string& rawlog_path,
                    const std::string& out_dir, const std::vector<std::string>& overrides,
-                   bool quiet, RunMonitor* monitor = nullptr, bool verbose = false);
+                   bool quiet, RunMonitor* monitor = nullptr, bool verbose = false,
+                   bool strict = false);
     /// Loads the config and configures the stages without running (checks every key).
     static void checkConfig(const std::string& config_path,
                             const std::vector<std::string>& overrides);

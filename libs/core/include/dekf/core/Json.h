@@ -19,6 +19,8 @@ class JsonObject
     JsonObject& set(const std::string& key, const std::string& v);
     JsonObject& set(const std::string& key, const char* v) { return set(key, std::string(v)); }
     JsonObject& set(const std::string& key, const JsonObject& v);
+    /// An array of objects.
+    JsonObject& set(const std::string& key, const std::vector<JsonObject>& v);
     JsonObject& setNull(const std::string& key);
 
     std::string dump(int indent = 2, int level = 0) const;
@@ -26,7 +28,8 @@ class JsonObject
    private:
     std::vector<std::pair<std::string, std::string>> items_;  // key, encoded value
     std::vector<std::pair<std::string, JsonObject>> children_;
-    std::vector<std::pair<std::string, int>> order_;  // key, 0 = scalar index, 1 = child
+    std::vector<std::pair<std::string, std::vector<JsonObject>>> arrays_;
+    std::vector<std::pair<std::string, int>> order_;  // key, 0 scalar, 1 child, 2 array
 };
 
 std::string jsonEscape(const std::string& s);

@@ -22,6 +22,18 @@ namespace dekf::core
 /// Accumulated wall-clock seconds per named sub-stage (e.g. "ingest", "features").
 using StageSeconds = std::map<std::string, double>;
 
+/// A part of the input that could not be read (summary.json `first_bad_record`, `input_damage`).
+struct InputDamage
+{
+    std::string file;
+    size_t record = 0;         ///< 0-based index of the bad record
+    uint64_t byte_offset = 0;  ///< of its first byte, in the uncompressed stream
+    std::string what;          ///< the reader's message
+    /// Reading went on at a later record (`bytes_skipped` later); false: the input ends here.
+    bool resynchronised = false;
+    uint64_t bytes_skipped = 0;
+};
+
 /// Reads a recorded log and turns it into Steps.
 class Frontend : public mrpt::system::COutputLogger
 {
@@ -38,6 +50,13 @@ class Frontend : public mrpt::system::COutputLogger
     virtual double fractionRead() { return -1.0; }
     /// Time spent so far per sub-stage; empty when the frontend does not split its time.
     virtual StageSeconds stageSeconds() const { return {}; }
+    /// Called before open(). Strict: a corrupt or truncated record throws (naming file and
+    /// record). Not strict (the default of the shipped frontends): the reader goes on at the
+    /// next readable record, or ends the input there, and reports it in inputDamage(). A
+    /// frontend that cannot recover ignores this and always throws.
+    virtual void setStrictInput(bool strict) { (void)strict; }
+    /// What could not be read so far, in file order (empty: the input was read whole).
+    virtual std::vector<InputDamage> inputDamage() const { return {}; }
 };
 
 /// Class of a landmark: part of the main filter, or tracked by its own filter.

@@ -70,9 +70,12 @@ class RangeBearingFrontend : public core::Frontend
     void open(const std::string& path) override;
     bool next(core::Step& step) override;
     double fractionRead() override;
+    void setStrictInput(bool strict) override { strict_input_ = strict; }
+    std::vector<core::InputDamage> inputDamage() const override;
 
    private:
     RangeBearingParams params_;
+    bool strict_input_ = false;
     std::unique_ptr<RawlogReader> reader_;
     std::unique_ptr<RangeBearingConverter> conv_;
 };

@@ -2,13 +2,22 @@
 /// \file RawlogReader.h
 /// Streams the objects of an MRPT rawlog (gz-compressed or plain) one record at a time, so that
 /// an error names the file and the record index, and a truncated file ends with a clear error.
+///
+/// Bad records. Strict, a corrupt or truncated record throws. Otherwise (recover) the reader
+/// resynchronises: every MRPT object starts with its class name's length (| 0x80) and the name
+/// itself, so it looks for the next byte from which a rawlog object (action collection, sensory
+/// frame, observation) reads whole, and goes on there. The records it skipped and a truncated
+/// end are listed in damage(); a file without one readable record still throws.
 
-#include <mrpt/io/CFileGZInputStream.h>
+#include <dekf/core/Stages.h>
+#include <mrpt/io/CStream.h>
 #include <mrpt/serialization/CSerializable.h>
 
 #include <memory>
+#include <mutex>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 namespace dekf::frontend
 {
@@ -27,13 +36,21 @@ class RawlogError : public std::runtime_error
 class RawlogReader
 {
    public:
+    /// Largest single allocation while one record is decoded (core::ScopedAllocationLimit):
+    /// above it a length field is taken as corrupt. 256 MiB is 40 times a 4K RGB-D frame's
+    /// 16-bit depth image.
+    static constexpr size_t kMaxAllocationBytes = size_t{256} << 20;
+
     /// Opens `path`; throws RawlogError when it cannot be read.
-    explicit RawlogReader(const std::string& path);
+    explicit RawlogReader(const std::string& path, bool strict = true);
     ~RawlogReader();
 
-    /// The next object, or nullptr at the end of the file. Throws RawlogError naming the file
-    /// and record on a truncated or corrupt record.
+    /// The next object, or nullptr at the end of the file. Strict, throws RawlogError naming
+    /// the file and record on a truncated or corrupt record; otherwise see the file comment.
     mrpt::serialization::CSerializable::Ptr next();
+
+    /// The bad parts met so far (not strict). Thread-safe: read while another thread reads.
+    std::vector<core::InputDamage> damage() const;
 
     /// 0-based index of the record returned by the last next().
     size_t record() const { return record_ == 0 ? 0 : record_ - 1; }
@@ -46,12 +63,34 @@ class RawlogReader
     double fractionRead();
 
    private:
-    class CountingStream;
+    class ReplayStream;
+    /// Reads one object from the replay stream's position; nullptr at a clean end of file.
+    /// Throws RawlogError (message without the record's place) on a bad record.
+    mrpt::serialization::CSerializable::Ptr readOne();
+    /// After a bad record: the next object from which reading succeeds, or nullptr at the end.
+    mrpt::serialization::CSerializable::Ptr resynchronise(core::InputDamage& d);
+    /// Whether readOne() at the current place ends without a signal, tried in a forked copy of
+    /// the process first (resynchronisation candidates only).
+    bool readsInChildProcess();
+    static constexpr int kCandidateTimeoutS = 20;
+    /// Places that look like a record start tried after one bad record before the input is
+    /// taken to end there. A local corruption of a plain file needs one or two; the deflate
+    /// output after a flipped gz byte copies real headers into garbage by the thousand.
+    static constexpr size_t kMaxCandidates = 64;
+    /// zlib's message when the compressed stream broke ("" when it did not).
+    const std::string& gzError() const;
+    /// Why the data ended inside a record: truncation or a broken compressed stream.
+    std::string endText() const;
+
     std::string path_;
-    std::unique_ptr<mrpt::io::CFileGZInputStream> in_;
-    std::unique_ptr<CountingStream> counting_;
+    bool strict_ = true;
+    std::unique_ptr<mrpt::io::CStream> file_;  ///< the file through zlib
+    std::unique_ptr<ReplayStream> replay_;
     size_t record_ = 0;
     uint64_t size_ = 0;
+    bool ended_ = false;  ///< a bad end was met (not strict): no more records
+    mutable std::mutex damage_mutex_;
+    std::vector<core::InputDamage> damage_;
 };
 
 }  // namespace dekf::frontend

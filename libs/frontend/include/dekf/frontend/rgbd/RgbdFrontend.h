@@ -89,6 +89,8 @@ class RgbdFrontend : public core::Frontend
     double fractionRead() override;
     /// {"ingest", "features", "depth", "visual_odometry"} seconds.
     core::StageSeconds stageSeconds() const override;
+    void setStrictInput(bool strict) override { strict_input_ = strict; }
+    std::vector<core::InputDamage> inputDamage() const override;
 
     const RgbdFrontendParams& params() const { return params_; }
 
@@ -129,6 +131,9 @@ class RgbdFrontend : public core::Frontend
     std::unique_ptr<FeatureDetector> detector_;
     std::unique_ptr<RawlogReader> reader_;
     std::unique_ptr<Prefetcher> prefetcher_;
+    /// The reader, owned by reader_ or by the prefetcher's thread (damage() is thread-safe).
+    const RawlogReader* reader_view_ = nullptr;
+    bool strict_input_ = false;
     std::string path_;
     size_t records_read_ = 0;
     double fraction_read_ = 0;

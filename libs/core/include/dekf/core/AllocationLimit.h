@@ -1,0 +1,34 @@
+#pragma once
+/// \file AllocationLimit.h
+/// A cap on single allocations while untrusted input is decoded. MRPT's deserialisers size a
+/// string or vector from the stream before reading it, so one corrupt length field asks for up
+/// to 4 GiB (measured: a 4-byte flip in a gz rawlog made the reader touch 20 GiB in 250 s).
+/// Within a ScopedAllocationLimit, an operator new above the limit on the same thread throws
+/// std::bad_alloc, which the reader reports as a corrupt record. dekf_core replaces the global
+/// operator new(size_t) for this (the default's behaviour otherwise: malloc, or bad_alloc).
+
+#include <cstddef>
+
+namespace dekf::core
+{
+class ScopedAllocationLimit
+{
+   public:
+    /// Caps single allocations on this thread at `bytes` until destruction (nested: the
+    /// innermost holds).
+    explicit ScopedAllocationLimit(std::size_t bytes);
+    ~ScopedAllocationLimit();
+    ScopedAllocationLimit(const ScopedAllocationLimit&) = delete;
+    ScopedAllocationLimit& operator=(const ScopedAllocationLimit&) = delete;
+
+   private:
+    std::size_t previous_;
+};
+
+/// The cap in force on this thread (0: none).
+std::size_t allocationLimit();
+/// Allocations refused on this thread so far, and the size of the last one.
+std::size_t allocationsRefused();
+std::size_t lastRefusedAllocation();
+
+}  // namespace dekf::core

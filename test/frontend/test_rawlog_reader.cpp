@@ -1,0 +1,248 @@
+// Issue 15, item 1: the rawlog reader keeps the good part of a damaged file. Strict, a bad record
+// throws naming it; otherwise reading goes on at the next readable record (or ends there) and
+// the damage is listed with its record and byte offset.
+#include <dekf/frontend/RawlogReader.h>
+#include <gtest/gtest.h>
+#include <mrpt/io/CFileGZOutputStream.h>
+#include <mrpt/io/CFileOutputStream.h>
+#include <mrpt/obs/CActionCollection.h>
+#include <mrpt/obs/CActionRobotMovement2D.h>
+#include <mrpt/obs/CObservationBearingRange.h>
+#include <mrpt/obs/CSensoryFrame.h>
+#include <mrpt/serialization/CArchive.h>
+#include <sys/resource.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <iterator>
+#include <string>
+#include <vector>
+
+namespace fs = std::filesystem;
+using dekf::frontend::RawlogError;
+using dekf::frontend::RawlogReader;
+
+namespace
+{
+std::string dir()
+{
+    const std::string d =
+        std::string(DEKF_BIN_DIR) + "/../test_out/rawlog_reader_" + std::to_string(::getpid());
+    fs::create_directories(d);
+    return d;
+}
+
+/// `n` (action collection, sensory frame) pairs, plain (not gz); the observation's range in
+/// each frame is its index, so that a test can tell which frames were read.
+std::string writeRawlog(const std::string& name, int n)
+{
+    const std::string path = dir() + "/" + name;
+    mrpt::io::CFileOutputStream f(path);
+    auto a = mrpt::serialization::archiveFrom(f);
+    for (int i = 0; i < n; ++i)
+    {
+        mrpt::obs::CActionCollection acts;
+        mrpt::obs::CActionRobotMovement2D mv;
+        mv.computeFromOdometry(mrpt::poses::CPose2D(0.1, 0, 0),
+                               mrpt::obs::CActionRobotMovement2D::TMotionModelOptions());
+        const auto t = mrpt::Clock::fromDouble(1000.0 + 0.1 * i);  // fixed: same file every run
+        mv.timestamp = t;
+        acts.insert(mv);
+        a << acts;
+        mrpt::obs::CSensoryFrame sf;
+        auto obs = mrpt::obs::CObservationBearingRange::Create();
+        obs->sensedData.resize(1);
+        obs->sensedData[0].range = static_cast<float>(i);
+        obs->sensedData[0].landmarkID = i;
+        obs->timestamp = t;
+        sf.insert(obs);
+        a << sf;
+    }
+    return path;
+}
+
+std::string readBytes(const std::string& path)
+{
+    std::ifstream f(path, std::ios::binary);
+    return {std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>()};
+}
+void writeBytes(const std::string& path, const std::string& b)
+{
+    std::ofstream(path, std::ios::binary).write(b.data(), static_cast<std::streamsize>(b.size()));
+}
+
+/// Offset of the `k`-th (0-based) record header of class `cls` ("mrpt::obs::CSensoryFrame").
+size_t headerOffset(const std::string& bytes, const std::string& cls, int k)
+{
+    const std::string h = std::string(1, static_cast<char>(0x80 | cls.size())) + cls;
+    size_t at = std::string::npos;
+    for (int i = 0; i <= k; ++i) at = bytes.find(h, at == std::string::npos ? 0 : at + 1);
+    return at;
+}
+
+/// The ranges of the sensory frames read (their frame indices), and the reader's damage.
+struct ReadAll
+{
+    std::vector<int> frames;
+    size_t objects = 0;
+    std::vector<dekf::core::InputDamage> damage;
+};
+ReadAll readAll(const std::string& path, bool strict)
+{
+    ReadAll r;
+    RawlogReader reader(path, strict);
+    while (auto obj = reader.next())
+    {
+        ++r.objects;
+        if (auto sf = std::dynamic_pointer_cast<mrpt::obs::CSensoryFrame>(obj))
+            for (const auto& o : *sf)
+                if (auto br = std::dynamic_pointer_cast<mrpt::obs::CObservationBearingRange>(o))
+                    r.frames.push_back(static_cast<int>(br->sensedData.at(0).range));
+        if (auto br = std::dynamic_pointer_cast<mrpt::obs::CObservationBearingRange>(obj))
+            r.frames.push_back(static_cast<int>(br->sensedData.at(0).range));
+    }
+    EXPECT_EQ(reader.next(), nullptr);  // stays at the end
+    r.damage = reader.damage();
+    return r;
+}
+}  // namespace
+
+TEST(RawlogReader, WholeFileHasNoDamage)
+{
+    const auto r = readAll(writeRawlog("whole.rawlog", 20), false);
+    EXPECT_EQ(r.objects, 40u);
+    EXPECT_EQ(r.frames.size(), 20u);
+    EXPECT_TRUE(r.damage.empty());
+}
+
+TEST(RawlogReader, TruncatedEndKeepsEveryRecordBeforeIt)
+{
+    const std::string src = writeRawlog("t_src.rawlog", 20);
+    const std::string bytes = readBytes(src);
+    // Cut 5 bytes into the 13th sensory frame (record 25).
+    const size_t at = headerOffset(bytes, "mrpt::obs::CSensoryFrame", 12);
+    ASSERT_NE(at, std::string::npos);
+    const std::string cut = dir() + "/t_cut.rawlog";
+    writeBytes(cut, bytes.substr(0, at + 5));
+
+    const auto r = readAll(cut, false);
+    ASSERT_EQ(r.frames.size(), 12u);
+    for (int i = 0; i < 12; ++i) EXPECT_EQ(r.frames[i], i);
+    ASSERT_EQ(r.damage.size(), 1u);
+    EXPECT_EQ(r.damage[0].record, 25u);
+    EXPECT_EQ(r.damage[0].byte_offset, at);
+    EXPECT_FALSE(r.damage[0].resynchronised);
+    EXPECT_NE(r.damage[0].what.find("truncated"), std::string::npos) << r.damage[0].what;
+
+    try
+    {
+        readAll(cut, true);
+        ADD_FAILURE() << "strict reading of a truncated file did not throw";
+    }
+    catch (const RawlogError& e)
+    {
+        EXPECT_NE(std::string(e.what()).find("t_cut.rawlog record 25: truncated"),
+                  std::string::npos)
+            << e.what();
+    }
+}
+
+TEST(RawlogReader, CorruptRecordInTheMiddleIsSkipped)
+{
+    const std::string src = writeRawlog("m_src.rawlog", 20);
+    std::string bytes = readBytes(src);
+    // The 8th action collection's (record 14) header: the class name no longer resolves.
+    const size_t at = headerOffset(bytes, "mrpt::obs::CActionCollection", 7);
+    ASSERT_NE(at, std::string::npos);
+    bytes[at + 1] = 'X';
+    bytes[at + 12] = 'Q';
+    const std::string bad = dir() + "/m_bad.rawlog";
+    writeBytes(bad, bytes);
+
+    const auto r = readAll(bad, false);
+    // Every sensory frame is read; one action collection is lost.
+    ASSERT_EQ(r.frames.size(), 20u);
+    for (int i = 0; i < 20; ++i) EXPECT_EQ(r.frames[i], i);
+    EXPECT_EQ(r.objects, 39u);
+    ASSERT_GE(r.damage.size(), 1u);
+    EXPECT_EQ(r.damage[0].record, 14u);
+    EXPECT_EQ(r.damage[0].byte_offset, at);
+    EXPECT_TRUE(r.damage[0].resynchronised);
+    EXPECT_EQ(r.damage[0].bytes_skipped, headerOffset(bytes, "mrpt::obs::CSensoryFrame", 7) - at);
+    EXPECT_NE(r.damage[0].what.find("corrupt record"), std::string::npos) << r.damage[0].what;
+    EXPECT_THROW(readAll(bad, true), RawlogError);
+}
+
+TEST(RawlogReader, DamageInsideAFrameRecoversItsObservation)
+{
+    // The sensory frame's own header broken: its observation, itself a rawlog record, is read
+    // on its own, and the frame's end flag is the second (1-byte) damage.
+    const std::string src = writeRawlog("n_src.rawlog", 10);
+    std::string bytes = readBytes(src);
+    const size_t at = headerOffset(bytes, "mrpt::obs::CSensoryFrame", 4);
+    bytes[at] = 0x18;  // old-format length byte: the next three bytes must be zero
+    const std::string bad = dir() + "/n_bad.rawlog";
+    writeBytes(bad, bytes);
+    const auto r = readAll(bad, false);
+    ASSERT_EQ(r.frames.size(), 10u);
+    for (int i = 0; i < 10; ++i) EXPECT_EQ(r.frames[i], i);
+    ASSERT_EQ(r.damage.size(), 2u);
+    EXPECT_EQ(r.damage[0].record, 9u);
+    EXPECT_TRUE(r.damage[0].resynchronised);
+    EXPECT_TRUE(r.damage[1].resynchronised);
+    EXPECT_EQ(r.damage[1].bytes_skipped, 1u);
+}
+
+TEST(RawlogReader, BrokenCompressedStreamEndsTheInputThere)
+{
+    const std::string src = writeRawlog("z_src.rawlog", 8000);
+    const std::string gz = dir() + "/z.rawlog";
+    {
+        const std::string plain = readBytes(src);
+        mrpt::io::CFileGZOutputStream out(gz);
+        out.Write(plain.data(), plain.size());
+    }
+    std::string bytes = readBytes(gz);
+    ASSERT_GT(bytes.size(), 2000u);
+    for (size_t i = bytes.size() / 3; i < bytes.size() / 3 + 4; ++i) bytes[i] ^= 0x5A;
+    const std::string bad = dir() + "/z_bad.rawlog";
+    writeBytes(bad, bytes);
+    const auto r = readAll(bad, false);
+    std::string all;
+    for (const auto& d : r.damage) all += std::to_string(d.record) + ": " + d.what + "\n";
+    SCOPED_TRACE(all);
+    EXPECT_GT(r.frames.size(), 50u);
+    EXPECT_LT(r.frames.size(), 8000u);
+    ASSERT_GE(r.damage.size(), 1u);
+    // However the damage shows first, zlib stops the input at the end (data check or error).
+    EXPECT_FALSE(r.damage.back().resynchronised);
+    EXPECT_TRUE(r.damage.back().what.find("zlib") != std::string::npos ||
+                r.damage.back().what.find("no record found in 64 places") != std::string::npos);
+    // Reading deflate output past the flip gives garbage: no field of it is allowed above the
+    // reader's allocation cap (measured without the cap: 20 GiB and 250 s on another flip).
+    struct rusage ru
+    {
+    };
+    ASSERT_EQ(getrusage(RUSAGE_SELF, &ru), 0);
+    EXPECT_LT(ru.ru_maxrss / 1024, 1024) << "peak RSS [MiB]";
+}
+
+TEST(RawlogReader, NoReadableRecordThrowsNamingRecordZero)
+{
+    const std::string g = dir() + "/garbage.rawlog";
+    std::string bytes;
+    for (int i = 0; i < 5000; ++i) bytes += static_cast<char>((i * 7919) % 251);
+    writeBytes(g, bytes);
+    try
+    {
+        readAll(g, false);
+        ADD_FAILURE() << "a file with no readable record did not throw";
+    }
+    catch (const RawlogError& e)
+    {
+        EXPECT_NE(std::string(e.what()).find("garbage.rawlog record 0"), std::string::npos)
+            << e.what();
+        EXPECT_NE(std::string(e.what()).find("no readable record"), std::string::npos) << e.what();
+    }
+}

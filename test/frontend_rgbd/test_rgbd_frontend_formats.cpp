@@ -12,7 +12,10 @@
 #include <mrpt/serialization/CArchive.h>
 
 #include <fstream>
+#include <functional>
 #include <iterator>
+#include <limits>
+#include <vector>
 
 namespace dekf::frontend::test
 {
@@ -273,6 +276,69 @@ TEST(RgbdFrontendFormats, BadInputsNameFileAndRecord)
         const std::string e = runToError(dir + "/nan.rawlog", {"frontend.odometry=auto"});
         EXPECT_NE(e.find("nan.rawlog record 2"), std::string::npos) << e;
         EXPECT_NE(e.find("not finite"), std::string::npos) << e;
+    }
+    // Issue 15, item 6: input limits. Intrinsics that are zero, negative or not finite, of the
+    // intensity or the depth camera, a depth unit that is not a positive number, and an image
+    // above [frontend] max_image_pixels: errors naming the record, the camera and the values.
+    {
+        const double nan = std::numeric_limits<double>::quiet_NaN();
+        const double inf = std::numeric_limits<double>::infinity();
+        struct Case
+        {
+            const char* name;
+            std::function<void(CObservation3DRangeScan&)> change;
+            const char* expect;
+        };
+        const std::vector<Case> cases = {
+            {"fx0", [](auto& o) { o.cameraParamsIntensity.fx(0.0); }, "intensity camera"},
+            {"fyneg", [](auto& o) { o.cameraParamsIntensity.fy(-500.0); }, "fy = -500"},
+            {"cxnan", [&](auto& o) { o.cameraParamsIntensity.cx(nan); }, "cx = nan"},
+            {"fxinf", [&](auto& o) { o.cameraParamsIntensity.fx(inf); }, "fx = inf"},
+            {"distnan", [&](auto& o) { o.cameraParamsIntensity.dist[0] = nan; }, "distortion"},
+            {"depthfx", [&](auto& o) { o.cameraParams.fx(nan); }, "depth camera (cameraParams)"},
+            {"units", [&](auto& o) { o.rangeUnits = nan; }, "rangeUnits"},
+            {"units0", [](auto& o) { o.rangeUnits = 0.0f; }, "rangeUnits"},
+        };
+        for (const auto& c : cases)
+        {
+            auto copy = std::make_shared<CObservation3DRangeScan>(*scan);
+            c.change(*copy);
+            auto o = objs;
+            o[3] = copy;
+            const std::string path = dir + "/" + c.name + ".rawlog";
+            writeAll(path, o);
+            const std::string e = runToError(path);
+            EXPECT_NE(e.find(std::string(c.name) + ".rawlog record 3"), std::string::npos)
+                << c.name << ": " << e;
+            EXPECT_NE(e.find(c.expect), std::string::npos) << c.name << ": " << e;
+        }
+        const std::string e = runToError(rawlog, {"frontend.max_image_pixels=1000"});
+        EXPECT_NE(e.find("record 1"), std::string::npos) << e;
+        EXPECT_NE(e.find("above [frontend] max_image_pixels = 1000"), std::string::npos) << e;
+    }
+    // A keypoint that back-projects to a non-finite point (fy so small that its covariance
+    // overflows) is dropped and counted; the run goes on.
+    {
+        auto copy = std::make_shared<CObservation3DRangeScan>(*scan);
+        copy->cameraParamsIntensity.fy(1e-300);
+        copy->cameraParams.fy(1e-300);
+        auto o = objs;
+        o[3] = copy;
+        writeAll(dir + "/tinyfy.rawlog", o);
+        auto f = makeFrontend(frontendConfig({"frontend.motion=odometry"}));
+        f->open(dir + "/tinyfy.rawlog");
+        core::Step st;
+        size_t frames = 0, with_obs = 0;
+        while (f->next(st))
+        {
+            ++frames;
+            if (!st.observations.empty()) ++with_obs;
+            for (const auto& ob : st.observations)
+                EXPECT_TRUE(ob.z.allFinite() && ob.R.allFinite()) << st.source;
+        }
+        EXPECT_EQ(frames, 3u);
+        EXPECT_EQ(with_obs, 2u);  // the frame with the absurd fy has none left
+        EXPECT_GT(f->counters().at("non_finite_points_dropped"), 0u);
     }
     // odometry = encoders without ticks.
     {

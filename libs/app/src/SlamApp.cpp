@@ -302,6 +302,12 @@ core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>
     j.set("events", r.events.size());
     j.set("input_complete", r.input_damage.empty() && r.interrupted.empty());
     j.set("interrupted", !r.interrupted.empty());
+    if (!r.frontend_counters.empty())
+    {
+        core::JsonObject c;
+        for (const auto& [k, n] : r.frontend_counters) c.set(k, n);
+        j.set("frontend_counters", c);
+    }
     if (!r.interrupted.empty()) j.set("interrupted_by", r.interrupted);
     if (!r.input_damage.empty())
     {
@@ -668,6 +674,7 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
     }
     progress.finish();
     res.input_damage = frontend->inputDamage();
+    res.frontend_counters = frontend->counters();
     // Said even under --quiet; a batch (monitor) says it in its own summary instead.
     for (const auto& d : res.input_damage)
         if (!monitor) std::cerr << "dekf-slam: warning: " << damageText(d) << "\n";

@@ -23,6 +23,7 @@
 #include <exception>
 #include <mutex>
 #include <numeric>
+#include <sstream>
 #include <thread>
 
 namespace dekf::frontend
@@ -50,6 +51,8 @@ void RgbdFrontendParams::load(const core::Config& cfg, const std::string& s)
     DEKF_LOAD(cfg, s, *this, max_features);
     DEKF_LOAD(cfg, s, *this, threads);
     DEKF_LOAD(cfg, s, *this, prefetch);
+    DEKF_LOAD(cfg, s, *this, max_image_pixels);
+    if (!(max_image_pixels >= 1)) cfg.fail(s, "max_image_pixels", "must be >= 1");
     core::checkNonNegative(cfg, s, "max_features", max_features);
     core::checkRange(cfg, s, "threads", threads, 0, 256);
     if (!detectorRegistry().has(detector))
@@ -123,6 +126,20 @@ void rawDepthInIntensityFrame(const CObservation3DRangeScan& obs, int width, int
             if (o == 0.0f || q.z() < o) o = static_cast<float>(q.z());
         }
     }
+}
+
+void checkIntrinsics(const mrpt::img::TCamera& k, const std::string& where, const std::string& what)
+{
+    bool ok = k.fx() > 0 && k.fy() > 0 && std::isfinite(k.fx()) && std::isfinite(k.fy()) &&
+              std::isfinite(k.cx()) && std::isfinite(k.cy());
+    for (const double d : k.dist) ok = ok && std::isfinite(d);
+    if (ok) return;
+    std::ostringstream m;
+    m << what
+      << " intrinsics are not valid (fx, fy positive and finite, cx, cy and the "
+         "distortion finite): fx = "
+      << k.fx() << ", fy = " << k.fy() << ", cx = " << k.cx() << ", cy = " << k.cy();
+    throwRawlogError(where, m.str());
 }
 
 std::vector<float> bitsToFloats(const uint8_t* bytes, int n_bytes)
@@ -302,6 +319,11 @@ mrpt::serialization::CSerializable::Ptr RgbdFrontend::readNext(std::string& wher
     return obj;
 }
 
+std::map<std::string, size_t> RgbdFrontend::counters() const
+{
+    return {{"non_finite_points_dropped", non_finite_dropped_}};
+}
+
 std::vector<core::InputDamage> RgbdFrontend::inputDamage() const
 {
     return reader_view_ ? reader_view_->damage() : std::vector<core::InputDamage>{};
@@ -342,6 +364,7 @@ void RgbdFrontend::open(const std::string& path)
     queue_.clear();
     labels_seen_.clear();
     steps_ = scans_seen_ = 0;
+    non_finite_dropped_ = 0;
     at_end_ = false;
     error_ = nullptr;
     ingest_s_ = features_s_ = depth_s_ = vo_s_ = 0;
@@ -508,8 +531,20 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
     if (img.empty()) throwRawlogError(where, what + " has an empty intensity image");
     const int w = img.cols, h = img.rows;
     const auto& ki = obs.cameraParamsIntensity;
-    if (!(ki.fx() > 0) || !(ki.fy() > 0) || !std::isfinite(ki.cx()) || !std::isfinite(ki.cy()))
-        throwRawlogError(where, what + ": intensity camera intrinsics are not valid (fx, fy > 0)");
+    checkIntrinsics(ki, where, what + ": intensity camera (cameraParamsIntensity)");
+    checkIntrinsics(obs.cameraParams, where, what + ": depth camera (cameraParams)");
+    if (!(obs.rangeUnits > 0) || !std::isfinite(obs.rangeUnits))
+        throwRawlogError(where, what + ": rangeUnits = " + std::to_string(obs.rangeUnits) +
+                                    " m per depth unit is not a positive finite number");
+    for (const auto& [name, n] :
+         {std::pair<const char*, double>{"intensity", double(w) * h},
+          std::pair<const char*, double>{
+              "depth", double(obs.rangeImage.cols()) * double(obs.rangeImage.rows())}})
+        if (n > params_.max_image_pixels)
+            throwRawlogError(where, what + ": " + name + " image of " +
+                                        std::to_string(static_cast<long long>(n)) +
+                                        " pixels, above [frontend] max_image_pixels = " +
+                                        std::to_string(params_.max_image_pixels));
     if (ki.ncols > 0 && ki.nrows > 0 && (int(ki.ncols) != w || int(ki.nrows) != h))
         MRPT_LOG_THROTTLE_WARN_STREAM(10.0, where << ": intensity image is " << w << "x" << h
                                                   << " but cameraParamsIntensity says " << ki.ncols
@@ -615,14 +650,43 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
             with_depth.push_back(i);
             depths.push_back(*d);
         }
-    std::vector<cv::KeyPoint> sub_kps;
-    sub_kps.reserve(with_depth.size());
-    cv::Mat sub_desc(static_cast<int>(with_depth.size()), desc.cols, desc.type());
+    // Back-projected once, for the observations and visual odometry. A point or covariance
+    // that is not finite (absurd intrinsics or distortion) is dropped and counted, not fatal.
+    std::vector<FeaturePoint> points;
+    points.reserve(with_depth.size());
+    std::vector<int> finite;
+    finite.reserve(with_depth.size());
     for (size_t a = 0; a < with_depth.size(); ++a)
     {
-        sub_kps.push_back(kps[static_cast<size_t>(with_depth[a])]);
-        desc.row(with_depth[a]).copyTo(sub_desc.row(static_cast<int>(a)));
+        FeaturePoint f =
+            backProject(kps[static_cast<size_t>(with_depth[a])].pt, depths[a], cam, depth_);
+        if (!f.p_camera.allFinite() || !f.cov_camera.allFinite())
+        {
+            ++non_finite_dropped_;
+            MRPT_LOG_THROTTLE_WARN_STREAM(
+                10.0, where << ": " << what << ": keypoint at pixel ("
+                            << kps[static_cast<size_t>(with_depth[a])].pt.x << ", "
+                            << kps[static_cast<size_t>(with_depth[a])].pt.y
+                            << ") back-projects to a non-finite point; dropped (counted in "
+                               "summary.json frontend_counters)");
+            continue;
+        }
+        finite.push_back(static_cast<int>(a));
+        points.push_back(std::move(f));
     }
+    std::vector<cv::KeyPoint> sub_kps;
+    sub_kps.reserve(finite.size());
+    cv::Mat sub_desc(static_cast<int>(finite.size()), desc.cols, desc.type());
+    std::vector<double> sub_depths;
+    sub_depths.reserve(finite.size());
+    for (size_t a = 0; a < finite.size(); ++a)
+    {
+        const int i = with_depth[static_cast<size_t>(finite[a])];
+        sub_kps.push_back(kps[static_cast<size_t>(i)]);
+        desc.row(i).copyTo(sub_desc.row(static_cast<int>(a)));
+        sub_depths.push_back(depths[static_cast<size_t>(finite[a])]);
+    }
+    depths.swap(sub_depths);
     std::vector<int> kept;
     if (!sub_kps.empty())
         kept = selectDistinct(sub_kps, sub_desc, norm, cv::Mat(), selection_, nullptr);
@@ -668,19 +732,10 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
     // Visual odometry uses every keypoint with depth (not only the kept observations: more
     // support for the fit), so they are back-projected once for both.
     const bool want_vo = params_.motion != "odometry";
-    std::vector<FeaturePoint> points;
-    if (want_vo)
-    {
-        points.reserve(sub_kps.size());
-        for (size_t a = 0; a < sub_kps.size(); ++a)
-            points.push_back(backProject(sub_kps[a].pt, depths[a], cam, depth_));
-    }
     for (int a : kept)
     {
         const cv::KeyPoint& k = sub_kps[static_cast<size_t>(a)];
-        const FeaturePoint f = want_vo
-                                   ? points[static_cast<size_t>(a)]
-                                   : backProject(k.pt, depths[static_cast<size_t>(a)], cam, depth_);
+        const FeaturePoint& f = points[static_cast<size_t>(a)];
         core::LandmarkObservation lo;
         lo.id = core::kNoId;
         lo.z = f.p_camera;
@@ -696,10 +751,6 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
         lo.v_px = k.pt.y;
         lo.response = k.response;
         lo.size_px = k.size;
-        if (!lo.z.allFinite() || !lo.R.allFinite())
-            throwRawlogError(where, what + ": non-finite 3-D point at pixel (" +
-                                        std::to_string(k.pt.x) + ", " + std::to_string(k.pt.y) +
-                                        ")");
         step.observations.push_back(std::move(lo));
     }
     depth_s_ += secondsSince(t0);

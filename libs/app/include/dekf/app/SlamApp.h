@@ -19,6 +19,7 @@
 
 #include <atomic>
 #include <limits>
+#include <map>
 #include <memory>
 #include <optional>
 #include <string>
@@ -90,6 +91,8 @@ struct RunResult
     std::vector<core::InputDamage> input_damage;
     /// The signal that stopped the run before the end of its input ("SIGINT"; empty: none).
     std::string interrupted;
+    /// The frontend's counts of input dropped without failing (Frontend::counters()).
+    std::map<std::string, size_t> frontend_counters;
 };
 
 /// Writes trajectory.tum, landmarks.csv, events.csv, (with step_stats) steps.csv and (RGB-D

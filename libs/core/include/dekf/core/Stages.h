@@ -57,6 +57,9 @@ class Frontend : public mrpt::system::COutputLogger
     virtual void setStrictInput(bool strict) { (void)strict; }
     /// What could not be read so far, in file order (empty: the input was read whole).
     virtual std::vector<InputDamage> inputDamage() const { return {}; }
+    /// Named counts of input the frontend dropped without failing (summary.json
+    /// `frontend_counters`), e.g. {"non_finite_points_dropped": 3}.
+    virtual std::map<std::string, size_t> counters() const { return {}; }
 };
 
 /// Class of a landmark: part of the main filter, or tracked by its own filter.

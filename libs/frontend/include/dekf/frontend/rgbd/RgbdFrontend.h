@@ -20,6 +20,7 @@
 
 #include <deque>
 #include <exception>
+#include <map>
 #include <memory>
 #include <set>
 #include <string>
@@ -42,6 +43,9 @@ struct RgbdFrontendParams
     /// Read, decompress and deserialise the next records (and load external images) in a
     /// background thread while the current frame is processed. Same output either way.
     bool prefetch = true;
+    /// Largest intensity or depth image, in pixels; a larger one is an error naming the
+    /// record (4096 x 4096 by default: four times a 4K frame's pixels).
+    int max_image_pixels = 4096 * 4096;
     /// Motion source: `auto` (= fused: odometry and visual odometry when the rawlog has
     /// odometry, visual odometry alone when it has none, odometry alone on frames where visual
     /// odometry fails), `odometry`, `visual`, `fused`.
@@ -67,6 +71,11 @@ struct RgbdFrontendParams
 void rawDepthInIntensityFrame(const mrpt::obs::CObservation3DRangeScan& obs, int width, int height,
                               cv::Mat& out);
 
+/// Throws RawlogError(where, what + ...) with the values unless fx, fy are positive and
+/// finite and cx, cy and the distortion coefficients finite.
+void checkIntrinsics(const mrpt::img::TCamera& k, const std::string& where,
+                     const std::string& what);
+
 /// Binary descriptor row (CV_8U) as floats, one 0/1 value per bit (LSB first), so that the
 /// squared L2 distance of two converted descriptors equals their Hamming distance.
 std::vector<float> bitsToFloats(const uint8_t* bytes, int n_bytes);
@@ -91,6 +100,8 @@ class RgbdFrontend : public core::Frontend
     core::StageSeconds stageSeconds() const override;
     void setStrictInput(bool strict) override { strict_input_ = strict; }
     std::vector<core::InputDamage> inputDamage() const override;
+    /// {"non_finite_points_dropped": keypoints whose back-projection was not finite}.
+    std::map<std::string, size_t> counters() const override;
 
     const RgbdFrontendParams& params() const { return params_; }
 
@@ -174,6 +185,7 @@ class RgbdFrontend : public core::Frontend
     std::exception_ptr error_;
     size_t steps_ = 0;
     size_t scans_seen_ = 0;
+    size_t non_finite_dropped_ = 0;
     double ingest_s_ = 0, features_s_ = 0, depth_s_ = 0, vo_s_ = 0;
 };
 

@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <random>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -149,6 +150,96 @@ TEST(DekfSlamBatch, CutRawlogGetsAPartialRowAndExitStatus3)
                   .code,
               1);
     EXPECT_NE(readFile(out + "/s/batch_summary.csv").find(",error,"), std::string::npos);
+}
+
+namespace
+{
+/// The table without its timing columns (fps, wall_s: the fields that differ between two
+/// runs of the same inputs). Fields split at commas: the tables here hold no quoted field.
+std::string withoutTimes(const std::string& csv)
+{
+    std::string out;
+    for (const auto& line : lines(csv))
+    {
+        std::vector<std::string> f;
+        std::stringstream ss(line);
+        for (std::string x; std::getline(ss, x, ',');) f.push_back(x);
+        if (line.back() == ',') f.emplace_back();
+        for (size_t k = 0; k < f.size(); ++k)
+            if (k != 4 && k + 2 != f.size()) out += f[k] + ",";
+        out += "\n";
+    }
+    return out;
+}
+}  // namespace
+
+// Issue 15, item 4: a batch killed (SIGKILL) at random moments leaves no half-written output;
+// run again with --resume, it redoes only the unfinished runs, and its table and outputs are
+// those of a batch that was never killed.
+TEST(DekfSlamBatch, KilledAtRandomTimesResumesToTheSameTable)
+{
+    const std::string raw = rawlogDir();
+    const std::string d = dir("resume");
+    auto r = sh(kBin + "/dekf-simulate --config " + kSrc + "/config/paper.ini --out " + d +
+                "/long.rawlog --seed 3 --set vehicle.loops=15 --set moves.moved_count=0 --quiet");
+    ASSERT_EQ(r.code, 0) << r.out;
+    const std::string inputs = "--rawlog " + raw + "/run1.rawlog --rawlog " + d +
+                               "/long.rawlog --rawlog " + raw + "/run2.rawlog --jobs 1 --quiet";
+    r = sh(slam(inputs + " --out " + d + "/ref"));
+    ASSERT_EQ(r.code, 0) << r.out;
+
+    // Kill times from a fixed seed (same test every run), across the three runs.
+    std::mt19937 rng(15);
+    std::uniform_real_distribution<double> when(0.05, 1.0);
+    size_t cut = 0;  // kills that came before the batch was done
+    const std::string out = d + "/out";
+    for (int k = 0; k < 6; ++k)
+    {
+        char t[16];
+        std::snprintf(t, sizeof(t), "%.2f", when(rng));
+        sh("bash -c '( " + slam(inputs + " --resume --out " + out) +
+           " ) > /dev/null 2>&1 & p=$!; sleep " + t + "; kill -KILL $p; wait $p'");
+        if (!fs::exists(out + "/run2/batch_row")) ++cut;
+        // Whatever is there is whole: every summary.json written is complete JSON.
+        for (const char* stem : {"run1", "long", "run2"})
+        {
+            const std::string js = out + "/" + stem + "/summary.json";
+            if (fs::exists(js))
+            {
+                const std::string text = readFile(js);
+                EXPECT_EQ(text.rfind("{", 0), 0u) << js;
+                EXPECT_EQ(text.substr(text.size() - 2), "}\n") << js;
+            }
+        }
+    }
+    EXPECT_GT(cut, 1u) << "the kills came too late to cut the batch";
+    r = sh(slam(inputs + " --resume --out " + out));
+    ASSERT_EQ(r.code, 0) << r.out;
+    EXPECT_EQ(withoutTimes(readFile(out + "/batch_summary.csv")).size(),
+              withoutTimes(readFile(d + "/ref/batch_summary.csv")).size());
+    // Same rows but for the out folder's name.
+    std::string got = withoutTimes(readFile(out + "/batch_summary.csv"));
+    for (size_t p = got.find(out); p != std::string::npos; p = got.find(out))
+        got.replace(p, out.size(), d + "/ref");
+    EXPECT_EQ(got, withoutTimes(readFile(d + "/ref/batch_summary.csv")));
+    for (const char* stem : {"run1", "long", "run2"})
+    {
+        for (const char* f : {"trajectory.tum", "landmarks.csv", "events.csv", "steps.csv"})
+            EXPECT_EQ(readFile(out + "/" + stem + "/" + f), readFile(d + "/ref/" + stem + "/" + f))
+                << stem << "/" << f;
+        for (const auto& e : fs::directory_iterator(out + "/" + stem))
+            EXPECT_EQ(e.path().string().find(".tmp"), std::string::npos) << e.path();
+    }
+    // A finished batch resumed again redoes nothing: the summaries are not rewritten.
+    const auto before = fs::last_write_time(out + "/long/summary.json");
+    r = sh(slam(inputs + " --resume --out " + out));
+    ASSERT_EQ(r.code, 0) << r.out;
+    EXPECT_EQ(fs::last_write_time(out + "/long/summary.json"), before);
+    // Other parameters: every run is redone.
+    r = sh(slam(inputs + " --resume --out " + out + " --set backend.policy=naive"));
+    ASSERT_EQ(r.code, 0) << r.out;
+    EXPECT_NE(fs::last_write_time(out + "/long/summary.json"), before);
+    EXPECT_NE(readFile(out + "/batch_summary.csv").find(",naive,"), std::string::npos);
 }
 
 TEST(DekfSlamBatch, GlobListFileAndUniqueStems)

@@ -115,13 +115,15 @@ std::vector<BatchRow> BatchRunner::run(const std::string& config_path,
                                        const std::vector<std::string>& rawlogs,
                                        const std::string& out_dir,
                                        const std::vector<std::string>& overrides, int jobs,
-                                       bool quiet, bool strict)
+                                       bool quiet, bool strict, bool resume)
 {
     // Problems common to every run fail once, before any run starts.
-    SlamApp::checkConfig(config_path, overrides);
+    const std::string effective = SlamApp::effectiveConfig(config_path, overrides);
     ensureWritableDir(out_dir);
 
     const auto dirs = outDirs(rawlogs, out_dir);
+    std::vector<std::string> keys;
+    for (const auto& r : rawlogs) keys.push_back(runKey(effective + (strict ? "strict\n" : ""), r));
     const size_t n = rawlogs.size();
     std::vector<BatchRow> rows(n);
     std::vector<std::unique_ptr<RunMonitor>> monitors;
@@ -144,6 +146,11 @@ std::vector<BatchRow> BatchRunner::run(const std::string& config_path,
                 state[i] = 2;
                 continue;
             }
+            if (resume && loadDone(dirs[i], keys[i], rows[i]))
+            {
+                state[i] = 2;
+                continue;
+            }
             state[i] = 1;
             rows[i].started = true;
             const auto t0 = std::chrono::steady_clock::now();
@@ -162,6 +169,18 @@ std::vector<BatchRow> BatchRunner::run(const std::string& config_path,
             }
             rows[i].wall_s =
                 std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+            // A finished run (not one stopped by a signal) is marked done for --resume.
+            if (rows[i].ok && !rows[i].figures.interrupted)
+            {
+                try
+                {
+                    saveDone(rows[i], keys[i]);
+                }
+                catch (const std::exception&)
+                {
+                    // The run's own outputs are valid; it is only redone by a resume.
+                }
+            }
             state[i] = 2;
         }
     };
@@ -206,18 +225,50 @@ std::vector<BatchRow> BatchRunner::run(const std::string& config_path,
     writeSummary(rows, out_dir);
     if (!quiet)
     {
-        size_t ok = 0, partial = 0;
+        size_t ok = 0, partial = 0, resumed = 0;
         for (const auto& r : rows)
         {
+            resumed += r.resumed ? 1 : 0;
             ok += r.ok && r.figures.input_complete ? 1 : 0;
             partial += r.ok && !r.figures.input_complete ? 1 : 0;
         }
         std::printf(
-            "dekf-slam: batch of %zu rawlogs (%zu jobs): %zu ok, %zu partial input, %zu failed; "
-            "table in %s/batch_summary.csv and .md\n",
-            n, nthreads, ok, partial, n - ok - partial, out_dir.c_str());
+            "dekf-slam: batch of %zu rawlogs (%zu jobs): %zu ok, %zu partial input, %zu failed "
+            "or not run (%zu resumed: done before); table in %s/batch_summary.csv and .md\n",
+            n, nthreads, ok, partial, n - ok - partial, resumed, out_dir.c_str());
     }
     return rows;
+}
+
+std::string BatchRunner::statusOf(const BatchRow& r)
+{
+    if (!r.resumed_status.empty()) return r.resumed_status;
+    if (!r.started) return "not_run";
+    if (!r.ok) return "error";
+    return r.figures.input_complete ? "ok" : "partial";
+}
+
+std::pair<std::string, std::string> BatchRunner::rowLines(const BatchRow& r)
+{
+    if (!r.resumed_csv.empty()) return {r.resumed_csv, r.resumed_md};
+    const auto& f = r.figures;
+    const std::string status = statusOf(r);
+    std::ostringstream csv, md;
+    csv << csvQuote(r.rawlog) << "," << csvQuote(r.out_dir) << "," << status << ","
+        << (r.ok ? std::to_string(f.frames) : "") << "," << (r.ok ? num(f.fps, 2) : "") << ","
+        << csvQuote(f.policy) << "," << num(f.ate_rmse_m) << "," << num(f.landmark_error_mean_m)
+        << "," << num(f.map_contamination, 5) << "," << num(f.ingoing_precision, 3) << ","
+        << num(f.ingoing_recall, 3) << "," << num(f.outgoing_precision, 3) << ","
+        << num(f.outgoing_recall, 3) << "," << num(r.wall_s, 2) << "," << csvQuote(r.error);
+    auto dash = [](const std::string& x) { return x.empty() ? std::string("-") : x; };
+    md << "| " << mdCell(r.rawlog) << " | "
+       << (status == "ok" ? status : status + ": " + mdCell(r.error)) << " | "
+       << (r.ok ? std::to_string(f.frames) : "-") << " | " << dash(r.ok ? num(f.fps, 1) : "")
+       << " | " << dash(f.policy) << " | " << dash(num(f.ate_rmse_m)) << " | "
+       << dash(num(f.landmark_error_mean_m)) << " | " << dash(num(f.map_contamination, 5)) << " | "
+       << dash(num(f.ingoing_precision, 2)) << " / " << dash(num(f.ingoing_recall, 2)) << " | "
+       << dash(num(f.outgoing_precision, 2)) << " / " << dash(num(f.outgoing_recall, 2)) << " |";
+    return {csv.str(), md.str()};
 }
 
 void BatchRunner::writeSummary(const std::vector<BatchRow>& rows, const std::string& out_dir)
@@ -232,30 +283,61 @@ void BatchRunner::writeSummary(const std::vector<BatchRow>& rows, const std::str
        << "|---|---|---:|---:|---|---:|---:|---:|---|---|\n";
     for (const auto& r : rows)
     {
-        const auto& f = r.figures;
-        const std::string status = !r.started         ? "not_run"
-                                   : !r.ok            ? "error"
-                                   : f.input_complete ? "ok"
-                                                      : "partial";
-        csv << csvQuote(r.rawlog) << "," << csvQuote(r.out_dir) << "," << status << ","
-            << (r.ok ? std::to_string(f.frames) : "") << "," << (r.ok ? num(f.fps, 2) : "") << ","
-            << csvQuote(f.policy) << "," << num(f.ate_rmse_m) << "," << num(f.landmark_error_mean_m)
-            << "," << num(f.map_contamination, 5) << "," << num(f.ingoing_precision, 3) << ","
-            << num(f.ingoing_recall, 3) << "," << num(f.outgoing_precision, 3) << ","
-            << num(f.outgoing_recall, 3) << "," << num(r.wall_s, 2) << "," << csvQuote(r.error)
-            << "\n";
-        auto dash = [](const std::string& s) { return s.empty() ? std::string("-") : s; };
-        md << "| " << mdCell(r.rawlog) << " | "
-           << (status == "ok" ? status : status + ": " + mdCell(r.error)) << " | "
-           << (r.ok ? std::to_string(f.frames) : "-") << " | " << dash(r.ok ? num(f.fps, 1) : "")
-           << " | " << dash(f.policy) << " | " << dash(num(f.ate_rmse_m)) << " | "
-           << dash(num(f.landmark_error_mean_m)) << " | " << dash(num(f.map_contamination, 5))
-           << " | " << dash(num(f.ingoing_precision, 2)) << " / " << dash(num(f.ingoing_recall, 2))
-           << " | " << dash(num(f.outgoing_precision, 2)) << " / "
-           << dash(num(f.outgoing_recall, 2)) << " |\n";
+        const auto [c, m] = rowLines(r);
+        csv << c << "\n";
+        md << m << "\n";
     }
     core::writeFileAtomic(out_dir + "/batch_summary.csv", csv.str());
     core::writeFileAtomic(out_dir + "/batch_summary.md", md.str());
+}
+
+std::string BatchRunner::runKey(const std::string& effective_config, const std::string& rawlog)
+{
+    // FNV-1a 64 over what decides a run's outputs: the parameters in effect and the input
+    // file's identity (absolute path, size, modification time).
+    std::error_code ec;
+    const auto abs = std::filesystem::absolute(rawlog, ec).string();
+    const auto size = std::filesystem::file_size(rawlog, ec);
+    const auto mtime = std::filesystem::last_write_time(rawlog, ec).time_since_epoch().count();
+    const std::string text = effective_config + "\n" + abs + "\n" + std::to_string(size) + "\n" +
+                             std::to_string(static_cast<long long>(mtime));
+    uint64_t h = 1469598103934665603ull;
+    for (const unsigned char c : text)
+    {
+        h ^= c;
+        h *= 1099511628211ull;
+    }
+    char b[24];
+    std::snprintf(b, sizeof(b), "%016llx", static_cast<unsigned long long>(h));
+    return b;
+}
+
+bool BatchRunner::loadDone(const std::string& dir, const std::string& key, BatchRow& row)
+{
+    // batch_row: "key K", "status S", the CSV line, the Markdown line; written last, after
+    // summary.json, through a temporary and a rename (a killed run has none, or an old key).
+    std::ifstream f(dir + "/" + kRowFile);
+    std::string k, st, csv, md;
+    if (!std::getline(f, k) || !std::getline(f, st) || !std::getline(f, csv) ||
+        !std::getline(f, md))
+        return false;
+    if (k != "key " + key || st.rfind("status ", 0) != 0) return false;
+    if (!std::filesystem::exists(dir + "/summary.json")) return false;
+    row.started = true;
+    row.ok = true;
+    row.resumed = true;
+    row.resumed_status = st.substr(7);
+    row.resumed_csv = csv;
+    row.resumed_md = md;
+    row.figures.input_complete = row.resumed_status == "ok";
+    return true;
+}
+
+void BatchRunner::saveDone(const BatchRow& row, const std::string& key)
+{
+    const auto [csv, md] = rowLines(row);
+    core::writeFileAtomic(row.out_dir + "/" + kRowFile, "key " + key + "\nstatus " + statusOf(row) +
+                                                            "\n" + csv + "\n" + md + "\n");
 }
 
 }  // namespace dekf::app

@@ -125,6 +125,22 @@ void ensureWritableDir(const std::string& dir)
     std::remove(probe.c_str());
 }
 
+void removeStaleTemporaries(const std::string& dir)
+{
+    // Left by a run killed while it wrote an output (every output goes through one of these
+    // and a rename): *.tmp, *.tmp.png (renders), *.gp.run (plot scripts).
+    auto endsWith = [](const std::string& s, const std::string& e)
+    { return s.size() >= e.size() && s.compare(s.size() - e.size(), e.size(), e) == 0; };
+    std::error_code ec;
+    for (const auto& f : std::filesystem::directory_iterator(dir, ec))
+    {
+        const std::string name = f.path().filename().string();
+        if (f.is_regular_file(ec) &&
+            (endsWith(name, ".tmp") || endsWith(name, ".tmp.png") || endsWith(name, ".gp.run")))
+            std::filesystem::remove(f.path(), ec);
+    }
+}
+
 std::string errorText(const std::exception& e)
 {
     std::string m = e.what();
@@ -555,6 +571,12 @@ void SlamApp::checkConfig(const std::string& config_path, const std::vector<std:
     (void)buildPipeline(config_path, overrides);
 }
 
+std::string SlamApp::effectiveConfig(const std::string& config_path,
+                                     const std::vector<std::string>& overrides)
+{
+    return buildPipeline(config_path, overrides).cfg.effective();
+}
+
 RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlog_path,
                         const std::string& out_dir, const std::vector<std::string>& overrides,
                         bool quiet, RunMonitor* monitor, bool verbose, bool strict)
@@ -579,6 +601,7 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
         std::cout << "dekf-slam: note: built without the OSMesa renderer; [render] is ignored\n";
 
     ensureWritableDir(out_dir);
+    removeStaleTemporaries(out_dir);
     core::writeFileAtomic(out_dir + "/config_effective.ini", cfg.effective());
 
     // Ground truth: the RGB-D simulator's set (<stem>.gt_objects.csv and friends), else the
@@ -969,6 +992,9 @@ int SlamApp::main(int argc, const char* const* argv)
         cl.addFlag("quiet", "print nothing but errors");
         cl.addFlag("verbose",
                    "also print the parameters in effect (always in DIR/config_effective.ini)");
+        cl.addFlag("resume",
+                   "batch: do not redo a run whose folder holds a finished run of the same "
+                   "parameters and rawlog (DIR/<stem>/batch_row); redo the others");
         cl.addFlag("strict",
                    "a corrupt or truncated record is an error (exit 1); without it the run keeps "
                    "the frames it can read, skips to the next readable record or stops there, "
@@ -993,8 +1019,9 @@ int SlamApp::main(int argc, const char* const* argv)
             return f.input_complete ? 0 : kExitPartialInput;
         }
         BatchRunner batch;
-        const auto rows = batch.run(cl.get("config"), rawlogs, cl.get("out"), cl.getAll("set"),
-                                    static_cast<int>(jobs), cl.has("quiet"), strict);
+        const auto rows =
+            batch.run(cl.get("config"), rawlogs, cl.get("out"), cl.getAll("set"),
+                      static_cast<int>(jobs), cl.has("quiet"), strict, cl.has("resume"));
         size_t failed = 0, partial = 0;
         for (const auto& r : rows)
         {

@@ -7,6 +7,7 @@
 #include <dekf/app/SlamApp.h>
 
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace dekf::app
@@ -21,6 +22,10 @@ struct BatchRow
     std::string error;  ///< one line: why it failed, or (ok, partial input) the first bad record
     double wall_s = 0;
     RunFigures figures;
+    /// --resume: the run was complete from an earlier batch and not redone; its table lines
+    /// and status are those it had then.
+    bool resumed = false;
+    std::string resumed_status, resumed_csv, resumed_md;
 };
 
 class BatchRunner
@@ -39,14 +44,30 @@ class BatchRunner
     /// Runs every rawlog (`jobs` at a time) and writes the summary table; returns the rows in
     /// the input order. Throws only for problems common to all runs (config, out folder).
     /// `strict` as in SlamApp::run; a run that read only part of its input has the status
-    /// "partial" and its first bad record in the error column.
+    /// "partial" and its first bad record in the error column. `resume`: a run whose folder
+    /// holds the mark of a finished run (OUT/<stem>/batch_row) with the same key (runKey: the
+    /// parameters in effect and the rawlog's path, size and modification time) is not redone;
+    /// its row is the one it had. Runs that failed, were interrupted or killed are redone.
     std::vector<BatchRow> run(const std::string& config_path,
                               const std::vector<std::string>& rawlogs, const std::string& out_dir,
                               const std::vector<std::string>& overrides, int jobs, bool quiet,
-                              bool strict = false);
+                              bool strict = false, bool resume = false);
 
     /// Writes OUT/batch_summary.csv and OUT/batch_summary.md.
     static void writeSummary(const std::vector<BatchRow>& rows, const std::string& out_dir);
+
+    /// "ok", "partial", "error" or "not_run".
+    static std::string statusOf(const BatchRow& r);
+    /// The row's CSV and Markdown table lines (without newline).
+    static std::pair<std::string, std::string> rowLines(const BatchRow& r);
+    /// A run's identity for --resume (16 hex digits).
+    static std::string runKey(const std::string& effective_config, const std::string& rawlog);
+    /// The mark a finished run leaves in its folder.
+    static constexpr const char* kRowFile = "batch_row";
+
+   private:
+    static bool loadDone(const std::string& dir, const std::string& key, BatchRow& row);
+    static void saveDone(const BatchRow& row, const std::string& key);
 };
 
 }  // namespace dekf::app

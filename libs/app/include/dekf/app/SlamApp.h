@@ -95,6 +95,9 @@ struct RunResult
     std::map<std::string, size_t> frontend_counters;
 };
 
+/// Removes the temporaries a killed run leaves in `dir` (*.tmp, *.tmp.png, *.gp.run).
+void removeStaleTemporaries(const std::string& dir);
+
 /// Writes trajectory.tum, landmarks.csv, events.csv, (with step_stats) steps.csv and (RGB-D
 /// runs) trajectory_camera.tum into `dir`.
 void writeRunFiles(const RunResult& r, const std::string& dir);
@@ -182,6 +185,9 @@ class SlamApp
     /// Loads the config and configures the stages without running (checks every key).
     static void checkConfig(const std::string& config_path,
                             const std::vector<std::string>& overrides);
+    /// As checkConfig, and returns the parameters in effect (config_effective.ini's text).
+    static std::string effectiveConfig(const std::string& config_path,
+                                       const std::vector<std::string>& overrides);
 };
 
 /// Pipeline stage names from the [pipeline] section, with plugins loaded.

@@ -11,6 +11,8 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev
   gnuplot-nox zlib1g-dev
 )
+# Extra packages of one script (scripts/fuzz.sh: clang-14 libclang-rt-14-dev) as arguments.
+packages+=("$@")
 
 missing=()
 for p in "${packages[@]}"; do

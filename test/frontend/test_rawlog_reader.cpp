@@ -1,6 +1,7 @@
 // Issue 15, item 1: the rawlog reader keeps the good part of a damaged file. Strict, a bad record
 // throws naming it; otherwise reading goes on at the next readable record (or ends there) and
 // the damage is listed with its record and byte offset.
+#include <dekf/core/AllocationLimit.h>
 #include <dekf/frontend/RawlogReader.h>
 #include <gtest/gtest.h>
 #include <mrpt/io/CFileGZOutputStream.h>
@@ -245,4 +246,42 @@ TEST(RawlogReader, NoReadableRecordThrowsNamingRecordZero)
             << e.what();
         EXPECT_NE(std::string(e.what()).find("no readable record"), std::string::npos) << e.what();
     }
+}
+
+// Findings of scripts/fuzz.sh, kept as regression inputs (test/frontend/fuzz_regressions/).
+TEST(RawlogReader, FuzzFindingsReadWithoutHangOrBlowUp)
+{
+    const std::string dir_in = std::string(DEKF_SOURCE_DIR) + "/test/frontend/fuzz_regressions";
+    // rawlog_timeout_0fcb149b: corrupt string lengths of up to 256 MiB, one per record tried;
+    // MRPT alone zeroes 1.8 GiB in 4.5 s on it. In a plain file a field may not ask for more
+    // than 64 times the bytes left (at least 16 MiB: RawlogReader::allocationCap).
+    const size_t refused0 = dekf::core::allocationsRefused();
+    size_t inputs = 0;
+    for (const auto& e : fs::directory_iterator(dir_in))
+    {
+        ++inputs;
+        SCOPED_TRACE(e.path().string());
+        for (const bool strict : {true, false})
+        {
+            try
+            {
+                RawlogReader r(e.path().string(), strict);
+                while (r.next())
+                {
+                }
+            }
+            catch (const RawlogError&)
+            {
+            }
+        }
+    }
+    EXPECT_GE(inputs, 1u);
+    EXPECT_GT(dekf::core::allocationsRefused(), refused0);  // the cap is this process's new
+    // Peak RSS of this test alone (ctest runs each test in its own process): no allocation of
+    // the 256 MiB cap of a gz file was made.
+    struct rusage ru
+    {
+    };
+    ASSERT_EQ(getrusage(RUSAGE_SELF, &ru), 0);
+    EXPECT_LT(ru.ru_maxrss / 1024, 192) << "peak RSS [MiB]";
 }

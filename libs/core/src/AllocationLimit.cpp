@@ -35,9 +35,9 @@ std::size_t lastRefusedAllocation()
 }
 }  // namespace dekf::core
 
-// The replaceable global allocation function. The array and nothrow forms of libstdc++ call
-// this one; the matching deallocation functions stay the library's (free).
-__attribute__((visibility("default"))) void* operator new(std::size_t n)
+namespace dekf::core
+{
+void* cappedNew(std::size_t n)
 {
     if (t_limit != 0 && n > t_limit)
     {
@@ -52,4 +52,39 @@ __attribute__((visibility("default"))) void* operator new(std::size_t n)
         if (!h) throw std::bad_alloc();
         h();
     }
+}
+
+void* cappedNewAligned(std::size_t n, std::align_val_t al)
+{
+    if (t_limit != 0 && n > t_limit)
+    {
+        t_refused = n;
+        ++t_refusals;
+        throw std::bad_alloc();
+    }
+    const auto a = static_cast<std::size_t>(al);
+    const std::size_t size = ((n ? n : 1) + a - 1) / a * a;  // aligned_alloc: a multiple of a
+    for (;;)
+    {
+        if (void* p = std::aligned_alloc(a, size)) return p;
+        std::new_handler h = std::get_new_handler();
+        if (!h) throw std::bad_alloc();
+        h();
+    }
+}
+}  // namespace dekf::core
+
+// The replaceable global allocation functions, in the library: they are the process's when
+// libdekf_core comes before libstdc++ in the program's libraries (dekf's apps and tests; an
+// executable that links libstdc++ first, as clang's libFuzzer runtime makes it, compiles
+// CappedNew.cpp in instead). The array and nothrow forms of libstdc++ call these; the
+// deallocation functions stay the library's (free; aligned_alloc's memory is freed with free).
+__attribute__((visibility("default"))) void* operator new(std::size_t n)
+{
+    return dekf::core::cappedNew(n);
+}
+// Over-aligned types (Eigen's fixed-size members, e.g. MRPT's bearing-range measurements).
+__attribute__((visibility("default"))) void* operator new(std::size_t n, std::align_val_t al)
+{
+    return dekf::core::cappedNewAligned(n, al);
 }

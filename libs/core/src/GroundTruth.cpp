@@ -61,6 +61,20 @@ std::vector<std::vector<double>> readCsvNumbers(const std::string& path, size_t 
     return rows;
 }
 
+/// A landmark ID read as a number: an integer that converts exactly (|id| <= 2^53; found by
+/// scripts/fuzz.sh: 7.8e118 converted to int64 is undefined behaviour).
+LandmarkId landmarkId(double v, const std::string& path, size_t row)
+{
+    if (!(std::abs(v) <= 9007199254740992.0) || v != std::floor(v))
+    {
+        char b[64];
+        std::snprintf(b, sizeof(b), "%.17g", v);
+        throw std::runtime_error(path + ": data row " + std::to_string(row + 1) + ": landmark id " +
+                                 b + " is not an integer of at most 2^53");
+    }
+    return static_cast<LandmarkId>(v);
+}
+
 std::vector<std::vector<double>> readSpaceMatrix(const std::string& path, size_t min_cols)
 {
     std::ifstream f(path);
@@ -96,10 +110,14 @@ std::optional<GroundTruth> GroundTruth::loadBeside(const std::string& rawlog)
         gt.origin = stem + ".gt.*";
         if (hasHeader(stem + ".gt_landmarks.csv", "id,t_from,x,y,z"))
         {
-            for (const auto& r : readCsvNumbers(stem + ".gt_landmarks.csv", 5))
+            const std::string lm_path = stem + ".gt_landmarks.csv";
+            const auto lm_rows = readCsvNumbers(lm_path, 5);
+            for (size_t k = 0; k < lm_rows.size(); ++k)
             {
-                auto& lt = gt.landmarks[static_cast<LandmarkId>(r[0])];
-                lt.id = static_cast<LandmarkId>(r[0]);
+                const auto& r = lm_rows[k];
+                const LandmarkId id = landmarkId(r[0], lm_path, k);
+                auto& lt = gt.landmarks[id];
+                lt.id = id;
                 lt.segments.emplace_back(r[1], Eigen::Vector3d(r[2], r[3], r[4]));
             }
             for (auto& [id, lt] : gt.landmarks)
@@ -107,15 +125,20 @@ std::optional<GroundTruth> GroundTruth::loadBeside(const std::string& rawlog)
                           [](const auto& a, const auto& b) { return a.first < b.first; });
         }
         if (hasHeader(stem + ".gt_moves.csv", "time,id,from_x,from_y,from_z,to_x,to_y,to_z"))
-            for (const auto& r : readCsvNumbers(stem + ".gt_moves.csv", 8))
+        {
+            const std::string mv_path = stem + ".gt_moves.csv";
+            const auto mv_rows = readCsvNumbers(mv_path, 8);
+            for (size_t k = 0; k < mv_rows.size(); ++k)
             {
+                const auto& r = mv_rows[k];
                 MoveTruth m;
                 m.t = r[0];
-                m.id = static_cast<LandmarkId>(r[1]);
+                m.id = landmarkId(r[1], mv_path, k);
                 m.from = Eigen::Vector3d(r[2], r[3], r[4]);
                 m.to = Eigen::Vector3d(r[5], r[6], r[7]);
                 gt.moves.push_back(m);
             }
+        }
         return gt;
     }
     // MRPT simul-landmarks: "<rawlog>_ground_truth.txt" and "..._robot_path.txt".
@@ -136,10 +159,12 @@ std::optional<GroundTruth> GroundTruth::loadBeside(const std::string& rawlog)
         if (mrpt::system::fileExists(lm))
         {
             // CLandmarksMap::saveToTextFile: "x y z <type> <n> <...> ID", the ID last.
-            for (const auto& r : readSpaceMatrix(lm, 4))
+            const auto lm_rows = readSpaceMatrix(lm, 4);
+            for (size_t k = 0; k < lm_rows.size(); ++k)
             {
+                const auto& r = lm_rows[k];
                 LandmarkTruth t;
-                t.id = static_cast<LandmarkId>(r.back());
+                t.id = landmarkId(r.back(), lm, k);
                 t.segments.emplace_back(0.0, Eigen::Vector3d(r[0], r[1], r[2]));
                 gt.landmarks[t.id] = t;
             }

@@ -1,12 +1,12 @@
 #include <dekf/core/AllocationLimit.h>
 #include <dekf/frontend/RawlogReader.h>
+#include <fcntl.h>
 #include <mrpt/obs/CActionCollection.h>
 #include <mrpt/obs/CObservation.h>
 #include <mrpt/obs/CSensoryFrame.h>
 #include <mrpt/rtti/CObject.h>
 #include <mrpt/serialization/CArchive.h>
 #include <mrpt/system/filesystem.h>
-#include <fcntl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 #include <zlib.h>
@@ -60,6 +60,8 @@ class GzFileStream : public mrpt::io::CStream
     GzFileStream& operator=(const GzFileStream&) = delete;
 
     bool isOpen() const { return f_ != nullptr; }
+    /// The file is read as it is (not gz-compressed).
+    bool plain() const { return f_ != nullptr && gzdirect(f_) == 1; }
     size_t Read(void* buf, size_t n) override
     {
         if (!f_ || !error_.empty()) return 0;
@@ -249,7 +251,7 @@ mrpt::serialization::CSerializable::Ptr RawlogReader::readOne()
     {
         mrpt::serialization::CSerializable::Ptr obj;
         {
-            const core::ScopedAllocationLimit cap(kMaxAllocationBytes);
+            const core::ScopedAllocationLimit cap(allocationCap());
             obj = mrpt::serialization::archiveFrom(*replay_).ReadObject();
         }
         // A record of another class is the frontend's to report (it names what it expects).
@@ -272,10 +274,21 @@ mrpt::serialization::CSerializable::Ptr RawlogReader::readOne()
         if (core::allocationsRefused() != refused_before)
             throw RawlogError("corrupt record (a field asks for " +
                               std::to_string(core::lastRefusedAllocation()) +
-                              " bytes, above the limit of " + std::to_string(kMaxAllocationBytes) +
+                              " bytes, above the limit of " + std::to_string(allocationCap()) +
                               " bytes for one field)");
         throw RawlogError("corrupt record (" + messageLine(e.what()) + ")");
     }
+}
+
+size_t RawlogReader::allocationCap() const
+{
+    // A plain file: no field can hold more than the bytes left, times what decoding may expand
+    // them by (a JPEG image inflates about 10-20x); a gz file's uncompressed size is unknown.
+    const auto& gz = static_cast<const GzFileStream&>(*file_);
+    if (!gz.plain()) return kMaxAllocationBytes;
+    const uint64_t left = size_ > replay_->offset() ? size_ - replay_->offset() : 0;
+    return static_cast<size_t>(std::min<uint64_t>(
+        kMaxAllocationBytes, std::max<uint64_t>(kMinAllocationCapBytes, kExpansion * left)));
 }
 
 const std::string& RawlogReader::gzError() const

@@ -8,6 +8,7 @@
 /// operator new(size_t) for this (the default's behaviour otherwise: malloc, or bad_alloc).
 
 #include <cstddef>
+#include <new>
 
 namespace dekf::core
 {
@@ -27,6 +28,10 @@ class ScopedAllocationLimit
 
 /// The cap in force on this thread (0: none).
 std::size_t allocationLimit();
+/// operator new under the cap (what dekf's replacement operator new calls).
+void* cappedNew(std::size_t n);
+void* cappedNewAligned(std::size_t n, std::align_val_t al);
+
 /// Allocations refused on this thread so far, and the size of the last one.
 std::size_t allocationsRefused();
 std::size_t lastRefusedAllocation();

@@ -40,6 +40,11 @@ class RawlogReader
     /// above it a length field is taken as corrupt. 256 MiB is 40 times a 4K RGB-D frame's
     /// 16-bit depth image.
     static constexpr size_t kMaxAllocationBytes = size_t{256} << 20;
+    /// In a plain file, also at most kExpansion times the bytes left (at least 16 MiB): a
+    /// corrupt length near the end otherwise makes each attempt zero up to 256 MiB (found by
+    /// scripts/fuzz.sh: 31 s on a 20 kB input).
+    static constexpr uint64_t kExpansion = 64;
+    static constexpr size_t kMinAllocationCapBytes = size_t{16} << 20;
 
     /// Opens `path`; throws RawlogError when it cannot be read.
     explicit RawlogReader(const std::string& path, bool strict = true);
@@ -77,6 +82,8 @@ class RawlogReader
     /// taken to end there. A local corruption of a plain file needs one or two; the deflate
     /// output after a flipped gz byte copies real headers into garbage by the thousand.
     static constexpr size_t kMaxCandidates = 64;
+    /// The cap on one allocation while the next record is decoded.
+    size_t allocationCap() const;
     /// zlib's message when the compressed stream broke ("" when it did not).
     const std::string& gzError() const;
     /// Why the data ended inside a record: truncation or a broken compressed stream.

@@ -1,0 +1,59 @@
+// Issue 15: the cap on single allocations while untrusted input is decoded (AllocationLimit.h).
+#include <dekf/core/AllocationLimit.h>
+#include <gtest/gtest.h>
+
+#include <new>
+#include <thread>
+#include <vector>
+
+namespace
+{
+struct alignas(64) Wide
+{
+    double v[8];
+};
+
+/// Allocates `n` elements and reads one through a volatile, so that the allocation cannot be
+/// elided by the optimiser.
+template <typename T>
+void allocate(size_t n)
+{
+    std::vector<T> v(n);
+    volatile const void* p = &v.back();
+    (void)p;
+}
+}  // namespace
+
+TEST(AllocationLimit, RefusesLargerAllocationsInsideTheScopeOnly)
+{
+    const size_t refused0 = dekf::core::allocationsRefused();
+    {
+        const dekf::core::ScopedAllocationLimit cap(1 << 20);
+        EXPECT_EQ(dekf::core::allocationLimit(), size_t{1} << 20);
+        EXPECT_NO_THROW(allocate<char>(1 << 19));
+        EXPECT_THROW(allocate<char>(2 << 20), std::bad_alloc);
+        EXPECT_EQ(dekf::core::lastRefusedAllocation(), size_t{2} << 20);
+        // The over-aligned form (MRPT's Eigen members) is capped too.
+        EXPECT_THROW(allocate<Wide>(1 << 16), std::bad_alloc);
+        EXPECT_THROW(allocate<double>(1 << 20), std::bad_alloc);
+        {
+            const dekf::core::ScopedAllocationLimit inner(1 << 10);  // nested: innermost holds
+            EXPECT_THROW(allocate<char>(4 << 10), std::bad_alloc);
+        }
+        EXPECT_NO_THROW(allocate<char>(4 << 10));
+        // Per thread: another thread is not capped.
+        bool other_ok = false;
+        std::thread t(
+            [&]
+            {
+                allocate<char>(8 << 20);
+                other_ok = true;
+            });
+        t.join();
+        EXPECT_TRUE(other_ok);
+    }
+    EXPECT_EQ(dekf::core::allocationLimit(), 0u);
+    EXPECT_EQ(dekf::core::allocationsRefused(), refused0 + 4);
+    EXPECT_NO_THROW(allocate<Wide>(1 << 16));
+    EXPECT_NO_THROW(allocate<char>(8 << 20));
+}

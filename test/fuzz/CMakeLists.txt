@@ -1,0 +1,12 @@
+# Issue 15, item 2: libFuzzer targets. Built only with -DDEKF_FUZZ=ON and clang
+# (scripts/fuzz.sh configures build-fuzz/ so, with ASan and UBSan on every translation unit).
+foreach(t fuzz_rawlog fuzz_config fuzz_ground_truth)
+  # CappedNew.cpp: dekf's capped operator new in the executable (libFuzzer's runtime puts
+  # libstdc++ first among the libraries, so the library's definition would not be used).
+  add_executable(${t} ${t}.cpp ${PROJECT_SOURCE_DIR}/libs/core/src/CappedNew.cpp)
+  target_compile_options(${t} PRIVATE -fsanitize=fuzzer)
+  target_link_options(${t} PRIVATE -fsanitize=fuzzer -Wl,--no-as-needed)
+endforeach()
+target_link_libraries(fuzz_rawlog PRIVATE dekf_frontend)
+target_link_libraries(fuzz_config PRIVATE dekf_frontend dekf_backend)
+target_link_libraries(fuzz_ground_truth PRIVATE dekf_core)

@@ -1,9 +1,13 @@
 # Issue 15, item 2: libFuzzer targets. Built only with -DDEKF_FUZZ=ON and clang
 # (scripts/fuzz.sh configures build-fuzz/ so, with ASan and UBSan on every translation unit).
 foreach(t fuzz_rawlog fuzz_config fuzz_ground_truth)
-  # CappedNew.cpp: dekf's capped operator new in the executable (libFuzzer's runtime puts
-  # libstdc++ first among the libraries, so the library's definition would not be used).
-  add_executable(${t} ${t}.cpp ${PROJECT_SOURCE_DIR}/libs/core/src/CappedNew.cpp)
+  add_executable(${t} ${t}.cpp)
+  # Without ASan, dekf's capped operator new in the executable (libFuzzer's runtime puts
+  # libstdc++ first among the libraries, so the library's definition would not be used). With
+  # ASan, ASan's allocator stays in charge (its delete would report ours as a mismatch).
+  if(NOT CMAKE_CXX_FLAGS MATCHES "address")
+    target_sources(${t} PRIVATE ${PROJECT_SOURCE_DIR}/libs/core/src/CappedNew.cpp)
+  endif()
   target_compile_options(${t} PRIVATE -fsanitize=fuzzer)
   target_link_options(${t} PRIVATE -fsanitize=fuzzer -Wl,--no-as-needed)
 endforeach()

@@ -7,19 +7,26 @@ namespace
 {
 // initial-exec: dekf_core is loaded with the program (plugins link it, they do not bring it).
 __attribute__((tls_model("initial-exec"))) thread_local std::size_t t_limit = 0;
+__attribute__((tls_model("initial-exec"))) thread_local std::size_t t_total = 0;  // cap on sum
+__attribute__((tls_model("initial-exec"))) thread_local std::size_t t_used = 0;   // sum so far
 __attribute__((tls_model("initial-exec"))) thread_local std::size_t t_refused = 0;
 __attribute__((tls_model("initial-exec"))) thread_local std::size_t t_refusals = 0;
 }  // namespace
 
 namespace dekf::core
 {
-ScopedAllocationLimit::ScopedAllocationLimit(std::size_t bytes) : previous_(t_limit)
+ScopedAllocationLimit::ScopedAllocationLimit(std::size_t bytes, std::size_t total_bytes)
+    : previous_(t_limit), previous_total_(t_total), previous_used_(t_used)
 {
     t_limit = bytes;
+    t_total = total_bytes;
+    t_used = 0;
 }
 ScopedAllocationLimit::~ScopedAllocationLimit()
 {
     t_limit = previous_;
+    t_total = previous_total_;
+    t_used = previous_used_;
 }
 std::size_t allocationLimit()
 {
@@ -39,11 +46,15 @@ namespace dekf::core
 {
 void* cappedNew(std::size_t n)
 {
-    if (t_limit != 0 && n > t_limit)
+    if (t_limit != 0)
     {
-        t_refused = n;
-        ++t_refusals;
-        throw std::bad_alloc();
+        if (n > t_limit || (t_total != 0 && t_used + n > t_total))
+        {
+            t_refused = n;
+            ++t_refusals;
+            throw std::bad_alloc();
+        }
+        t_used += n;
     }
     for (;;)
     {
@@ -56,11 +67,15 @@ void* cappedNew(std::size_t n)
 
 void* cappedNewAligned(std::size_t n, std::align_val_t al)
 {
-    if (t_limit != 0 && n > t_limit)
+    if (t_limit != 0)
     {
-        t_refused = n;
-        ++t_refusals;
-        throw std::bad_alloc();
+        if (n > t_limit || (t_total != 0 && t_used + n > t_total))
+        {
+            t_refused = n;
+            ++t_refusals;
+            throw std::bad_alloc();
+        }
+        t_used += n;
     }
     const auto a = static_cast<std::size_t>(al);
     const std::size_t size = ((n ? n : 1) + a - 1) / a * a;  // aligned_alloc: a multiple of a

@@ -251,7 +251,8 @@ mrpt::serialization::CSerializable::Ptr RawlogReader::readOne()
     {
         mrpt::serialization::CSerializable::Ptr obj;
         {
-            const core::ScopedAllocationLimit cap(allocationCap());
+            const size_t cap = allocationCap();
+            const core::ScopedAllocationLimit limit(cap, kTotalFactor * cap);
             obj = mrpt::serialization::archiveFrom(*replay_).ReadObject();
         }
         // A record of another class is the frontend's to report (it names what it expects).
@@ -272,10 +273,11 @@ mrpt::serialization::CSerializable::Ptr RawlogReader::readOne()
         // MRPT raises a plain exception, not CExceptionEOF, at an end inside an object.
         if (!gzError().empty() || replay_->fill(1) == 0) throw RawlogError(endText());
         if (core::allocationsRefused() != refused_before)
-            throw RawlogError("corrupt record (a field asks for " +
-                              std::to_string(core::lastRefusedAllocation()) +
-                              " bytes, above the limit of " + std::to_string(allocationCap()) +
-                              " bytes for one field)");
+            throw RawlogError(
+                "corrupt record (a field asks for " +
+                std::to_string(core::lastRefusedAllocation()) + " bytes, above the limit of " +
+                std::to_string(allocationCap()) + " bytes for one field or " +
+                std::to_string(kTotalFactor * allocationCap()) + " for the whole record)");
         throw RawlogError("corrupt record (" + messageLine(e.what()) + ")");
     }
 }

@@ -15,15 +15,17 @@ namespace dekf::core
 class ScopedAllocationLimit
 {
    public:
-    /// Caps single allocations on this thread at `bytes` until destruction (nested: the
-    /// innermost holds).
-    explicit ScopedAllocationLimit(std::size_t bytes);
+    /// Caps single allocations on this thread at `bytes` and their sum (frees not counted) at
+    /// `total_bytes` (0: no cap on the sum) until destruction (nested: the innermost holds).
+    /// The sum catches containers that grow by small pieces (a std::deque sized from a
+    /// corrupt count allocates 512-byte chunks: measured 7 GiB on a 20 kB fuzz input).
+    explicit ScopedAllocationLimit(std::size_t bytes, std::size_t total_bytes = 0);
     ~ScopedAllocationLimit();
     ScopedAllocationLimit(const ScopedAllocationLimit&) = delete;
     ScopedAllocationLimit& operator=(const ScopedAllocationLimit&) = delete;
 
    private:
-    std::size_t previous_;
+    std::size_t previous_, previous_total_, previous_used_;
 };
 
 /// The cap in force on this thread (0: none).

@@ -45,6 +45,9 @@ class RawlogReader
     /// scripts/fuzz.sh: 31 s on a 20 kB input).
     static constexpr uint64_t kExpansion = 64;
     static constexpr size_t kMinAllocationCapBytes = size_t{16} << 20;
+    /// The sum of one record's allocations may be this many times the single cap (1 GiB in a
+    /// gz file): a deque sized from a corrupt count grows by small pieces.
+    static constexpr size_t kTotalFactor = 4;
 
     /// Opens `path`; throws RawlogError when it cannot be read.
     explicit RawlogReader(const std::string& path, bool strict = true);

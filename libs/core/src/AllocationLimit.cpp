@@ -42,20 +42,27 @@ std::size_t lastRefusedAllocation()
 }
 }  // namespace dekf::core
 
+namespace
+{
+/// Counts `n` against this thread's caps, or refuses it (std::bad_alloc).
+void charge(std::size_t n)
+{
+    if (t_limit == 0) return;
+    if (n > t_limit || (t_total != 0 && t_used + n > t_total))
+    {
+        t_refused = n;
+        ++t_refusals;
+        throw std::bad_alloc();
+    }
+    t_used += n;
+}
+}  // namespace
+
 namespace dekf::core
 {
 void* cappedNew(std::size_t n)
 {
-    if (t_limit != 0)
-    {
-        if (n > t_limit || (t_total != 0 && t_used + n > t_total))
-        {
-            t_refused = n;
-            ++t_refusals;
-            throw std::bad_alloc();
-        }
-        t_used += n;
-    }
+    charge(n);
     for (;;)
     {
         if (void* p = std::malloc(n ? n : 1)) return p;
@@ -67,16 +74,7 @@ void* cappedNew(std::size_t n)
 
 void* cappedNewAligned(std::size_t n, std::align_val_t al)
 {
-    if (t_limit != 0)
-    {
-        if (n > t_limit || (t_total != 0 && t_used + n > t_total))
-        {
-            t_refused = n;
-            ++t_refusals;
-            throw std::bad_alloc();
-        }
-        t_used += n;
-    }
+    charge(n);
     const auto a = static_cast<std::size_t>(al);
     const std::size_t size = ((n ? n : 1) + a - 1) / a * a;  // aligned_alloc: a multiple of a
     for (;;)

@@ -229,8 +229,8 @@ std::vector<BatchRow> BatchRunner::run(const std::string& config_path,
         for (const auto& r : rows)
         {
             resumed += r.resumed ? 1 : 0;
-            ok += r.ok && r.figures.input_complete ? 1 : 0;
-            partial += r.ok && !r.figures.input_complete ? 1 : 0;
+            ok += statusOf(r) == "ok" ? 1 : 0;
+            partial += statusOf(r) == "partial" ? 1 : 0;
         }
         std::printf(
             "dekf-slam: batch of %zu rawlogs (%zu jobs): %zu ok, %zu partial input, %zu failed "

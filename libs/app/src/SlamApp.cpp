@@ -1026,13 +1026,15 @@ int SlamApp::main(int argc, const char* const* argv)
         for (const auto& r : rows)
         {
             failed += r.ok ? 0 : 1;
-            partial += r.ok && !r.figures.input_complete ? 1 : 0;
+            partial += BatchRunner::statusOf(r) == "partial" ? 1 : 0;
         }
         if (partial)
         {
             for (const auto& r : rows)
-                if (r.ok && !r.figures.input_complete)
-                    std::cerr << "dekf-slam: warning: partial input: " << r.figures.input_error
+                if (BatchRunner::statusOf(r) == "partial")
+                    std::cerr << "dekf-slam: warning: partial input: "
+                              << (r.resumed ? r.rawlog + " (a run resumed from before)"
+                                            : r.figures.input_error)
                               << "\n";
             std::cerr << "dekf-slam: " << partial << " of " << rows.size()
                       << " runs read only part of their input (status \"partial\" in "

@@ -4,6 +4,7 @@ dekf_add_library(dekf_app
     src/Evaluation.cpp
     src/SlamApp.cpp
     src/BatchRunner.cpp
+    src/Slurm.cpp
     src/SimulateApp.cpp
     src/ExperimentApp.cpp
     src/RgbdStudy.cpp

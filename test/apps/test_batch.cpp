@@ -242,6 +242,71 @@ TEST(DekfSlamBatch, KilledAtRandomTimesResumesToTheSameTable)
     EXPECT_NE(readFile(out + "/batch_summary.csv").find(",naive,"), std::string::npos);
 }
 
+// Issue 15, item 5: a batch run as one task per rawlog (--batch-task, what a Slurm array task
+// runs) and merged (--batch-merge, the dependent job) gives the table of the same batch run at
+// once; a task that never ran is a "not_run" row, and the exit status is the batch's.
+TEST(DekfSlamBatch, TasksMergeToTheTableOfTheWholeBatch)
+{
+    const std::string raw = rawlogDir();
+    const std::string d = dir("tasks");
+    const std::string cut = d + "/cut.rawlog";
+    ASSERT_EQ(std::system(("gzip -dc < " + raw + "/run1.rawlog | head -c 200000 > " + cut).c_str()),
+              0);
+    const std::string inputs = "--rawlog " + raw + "/run1.rawlog --rawlog " + cut + " --rawlog " +
+                               raw + "/run2.rawlog --quiet";
+    auto r = sh(slam(inputs + " --jobs 2 --out " + d + "/ref"));
+    ASSERT_EQ(r.code, 3) << r.out;
+    const std::string out = d + "/out";
+    auto table = [&]()
+    {
+        std::string t = withoutTimes(readFile(out + "/batch_summary.csv"));
+        for (size_t p = t.find(out); p != std::string::npos; p = t.find(out))
+            t.replace(p, out.size(), d + "/ref");
+        return t;
+    };
+    // Tasks 2 and 0 (in that order); task 1 has not run: its row is not_run, exit 1.
+    EXPECT_EQ(sh(slam(inputs + " --out " + out + " --batch-task 2")).code, 0);
+    EXPECT_EQ(sh(slam(inputs + " --out " + out + " --batch-task 0")).code, 0);
+    EXPECT_FALSE(fs::exists(out + "/batch_summary.csv")) << "a task wrote the table";
+    r = sh(slam(inputs + " --out " + out + " --batch-merge"));
+    EXPECT_EQ(r.code, 1) << r.out;
+    const auto rows = lines(readFile(out + "/batch_summary.csv"));
+    ASSERT_EQ(rows.size(), 4u);
+    EXPECT_NE(rows[2].find(",not_run,"), std::string::npos) << rows[2];
+    EXPECT_NE(rows[2].find("no row of this batch"), std::string::npos) << rows[2];
+    const auto ref = lines(withoutTimes(readFile(d + "/ref/batch_summary.csv")));
+    const auto got = lines(table());
+    ASSERT_EQ(got.size(), ref.size());
+    EXPECT_EQ(got[1], ref[1]);
+    EXPECT_EQ(got[3], ref[3]);
+    // The partial task exits with 3; the merge is then the whole batch's table and status.
+    EXPECT_EQ(sh(slam(inputs + " --out " + out + " --batch-task 1")).code, 3);
+    r = sh(slam(inputs + " --out " + out + " --batch-merge"));
+    EXPECT_EQ(r.code, 3) << r.out;
+    EXPECT_NE(r.out.find("partial input: " + cut + ": "), std::string::npos) << r.out;
+    EXPECT_EQ(table(), withoutTimes(readFile(d + "/ref/batch_summary.csv")));
+    EXPECT_EQ(readFile(out + "/run2/trajectory.tum"), readFile(d + "/ref/run2/trajectory.tum"));
+    // A failed run leaves its row too: the merge names its error; --resume redoes it.
+    std::ofstream(d + "/bad.rawlog") << "not a rawlog";
+    const std::string bad_inputs = inputs + " --rawlog " + d + "/bad.rawlog";
+    EXPECT_EQ(sh(slam(bad_inputs + " --out " + out + " --batch-task 3")).code, 1);
+    EXPECT_NE(readFile(out + "/bad/batch_row").find("status error"), std::string::npos);
+    r = sh(slam(bad_inputs + " --out " + out + " --batch-merge"));
+    EXPECT_EQ(r.code, 1);
+    EXPECT_NE(readFile(out + "/batch_summary.csv").find("bad.rawlog record 0"), std::string::npos)
+        << readFile(out + "/batch_summary.csv");
+    // Bad task numbers and modes together are command-line errors.
+    r = sh(slam(inputs + " --out " + out + " --batch-task 3"));
+    EXPECT_EQ(r.code, 1);
+    EXPECT_NE(r.out.find("--batch-task 3: the batch has only 3 rawlogs (tasks 0..2)"),
+              std::string::npos)
+        << r.out;
+    EXPECT_EQ(sh(slam(inputs + " --out " + out + " --batch-task -1")).code, 1);
+    r = sh(slam(inputs + " --out " + out + " --batch-task 0 --batch-merge"));
+    EXPECT_EQ(r.code, 1);
+    EXPECT_NE(r.out.find("exclude each other"), std::string::npos) << r.out;
+}
+
 TEST(DekfSlamBatch, GlobListFileAndUniqueStems)
 {
     const std::string raw = rawlogDir();

@@ -4,8 +4,10 @@
 #include <gtest/gtest.h>
 
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <map>
+#include <sstream>
 
 using namespace dekf;
 
@@ -149,4 +151,97 @@ TEST(PaperStudy, DeterministicAcrossThreadCounts)
         EXPECT_EQ(a[i].ev.robot_error_mean_m, b[i].ev.robot_error_mean_m);
         EXPECT_EQ(a[i].ev.landmark_error_mean_m, b[i].ev.landmark_error_mean_m);
     }
+}
+
+namespace
+{
+std::string fileText(const std::string& path)
+{
+    std::ifstream f(path);
+    return std::string((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+}
+
+/// results.csv without its runtime_s column (the 5th), which only a clock decides.
+std::string withoutRuntime(const std::string& csv)
+{
+    std::istringstream in(csv);
+    std::string out;
+    for (std::string l; std::getline(in, l);)
+    {
+        size_t a = 0;
+        for (int k = 0; k < 4; ++k) a = l.find(',', a) + 1;
+        out += l.substr(0, a) + l.substr(l.find(',', a) + 1) + "\n";
+    }
+    return out;
+}
+
+/// report.md without the sentence on runs and time.
+std::string withoutTiming(const std::string& md)
+{
+    std::istringstream in(md);
+    std::string out;
+    for (std::string l; std::getline(in, l);)
+        if (l.find(" runs in ") == std::string::npos) out += l + "\n";
+    return out;
+}
+}  // namespace
+
+// Issue 15, item 5: the study run as seed blocks (what Slurm's tasks run) and merged gives the
+// results and report of the study run at once, whatever the block size; a missing block or one
+// of other parameters is an error naming it.
+TEST(PaperStudy, SeedBlocksMergeToTheWholeStudy)
+{
+    app::ExperimentApp app;
+    const std::vector<std::string> sets = {"experiment.seeds=5", "experiment.moved_counts=0,4",
+                                           "vehicle.loops=2"};
+    const std::string whole = outDir("blocks_whole");
+    const auto ref = app.run(kPaper, whole, sets, true);
+    ASSERT_EQ(app::ExperimentApp::blockCount(5, 2), 3);
+    ASSERT_EQ(app::ExperimentApp::blockCount(5, 5), 1);
+    for (int block_seeds : {2, 5})
+    {
+        const std::string dir = outDir("blocks_" + std::to_string(block_seeds));
+        std::filesystem::remove_all(dir);
+        // Blocks in reverse order: the merge orders the rows, not the finishing order.
+        for (int b = app::ExperimentApp::blockCount(5, block_seeds) - 1; b >= 0; --b)
+            app.runBlock(kPaper, dir, sets, b, block_seeds, true);
+        const auto rows = app.mergeBlocks(kPaper, dir, sets, block_seeds, true);
+        ASSERT_EQ(rows.size(), ref.size());
+        for (size_t i = 0; i < rows.size(); ++i)
+        {
+            EXPECT_EQ(rows[i].seed, ref[i].seed);
+            EXPECT_EQ(rows[i].policy, ref[i].policy);
+            // Exactly: the blocks keep every bit of every double.
+            EXPECT_EQ(rows[i].ev.robot_error_mean_m, ref[i].ev.robot_error_mean_m);
+            EXPECT_EQ(rows[i].ev.robot_error_per_step, ref[i].ev.robot_error_per_step);
+            EXPECT_EQ(rows[i].landmark_error_t, ref[i].landmark_error_t);
+        }
+        EXPECT_EQ(withoutRuntime(fileText(dir + "/results.csv")),
+                  withoutRuntime(fileText(whole + "/results.csv")));
+        EXPECT_EQ(withoutTiming(fileText(dir + "/report.md")),
+                  withoutTiming(fileText(whole + "/report.md")));
+        EXPECT_EQ(fileText(dir + "/robot_error_time.dat"),
+                  fileText(whole + "/robot_error_time.dat"));
+    }
+    // A block missing, or made with other parameters: the merge fails naming it.
+    const std::string dir = outDir("blocks_2");
+    std::filesystem::remove(dir + "/blocks/block_0001.rows");
+    app.runBlock(kPaper, dir,
+                 {"experiment.seeds=5", "experiment.moved_counts=0,4", "vehicle.loops=3"}, 2, 2,
+                 true);
+    try
+    {
+        app.mergeBlocks(kPaper, dir, sets, 2, true);
+        FAIL() << "merge with a missing block did not fail";
+    }
+    catch (const std::exception& e)
+    {
+        const std::string m = e.what();
+        EXPECT_NE(m.find("2 of 3 seed blocks"), std::string::npos) << m;
+        EXPECT_NE(m.find("block_0001.rows"), std::string::npos) << m;
+        EXPECT_NE(m.find("2 (" + dir + "/blocks/block_0002.rows is of other parameters)"),
+                  std::string::npos)
+            << m;
+    }
+    EXPECT_THROW(app.runBlock(kPaper, dir, sets, 3, 2, true), std::runtime_error);
 }

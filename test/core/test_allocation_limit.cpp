@@ -26,6 +26,10 @@ void allocate(size_t n)
 
 TEST(AllocationLimit, RefusesLargerAllocationsInsideTheScopeOnly)
 {
+#if defined(__SANITIZE_ADDRESS__)
+    GTEST_SKIP() << "AddressSanitizer's operator new replaces dekf's: the cap does not hold";
+#endif
+    ASSERT_TRUE(dekf::core::allocationCapInEffect()) << "dekf's operator new is not this process's";
     const size_t refused0 = dekf::core::allocationsRefused();
     {
         const dekf::core::ScopedAllocationLimit cap(1 << 20);

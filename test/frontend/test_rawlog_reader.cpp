@@ -251,6 +251,10 @@ TEST(RawlogReader, NoReadableRecordThrowsNamingRecordZero)
 // Findings of scripts/fuzz.sh, kept as regression inputs (test/frontend/fuzz_regressions/).
 TEST(RawlogReader, FuzzFindingsReadWithoutHangOrBlowUp)
 {
+#if defined(__SANITIZE_ADDRESS__)
+    GTEST_SKIP() << "AddressSanitizer's operator new replaces dekf's: the cap does not hold";
+#endif
+    ASSERT_TRUE(dekf::core::allocationCapInEffect()) << "dekf's operator new is not this process's";
     const std::string dir_in = std::string(DEKF_SOURCE_DIR) + "/test/frontend/fuzz_regressions";
     // rawlog_timeout_0fcb149b: corrupt string lengths of up to 256 MiB, one per record tried;
     // MRPT alone zeroes 1.8 GiB in 4.5 s on it. In a plain file a field may not ask for more

@@ -118,12 +118,10 @@ std::vector<BatchRow> BatchRunner::run(const std::string& config_path,
                                        bool quiet, bool strict, bool resume)
 {
     // Problems common to every run fail once, before any run starts.
-    const std::string effective = SlamApp::effectiveConfig(config_path, overrides);
+    const auto keys = keysOf(config_path, rawlogs, overrides, strict);
     ensureWritableDir(out_dir);
 
     const auto dirs = outDirs(rawlogs, out_dir);
-    std::vector<std::string> keys;
-    for (const auto& r : rawlogs) keys.push_back(runKey(effective + (strict ? "strict\n" : ""), r));
     const size_t n = rawlogs.size();
     std::vector<BatchRow> rows(n);
     std::vector<std::unique_ptr<RunMonitor>> monitors;
@@ -146,41 +144,13 @@ std::vector<BatchRow> BatchRunner::run(const std::string& config_path,
                 state[i] = 2;
                 continue;
             }
-            if (resume && loadDone(dirs[i], keys[i], rows[i]))
+            if (resume && loadDone(dirs[i], keys[i], rows[i], true))
             {
                 state[i] = 2;
                 continue;
             }
             state[i] = 1;
-            rows[i].started = true;
-            const auto t0 = std::chrono::steady_clock::now();
-            try
-            {
-                rows[i].figures = SlamApp().run(config_path, rawlogs[i], dirs[i], overrides, true,
-                                                monitors[i].get(), false, strict);
-                rows[i].ok = true;
-                rows[i].error = rows[i].figures.input_error;  // partial input: what was lost
-            }
-            catch (const std::exception& e)
-            {
-                rows[i].ok = false;
-                rows[i].error = errorText(e);
-                std::replace(rows[i].error.begin(), rows[i].error.end(), '\n', ' ');
-            }
-            rows[i].wall_s =
-                std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-            // A finished run (not one stopped by a signal) is marked done for --resume.
-            if (rows[i].ok && !rows[i].figures.interrupted)
-            {
-                try
-                {
-                    saveDone(rows[i], keys[i]);
-                }
-                catch (const std::exception&)
-                {
-                    // The run's own outputs are valid; it is only redone by a resume.
-                }
-            }
+            runRow(rows[i], config_path, overrides, keys[i], strict, monitors[i].get());
             state[i] = 2;
         }
     };
@@ -237,6 +207,103 @@ std::vector<BatchRow> BatchRunner::run(const std::string& config_path,
             "or not run (%zu resumed: done before); table in %s/batch_summary.csv and .md\n",
             n, nthreads, ok, partial, n - ok - partial, resumed, out_dir.c_str());
     }
+    return rows;
+}
+
+std::vector<std::string> BatchRunner::keysOf(const std::string& config_path,
+                                             const std::vector<std::string>& rawlogs,
+                                             const std::vector<std::string>& overrides, bool strict)
+{
+    const std::string effective = SlamApp::effectiveConfig(config_path, overrides);
+    std::vector<std::string> keys;
+    for (const auto& r : rawlogs) keys.push_back(runKey(effective + (strict ? "strict\n" : ""), r));
+    return keys;
+}
+
+void BatchRunner::runRow(BatchRow& row, const std::string& config_path,
+                         const std::vector<std::string>& overrides, const std::string& key,
+                         bool strict, RunMonitor* monitor)
+{
+    // An old mark would describe outputs this run is about to replace.
+    std::error_code ec;
+    std::filesystem::remove(row.out_dir + "/" + kRowFile, ec);
+    row.started = true;
+    const auto t0 = std::chrono::steady_clock::now();
+    try
+    {
+        row.figures = SlamApp().run(config_path, row.rawlog, row.out_dir, overrides, true, monitor,
+                                    false, strict);
+        row.ok = true;
+        row.error = row.figures.input_error;  // partial input or a signal: what was lost
+    }
+    catch (const std::exception& e)
+    {
+        row.ok = false;
+        row.error = errorText(e);
+        std::replace(row.error.begin(), row.error.end(), '\n', ' ');
+    }
+    row.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    try
+    {
+        // Every run that returned leaves its row (a merge reads failed runs' errors too);
+        // only one that ended by itself with outputs is taken as done by --resume.
+        saveDone(row, key);
+    }
+    catch (const std::exception&)
+    {
+        // The run's own outputs are valid; it is only redone by a resume.
+    }
+}
+
+BatchRow BatchRunner::runOne(const std::string& config_path,
+                             const std::vector<std::string>& rawlogs, size_t index,
+                             const std::string& out_dir, const std::vector<std::string>& overrides,
+                             bool quiet, bool strict)
+{
+    if (index >= rawlogs.size())
+        throw std::runtime_error("--batch-task " + std::to_string(index) + ": the batch has only " +
+                                 std::to_string(rawlogs.size()) + " rawlogs (tasks 0.." +
+                                 std::to_string(rawlogs.size() - 1) + ")");
+    const auto keys = keysOf(config_path, rawlogs, overrides, strict);
+    ensureWritableDir(out_dir);
+    BatchRow row;
+    row.rawlog = rawlogs[index];
+    row.out_dir = outDirs(rawlogs, out_dir)[index];
+    RunMonitor monitor;
+    runRow(row, config_path, overrides, keys[index], strict, &monitor);
+    if (!quiet)
+        std::printf("dekf-slam: batch task %zu of %zu: %s: %s%s%s\n", index, rawlogs.size(),
+                    row.rawlog.c_str(), statusOf(row).c_str(), row.error.empty() ? "" : ": ",
+                    row.error.c_str());
+    return row;
+}
+
+std::vector<BatchRow> BatchRunner::merge(const std::string& config_path,
+                                         const std::vector<std::string>& rawlogs,
+                                         const std::string& out_dir,
+                                         const std::vector<std::string>& overrides, bool quiet,
+                                         bool strict)
+{
+    const auto keys = keysOf(config_path, rawlogs, overrides, strict);
+    ensureWritableDir(out_dir);
+    const auto dirs = outDirs(rawlogs, out_dir);
+    std::vector<BatchRow> rows(rawlogs.size());
+    size_t missing = 0;
+    for (size_t i = 0; i < rows.size(); ++i)
+    {
+        rows[i].rawlog = rawlogs[i];
+        rows[i].out_dir = dirs[i];
+        if (loadDone(dirs[i], keys[i], rows[i], false)) continue;
+        rows[i].error = "not run: no row of this batch in " + dirs[i] + "/" + kRowFile +
+                        " (the task was killed, cancelled, out of time or not started)";
+        ++missing;
+    }
+    writeSummary(rows, out_dir);
+    if (!quiet)
+        std::printf(
+            "dekf-slam: merged %zu runs (%zu without a row); table in "
+            "%s/batch_summary.csv and .md\n",
+            rows.size(), missing, out_dir.c_str());
     return rows;
 }
 
@@ -312,32 +379,43 @@ std::string BatchRunner::runKey(const std::string& effective_config, const std::
     return b;
 }
 
-bool BatchRunner::loadDone(const std::string& dir, const std::string& key, BatchRow& row)
+bool BatchRunner::loadDone(const std::string& dir, const std::string& key, BatchRow& row,
+                           bool finished_only)
 {
-    // batch_row: "key K", "status S", the CSV line, the Markdown line; written last, after
-    // summary.json, through a temporary and a rename (a killed run has none, or an old key).
+    // batch_row: "key K", "status S", the CSV line, the Markdown line, "finished yes|no",
+    // "error E" (one line); written
+    // last, after summary.json, through a temporary and a rename (a killed run has none: the
+    // run removes the old one when it starts).
     std::ifstream f(dir + "/" + kRowFile);
-    std::string k, st, csv, md;
+    std::string k, st, csv, md, fin;
     if (!std::getline(f, k) || !std::getline(f, st) || !std::getline(f, csv) ||
         !std::getline(f, md))
         return false;
+    if (!std::getline(f, fin)) fin = "finished yes";  // rows written before the line existed
     if (k != "key " + key || st.rfind("status ", 0) != 0) return false;
-    if (!std::filesystem::exists(dir + "/summary.json")) return false;
+    const std::string status = st.substr(7);
+    if (finished_only && fin != "finished yes") return false;
+    if (status != "error" && !std::filesystem::exists(dir + "/summary.json")) return false;
     row.started = true;
-    row.ok = true;
+    row.ok = status != "error";
     row.resumed = true;
-    row.resumed_status = st.substr(7);
+    row.resumed_status = status;
     row.resumed_csv = csv;
     row.resumed_md = md;
-    row.figures.input_complete = row.resumed_status == "ok";
+    row.figures.input_complete = status == "ok";
+    std::string err;
+    if (std::getline(f, err) && err.rfind("error ", 0) == 0) row.error = err.substr(6);
     return true;
 }
 
 void BatchRunner::saveDone(const BatchRow& row, const std::string& key)
 {
     const auto [csv, md] = rowLines(row);
+    const bool finished = row.ok && !row.figures.interrupted;
     core::writeFileAtomic(row.out_dir + "/" + kRowFile, "key " + key + "\nstatus " + statusOf(row) +
-                                                            "\n" + csv + "\n" + md + "\n");
+                                                            "\n" + csv + "\n" + md + "\nfinished " +
+                                                            (finished ? "yes" : "no") + "\nerror " +
+                                                            row.error + "\n");
 }
 
 }  // namespace dekf::app

@@ -1,6 +1,7 @@
 #include <dekf/app/ExperimentApp.h>
 #include <dekf/app/RgbdStudy.h>
 #include <dekf/app/SlamApp.h>
+#include <dekf/app/Slurm.h>
 #include <dekf/backend/DynamicEkfBackend.h>
 #include <dekf/core/CommandLine.h>
 #include <dekf/core/Gnuplot.h>
@@ -104,37 +105,77 @@ struct Job
 };
 }  // namespace
 
-std::vector<ExperimentRow> ExperimentApp::run(const std::string& config_path,
-                                              const std::string& out_dir,
-                                              const std::vector<std::string>& overrides, bool quiet)
+namespace
+{
+/// The 2-D study's parameters from its config (every key checked).
+struct StudySetup
+{
+    ExperimentParams ep;
+    sim::LandmarkSimParams sp;
+    frontend::RangeBearingParams fp;
+    backend::BackendParams bp;
+    EvaluationParams evp;
+    std::string effective;  ///< config_effective.ini's text
+};
+
+StudySetup loadStudy(const std::string& config_path, const std::vector<std::string>& overrides)
 {
     const core::Config cfg = core::Config::fromFile(config_path, overrides);
-    ExperimentParams ep;
-    ep.load(cfg, "experiment");
+    StudySetup st;
+    st.ep.load(cfg, "experiment");
     // kind = rgbd is RgbdStudy's (main() dispatches); read only when given, so that the
     // effective config of the 2-D study is unchanged.
     if (cfg.hasKey("experiment", "kind"))
         cfg.getChoice("experiment", "kind", "paper2d", {"paper2d"});
     cfg.getChoice("simulation", "mode", "landmarks2d", {"landmarks2d"});
     cfg.getInt("simulation", "seed", 1);  // per-run seeds come from [experiment]
-    sim::LandmarkSimParams sp;
-    sp.load(cfg);
-    frontend::RangeBearingParams fp;
-    fp.load(cfg, "frontend");
-    backend::BackendParams bp;
-    bp.load(cfg, "backend");
-    EvaluationParams evp;
-    evp.load(cfg, "evaluation");
+    st.sp.load(cfg);
+    st.fp.load(cfg, "frontend");
+    st.bp.load(cfg, "backend");
+    st.evp.load(cfg, "evaluation");
     // The pipeline is fixed here (range_bearing + ekf, no map products).
     cfg.markSectionUsed("pipeline");
     cfg.markSectionUsed("mapping");
     cfg.checkAllUsed();
-    ensureWritableDir(out_dir);
-    core::writeFileAtomic(out_dir + "/config_effective.ini", cfg.effective());
+    st.effective = cfg.effective();
+    return st;
+}
+}  // namespace
 
+std::vector<ExperimentRow> ExperimentApp::run(const std::string& config_path,
+                                              const std::string& out_dir,
+                                              const std::vector<std::string>& overrides, bool quiet)
+{
+    const StudySetup st = loadStudy(config_path, overrides);
+    ensureWritableDir(out_dir);
+    core::writeFileAtomic(out_dir + "/config_effective.ini", st.effective);
+    const auto wall0 = std::chrono::steady_clock::now();
+    auto rows = computeRows(config_path, overrides, st.ep.first_seed, st.ep.seeds, quiet);
+    const double wall =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+    const std::string timing = std::to_string(rows.size()) + " runs in " + fmt(wall, 1) +
+                               " s wall time on " + std::to_string(st.ep.threads) + " threads";
+    writeStudy(rows, config_path, overrides, out_dir, timing, quiet);
+    if (!quiet)
+        std::printf("dekf-experiment: %zu runs in %.1f s; %s/results.csv, %s/report.md\n",
+                    rows.size(), wall, out_dir.c_str(), out_dir.c_str());
+    return rows;
+}
+
+std::vector<ExperimentRow> ExperimentApp::computeRows(const std::string& config_path,
+                                                      const std::vector<std::string>& overrides,
+                                                      int first_seed, int seeds, bool quiet)
+{
+    const StudySetup st = loadStudy(config_path, overrides);
+    const ExperimentParams& ep = st.ep;
+    const auto& sp = st.sp;
+    const auto& fp = st.fp;
+    const auto& bp = st.bp;
+    const auto& evp = st.evp;
+    (void)quiet;  // progress is quiet without a terminal (core::Progress)
     std::vector<Job> jobs;
-    for (int s = 0; s < ep.seeds; ++s)
-        for (double k : ep.moved_counts) jobs.push_back({ep.first_seed + s, static_cast<int>(k)});
+    for (int s = 0; s < seeds; ++s)
+        for (double k : ep.moved_counts) jobs.push_back({first_seed + s, static_cast<int>(k)});
     const size_t P = ep.policies.size();
     std::vector<ExperimentRow> rows(jobs.size() * P);
     std::atomic<size_t> next{0}, done{0};
@@ -216,7 +257,6 @@ std::vector<ExperimentRow> ExperimentApp::run(const std::string& config_path,
             }
         }
     };
-    const auto wall0 = std::chrono::steady_clock::now();
     std::vector<std::thread> pool;
     for (int i = 0; i < ep.threads; ++i) pool.emplace_back(worker);
     while (done < rows.size())
@@ -236,9 +276,18 @@ std::vector<ExperimentRow> ExperimentApp::run(const std::string& config_path,
     progress.update(done);
     progress.finish();
     if (!first_error.empty()) throw std::runtime_error(first_error);
-    const double wall =
-        std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+    return rows;
+}
 
+void ExperimentApp::writeStudy(const std::vector<ExperimentRow>& rows,
+                               const std::string& config_path,
+                               const std::vector<std::string>& overrides,
+                               const std::string& out_dir, const std::string& timing, bool quiet)
+{
+    (void)quiet;
+    const StudySetup st = loadStudy(config_path, overrides);
+    const ExperimentParams& ep = st.ep;
+    const size_t P = ep.policies.size();
     // results.csv
     std::ostringstream csv;
     csv << "seed,moved,policy,frames,runtime_s,robot_error_mean_m,robot_error_max_m,"
@@ -281,8 +330,7 @@ std::vector<ExperimentRow> ExperimentApp::run(const std::string& config_path,
     md << "}, policies {";
     for (size_t i = 0; i < P; ++i) md << (i ? ", " : "") << ep.policies[i];
     md << "}.\n\n"
-       << rows.size() << " runs in " << fmt(wall, 1) << " s wall time on " << ep.threads
-       << " threads (config: `" << config_path << "`).\n\n"
+       << timing << " (config: `" << config_path << "`).\n\n"
        << "Errors are means over seeds with 95 % confidence half-widths (Student t). Robot error: "
           "mean over steps of the unaligned distance between estimated and true position. "
           "Landmark error: estimated static landmarks against their true position at the end "
@@ -610,10 +658,305 @@ std::vector<ExperimentRow> ExperimentApp::run(const std::string& config_path,
     if (plots.empty()) md << "gnuplot was not found: no figures (the .dat files hold the data).\n";
     for (const auto& p : plots) md << "![" << p << "](" << p << ")\n\n";
     core::writeFileAtomic(out_dir + "/report.md", md.str());
-    if (!quiet)
-        std::printf("dekf-experiment: %zu runs in %.1f s; %s/results.csv, %s/report.md\n",
-                    rows.size(), wall, out_dir.c_str(), out_dir.c_str());
+}
+
+namespace
+{
+// A block's rows, exactly: doubles as C99 hexadecimal floats (nan and inf as such).
+std::string hex(double v)
+{
+    char b[40];
+    std::snprintf(b, sizeof(b), "%a", v);
+    return b;
+}
+
+void putSeries(std::ostringstream& o, const char* name, const std::vector<double>& v)
+{
+    o << name << " " << v.size();
+    for (double x : v) o << " " << hex(x);
+    o << "\n";
+}
+
+std::string rowsText(const std::vector<ExperimentRow>& rows)
+{
+    std::ostringstream o;
+    for (const auto& r : rows)
+    {
+        const auto& e = r.ev;
+        o << "row " << r.seed << " " << r.moved << " " << r.policy << " " << r.frames << " "
+          << hex(r.runtime_s) << " " << e.matched_steps << " " << hex(e.robot_error_mean_m) << " "
+          << hex(e.robot_error_max_m) << " " << hex(e.ate_rmse_m) << " " << hex(e.rpe_trans_m)
+          << " " << hex(e.nees_mean) << " " << e.nees_steps << " " << hex(e.landmark_error_mean_m)
+          << " " << e.landmarks_evaluated << " " << hex(e.landmark_error_unmoved_mean_m) << " "
+          << e.moved_landmarks << " " << e.dynamic_evaluated << " " << hex(e.dynamic_error_mean_m)
+          << " " << hex(e.dynamic_nees_sum) << " " << hex(e.dynamic_nees_mean);
+        for (const auto* d : {&e.ingoing, &e.outgoing})
+            o << " " << d->correct << " " << d->wrong << " " << d->expected << " " << d->found;
+        o << " " << r.static_landmarks << " " << r.dynamic_landmarks << "\n";
+        putSeries(o, "robot_error_per_step", e.robot_error_per_step);
+        putSeries(o, "t", r.t);
+        putSeries(o, "robot_std_m", r.robot_std_m);
+        std::vector<double> le;
+        for (const auto& [t, v] : r.landmark_error_t)
+        {
+            le.push_back(t);
+            le.push_back(v);
+        }
+        putSeries(o, "landmark_error_t", le);
+    }
+    return o.str();
+}
+
+/// Reads what rowsText wrote; throws naming `file` and the line.
+std::vector<ExperimentRow> parseRows(std::istream& in, const std::string& file, size_t line_no)
+{
+    std::vector<ExperimentRow> rows;
+    std::string line;
+    auto fail = [&](const std::string& what)
+    {
+        throw std::runtime_error(file + " line " + std::to_string(line_no) + ": " + what +
+                                 " (a block written by another version, or damaged)");
+    };
+    auto number = [&](std::istringstream& is, double& v)
+    {
+        std::string tok;
+        if (!(is >> tok)) fail("missing value");
+        char* end = nullptr;
+        v = std::strtod(tok.c_str(), &end);
+        if (end != tok.c_str() + tok.size()) fail("'" + tok + "' is not a number");
+    };
+    auto count = [&](std::istringstream& is, size_t& v)
+    {
+        long long x = -1;
+        if (!(is >> x) || x < 0) fail("missing or negative count");
+        v = static_cast<size_t>(x);
+    };
+    auto series = [&](const char* name, std::vector<double>& v)
+    {
+        ++line_no;
+        if (!std::getline(in, line)) fail(std::string("missing line '") + name + "'");
+        std::istringstream is(line);
+        std::string tag;
+        size_t n = 0;
+        if (!(is >> tag) || tag != name) fail(std::string("expected '") + name + "'");
+        count(is, n);
+        if (n > 100'000'000) fail("series too long");
+        v.resize(n);
+        for (auto& x : v) number(is, x);
+    };
+    while (true)
+    {
+        ++line_no;
+        if (!std::getline(in, line)) break;
+        if (line.empty()) continue;
+        std::istringstream is(line);
+        std::string tag;
+        ExperimentRow r;
+        auto& e = r.ev;
+        if (!(is >> tag >> r.seed >> r.moved >> r.policy) || tag != "row") fail("expected a row");
+        count(is, r.frames);
+        number(is, r.runtime_s);
+        count(is, e.matched_steps);
+        number(is, e.robot_error_mean_m);
+        number(is, e.robot_error_max_m);
+        number(is, e.ate_rmse_m);
+        number(is, e.rpe_trans_m);
+        number(is, e.nees_mean);
+        count(is, e.nees_steps);
+        number(is, e.landmark_error_mean_m);
+        count(is, e.landmarks_evaluated);
+        number(is, e.landmark_error_unmoved_mean_m);
+        count(is, e.moved_landmarks);
+        count(is, e.dynamic_evaluated);
+        number(is, e.dynamic_error_mean_m);
+        number(is, e.dynamic_nees_sum);
+        number(is, e.dynamic_nees_mean);
+        for (auto* d : {&e.ingoing, &e.outgoing})
+        {
+            count(is, d->correct);
+            count(is, d->wrong);
+            count(is, d->expected);
+            count(is, d->found);
+        }
+        count(is, r.static_landmarks);
+        count(is, r.dynamic_landmarks);
+        series("robot_error_per_step", e.robot_error_per_step);
+        series("t", r.t);
+        series("robot_std_m", r.robot_std_m);
+        std::vector<double> le;
+        series("landmark_error_t", le);
+        if (le.size() % 2) fail("landmark_error_t has an odd count");
+        for (size_t i = 0; i + 1 < le.size(); i += 2)
+            r.landmark_error_t.emplace_back(le[i], le[i + 1]);
+        rows.push_back(std::move(r));
+    }
     return rows;
+}
+
+std::string blockFile(const std::string& out_dir, int block)
+{
+    char b[32];
+    std::snprintf(b, sizeof(b), "block_%04d.rows", block);
+    return out_dir + "/blocks/" + b;
+}
+
+/// What decides a block's rows: the parameters in effect (FNV-1a 64, 16 hex digits) but
+/// [experiment] threads, which changes only the speed.
+std::string studyKey(const std::string& effective, int block_seeds)
+{
+    std::istringstream in(effective);
+    std::string line, section, text;
+    while (std::getline(in, line))
+    {
+        if (!line.empty() && line[0] == '[') section = line;
+        if (section == "[experiment]" && line.rfind("threads", 0) == 0) continue;
+        text += line + "\n";
+    }
+    text += "block_seeds " + std::to_string(block_seeds);
+    uint64_t h = 1469598103934665603ull;
+    for (const unsigned char c : text)
+    {
+        h ^= c;
+        h *= 1099511628211ull;
+    }
+    char b[24];
+    std::snprintf(b, sizeof(b), "%016llx", static_cast<unsigned long long>(h));
+    return b;
+}
+}  // namespace
+
+int ExperimentApp::blockCount(int seeds, int block_seeds)
+{
+    return (seeds + block_seeds - 1) / block_seeds;
+}
+
+void ExperimentApp::runBlock(const std::string& config_path, const std::string& out_dir,
+                             const std::vector<std::string>& overrides, int block, int block_seeds,
+                             bool quiet)
+{
+    const StudySetup st = loadStudy(config_path, overrides);
+    if (block_seeds < 1) throw std::runtime_error("--block-seeds must be >= 1");
+    const int blocks = blockCount(st.ep.seeds, block_seeds);
+    if (block < 0 || block >= blocks)
+        throw std::runtime_error("--seed-block " + std::to_string(block) + ": the study's " +
+                                 std::to_string(st.ep.seeds) + " seeds in blocks of " +
+                                 std::to_string(block_seeds) + " make blocks 0.." +
+                                 std::to_string(blocks - 1));
+    ensureWritableDir(out_dir + "/blocks");
+    const std::string file = blockFile(out_dir, block);
+    std::error_code ec;
+    std::filesystem::remove(file, ec);  // an old block would describe rows about to be redone
+    const int first = st.ep.first_seed + block * block_seeds;
+    const int n = std::min(block_seeds, st.ep.first_seed + st.ep.seeds - first);
+    const auto wall0 = std::chrono::steady_clock::now();
+    const auto rows = computeRows(config_path, overrides, first, n, quiet);
+    const double wall =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+    core::writeFileAtomic(file, "dekf-experiment block " + std::to_string(block) + " key " +
+                                    studyKey(st.effective, block_seeds) + " wall_s " + hex(wall) +
+                                    "\n" + rowsText(rows));
+    if (!quiet)
+        std::printf("dekf-experiment: block %d (seeds %d..%d): %zu runs in %.1f s; %s\n", block,
+                    first, first + n - 1, rows.size(), wall, file.c_str());
+}
+
+std::vector<ExperimentRow> ExperimentApp::mergeBlocks(const std::string& config_path,
+                                                      const std::string& out_dir,
+                                                      const std::vector<std::string>& overrides,
+                                                      int block_seeds, bool quiet)
+{
+    const StudySetup st = loadStudy(config_path, overrides);
+    if (block_seeds < 1) throw std::runtime_error("--block-seeds must be >= 1");
+    const int blocks = blockCount(st.ep.seeds, block_seeds);
+    const std::string key = studyKey(st.effective, block_seeds);
+    std::vector<ExperimentRow> rows;
+    std::vector<std::string> missing;
+    double wall = 0;
+    for (int b = 0; b < blocks; ++b)
+    {
+        const std::string file = blockFile(out_dir, b);
+        std::ifstream in(file);
+        std::string header;
+        if (!in || !std::getline(in, header))
+        {
+            missing.push_back(std::to_string(b) + " (no " + file + ")");
+            continue;
+        }
+        std::istringstream hs(header);
+        std::string w1, w2, w3, k, w4, ws;
+        int bb = -1;
+        if (!(hs >> w1 >> w2 >> bb >> w3 >> k >> w4 >> ws) || bb != b || k != key)
+        {
+            missing.push_back(std::to_string(b) + " (" + file + " is of other parameters)");
+            continue;
+        }
+        wall += std::strtod(ws.c_str(), nullptr);
+        auto part = parseRows(in, file, 1);
+        for (auto& r : part) rows.push_back(std::move(r));
+    }
+    if (!missing.empty())
+    {
+        std::string list;
+        for (const auto& m : missing) list += (list.empty() ? "" : ", ") + m;
+        throw std::runtime_error(std::to_string(missing.size()) + " of " + std::to_string(blocks) +
+                                 " seed blocks have no rows (task failed, killed, cancelled or "
+                                 "not run; its log says why): " +
+                                 list);
+    }
+    ensureWritableDir(out_dir);
+    core::writeFileAtomic(out_dir + "/config_effective.ini", st.effective);
+    const std::string timing = std::to_string(rows.size()) + " runs in " + fmt(wall, 1) +
+                               " s of task wall time, summed over " + std::to_string(blocks) +
+                               " seed blocks of " + std::to_string(block_seeds) +
+                               " seeds (cluster tasks)";
+    writeStudy(rows, config_path, overrides, out_dir, timing, quiet);
+    if (!quiet)
+        std::printf(
+            "dekf-experiment: merged %d seed blocks, %zu runs; %s/results.csv, "
+            "%s/report.md\n",
+            blocks, rows.size(), out_dir.c_str(), out_dir.c_str());
+    return rows;
+}
+
+int ExperimentApp::submit(const core::CommandLine& cl)
+{
+    const StudySetup st = loadStudy(cl.get("config"), cl.getAll("set"));
+    const int block_seeds = static_cast<int>(cl.getInt("block-seeds", 5));
+    if (block_seeds < 1)
+        throw core::CommandLineError("option --block-seeds " + cl.get("block-seeds") +
+                                     ": must be >= 1");
+    SlurmOptions opt = SlurmOptions::fromCommandLine(cl);
+    if (!cl.has("slurm-cpus")) opt.cpus = st.ep.threads;  // the study's threads per task
+    ensureWritableDir(cl.get("out"));
+    std::vector<std::string> args = {selfExecutable(), "--config", cl.get("config"), "--out",
+                                     cl.get("out")};
+    for (const auto& s : cl.getAll("set"))
+    {
+        args.push_back("--set");
+        args.push_back(s);
+    }
+    if (cl.has("quiet")) args.push_back("--quiet");
+    args.push_back("--block-seeds");
+    args.push_back(std::to_string(block_seeds));
+    auto task = args, merge = args;
+    task.push_back("--seed-block");
+    task.push_back("{TASK}");
+    merge.push_back("--merge-blocks");
+    const int blocks = blockCount(st.ep.seeds, block_seeds);
+    const SlurmSubmission sub = submitToSlurm(opt, "dekf-experiment", static_cast<size_t>(blocks),
+                                              task, merge, cl.get("out") + "/slurm");
+    if (!cl.has("quiet") || opt.wait)
+        std::printf(
+            "dekf-experiment: submitted job array %s (%d tasks of %d seeds) and merge job "
+            "%s after it; scripts and logs in %s; study in %s/results.csv\n",
+            sub.array_job.c_str(), blocks, block_seeds, sub.merge_job.c_str(), sub.folder.c_str(),
+            cl.get("out").c_str());
+    if (!opt.wait) return 0;
+    if (sub.merge_exit != 0)
+        std::cerr << "dekf-experiment: the merge job " << sub.merge_job << " exited with "
+                  << sub.merge_exit << " (see " << sub.folder << "/merge_" << sub.merge_job
+                  << ".log)\n";
+    return sub.merge_exit;
 }
 
 int ExperimentApp::main(int argc, const char* const* argv)
@@ -630,10 +973,29 @@ int ExperimentApp::main(int argc, const char* const* argv)
                      "results/<config stem>)");
         cl.addOption("set", "section.key=value", "override an INI key", false, true);
         cl.addFlag("quiet", "print nothing but errors");
+        cl.addFlag("slurm",
+                   "2-D study: submit it to Slurm as a job array of seed blocks (each into "
+                   "DIR/blocks/) and a merge job that writes results.csv and report.md after "
+                   "them; job scripts and logs in DIR/slurm/");
+        cl.addOption("block-seeds", "N", "seeds per block of --slurm (default 5)");
+        cl.addOption("seed-block", "B",
+                     "run only seed block B (0-based) into DIR/blocks/ (what a Slurm task runs)");
+        cl.addFlag("merge-blocks",
+                   "run nothing; write the study from DIR/blocks/ (what the merge job runs)");
+        SlurmOptions::addOptions(cl);
         if (!cl.parse(argc, argv)) return 0;
+        const int modes = (cl.has("slurm") ? 1 : 0) + (cl.has("seed-block") ? 1 : 0) +
+                          (cl.has("merge-blocks") ? 1 : 0);
+        if (modes > 1)
+            throw core::CommandLineError(
+                "options --slurm, --seed-block and --merge-blocks exclude each other");
         const auto peek = core::Config::fromFile(cl.get("config"), cl.getAll("set"));
         if (RgbdStudy::selected(peek))
         {
+            if (modes > 0)
+                throw core::CommandLineError(
+                    "options --slurm, --seed-block and --merge-blocks are for the 2-D study; the "
+                    "RGB-D study ([experiment] kind = rgbd) runs on one machine");
             const std::string out =
                 cl.has("out")
                     ? cl.get("out")
@@ -671,7 +1033,16 @@ int ExperimentApp::main(int argc, const char* const* argv)
         }
         if (!cl.has("out"))
             throw core::CommandLineError("missing required option --out\n" + cl.usage());
-        run(cl.get("config"), cl.get("out"), cl.getAll("set"), cl.has("quiet"));
+        const int block_seeds = static_cast<int>(cl.getInt("block-seeds", 5));
+        if (cl.has("slurm")) return submit(cl);
+        if (cl.has("seed-block"))
+            runBlock(cl.get("config"), cl.get("out"), cl.getAll("set"),
+                     static_cast<int>(cl.getInt("seed-block", 0)), block_seeds, cl.has("quiet"));
+        else if (cl.has("merge-blocks"))
+            mergeBlocks(cl.get("config"), cl.get("out"), cl.getAll("set"), block_seeds,
+                        cl.has("quiet"));
+        else
+            run(cl.get("config"), cl.get("out"), cl.getAll("set"), cl.has("quiet"));
         return 0;
     }
     catch (const std::exception& e)

@@ -1,5 +1,6 @@
 #include <dekf/app/BatchRunner.h>
 #include <dekf/app/SlamApp.h>
+#include <dekf/app/Slurm.h>
 #include <dekf/core/CommandLine.h>
 #include <dekf/core/Gnuplot.h>
 #include <dekf/core/GroundTruth.h>
@@ -971,6 +972,53 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
     return fig;
 }
 
+int SlamApp::submitBatch(const core::CommandLine& cl, size_t runs, const SlurmOptions& opt)
+{
+    // The tasks and the merge job run this program on the same command line, with
+    // --batch-task or --batch-merge in place of the Slurm options.
+    std::vector<std::string> args = {selfExecutable(), "--config", cl.get("config")};
+    for (const auto& r : cl.getAll("rawlog"))
+    {
+        args.push_back("--rawlog");
+        args.push_back(r);
+    }
+    if (cl.has("rawlog-list"))
+    {
+        args.push_back("--rawlog-list");
+        args.push_back(cl.get("rawlog-list"));
+    }
+    args.push_back("--out");
+    args.push_back(cl.get("out"));
+    for (const auto& s : cl.getAll("set"))
+    {
+        args.push_back("--set");
+        args.push_back(s);
+    }
+    for (const char* f : {"strict", "quiet", "verbose"})
+        if (cl.has(f)) args.push_back(std::string("--") + f);
+    // Problems common to every run (config, parameters, out folder) fail here, not in a task.
+    (void)effectiveConfig(cl.get("config"), cl.getAll("set"));
+    ensureWritableDir(cl.get("out"));
+    auto task = args, merge = args;
+    task.push_back("--batch-task");
+    task.push_back("{TASK}");
+    merge.push_back("--batch-merge");
+    const SlurmSubmission sub =
+        submitToSlurm(opt, "dekf-slam", runs, task, merge, cl.get("out") + "/slurm");
+    if (!cl.has("quiet") || opt.wait)
+        std::printf(
+            "dekf-slam: submitted job array %s (%zu tasks, a rawlog each) and merge job "
+            "%s after it; scripts and logs in %s; table in %s/batch_summary.csv\n",
+            sub.array_job.c_str(), runs, sub.merge_job.c_str(), sub.folder.c_str(),
+            cl.get("out").c_str());
+    if (!opt.wait) return 0;
+    if (sub.merge_exit != 0)
+        std::cerr << "dekf-slam: the merge job " << sub.merge_job << " exited with "
+                  << sub.merge_exit << " (see " << sub.folder << "/merge_" << sub.merge_job
+                  << ".log)\n";
+    return sub.merge_exit;
+}
+
 int SlamApp::main(int argc, const char* const* argv)
 {
     try
@@ -999,6 +1047,17 @@ int SlamApp::main(int argc, const char* const* argv)
                    "a corrupt or truncated record is an error (exit 1); without it the run keeps "
                    "the frames it can read, skips to the next readable record or stops there, "
                    "and exits with 3");
+        cl.addFlag("batch-slurm",
+                   "batch: submit it to Slurm as a job array (a rawlog per task, each into "
+                   "DIR/<stem>/) and a merge job that writes DIR/batch_summary.{csv,md} after "
+                   "them; job scripts and logs in DIR/slurm/");
+        cl.addOption("batch-task", "I",
+                     "batch: run only rawlog I (0-based) of the batch into its folder and leave "
+                     "its row for --batch-merge (what a Slurm task runs)");
+        cl.addFlag("batch-merge",
+                   "batch: run nothing; write the table from the rows the runs left (what the "
+                   "merge job runs); a run without a row is \"not_run\"");
+        SlurmOptions::addOptions(cl);
         if (!cl.parse(argc, argv)) return 0;
         const auto rawlogs = BatchRunner::expandRawlogs(cl.getAll("rawlog"), cl.get("rawlog-list"));
         if (rawlogs.empty())
@@ -1009,8 +1068,32 @@ int SlamApp::main(int argc, const char* const* argv)
         const int64_t jobs = cl.getInt("jobs", 1);
         if (jobs < 1) throw core::CommandLineError("option --jobs must be >= 1");
         const bool strict = cl.has("strict");
+        const int modes = (cl.has("batch-slurm") ? 1 : 0) + (cl.has("batch-task") ? 1 : 0) +
+                          (cl.has("batch-merge") ? 1 : 0);
+        if (modes > 1)
+            throw core::CommandLineError(
+                "options --batch-slurm, --batch-task and --batch-merge exclude each other");
+        if (cl.has("batch-slurm"))
+            return submitBatch(cl, rawlogs.size(), SlurmOptions::fromCommandLine(cl));
         core::installInterruptHandlers();
-        if (rawlogs.size() == 1)
+        if (cl.has("batch-task"))
+        {
+            const int64_t task = cl.getInt("batch-task", 0);
+            if (task < 0)
+                throw core::CommandLineError("option --batch-task " + cl.get("batch-task") +
+                                             ": must be >= 0");
+            const BatchRow row =
+                BatchRunner().runOne(cl.get("config"), rawlogs, static_cast<size_t>(task),
+                                     cl.get("out"), cl.getAll("set"), cl.has("quiet"), strict);
+            if (!row.ok)
+            {
+                std::cerr << "dekf-slam: error: " << row.rawlog << ": " << row.error << "\n";
+                return 1;
+            }
+            if (row.figures.interrupted) return 128 + core::interruptSignal();
+            return row.figures.input_complete ? 0 : kExitPartialInput;
+        }
+        if (rawlogs.size() == 1 && !cl.has("batch-merge"))
         {
             const RunFigures f =
                 run(cl.get("config"), rawlogs.front(), cl.get("out"), cl.getAll("set"),
@@ -1020,8 +1103,11 @@ int SlamApp::main(int argc, const char* const* argv)
         }
         BatchRunner batch;
         const auto rows =
-            batch.run(cl.get("config"), rawlogs, cl.get("out"), cl.getAll("set"),
-                      static_cast<int>(jobs), cl.has("quiet"), strict, cl.has("resume"));
+            cl.has("batch-merge")
+                ? batch.merge(cl.get("config"), rawlogs, cl.get("out"), cl.getAll("set"),
+                              cl.has("quiet"), strict)
+                : batch.run(cl.get("config"), rawlogs, cl.get("out"), cl.getAll("set"),
+                            static_cast<int>(jobs), cl.has("quiet"), strict, cl.has("resume"));
         size_t failed = 0, partial = 0;
         for (const auto& r : rows)
         {
@@ -1033,8 +1119,7 @@ int SlamApp::main(int argc, const char* const* argv)
             for (const auto& r : rows)
                 if (BatchRunner::statusOf(r) == "partial")
                     std::cerr << "dekf-slam: warning: partial input: "
-                              << (r.resumed ? r.rawlog + " (a run resumed from before)"
-                                            : r.figures.input_error)
+                              << (r.resumed ? r.rawlog + ": " + r.error : r.figures.input_error)
                               << "\n";
             std::cerr << "dekf-slam: " << partial << " of " << rows.size()
                       << " runs read only part of their input (status \"partial\" in "

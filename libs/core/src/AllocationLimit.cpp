@@ -32,6 +32,27 @@ std::size_t allocationLimit()
 {
     return t_limit;
 }
+bool allocationCapInEffect()
+{
+    static const bool in_effect = []
+    {
+        const ScopedAllocationLimit cap(16);
+        try
+        {
+            // Through a volatile pointer: the call may not be elided.
+            void* (*volatile allocate)(std::size_t) = &::operator new;
+            void* p = allocate(4096);
+            ::operator delete(p);
+            return false;
+        }
+        catch (const std::bad_alloc&)
+        {
+            return true;
+        }
+    }();
+    return in_effect;
+}
+
 std::size_t allocationsRefused()
 {
     return t_refusals;

@@ -53,6 +53,21 @@ class BatchRunner
                               const std::vector<std::string>& overrides, int jobs, bool quiet,
                               bool strict = false, bool resume = false);
 
+    /// One run of a batch (a cluster task): rawlog `index` of `rawlogs` into its folder of the
+    /// whole batch (outDirs), leaving its row in OUT/<stem>/batch_row for merge(). Writes no
+    /// table. Throws for an index outside the list and for problems common to all runs.
+    BatchRow runOne(const std::string& config_path, const std::vector<std::string>& rawlogs,
+                    size_t index, const std::string& out_dir,
+                    const std::vector<std::string>& overrides, bool quiet, bool strict = false);
+
+    /// The table of a batch whose runs were made by runOne (cluster tasks), from their rows:
+    /// runs nothing. A run whose folder has no row of the same key (task killed, cancelled, out
+    /// of time, or not started) is "not_run". Writes OUT/batch_summary.csv and .md.
+    std::vector<BatchRow> merge(const std::string& config_path,
+                                const std::vector<std::string>& rawlogs, const std::string& out_dir,
+                                const std::vector<std::string>& overrides, bool quiet,
+                                bool strict = false);
+
     /// Writes OUT/batch_summary.csv and OUT/batch_summary.md.
     static void writeSummary(const std::vector<BatchRow>& rows, const std::string& out_dir);
 
@@ -66,8 +81,18 @@ class BatchRunner
     static constexpr const char* kRowFile = "batch_row";
 
    private:
-    static bool loadDone(const std::string& dir, const std::string& key, BatchRow& row);
+    /// Reads OUT/<stem>/batch_row. `finished_only` (--resume): only a run that ended by itself
+    /// with outputs (status ok or partial, not stopped by a signal); otherwise any row.
+    static bool loadDone(const std::string& dir, const std::string& key, BatchRow& row,
+                         bool finished_only);
     static void saveDone(const BatchRow& row, const std::string& key);
+    /// Runs rows[i] (its rawlog and out_dir set) and leaves its row file.
+    static void runRow(BatchRow& row, const std::string& config_path,
+                       const std::vector<std::string>& overrides, const std::string& key,
+                       bool strict, RunMonitor* monitor);
+    static std::vector<std::string> keysOf(const std::string& config_path,
+                                           const std::vector<std::string>& rawlogs,
+                                           const std::vector<std::string>& overrides, bool strict);
 };
 
 }  // namespace dekf::app

@@ -15,6 +15,7 @@
 /// landmark_error_every_steps (and kind, when given, = paper2d).
 
 #include <dekf/app/Evaluation.h>
+#include <dekf/core/CommandLine.h>
 
 #include <string>
 #include <vector>
@@ -56,6 +57,37 @@ class ExperimentApp
     /// Runs the study; returns the rows in a fixed order (seed, K, policy).
     std::vector<ExperimentRow> run(const std::string& config_path, const std::string& out_dir,
                                    const std::vector<std::string>& overrides, bool quiet);
+
+    /// The rows of seeds first_seed .. first_seed + seeds - 1 (every K and policy of the
+    /// config), in the order of run(). Throws naming the first run that failed.
+    std::vector<ExperimentRow> computeRows(const std::string& config_path,
+                                           const std::vector<std::string>& overrides,
+                                           int first_seed, int seeds, bool quiet);
+    /// results.csv, report.md and the plots of `rows` (the whole study); `timing` is the
+    /// report's sentence on runs and time.
+    void writeStudy(const std::vector<ExperimentRow>& rows, const std::string& config_path,
+                    const std::vector<std::string>& overrides, const std::string& out_dir,
+                    const std::string& timing, bool quiet);
+
+    /// Seed blocks (a cluster task each; Slurm.h): block b holds the study's seeds
+    /// first_seed + b * block_seeds onwards, at most block_seeds of them.
+    static int blockCount(int seeds, int block_seeds);
+    /// Runs block `block` and writes its rows, exactly, to DIR/blocks/block_<b>.rows (with the
+    /// parameters' key); writes no table.
+    void runBlock(const std::string& config_path, const std::string& out_dir,
+                  const std::vector<std::string>& overrides, int block, int block_seeds,
+                  bool quiet);
+    /// Reads every block's rows and writes the study's outputs as run() does (the same
+    /// results.csv but for runtime_s). Throws naming the blocks that are missing or were made
+    /// with other parameters.
+    std::vector<ExperimentRow> mergeBlocks(const std::string& config_path,
+                                           const std::string& out_dir,
+                                           const std::vector<std::string>& overrides,
+                                           int block_seeds, bool quiet);
+
+   private:
+    /// --slurm: submits the study as seed blocks (Slurm.h); returns the exit status.
+    int submit(const core::CommandLine& cl);
 };
 
 }  // namespace dekf::app

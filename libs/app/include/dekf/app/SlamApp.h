@@ -12,6 +12,7 @@
 /// DIR/batch_summary.csv and DIR/batch_summary.md (see BatchRunner.h and docs/apps.md).
 
 #include <dekf/app/Evaluation.h>
+#include <dekf/core/CommandLine.h>
 #include <dekf/core/Config.h>
 #include <dekf/core/Json.h>
 #include <dekf/core/Stages.h>
@@ -165,6 +166,8 @@ constexpr int kExitPartialInput = 3;
 /// One line for the terminal and tables: "FILE record N (byte X): what; ...".
 std::string damageText(const core::InputDamage& d);
 
+struct SlurmOptions;
+
 class SlamApp
 {
    public:
@@ -188,6 +191,10 @@ class SlamApp
     /// As checkConfig, and returns the parameters in effect (config_effective.ini's text).
     static std::string effectiveConfig(const std::string& config_path,
                                        const std::vector<std::string>& overrides);
+
+   private:
+    /// --batch-slurm: submits the batch of `runs` rawlogs (Slurm.h); returns the exit status.
+    static int submitBatch(const core::CommandLine& cl, size_t runs, const SlurmOptions& opt);
 };
 
 /// Pipeline stage names from the [pipeline] section, with plugins loaded.

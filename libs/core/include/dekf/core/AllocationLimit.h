@@ -34,6 +34,11 @@ std::size_t allocationLimit();
 void* cappedNew(std::size_t n);
 void* cappedNewAligned(std::size_t n, std::align_val_t al);
 
+/// Whether the process's operator new is dekf's, so that the cap holds. It is not in a build
+/// with AddressSanitizer, whose allocator replaces it (scripts/sanitize.sh): the tests of the
+/// cap skip themselves then.
+bool allocationCapInEffect();
+
 /// Allocations refused on this thread so far, and the size of the last one.
 std::size_t allocationsRefused();
 std::size_t lastRefusedAllocation();

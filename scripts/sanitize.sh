@@ -11,8 +11,10 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 build="${DEKF_ASAN_BUILD_DIR:-$root/build-asan}"
 bash "$root/scripts/install-deps.sh"
+# Without -Werror: GCC 12 warns wrongly (maybe-uninitialized) in libstdc++ with the sanitizers;
+# the warning policy is the normal build's.
 flags="-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer"
-cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DDEKF_WERROR=ON -DDEKF_BUILD_BENCH=OFF \
+cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DDEKF_WERROR=OFF -DDEKF_BUILD_BENCH=OFF \
   -DCMAKE_C_FLAGS="$flags" -DCMAKE_CXX_FLAGS="$flags" -DCMAKE_EXE_LINKER_FLAGS="$flags" \
   -DCMAKE_SHARED_LINKER_FLAGS="$flags" -DCMAKE_MODULE_LINKER_FLAGS="$flags" > /dev/null
 cmake --build "$build" -j "${DEKF_JOBS:-2}"

@@ -216,10 +216,11 @@ TEST(RawlogReader, BrokenCompressedStreamEndsTheInputThere)
     EXPECT_GT(r.frames.size(), 50u);
     EXPECT_LT(r.frames.size(), 8000u);
     ASSERT_GE(r.damage.size(), 1u);
-    // However the damage shows first, zlib stops the input at the end (data check or error).
+    // However the damage shows first, the input ends there: zlib stops it (data check or
+    // error), or the garbage decoded on has no record start.
     EXPECT_FALSE(r.damage.back().resynchronised);
     EXPECT_TRUE(r.damage.back().what.find("zlib") != std::string::npos ||
-                r.damage.back().what.find("no record found in 64 places") != std::string::npos);
+                r.damage.back().what.find("no record found") != std::string::npos);
     // Reading deflate output past the flip gives garbage: no field of it is allowed above the
     // reader's allocation cap (measured without the cap: 20 GiB and 250 s on another flip).
     struct rusage ru
@@ -256,6 +257,10 @@ TEST(RawlogReader, FuzzFindingsReadWithoutHangOrBlowUp)
 #endif
     ASSERT_TRUE(dekf::core::allocationCapInEffect()) << "dekf's operator new is not this process's";
     const std::string dir_in = std::string(DEKF_SOURCE_DIR) + "/test/frontend/fuzz_regressions";
+    // rawlog_timeout_10640c76: garbage in which a CActionCollection header repeats, whose count
+    // makes MRPT's deque allocate up to the record cap (1 GiB) in 512-byte pieces, about 3 s
+    // per candidate: 55 s in all when every candidate was decoded twice; 8 s since a candidate
+    // that fails in the child is not decoded again and 4 over the cap end the search.
     // rawlog_timeout_0fcb149b: corrupt string lengths of up to 256 MiB, one per record tried;
     // MRPT alone zeroes 1.8 GiB in 4.5 s on it. In a plain file a field may not ask for more
     // than 64 times the bytes left (at least 16 MiB: RawlogReader::allocationCap).

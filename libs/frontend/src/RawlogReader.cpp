@@ -305,25 +305,31 @@ std::string RawlogReader::endText() const
     return "truncated (file ends inside the record)";
 }
 
-bool RawlogReader::readsInChildProcess()
+RawlogReader::Trial RawlogReader::tryInChildProcess()
 {
     // A candidate is bytes of unknown origin: garbage that looks like a record header reaches
     // code paths of MRPT's deserialisers that crash on it (measured: a null sub-object in
     // CActionRobotMovement2D::serializeFrom after a flipped gz stream). Decode it first in a
-    // forked copy of this process; only what decodes there without a signal is decoded here
-    // (same bytes, same result).
+    // forked copy of this process; only what decodes there is decoded here (same bytes, same
+    // result), so a candidate that fails costs one decoding, not two.
     std::fflush(nullptr);
     const pid_t pid = ::fork();
-    if (pid < 0) return true;  // cannot fork: decode here, as strict reading would
+    if (pid < 0) return Trial::Unknown;  // cannot fork: decode here, as strict reading would
     if (pid == 0)
     {
-        int code = 3;
-        try
+        int code = 3;  // could not reopen the file: nothing decoded
+        if (static_cast<GzFileStream&>(*file_).detachFromParent())
         {
-            if (static_cast<GzFileStream&>(*file_).detachFromParent()) code = readOne() ? 0 : 2;
-        }
-        catch (...)
-        {
+            const size_t refused_before = core::allocationsRefused();
+            try
+            {
+                (void)readOne();  // an object or a clean end: the parent decodes the same
+                code = 0;
+            }
+            catch (...)
+            {
+                code = core::allocationsRefused() != refused_before ? 4 : 1;
+            }
         }
         ::_exit(code);
     }
@@ -335,20 +341,29 @@ bool RawlogReader::readsInChildProcess()
         {
             ::kill(pid, SIGKILL);
             ::waitpid(pid, &status, 0);
-            return false;
+            return Trial::Crashes;
         }
         std::this_thread::sleep_for(std::chrono::milliseconds(1));
     }
-    // A clean failure is reported by decoding here; a signal is not. Exit 3: the child could
-    // not reopen the file, so it decoded nothing; decode here.
-    return WIFEXITED(status);
+    if (!WIFEXITED(status)) return Trial::Crashes;
+    switch (WEXITSTATUS(status))
+    {
+        case 0:
+            return Trial::Decodes;
+        case 1:
+            return Trial::Fails;
+        case 4:
+            return Trial::FailsByCap;
+        default:
+            return Trial::Unknown;
+    }
 }
 
 mrpt::serialization::CSerializable::Ptr RawlogReader::resynchronise(core::InputDamage& d)
 {
     replay_->rewindAfterFirst();
     ReplayStream& r = *replay_;
-    size_t tried = 0;
+    size_t tried = 0, over_cap = 0;
     for (;;)
     {
         // A candidate start: the length byte of a class name (| 0x80), then that many bytes
@@ -379,9 +394,18 @@ mrpt::serialization::CSerializable::Ptr RawlogReader::resynchronise(core::InputD
                       " places that look like one (garbage, e.g. a broken gz stream decoded on)";
             return nullptr;
         }
-        if (!readsInChildProcess())
+        const Trial trial = tryInChildProcess();
+        if (trial == Trial::FailsByCap && ++over_cap > kMaxCandidatesOverCap)
         {
-            r.skip(1);  // MRPT crashes (or hangs) decoding it: not a record start
+            d.what += "; no record found: " + std::to_string(kMaxCandidatesOverCap) +
+                      " places that look like one ask for more memory than a record may take "
+                      "(garbage, e.g. a broken gz stream decoded on)";
+            return nullptr;
+        }
+        if (trial == Trial::Crashes || trial == Trial::Fails || trial == Trial::FailsByCap)
+        {
+            // MRPT crashes, hangs or fails decoding it: not a record start.
+            r.skip(1);
             continue;
         }
         try

@@ -77,9 +77,21 @@ class RawlogReader
     mrpt::serialization::CSerializable::Ptr readOne();
     /// After a bad record: the next object from which reading succeeds, or nullptr at the end.
     mrpt::serialization::CSerializable::Ptr resynchronise(core::InputDamage& d);
-    /// Whether readOne() at the current place ends without a signal, tried in a forked copy of
-    /// the process first (resynchronisation candidates only).
-    bool readsInChildProcess();
+    /// How readOne() at the current place ends, tried in a forked copy of the process first
+    /// (resynchronisation candidates only). Unknown: the copy could not try (decode here).
+    enum class Trial
+    {
+        Decodes,
+        Fails,
+        FailsByCap,  ///< a field or the record's sum is above the allocation cap
+        Crashes,     ///< a signal, or no end within kCandidateTimeoutS
+        Unknown
+    };
+    Trial tryInChildProcess();
+    /// After this many candidates of one bad place that fail by the allocation cap (each
+    /// allocates up to kTotalFactor times the cap, about 3 s for 1 GiB in a deque's 512-byte
+    /// chunks), the input is taken to end there (found by scripts/fuzz.sh: 55 s on 20 kB).
+    static constexpr size_t kMaxCandidatesOverCap = 4;
     static constexpr int kCandidateTimeoutS = 20;
     /// Places that look like a record start tried after one bad record before the input is
     /// taken to end there. A local corruption of a plain file needs one or two; the deflate

@@ -11,6 +11,7 @@
 #include <cmath>
 #include <fstream>
 #include <iterator>
+#include <thread>
 
 namespace dekf::frontend::test
 {
@@ -406,5 +407,66 @@ TEST(RgbdFrontendSim, CutRawlogGivesTheFramesBeforeTheCut)
     {
         EXPECT_NE(std::string(e.what()).find("cut.rawlog record "), std::string::npos) << e.what();
     }
+}
+}  // namespace dekf::frontend::test
+
+namespace dekf::frontend::test
+{
+// Issue 15, item 3: the backend calls a frame's `describe` on its own thread while the
+// frontend's read-ahead thread reads and detects the next frames with the same SURF object.
+// The descriptors are those of a run without read-ahead, and a frame's own observations'
+// descriptors are found again at their keypoints. scripts/tsan.sh runs this under
+// ThreadSanitizer.
+TEST(RgbdFrontendSim, DescribeOnAnotherThreadWhileTheNextFramesAreRead)
+{
+    const std::string dir = freshDir("describe_threads");
+    const std::string rawlog = simulate(dir);
+    auto describeAll = [&](bool prefetch)
+    {
+        auto fe =
+            makeFrontend(frontendConfig({"frontend.threads=2", std::string("frontend.prefetch=") +
+                                                                   (prefetch ? "true" : "false")}));
+        fe->open(rawlog);
+        std::vector<std::vector<std::vector<float>>> out;
+        core::Step s;
+        size_t self_matches = 0, points = 0;
+        while (fe->next(s))
+        {
+            if (!s.rgbd || !s.rgbd->describe) continue;
+            std::vector<core::RgbdFrame::ImagePoint> pts;
+            for (const auto& o : s.observations)
+                if (std::isfinite(o.u_px) && !o.descriptor.empty())
+                    pts.push_back({o.u_px, o.v_px, o.size_px});
+            // On a thread of its own, as the backend's appearance test; the frontend's
+            // read-ahead goes on meanwhile.
+            std::vector<std::vector<float>> d;
+            std::thread t([&] { d = s.rgbd->describe(pts); });
+            t.join();
+            size_t k = 0;
+            for (const auto& o : s.observations)
+                if (std::isfinite(o.u_px) && !o.descriptor.empty())
+                {
+                    if (d[k].size() == o.descriptor.size())
+                    {
+                        double dist2 = 0;
+                        for (size_t j = 0; j < o.descriptor.size(); ++j)
+                            dist2 += (d[k][j] - o.descriptor[j]) * (d[k][j] - o.descriptor[j]);
+                        self_matches += std::sqrt(dist2) < 0.05 ? 1 : 0;
+                    }
+                    ++points;
+                    ++k;
+                }
+            out.push_back(std::move(d));
+        }
+        EXPECT_GT(points, 1000u);
+        // Re-described at the keypoint's rounded size and angle: nearly always the same vector.
+        EXPECT_GT(static_cast<double>(self_matches), 0.9 * static_cast<double>(points));
+        return out;
+    };
+    const auto with = describeAll(true);
+    const auto without = describeAll(false);
+    ASSERT_EQ(with.size(), without.size());
+    ASSERT_GT(with.size(), 80u);
+    EXPECT_TRUE(with == without) << "descriptors differ with the read-ahead thread";
 }
 }  // namespace dekf::frontend::test

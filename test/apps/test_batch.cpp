@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <chrono>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -305,6 +306,85 @@ TEST(DekfSlamBatch, TasksMergeToTheTableOfTheWholeBatch)
     r = sh(slam(inputs + " --out " + out + " --batch-task 0 --batch-merge"));
     EXPECT_EQ(r.code, 1);
     EXPECT_NE(r.out.find("exclude each other"), std::string::npos) << r.out;
+}
+
+// Issue 15, item 4: dekf-experiment killed (SIGKILL) at random moments leaves no half-written
+// file: whatever output is there is the whole file of a finished study (but its run times);
+// run again, it removes the temporaries the kills left.
+TEST(DekfExperiment, KilledAtRandomTimesLeavesNoHalfWrittenFile)
+{
+    const std::string d = dir("experiment_kill");
+    const std::string study = kBin + "/dekf-experiment --config " + kSrc +
+                              "/config/paper.ini --set experiment.seeds=4 --set "
+                              "experiment.moved_counts=0,4 --set vehicle.loops=2 --quiet --out ";
+    const auto t0 = std::chrono::steady_clock::now();
+    auto r = sh(study + d + "/ref");
+    const double took =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    ASSERT_EQ(r.code, 0) << r.out;
+    // Without the columns and lines that hold run times.
+    auto stable = [](const std::string& text, bool csv)
+    {
+        std::string out;
+        for (const auto& l : lines(text))
+        {
+            if (!csv)
+            {
+                if (l.find(" runs in ") == std::string::npos) out += l + "\n";
+                continue;
+            }
+            size_t a = 0;
+            for (int k = 0; k < 4; ++k) a = l.find(',', a) + 1;
+            out += l.substr(0, a) + l.substr(l.find(',', a) + 1) + "\n";
+        }
+        return out;
+    };
+    std::mt19937 rng(15);
+    std::uniform_real_distribution<double> when(0.05, took);
+    const std::string out = d + "/out";
+    size_t seen_tmp = 0;
+    for (int k = 0; k < 6; ++k)
+    {
+        char t[16];
+        std::snprintf(t, sizeof(t), "%.2f", when(rng));
+        fs::remove_all(out);
+        sh("bash -c '( " + study + out + " ) > /dev/null 2>&1 & p=$!; sleep " + t +
+           "; kill -KILL $p; wait $p'");
+        if (!fs::exists(out)) continue;
+        for (const auto& e : fs::directory_iterator(out))
+        {
+            const std::string name = e.path().filename().string();
+            if (name.find(".tmp") != std::string::npos || name.find(".gp.run") != std::string::npos)
+            {
+                ++seen_tmp;
+                continue;
+            }
+            SCOPED_TRACE(name);
+            const std::string got = readFile(e.path().string());
+            const std::string ref = readFile(d + "/ref/" + name);
+            if (name == "results.csv")
+                EXPECT_EQ(stable(got, true), stable(ref, true));
+            else if (name == "report.md")
+                EXPECT_EQ(stable(got, false), stable(ref, false));
+            else if (name.size() > 4 && name.substr(name.size() - 4) != ".png")
+            {
+                std::string g = got;  // the .gp scripts name their folder
+                for (size_t p = g.find(out + "/"); p != std::string::npos; p = g.find(out + "/"))
+                    g.replace(p, out.size(), d + "/ref");
+                EXPECT_EQ(g, ref);
+            }
+            else
+                EXPECT_EQ(got.size() > 8 ? got.substr(0, 8) : got, ref.substr(0, 8));  // PNG
+        }
+    }
+    // A last kill mid-way, then a whole run into the same folder: no temporary is left.
+    r = sh(study + out);
+    ASSERT_EQ(r.code, 0) << r.out;
+    for (const auto& e : fs::directory_iterator(out))
+        EXPECT_EQ(e.path().string().find(".tmp"), std::string::npos) << e.path();
+    EXPECT_EQ(stable(readFile(out + "/results.csv"), true),
+              stable(readFile(d + "/ref/results.csv"), true));
+    std::printf("[          ] %zu temporaries seen after kills\n", seen_tmp);
 }
 
 TEST(DekfSlamBatch, GlobListFileAndUniqueStems)

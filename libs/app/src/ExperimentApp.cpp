@@ -148,6 +148,7 @@ std::vector<ExperimentRow> ExperimentApp::run(const std::string& config_path,
 {
     const StudySetup st = loadStudy(config_path, overrides);
     ensureWritableDir(out_dir);
+    removeStaleTemporaries(out_dir);  // of a study killed before
     core::writeFileAtomic(out_dir + "/config_effective.ini", st.effective);
     const auto wall0 = std::chrono::steady_clock::now();
     auto rows = computeRows(config_path, overrides, st.ep.first_seed, st.ep.seeds, quiet);
@@ -539,7 +540,7 @@ void ExperimentApp::writeStudy(const std::vector<ExperimentRow>& rows,
         auto writeSeries = [&](const std::string& name,
                                const std::map<std::string, std::vector<std::vector<double>>>& m)
         {
-            std::ofstream f(pd + "/" + name + ".dat");
+            std::ostringstream f;
             f << "# t";
             for (const auto& pol : ep.policies) f << " " << pol;
             f << "\n";
@@ -556,11 +557,12 @@ void ExperimentApp::writeStudy(const std::vector<ExperimentRow>& rows,
                 }
                 f << "\n";
             }
+            core::writeFileAtomic(pd + "/" + name + ".dat", f.str());
         };
         writeSeries("robot_error_time", err);
         writeSeries("robot_std_time", sd);
         {
-            std::ofstream f(pd + "/landmark_error_time.dat");
+            std::ostringstream f;
             f << "# t";
             for (const auto& pol : ep.policies) f << " " << pol;
             f << "\n";
@@ -580,9 +582,10 @@ void ExperimentApp::writeStudy(const std::vector<ExperimentRow>& rows,
                 }
                 f << "\n";
             }
+            core::writeFileAtomic(pd + "/landmark_error_time.dat", f.str());
         }
         {
-            std::ofstream f(pd + "/errors_vs_k.dat");
+            std::ostringstream f;
             f << "# K";
             for (const auto& pol : ep.policies)
                 f << " " << pol << "_robot " << pol << "_robot_ci " << pol << "_lm " << pol
@@ -602,6 +605,7 @@ void ExperimentApp::writeStudy(const std::vector<ExperimentRow>& rows,
                 }
                 f << "\n";
             }
+            core::writeFileAtomic(pd + "/errors_vs_k.dat", f.str());
         }
         const bool have_k = std::any_of(ep.moved_counts.begin(), ep.moved_counts.end(),
                                         [&](double k) { return static_cast<int>(k) == K; });
@@ -623,7 +627,7 @@ void ExperimentApp::writeStudy(const std::vector<ExperimentRow>& rows,
                     gp << (i ? ", " : "") << "'" << pd << "/" << name << ".dat' using 1:" << i + 2
                        << " with lines lw 2 title '" << ep.policies[i] << "'";
                 gp << "\n";
-                core::runGnuplot(gp.str(), pd + "/" + name + ".gp");
+                core::runGnuplot(gp.str(), pd + "/" + name + ".gp", pd + "/" + name + ".png");
                 plots.push_back(name + ".png");
             };
             const std::string kk = " (K = " + std::to_string(K) + ", mean over seeds)";
@@ -650,7 +654,7 @@ void ExperimentApp::writeStudy(const std::vector<ExperimentRow>& rows,
                    << "):" << 4 + 4 * i << ":" << 5 + 4 * i << " with yerrorlines lw 2 title '"
                    << ep.policies[i] << "'";
             gp << "\nunset multiplot\n";
-            core::runGnuplot(gp.str(), pd + "/errors_vs_k.gp");
+            core::runGnuplot(gp.str(), pd + "/errors_vs_k.gp", pd + "/errors_vs_k.png");
             plots.push_back("errors_vs_k.png");
         }
     }
@@ -904,6 +908,7 @@ std::vector<ExperimentRow> ExperimentApp::mergeBlocks(const std::string& config_
                                  list);
     }
     ensureWritableDir(out_dir);
+    removeStaleTemporaries(out_dir);
     core::writeFileAtomic(out_dir + "/config_effective.ini", st.effective);
     const std::string timing = std::to_string(rows.size()) + " runs in " + fmt(wall, 1) +
                                " s of task wall time, summed over " + std::to_string(blocks) +

@@ -13,12 +13,12 @@ build="${DEKF_FUZZ_BUILD_DIR:-$root/build-fuzz}"
 main_build="${DEKF_BUILD_DIR:-$root/build}"
 bash "$root/scripts/install-deps.sh" clang-14 libclang-rt-14-dev
 
-targets=(fuzz_rawlog fuzz_config fuzz_ground_truth)
+targets=(fuzz_rawlog fuzz_config fuzz_ground_truth fuzz_tum_lists)
 # fuzz_rawlog runs with UBSan only: under ASan its operator new replaces dekf's, whose cap on one
 # allocation while a record is decoded (core/AllocationLimit.h) is part of what is fuzzed
 # (MRPT's deserialisers size vectors from the stream; ASan reports any huge request as fatal).
 # The text readers run with ASan and UBSan.
-declare -A variant=([fuzz_rawlog]=ub [fuzz_config]=asan [fuzz_ground_truth]=asan)
+declare -A variant=([fuzz_rawlog]=ub [fuzz_config]=asan [fuzz_ground_truth]=asan [fuzz_tum_lists]=asan)
 declare -A sanitizers=([ub]="undefined" [asan]="address,undefined")
 mkdir -p "$build"
 for v in ub asan; do
@@ -41,7 +41,7 @@ work="$build/fuzz"
 mkdir -p "$work/artifacts"
 seeds="$work/seeds"
 rm -rf "$seeds"
-mkdir -p "$seeds"/{fuzz_rawlog,fuzz_config,fuzz_ground_truth}
+mkdir -p "$seeds"/{fuzz_rawlog,fuzz_config,fuzz_ground_truth,fuzz_tum_lists}
 "$main_build/bin/dekf-simulate" --config "$root/config/paper.ini" --out "$seeds/small.rawlog" \
   --set vehicle.loops=2 --set moves.moved_count=2 --quiet
 gzip -dc < "$seeds/small.rawlog" > "$seeds/plain.rawlog"
@@ -61,6 +61,10 @@ done
   printf '1 2 0 0 1 5\n3 4 0 0 1 6\n'
 } > "$seeds/fuzz_ground_truth/sim"
 
+# TUM lists: the benchmark's header, lines with CR, a comment, and a folder name first.
+printf 'rgbd_dataset_freiburg1_desk\n# color images\n# timestamp filename\n1305031452.791720 rgb/1305031452.791720.png\n1305031452.823674 rgb/1305031452.823674.png\r\n' \
+  > "$seeds/fuzz_tum_lists/rgb"
+printf '# depth maps\n1305031452.791720 depth/1305031452.791720.png\n  \t\n1e308 d.png\n' > "$seeds/fuzz_tum_lists/depth"
 export ASAN_OPTIONS="allocator_may_return_null=1:max_allocation_size_mb=512:detect_leaks=0:${ASAN_OPTIONS:-}"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1:${UBSAN_OPTIONS:-}"
 share=$(( minutes * 60 / ${#targets[@]} ))

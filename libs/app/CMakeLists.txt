@@ -9,6 +9,7 @@ dekf_add_library(dekf_app
     src/ExperimentApp.cpp
     src/RgbdStudy.cpp
     src/ImportApp.cpp
+    src/TumLists.cpp
   DEPS
     dekf_core dekf_frontend dekf_backend dekf_mapping dekf_simulation Threads::Threads
     mrpt::obs mrpt::io mrpt::serialization mrpt::img

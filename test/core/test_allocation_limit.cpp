@@ -61,3 +61,40 @@ TEST(AllocationLimit, RefusesLargerAllocationsInsideTheScopeOnly)
     EXPECT_NO_THROW(allocate<Wide>(1 << 16));
     EXPECT_NO_THROW(allocate<char>(8 << 20));
 }
+
+// The cap on a scope's sum: frees do not give it back, and each allocation counts as at least
+// kMinChargeBytes, so small pieces (a deque sized from a corrupt count) are stopped early.
+TEST(AllocationLimit, SumCountsEachAllocationAsAtLeastFourKiB)
+{
+#if defined(__SANITIZE_ADDRESS__)
+    GTEST_SKIP() << "AddressSanitizer's operator new replaces dekf's: the cap does not hold";
+#endif
+    ASSERT_TRUE(dekf::core::allocationCapInEffect());
+    const size_t total = size_t{64} << 20;
+    size_t small = 0;
+    {
+        const dekf::core::ScopedAllocationLimit cap(1 << 20, total);
+        try
+        {
+            for (;; ++small) allocate<char>(16);
+        }
+        catch (const std::bad_alloc&)
+        {
+        }
+    }
+    EXPECT_EQ(small, total / dekf::core::kMinChargeBytes);
+    size_t large = 0;
+    {
+        const dekf::core::ScopedAllocationLimit cap(1 << 20, total);
+        try
+        {
+            for (;; ++large) allocate<char>(1 << 20);
+        }
+        catch (const std::bad_alloc&)
+        {
+        }
+    }
+    EXPECT_EQ(large, 64u);
+    // Outside the scopes nothing is capped.
+    EXPECT_NO_THROW(for (int i = 0; i < 100000; ++i) allocate<char>(16));
+}

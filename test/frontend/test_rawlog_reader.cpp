@@ -257,10 +257,11 @@ TEST(RawlogReader, FuzzFindingsReadWithoutHangOrBlowUp)
 #endif
     ASSERT_TRUE(dekf::core::allocationCapInEffect()) << "dekf's operator new is not this process's";
     const std::string dir_in = std::string(DEKF_SOURCE_DIR) + "/test/frontend/fuzz_regressions";
-    // rawlog_timeout_10640c76: garbage in which a CActionCollection header repeats, whose count
-    // makes MRPT's deque allocate up to the record cap (1 GiB) in 512-byte pieces, about 3 s
-    // per candidate: 55 s in all when every candidate was decoded twice; 8 s since a candidate
-    // that fails in the child is not decoded again and 4 over the cap end the search.
+    // rawlog_timeout_10640c76 and _934cd447: garbage in which a CActionCollection header
+    // repeats, whose count makes MRPT's deque allocate up to the record cap (1 GiB) in 512-byte
+    // pieces, about 3 s per candidate: 55 s in all when every candidate was decoded twice; 8 s
+    // (and 12.7 s) once a candidate that fails in the child is not decoded again and 4 over the
+    // cap end the search; 1.3 s (2.5 s) since each allocation counts as at least 4 KiB.
     // rawlog_timeout_0fcb149b: corrupt string lengths of up to 256 MiB, one per record tried;
     // MRPT alone zeroes 1.8 GiB in 4.5 s on it. In a plain file a field may not ask for more
     // than 64 times the bytes left (at least 16 MiB: RawlogReader::allocationCap).

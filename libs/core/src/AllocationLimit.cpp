@@ -69,13 +69,14 @@ namespace
 void charge(std::size_t n)
 {
     if (t_limit == 0) return;
-    if (n > t_limit || (t_total != 0 && t_used + n > t_total))
+    const std::size_t cost = n < dekf::core::kMinChargeBytes ? dekf::core::kMinChargeBytes : n;
+    if (n > t_limit || (t_total != 0 && t_used + cost > t_total))
     {
         t_refused = n;
         ++t_refusals;
         throw std::bad_alloc();
     }
-    t_used += n;
+    t_used += cost;
 }
 }  // namespace
 

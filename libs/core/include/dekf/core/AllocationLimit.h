@@ -12,13 +12,19 @@
 
 namespace dekf::core
 {
+/// Against the sum of a ScopedAllocationLimit, each allocation counts as at least this much: a
+/// container that grows by small pieces is stopped after total / 4 KiB of them. Found by
+/// scripts/fuzz.sh: a deque sized from a corrupt count made 2 M allocations of 512 bytes before
+/// a 1 GiB sum stopped it, 3 s per attempt.
+constexpr std::size_t kMinChargeBytes = 4096;
+
 class ScopedAllocationLimit
 {
    public:
-    /// Caps single allocations on this thread at `bytes` and their sum (frees not counted) at
-    /// `total_bytes` (0: no cap on the sum) until destruction (nested: the innermost holds).
-    /// The sum catches containers that grow by small pieces (a std::deque sized from a
-    /// corrupt count allocates 512-byte chunks: measured 7 GiB on a 20 kB fuzz input).
+    /// Caps single allocations on this thread at `bytes` and their sum (frees not counted; each
+    /// at least kMinChargeBytes) at `total_bytes` (0: no cap on the sum) until destruction (nested:
+    /// the innermost holds). The sum catches containers that grow by small pieces (a std::deque
+    /// sized from a corrupt count allocates 512-byte chunks: measured 7 GiB on a 20 kB fuzz input).
     explicit ScopedAllocationLimit(std::size_t bytes, std::size_t total_bytes = 0);
     ~ScopedAllocationLimit();
     ScopedAllocationLimit(const ScopedAllocationLimit&) = delete;

@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Fuzzes dekf's input readers with libFuzzer (issue 15, item 2).
-#   bash scripts/fuzz.sh [MINUTES]     default 6: MINUTES of CPU time shared by the targets
+#   bash scripts/fuzz.sh [MINUTES] [TARGET...]   default 6 minutes of CPU shared by the targets
+#                                               (default all: fuzz_rawlog fuzz_config
+#                                               fuzz_ground_truth fuzz_tum_lists)
 # Builds test/fuzz with clang-14 and sanitizers in build-fuzz/{ub,asan} (or $DEKF_FUZZ_BUILD_DIR), makes
 # seed corpora from the synthetic rawlogs, configs and ground truth (the main build's
 # dekf-simulate; scripts/build.sh first when it is missing), runs each target for its share and
@@ -9,11 +11,18 @@
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 minutes="${1:-6}"
+shift || true
 build="${DEKF_FUZZ_BUILD_DIR:-$root/build-fuzz}"
 main_build="${DEKF_BUILD_DIR:-$root/build}"
 bash "$root/scripts/install-deps.sh" clang-14 libclang-rt-14-dev
 
 targets=(fuzz_rawlog fuzz_config fuzz_ground_truth fuzz_tum_lists)
+if [ $# -gt 0 ]; then
+  for t in "$@"; do
+    case " ${targets[*]} " in *" $t "*) ;; *) echo "fuzz.sh: unknown target '$t' (${targets[*]})" >&2; exit 2 ;; esac
+  done
+  targets=("$@")
+fi
 # fuzz_rawlog runs with UBSan only: under ASan its operator new replaces dekf's, whose cap on one
 # allocation while a record is decoded (core/AllocationLimit.h) is part of what is fuzzed
 # (MRPT's deserialisers size vectors from the stream; ASan reports any huge request as fatal).
@@ -23,6 +32,9 @@ declare -A sanitizers=([ub]="undefined" [asan]="address,undefined")
 mkdir -p "$build"
 for v in ub asan; do
   dir="$build/$v"
+  need=0
+  for t in "${targets[@]}"; do [ "${variant[$t]}" = "$v" ] && need=1; done
+  [ "$need" -eq 1 ] || continue
   flags="-fsanitize=${sanitizers[$v]} -fno-sanitize-recover=undefined -fsanitize=fuzzer-no-link -g -O1"
   cmake -S "$root" -B "$dir" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
     -DCMAKE_C_COMPILER=clang-14 -DCMAKE_CXX_COMPILER=clang++-14 \
@@ -70,6 +82,8 @@ export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1:${UBSAN_OPTIONS:-}"
 share=$(( minutes * 60 / ${#targets[@]} ))
 printf '| target | seconds | executions | corpus | findings |\n|---|---:|---:|---:|---:|\n' > "$work/report.md"
 status=0
+stamp="$work/run.stamp"  # findings of this run: artifacts newer than it
+touch "$stamp"
 for t in "${targets[@]}"; do
   corpus="$work/corpus/$t"
   mkdir -p "$corpus"
@@ -78,10 +92,10 @@ for t in "${targets[@]}"; do
     -max_len=65536 -print_final_stats=1 -artifact_prefix="$work/artifacts/$t-" > "$log" 2>&1 || true
   execs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' || echo 0)
   size=$(find "$corpus" -type f | wc -l)
-  found=$(find "$work/artifacts" -name "$t-*" -type f | wc -l)
+  found=$(find "$work/artifacts" -name "$t-*" -type f -newer "$stamp" | wc -l)
   [ "$found" -eq 0 ] || status=1
   printf '| %s | %s | %s | %s | %s |\n' "$t" "$share" "${execs:-0}" "$size" "$found" >> "$work/report.md"
 done
 cat "$work/report.md"
-[ "$status" -eq 0 ] || echo "fuzz.sh: findings in $work/artifacts (reproduce: $build/<ub|asan>/bin/<target> FILE)"
+[ "$status" -eq 0 ] || echo "fuzz.sh: findings (newer than $stamp) in $work/artifacts (reproduce: $build/<ub|asan>/bin/<target> FILE)"
 exit "$status"

@@ -13,7 +13,12 @@ build="${DEKF_ASAN_BUILD_DIR:-$root/build-asan}"
 bash "$root/scripts/install-deps.sh"
 # Without -Werror: GCC 12 warns wrongly (maybe-uninitialized) in libstdc++ with the sanitizers;
 # the warning policy is the normal build's.
-flags="-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer"
+# EIGEN_MALLOC_ALREADY_ALIGNED=1: Eigen turns it off under ASan (__SANITIZE_ADDRESS__), which
+# makes dekf's Eigen allocation functions differ from those of the uninstrumented MRPT libraries
+# (an exported inline aligned_malloc from libmrpt-vision, freed by the "handmade" aligned_free:
+# measured as heap-buffer-overflow in VisualOdometry::estimate). Kept as the system libraries
+# were built.
+flags="-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer -DEIGEN_MALLOC_ALREADY_ALIGNED=1"
 cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DDEKF_WERROR=OFF -DDEKF_BUILD_BENCH=OFF \
   -DCMAKE_C_FLAGS="$flags" -DCMAKE_CXX_FLAGS="$flags" -DCMAKE_EXE_LINKER_FLAGS="$flags" \
   -DCMAKE_SHARED_LINKER_FLAGS="$flags" -DCMAKE_MODULE_LINKER_FLAGS="$flags" > /dev/null

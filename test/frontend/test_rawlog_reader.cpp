@@ -223,11 +223,14 @@ TEST(RawlogReader, BrokenCompressedStreamEndsTheInputThere)
                 r.damage.back().what.find("no record found") != std::string::npos);
     // Reading deflate output past the flip gives garbage: no field of it is allowed above the
     // reader's allocation cap (measured without the cap: 20 GiB and 250 s on another flip).
+    // Under AddressSanitizer the cap does not hold (its operator new replaces dekf's): 1.4 GiB.
+#if !defined(__SANITIZE_ADDRESS__)
     struct rusage ru
     {
     };
     ASSERT_EQ(getrusage(RUSAGE_SELF, &ru), 0);
     EXPECT_LT(ru.ru_maxrss / 1024, 1024) << "peak RSS [MiB]";
+#endif
 }
 
 TEST(RawlogReader, NoReadableRecordThrowsNamingRecordZero)

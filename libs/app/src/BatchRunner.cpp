@@ -368,15 +368,7 @@ std::string BatchRunner::runKey(const std::string& effective_config, const std::
     const auto mtime = std::filesystem::last_write_time(rawlog, ec).time_since_epoch().count();
     const std::string text = effective_config + "\n" + abs + "\n" + std::to_string(size) + "\n" +
                              std::to_string(static_cast<long long>(mtime));
-    uint64_t h = 1469598103934665603ull;
-    for (const unsigned char c : text)
-    {
-        h ^= c;
-        h *= 1099511628211ull;
-    }
-    char b[24];
-    std::snprintf(b, sizeof(b), "%016llx", static_cast<unsigned long long>(h));
-    return b;
+    return core::fnv1aHex(text);
 }
 
 bool BatchRunner::loadDone(const std::string& dir, const std::string& key, BatchRow& row,

@@ -817,15 +817,7 @@ std::string studyKey(const std::string& effective, int block_seeds)
         text += line + "\n";
     }
     text += "block_seeds " + std::to_string(block_seeds);
-    uint64_t h = 1469598103934665603ull;
-    for (const unsigned char c : text)
-    {
-        h ^= c;
-        h *= 1099511628211ull;
-    }
-    char b[24];
-    std::snprintf(b, sizeof(b), "%016llx", static_cast<unsigned long long>(h));
-    return b;
+    return core::fnv1aHex(text);
 }
 }  // namespace
 

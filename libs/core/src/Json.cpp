@@ -1,6 +1,7 @@
 #include <dekf/core/Json.h>
 
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <fstream>
 #include <sstream>
@@ -131,6 +132,19 @@ void writeFileAtomic(const std::string& path, const std::string& text)
         std::remove(tmp.c_str());
         throw std::runtime_error("cannot write '" + path + "' (rename failed)");
     }
+}
+
+std::string fnv1aHex(const std::string& text)
+{
+    uint64_t h = 1469598103934665603ull;
+    for (const unsigned char c : text)
+    {
+        h ^= c;
+        h *= 1099511628211ull;
+    }
+    char b[24];
+    std::snprintf(b, sizeof(b), "%016llx", static_cast<unsigned long long>(h));
+    return b;
 }
 
 }  // namespace dekf::core

@@ -38,4 +38,8 @@ std::string jsonEscape(const std::string& s);
 /// half-written file. Throws naming the path.
 void writeFileAtomic(const std::string& path, const std::string& text);
 
+/// FNV-1a (64 bits) of `text` as 16 hex digits: the identity of a run's inputs (--resume, the
+/// Slurm merges). Not cryptographic.
+std::string fnv1aHex(const std::string& text);
+
 }  // namespace dekf::core

@@ -298,3 +298,40 @@ TEST(RawlogReader, FuzzFindingsReadWithoutHangOrBlowUp)
     ASSERT_EQ(getrusage(RUSAGE_SELF, &ru), 0);
     EXPECT_LT(ru.ru_maxrss / 1024, 192) << "peak RSS [MiB]";
 }
+
+// Found by scripts/fuzz.sh: an action collection whose CActionRobotMovement2D makes MRPT's
+// deserialiser read through a null pointer (SIGSEGV: dekf-slam crashed on this 4 kB file). The
+// reader recovers from the fault: alone, the file has no readable record (an error naming
+// record 0); after good records, they are kept and the input ends at it.
+TEST(RawlogReader, NullPointerReadInsideMrptIsACorruptRecordNotACrash)
+{
+    const std::string crash = std::string(DEKF_SOURCE_DIR) +
+                              "/test/frontend/fuzz_regressions/rawlog_crash_507bed45.rawlog";
+    for (const bool strict : {true, false})
+    {
+        try
+        {
+            readAll(crash, strict);
+            ADD_FAILURE() << "the file read without error";
+        }
+        catch (const RawlogError& e)
+        {
+            const std::string m = e.what();
+            EXPECT_NE(m.find("record 0: corrupt record (MRPT's deserialiser read through a null "
+                             "pointer on it)"),
+                      std::string::npos)
+                << m;
+        }
+    }
+    const std::string both = dir() + "/good_then_crash.rawlog";
+    writeBytes(both, readBytes(writeRawlog("good.rawlog", 10)) + readBytes(crash));
+    const auto r = readAll(both, false);
+    EXPECT_EQ(r.frames.size(), 10u);
+    ASSERT_EQ(r.damage.size(), 1u);
+    EXPECT_EQ(r.damage[0].record, 20u);
+    EXPECT_FALSE(r.damage[0].resynchronised);
+    EXPECT_NE(r.damage[0].what.find("null pointer"), std::string::npos) << r.damage[0].what;
+    EXPECT_NE(r.damage[0].what.find("the input ends here"), std::string::npos) << r.damage[0].what;
+    // The caps are back after the jump out of MRPT: none is left on this thread.
+    EXPECT_EQ(dekf::core::allocationLimit(), 0u);
+}

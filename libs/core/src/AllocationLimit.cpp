@@ -28,6 +28,16 @@ ScopedAllocationLimit::~ScopedAllocationLimit()
     t_total = previous_total_;
     t_used = previous_used_;
 }
+AllocationLimitState allocationLimitState()
+{
+    return {t_limit, t_total, t_used};
+}
+void restoreAllocationLimitState(const AllocationLimitState& s)
+{
+    t_limit = s.limit;
+    t_total = s.total;
+    t_used = s.used;
+}
 std::size_t allocationLimit()
 {
     return t_limit;

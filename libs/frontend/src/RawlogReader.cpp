@@ -14,15 +14,74 @@
 #include <algorithm>
 #include <cctype>
 #include <chrono>
+#include <csetjmp>
 #include <csignal>
 #include <cstdio>
 #include <cstring>
+#include <mutex>
 #include <thread>
 
 namespace dekf::frontend
 {
 namespace
 {
+// Recovery from a null-pointer read inside MRPT's deserialisers. Some corrupt records make
+// them dereference a sub-object that was read as null (found by scripts/fuzz.sh: a 4 kB rawlog
+// whose CActionRobotMovement2D crashed dekf-slam with SIGSEGV). While this thread decodes a
+// record, a fault at an address in the first 64 KiB (a null pointer plus an offset) jumps back
+// to the reader, which reports the record as corrupt and ends the input there (what MRPT left
+// half-built is not trusted further). Any other fault goes to the previous handler, or kills
+// the process as before.
+thread_local sigjmp_buf* t_decoding = nullptr;
+struct sigaction g_previous_segv
+{
+};
+struct sigaction g_previous_bus
+{
+};
+
+void onFault(int sig, siginfo_t* info, void* context)
+{
+    const auto address = reinterpret_cast<uintptr_t>(info->si_addr);
+    if (t_decoding && address < 65536)
+    {
+        sigjmp_buf* jump = t_decoding;
+        t_decoding = nullptr;
+        siglongjmp(*jump, 1);
+    }
+    const struct sigaction& previous = sig == SIGSEGV ? g_previous_segv : g_previous_bus;
+    if ((previous.sa_flags & SA_SIGINFO) && previous.sa_sigaction)
+    {
+        previous.sa_sigaction(sig, info, context);
+        return;
+    }
+    if (!(previous.sa_flags & SA_SIGINFO) && previous.sa_handler != SIG_DFL &&
+        previous.sa_handler != SIG_IGN)
+    {
+        previous.sa_handler(sig);
+        return;
+    }
+    // The default action: returning repeats the faulting access, which now kills the process.
+    std::signal(sig, SIG_DFL);
+}
+
+void installFaultHandler()
+{
+    static std::once_flag once;
+    std::call_once(once,
+                   []
+                   {
+                       struct sigaction sa
+                       {
+                       };
+                       sa.sa_sigaction = onFault;
+                       sa.sa_flags = SA_SIGINFO;
+                       sigemptyset(&sa.sa_mask);
+                       ::sigaction(SIGSEGV, &sa, &g_previous_segv);
+                       ::sigaction(SIGBUS, &sa, &g_previous_bus);
+                   });
+}
+
 /// The file through zlib (plain files read as they are), so that the progress is the share of
 /// the compressed file read (gzoffset) and a corrupt compressed stream is told from its end.
 class GzFileStream : public mrpt::io::CStream
@@ -251,9 +310,31 @@ mrpt::serialization::CSerializable::Ptr RawlogReader::readOne()
     {
         mrpt::serialization::CSerializable::Ptr obj;
         {
+            installFaultHandler();
             const size_t cap = allocationCap();
+            const core::AllocationLimitState before = core::allocationLimitState();
+            sigjmp_buf jump;
+            if (sigsetjmp(jump, 1) != 0)
+            {
+                // Back from onFault: the destructors between were skipped (MRPT's half-built
+                // objects leak); the allocation caps are put back by hand.
+                core::restoreAllocationLimitState(before);
+                decoder_faulted_ = true;
+                throw RawlogError(
+                    "corrupt record (MRPT's deserialiser read through a null pointer on it)");
+            }
             const core::ScopedAllocationLimit limit(cap, kTotalFactor * cap);
-            obj = mrpt::serialization::archiveFrom(*replay_).ReadObject();
+            t_decoding = &jump;
+            try
+            {
+                obj = mrpt::serialization::archiveFrom(*replay_).ReadObject();
+            }
+            catch (...)
+            {
+                t_decoding = nullptr;
+                throw;
+            }
+            t_decoding = nullptr;
         }
         // A record of another class is the frontend's to report (it names what it expects).
         if (!obj) throw RawlogError("empty (null) object in rawlog");
@@ -445,7 +526,9 @@ mrpt::serialization::CSerializable::Ptr RawlogReader::next()
         d.record = rec;
         d.byte_offset = start;
         d.what = what;
-        auto obj = resynchronise(d);
+        // After a fault inside MRPT nothing more is decoded in this process.
+        auto obj = decoder_faulted_ ? nullptr : resynchronise(d);
+        if (decoder_faulted_) d.what += "; the input ends here (nothing is decoded after a fault)";
         if (!obj)
         {
             d.bytes_skipped = replay_->offset() - start;

@@ -34,6 +34,15 @@ class ScopedAllocationLimit
     std::size_t previous_, previous_total_, previous_used_;
 };
 
+/// This thread's caps and sum, to be put back by hand where a ScopedAllocationLimit's destructor
+/// cannot run (RawlogReader's recovery from a fault inside MRPT, by siglongjmp).
+struct AllocationLimitState
+{
+    std::size_t limit = 0, total = 0, used = 0;
+};
+AllocationLimitState allocationLimitState();
+void restoreAllocationLimitState(const AllocationLimitState& s);
+
 /// The cap in force on this thread (0: none).
 std::size_t allocationLimit();
 /// operator new under the cap (what dekf's replacement operator new calls).

@@ -111,6 +111,8 @@ class RawlogReader
     size_t record_ = 0;
     uint64_t size_ = 0;
     bool ended_ = false;  ///< a bad end was met (not strict): no more records
+    /// MRPT read through a null pointer decoding a record (recovered, RawlogReader.cpp).
+    bool decoder_faulted_ = false;
     mutable std::mutex damage_mutex_;
     std::vector<core::InputDamage> damage_;
 };

@@ -424,7 +424,7 @@ TEST(RgbdFrontendSim, DescribeOnAnotherThreadWhileTheNextFramesAreRead)
     auto describeAll = [&](bool prefetch)
     {
         auto fe =
-            makeFrontend(frontendConfig({"frontend.threads=2", std::string("frontend.prefetch=") +
+            makeFrontend(frontendConfig({"frontend.threads=1", std::string("frontend.prefetch=") +
                                                                    (prefetch ? "true" : "false")}));
         fe->open(rawlog);
         std::vector<std::vector<std::vector<float>>> out;

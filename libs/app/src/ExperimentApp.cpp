@@ -925,14 +925,8 @@ int ExperimentApp::submit(const core::CommandLine& cl)
     SlurmOptions opt = SlurmOptions::fromCommandLine(cl);
     if (!cl.has("slurm-cpus")) opt.cpus = st.ep.threads;  // the study's threads per task
     ensureWritableDir(cl.get("out"));
-    std::vector<std::string> args = {selfExecutable(), "--config", cl.get("config"), "--out",
-                                     cl.get("out")};
-    for (const auto& s : cl.getAll("set"))
-    {
-        args.push_back("--set");
-        args.push_back(s);
-    }
-    if (cl.has("quiet")) args.push_back("--quiet");
+    std::vector<std::string> args = {selfExecutable()};
+    for (auto& a : cl.argumentsOf({"config", "out", "set", "quiet"})) args.push_back(a);
     args.push_back("--block-seeds");
     args.push_back(std::to_string(block_seeds));
     auto task = args, merge = args;
@@ -948,12 +942,7 @@ int ExperimentApp::submit(const core::CommandLine& cl)
             "%s after it; scripts and logs in %s; study in %s/results.csv\n",
             sub.array_job.c_str(), blocks, block_seeds, sub.merge_job.c_str(), sub.folder.c_str(),
             cl.get("out").c_str());
-    if (!opt.wait) return 0;
-    if (sub.merge_exit != 0)
-        std::cerr << "dekf-experiment: the merge job " << sub.merge_job << " exited with "
-                  << sub.merge_exit << " (see " << sub.folder << "/merge_" << sub.merge_job
-                  << ".log)\n";
-    return sub.merge_exit;
+    return slurmExitStatus("dekf-experiment", sub, opt.wait);
 }
 
 int ExperimentApp::main(int argc, const char* const* argv)

@@ -976,26 +976,10 @@ int SlamApp::submitBatch(const core::CommandLine& cl, size_t runs, const SlurmOp
 {
     // The tasks and the merge job run this program on the same command line, with
     // --batch-task or --batch-merge in place of the Slurm options.
-    std::vector<std::string> args = {selfExecutable(), "--config", cl.get("config")};
-    for (const auto& r : cl.getAll("rawlog"))
-    {
-        args.push_back("--rawlog");
-        args.push_back(r);
-    }
-    if (cl.has("rawlog-list"))
-    {
-        args.push_back("--rawlog-list");
-        args.push_back(cl.get("rawlog-list"));
-    }
-    args.push_back("--out");
-    args.push_back(cl.get("out"));
-    for (const auto& s : cl.getAll("set"))
-    {
-        args.push_back("--set");
-        args.push_back(s);
-    }
-    for (const char* f : {"strict", "quiet", "verbose"})
-        if (cl.has(f)) args.push_back(std::string("--") + f);
+    std::vector<std::string> args = {selfExecutable()};
+    for (auto& a : cl.argumentsOf(
+             {"config", "rawlog", "rawlog-list", "out", "set", "strict", "quiet", "verbose"}))
+        args.push_back(a);
     // Problems common to every run (config, parameters, out folder) fail here, not in a task.
     (void)effectiveConfig(cl.get("config"), cl.getAll("set"));
     ensureWritableDir(cl.get("out"));
@@ -1011,12 +995,7 @@ int SlamApp::submitBatch(const core::CommandLine& cl, size_t runs, const SlurmOp
             "%s after it; scripts and logs in %s; table in %s/batch_summary.csv\n",
             sub.array_job.c_str(), runs, sub.merge_job.c_str(), sub.folder.c_str(),
             cl.get("out").c_str());
-    if (!opt.wait) return 0;
-    if (sub.merge_exit != 0)
-        std::cerr << "dekf-slam: the merge job " << sub.merge_job << " exited with "
-                  << sub.merge_exit << " (see " << sub.folder << "/merge_" << sub.merge_job
-                  << ".log)\n";
-    return sub.merge_exit;
+    return slurmExitStatus("dekf-slam", sub, opt.wait);
 }
 
 int SlamApp::main(int argc, const char* const* argv)

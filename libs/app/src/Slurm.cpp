@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <stdexcept>
@@ -139,6 +140,16 @@ SlurmOptions SlurmOptions::fromCommandLine(const core::CommandLine& cl)
         if (cl.has(name) && v.empty())
             throw core::CommandLineError(std::string("option --") + name + " needs a value");
     return o;
+}
+
+int slurmExitStatus(const std::string& program, const SlurmSubmission& sub, bool waited)
+{
+    if (!waited) return 0;
+    if (sub.merge_exit != 0)
+        std::fprintf(stderr, "%s: the merge job %s exited with %d (see %s/merge_%s.log)\n",
+                     program.c_str(), sub.merge_job.c_str(), sub.merge_exit, sub.folder.c_str(),
+                     sub.merge_job.c_str());
+    return sub.merge_exit;
 }
 
 std::string selfExecutable()

@@ -83,6 +83,27 @@ std::string CommandLine::get(const std::string& name, const std::string& def) co
     return it == values_.end() ? def : it->second.back();
 }
 
+std::vector<std::string> CommandLine::argumentsOf(const std::vector<std::string>& names) const
+{
+    std::vector<std::string> out;
+    for (const auto& n : names)
+    {
+        const auto v = values_.find(n);
+        if (v == values_.end()) continue;
+        if (specs_.count(n) && specs_.at(n).flag)
+        {
+            out.push_back("--" + n);
+            continue;
+        }
+        for (const auto& x : v->second)
+        {
+            out.push_back("--" + n);
+            out.push_back(x);
+        }
+    }
+    return out;
+}
+
 std::vector<std::string> CommandLine::getAll(const std::string& name) const
 {
     const auto it = values_.find(name);

@@ -47,6 +47,10 @@ SlurmSubmission submitToSlurm(const SlurmOptions& opt, const std::string& job_na
                               const std::vector<std::string>& merge_command,
                               const std::string& folder);
 
+/// The exit status of a submitting program: 0, or with SlurmOptions::wait the merge job's,
+/// said on stderr (naming its log) when it is not 0.
+int slurmExitStatus(const std::string& program, const SlurmSubmission& sub, bool waited);
+
 /// This executable's absolute path (what the job scripts run).
 std::string selfExecutable();
 

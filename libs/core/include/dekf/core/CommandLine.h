@@ -38,6 +38,11 @@ class CommandLine
 
     std::string usage() const;
 
+    /// The parsed arguments of the options `names` again, as argv items in that order ("--set",
+    /// "a.b=1", "--set", ...; a flag as "--name"), for a command line that runs this program
+    /// again (the Slurm job scripts). Options not given are left out.
+    std::vector<std::string> argumentsOf(const std::vector<std::string>& names) const;
+
    private:
     struct Spec
     {

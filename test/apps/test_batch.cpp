@@ -64,6 +64,14 @@ std::string slam(const std::string& args)
            " --set render.width_px=320 --set render.height_px=240";
 }
 
+/// `cut`: the first 200,000 bytes of run1's uncompressed stream (a recording stopped mid-record).
+bool writeCutRawlog(const std::string& cut)
+{
+    return std::system(
+               ("gzip -dc < " + rawlogDir() + "/run1.rawlog | head -c 200000 > " + cut).c_str()) ==
+           0;
+}
+
 void expectCompleteRun(const std::string& out)
 {
     for (const char* f :
@@ -129,8 +137,7 @@ TEST(DekfSlamBatch, CutRawlogGetsAPartialRowAndExitStatus3)
     const std::string raw = rawlogDir();
     const std::string out = dir("partial");
     const std::string cut = out + "/cut.rawlog";
-    ASSERT_EQ(std::system(("gzip -dc < " + raw + "/run1.rawlog | head -c 200000 > " + cut).c_str()),
-              0);
+    ASSERT_TRUE(writeCutRawlog(cut));
     const auto r = sh(slam("--rawlog " + raw + "/run2.rawlog --rawlog " + cut + " --out " + out +
                            "/o --jobs 2 --quiet"));
     EXPECT_EQ(r.code, 3) << r.out;
@@ -251,8 +258,7 @@ TEST(DekfSlamBatch, TasksMergeToTheTableOfTheWholeBatch)
     const std::string raw = rawlogDir();
     const std::string d = dir("tasks");
     const std::string cut = d + "/cut.rawlog";
-    ASSERT_EQ(std::system(("gzip -dc < " + raw + "/run1.rawlog | head -c 200000 > " + cut).c_str()),
-              0);
+    ASSERT_TRUE(writeCutRawlog(cut));
     const std::string inputs = "--rawlog " + raw + "/run1.rawlog --rawlog " + cut + " --rawlog " +
                                raw + "/run2.rawlog --quiet";
     auto r = sh(slam(inputs + " --jobs 2 --out " + d + "/ref"));

@@ -335,3 +335,37 @@ TEST(RawlogReader, NullPointerReadInsideMrptIsACorruptRecordNotACrash)
     // The caps are back after the jump out of MRPT: none is left on this thread.
     EXPECT_EQ(dekf::core::allocationLimit(), 0u);
 }
+
+// Found by scripts/fuzz.sh (UBSan): a CActionRobotMovement2D whose hasEncodersInfo holds the
+// byte 18. MRPT reads a bool as a raw byte, and the odometry converter's use of that bool was
+// undefined behaviour. The reader now checks the bool members that the frontends read: the
+// record is corrupt, named with the member and the byte.
+TEST(RawlogReader, BoolMemberHoldingAnotherByteIsACorruptRecord)
+{
+    const std::string bad = std::string(DEKF_SOURCE_DIR) +
+                            "/test/frontend/fuzz_regressions/rawlog_crash_2d2fc6ea.rawlog";
+    const std::string expected =
+        "corrupt record (CActionRobotMovement2D.hasEncodersInfo holds the byte 18, not a bool)";
+    try
+    {
+        readAll(bad, true);
+        ADD_FAILURE() << "the file read without error in strict mode";
+    }
+    catch (const RawlogError& e)
+    {
+        EXPECT_NE(std::string(e.what()).find("record 0: " + expected), std::string::npos)
+            << e.what();
+    }
+    try
+    {
+        const auto r = readAll(bad, false);
+        ASSERT_FALSE(r.damage.empty());
+        EXPECT_EQ(r.damage[0].record, 0u);
+        EXPECT_NE(r.damage[0].what.find(expected), std::string::npos) << r.damage[0].what;
+    }
+    catch (const RawlogError& e)
+    {
+        // No readable record after it: the error names the same record and member.
+        EXPECT_NE(std::string(e.what()).find(expected), std::string::npos) << e.what();
+    }
+}

@@ -2,7 +2,11 @@
 #include <dekf/frontend/RawlogReader.h>
 #include <fcntl.h>
 #include <mrpt/obs/CActionCollection.h>
+#include <mrpt/obs/CActionRobotMovement2D.h>
 #include <mrpt/obs/CObservation.h>
+#include <mrpt/obs/CObservation3DRangeScan.h>
+#include <mrpt/obs/CObservationBearingRange.h>
+#include <mrpt/obs/CObservationOdometry.h>
 #include <mrpt/obs/CSensoryFrame.h>
 #include <mrpt/rtti/CObject.h>
 #include <mrpt/serialization/CArchive.h>
@@ -302,6 +306,61 @@ std::vector<core::InputDamage> RawlogReader::damage() const
     return damage_;
 }
 
+namespace
+{
+/// MRPT reads a serialised bool as one raw byte, so a corrupt record can leave any byte in a
+/// bool member, and using such a bool is undefined behaviour (found by fuzz_rawlog: byte 18 in
+/// CActionRobotMovement2D::hasEncodersInfo). The byte is read as a byte; neither 0 nor 1 makes
+/// the record corrupt, naming the member.
+void checkFlag(const bool& flag, const char* name)
+{
+    static_assert(sizeof(bool) == 1, "a bool is one byte");
+    unsigned char byte = 0;
+    std::memcpy(&byte, &flag, 1);
+    if (byte > 1)
+        throw RawlogError("corrupt record (" + std::string(name) + " holds the byte " +
+                          std::to_string(byte) + ", not a bool)");
+}
+
+/// The bool members that dekf's frontends read, in the classes they read, inside a sensory
+/// frame or an action collection too.
+void checkFlags(const mrpt::serialization::CSerializable& obj)
+{
+    using namespace mrpt::obs;
+    if (const auto* sf = dynamic_cast<const CSensoryFrame*>(&obj))
+    {
+        for (const auto& o : *sf)
+            if (o) checkFlags(*o);
+    }
+    else if (const auto* acts = dynamic_cast<const CActionCollection*>(&obj))
+    {
+        for (size_t i = 0; i < acts->size(); ++i) checkFlags(acts->get(i));
+    }
+    else if (const auto* mv = dynamic_cast<const CActionRobotMovement2D*>(&obj))
+    {
+        checkFlag(mv->hasEncodersInfo, "CActionRobotMovement2D.hasEncodersInfo");
+        checkFlag(mv->hasVelocities, "CActionRobotMovement2D.hasVelocities");
+    }
+    else if (const auto* od = dynamic_cast<const CObservationOdometry*>(&obj))
+    {
+        checkFlag(od->hasEncodersInfo, "CObservationOdometry.hasEncodersInfo");
+        checkFlag(od->hasVelocities, "CObservationOdometry.hasVelocities");
+    }
+    else if (const auto* br = dynamic_cast<const CObservationBearingRange*>(&obj))
+    {
+        checkFlag(br->validCovariances, "CObservationBearingRange.validCovariances");
+    }
+    else if (const auto* scan = dynamic_cast<const CObservation3DRangeScan*>(&obj))
+    {
+        checkFlag(scan->hasPoints3D, "CObservation3DRangeScan.hasPoints3D");
+        checkFlag(scan->hasRangeImage, "CObservation3DRangeScan.hasRangeImage");
+        checkFlag(scan->range_is_depth, "CObservation3DRangeScan.range_is_depth");
+        checkFlag(scan->hasIntensityImage, "CObservation3DRangeScan.hasIntensityImage");
+        checkFlag(scan->hasConfidenceImage, "CObservation3DRangeScan.hasConfidenceImage");
+    }
+}
+}  // namespace
+
 mrpt::serialization::CSerializable::Ptr RawlogReader::readOne()
 {
     replay_->mark();
@@ -338,6 +397,7 @@ mrpt::serialization::CSerializable::Ptr RawlogReader::readOne()
         }
         // A record of another class is the frontend's to report (it names what it expects).
         if (!obj) throw RawlogError("empty (null) object in rawlog");
+        checkFlags(*obj);
         return obj;
     }
     catch (const RawlogError&)

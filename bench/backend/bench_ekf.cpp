@@ -189,10 +189,14 @@ void BM_Main3DAddRemove(benchmark::State& state)
 BENCHMARK(BM_Main3DUpdate)->Arg(400)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_Main3DAddRemove)->Args({400, 1})->Args({400, 20})->Unit(benchmark::kMillisecond);
 
-/// The map sizes of the issue, for both policies.
+/// The map sizes of the issue, for both policies. A fixed number of timed steps (the first 60
+/// of lap 2), so that both policies are timed on the same steps: with a time-based count the
+/// policies ran different steps, and 10 steps at 2000 landmarks once read as "dynamic 3.8 times
+/// slower" (docs/backend.md).
 void mapSizes(benchmark::internal::Benchmark* b)
 {
     for (int n : {50, 100, 200, 500, 1000, 2000}) b->Arg(n);
+    b->Iterations(60)->Repetitions(3);
     b->Unit(benchmark::kMillisecond);
 }
 

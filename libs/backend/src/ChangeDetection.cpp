@@ -43,20 +43,29 @@ std::vector<size_t> consistentCore(const core::Step& step,
     constexpr double kDegenerateDistanceM = 1e-6;
     const double gate1 = core::chi2Quantile(gate_probability, 1);
     std::vector<std::vector<bool>> ok(m, std::vector<bool>(m, true));
+    // The observed landmarks' joint covariance, read once from the main filter's lower triangle
+    // (not P(), which mirrors the whole map's covariance).
+    std::vector<Eigen::Index> off(m), idx;
+    idx.reserve(m * static_cast<size_t>(dim));
+    for (size_t a = 0; a < m; ++a)
+    {
+        off[a] = main.landmarkOffset(main.slotOf(map.at(obs[a].id).key));
+        for (int k = 0; k < dim; ++k) idx.push_back(off[a] + k);
+    }
+    const Eigen::MatrixXd Pobs = main.covarianceOf(idx);
     for (size_t a = 0; a < m; ++a)
         for (size_t b = a + 1; b < m; ++b)
         {
-            const EkfSlam::Key ka = map.at(obs[a].id).key, kb = map.at(obs[b].id).key;
-            const Eigen::Index oa = main.landmarkOffset(main.slotOf(ka));
-            const Eigen::Index ob = main.landmarkOffset(main.slotOf(kb));
+            const Eigen::Index oa = off[a], ob = off[b];
+            const Eigen::Index ia = static_cast<Eigen::Index>(a) * dim;
+            const Eigen::Index ib = static_cast<Eigen::Index>(b) * dim;
             const Eigen::VectorXd dm = main.x().segment(oa, dim) - main.x().segment(ob, dim);
             const Eigen::VectorXd dz = p[a] - p[b];
             const double nm = dm.norm(), nz = dz.norm();
             if (nm < kDegenerateDistanceM || nz < kDegenerateDistanceM) continue;
             const Eigen::VectorXd um = dm / nm, uz = dz / nz;
-            const Eigen::MatrixXd Pm =
-                main.P().block(oa, oa, dim, dim) + main.P().block(ob, ob, dim, dim) -
-                main.P().block(oa, ob, dim, dim) - main.P().block(ob, oa, dim, dim);
+            const Eigen::MatrixXd Pm = Pobs.block(ia, ia, dim, dim) + Pobs.block(ib, ib, dim, dim) -
+                                       Pobs.block(ia, ib, dim, dim) - Pobs.block(ib, ia, dim, dim);
             const double var = um.dot(Pm * um) + uz.dot((Sp[a] + Sp[b]) * uz);
             const double e = nm - nz;
             ok[a][b] = ok[b][a] = e * e <= gate1 * var;

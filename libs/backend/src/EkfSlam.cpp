@@ -469,6 +469,26 @@ Eigen::MatrixXd EkfSlam::landmarkCov(Key k) const
     return Pbuf_.block(off, off, dim_, dim_).selfadjointView<Eigen::Lower>();
 }
 
+Eigen::MatrixXd EkfSlam::covarianceOf(const std::vector<Eigen::Index>& idx) const
+{
+    for (const Eigen::Index i : idx)
+        if (i < 0 || i >= x_.size())
+            throw std::out_of_range("EkfSlam::covarianceOf: index " + std::to_string(i) +
+                                    " outside the state of size " + std::to_string(x_.size()));
+    const auto m = static_cast<Eigen::Index>(idx.size());
+    Eigen::MatrixXd C(m, m);
+    for (Eigen::Index b = 0; b < m; ++b)
+    {
+        const Eigen::Index j = idx[static_cast<size_t>(b)];
+        for (Eigen::Index a = 0; a < m; ++a)
+        {
+            const Eigen::Index i = idx[static_cast<size_t>(a)];
+            C(a, b) = i >= j ? Pbuf_(i, j) : Pbuf_(j, i);
+        }
+    }
+    return C;
+}
+
 void EkfSlam::checkHealth(const char* where) const
 {
     for (Eigen::Index i = 0; i < x_.size(); ++i)

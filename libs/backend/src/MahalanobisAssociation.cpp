@@ -47,17 +47,27 @@ std::vector<LandmarkId> MahalanobisAssociation::associate(const core::Step& step
         mrpt::math::CMatrixDouble Z(M, dim), Y(N, dim), Ycov(N * dim, N * dim);
         for (size_t i = 0; i < M; ++i)
             for (int k = 0; k < dim; ++k) Z(i, k) = step.observations[i].z[k];
-        // Joint covariance of the predictions: H P H^T with the full P, plus R on the diagonal.
-        const Eigen::Index n = main.stateSize();
-        Eigen::MatrixXd H = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(N) * dim, n);
+        // Joint covariance of the predictions, H P H^T plus R on the diagonal. H is zero but on
+        // the robot's and the candidates' columns: the product is taken over those only, with
+        // their covariance read from the main filter (the full P costs n^2 per call).
+        const Eigen::Index pd = main.poseDim();
+        std::vector<Eigen::Index> idx;
+        for (Eigen::Index i = 0; i < pd; ++i) idx.push_back(i);
+        for (size_t j = 0; j < N; ++j)
+        {
+            const Eigen::Index off = main.landmarkOffset(main.slotOf(preds[j].key));
+            for (int k = 0; k < dim; ++k) idx.push_back(off + k);
+        }
+        Eigen::MatrixXd H = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(N) * dim,
+                                                  static_cast<Eigen::Index>(idx.size()));
         for (size_t j = 0; j < N; ++j)
         {
             const Eigen::Index row = static_cast<Eigen::Index>(j) * dim;
-            H.block(row, 0, dim, main.poseDim()) = preds[j].H_x;
-            H.block(row, main.landmarkOffset(main.slotOf(preds[j].key)), dim, dim) = preds[j].H_l;
+            H.block(row, 0, dim, pd) = preds[j].H_x;
+            H.block(row, pd + row, dim, dim) = preds[j].H_l;
             for (int k = 0; k < dim; ++k) Y(j, k) = preds[j].z_hat[k];
         }
-        Eigen::MatrixXd C = H * main.P() * H.transpose();
+        Eigen::MatrixXd C = H * main.covarianceOf(idx) * H.transpose();
         for (size_t j = 0; j < N; ++j)
             C.block(static_cast<Eigen::Index>(j) * dim, static_cast<Eigen::Index>(j) * dim, dim,
                     dim) += R0;

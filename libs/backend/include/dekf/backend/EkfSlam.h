@@ -162,6 +162,10 @@ class EkfSlam
     }
     Eigen::VectorXd landmarkMean(Key k) const;
     Eigen::MatrixXd landmarkCov(Key k) const;
+    /// P(idx, idx) for state indices `idx` (any order, repeats allowed), read from the lower
+    /// triangle. For a few landmarks' blocks in a large map: P() mirrors the whole n x n
+    /// triangle after every update (at 2000 landmarks, 16 M entries per step).
+    Eigen::MatrixXd covarianceOf(const std::vector<Eigen::Index>& idx) const;
     const Eigen::VectorXd& x() const { return x_; }
     using CovView = Eigen::Block<const Eigen::MatrixXd>;
     /// stateSize() x stateSize() covariance, exactly symmetric (a view, see the file comment).

@@ -268,6 +268,9 @@ TEST(RawlogReader, FuzzFindingsReadWithoutHangOrBlowUp)
     // rawlog_timeout_0fcb149b: corrupt string lengths of up to 256 MiB, one per record tried;
     // MRPT alone zeroes 1.8 GiB in 4.5 s on it. In a plain file a field may not ask for more
     // than 64 times the bytes left (at least 16 MiB: RawlogReader::allocationCap).
+    // rawlog_slow_bf3996b6: a 20 kB gz file that libFuzzer reported as slow (19 s under UBSan
+    // and coverage on a loaded machine; about 3.5 s per read in a Release build under load).
+    // Kept so that it stays bounded; not analysed further yet.
     const size_t refused0 = dekf::core::allocationsRefused();
     size_t inputs = 0;
     for (const auto& e : fs::directory_iterator(dir_in))

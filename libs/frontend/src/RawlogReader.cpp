@@ -25,6 +25,25 @@
 #include <mutex>
 #include <thread>
 
+// Under AddressSanitizer (scripts/sanitize.sh), LeakSanitizer is told not to report what MRPT
+// allocates while a record is decoded: after a fault inside MRPT (below) its half-built objects
+// are leaked by design, and what it returns is owned by shared pointers.
+#if defined(__SANITIZE_ADDRESS__)
+#define DEKF_WITH_LSAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define DEKF_WITH_LSAN 1
+#endif
+#endif
+#ifdef DEKF_WITH_LSAN
+#include <sanitizer/lsan_interface.h>
+#define DEKF_LSAN_DISABLE() __lsan_disable()
+#define DEKF_LSAN_ENABLE() __lsan_enable()
+#else
+#define DEKF_LSAN_DISABLE()
+#define DEKF_LSAN_ENABLE()
+#endif
+
 namespace dekf::frontend
 {
 namespace
@@ -378,12 +397,14 @@ mrpt::serialization::CSerializable::Ptr RawlogReader::readOne()
                 // Back from onFault: the destructors between were skipped (MRPT's half-built
                 // objects leak); the allocation caps are put back by hand.
                 core::restoreAllocationLimitState(before);
+                DEKF_LSAN_ENABLE();
                 decoder_faulted_ = true;
                 throw RawlogError(
                     "corrupt record (MRPT's deserialiser read through a null pointer on it)");
             }
             const core::ScopedAllocationLimit limit(cap, kTotalFactor * cap);
             t_decoding = &jump;
+            DEKF_LSAN_DISABLE();
             try
             {
                 obj = mrpt::serialization::archiveFrom(*replay_).ReadObject();
@@ -391,9 +412,11 @@ mrpt::serialization::CSerializable::Ptr RawlogReader::readOne()
             catch (...)
             {
                 t_decoding = nullptr;
+                DEKF_LSAN_ENABLE();
                 throw;
             }
             t_decoding = nullptr;
+            DEKF_LSAN_ENABLE();
         }
         // A record of another class is the frontend's to report (it names what it expects).
         if (!obj) throw RawlogError("empty (null) object in rawlog");

@@ -595,12 +595,14 @@ TEST(DekfSlam, NanAndWrongObjectsInRawlogFailNamingTheRecord)
 
 namespace
 {
-/// Starts `cmd` in the background, waits for `marker` to exist (the run has started its frame
-/// loop once config_effective.ini is written), then sends `sig`; the exit status.
+/// Starts `cmd` in the background, waits for `marker` to exist (config_effective.ini: the run
+/// has started), then 2 s more so that frames are done (0.3 s was not enough on a loaded
+/// machine, where reading the rawlog and ground truth comes first), then sends `sig`; the exit
+/// status.
 int interruptAfterStart(const std::string& cmd, const std::string& marker, const char* sig)
 {
     const std::string script = "( " + cmd + " ) > /dev/null 2>&1 & p=$!; for i in $(seq 600); do " +
-                               "[ -e " + marker + " ] && break; sleep 0.05; done; sleep 0.3; " +
+                               "[ -e " + marker + " ] && break; sleep 0.05; done; sleep 2; " +
                                "kill -" + sig + " $p; wait $p; exit $?";
     return sh("bash -c '" + script + "'").code;
 }
@@ -613,7 +615,7 @@ TEST(DekfSlam, InterruptWritesTheOutputsOfTheFramesDone)
     const std::string d = dir("interrupt");
     const std::string rawlog = d + "/long.rawlog";
     auto r = sh(kBin + "/dekf-simulate --config " + kSrc + "/config/paper.ini --out " + rawlog +
-                " --set vehicle.loops=100 --set moves.moved_count=0 --quiet");
+                " --set vehicle.loops=300 --set moves.moved_count=0 --quiet");
     ASSERT_EQ(r.code, 0) << r.out;
     const std::string slam = kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini " +
                              "--set render.enabled=false --quiet ";
@@ -643,4 +645,33 @@ TEST(DekfSlam, InterruptWritesTheOutputsOfTheFramesDone)
     EXPECT_NE(csv.find("long.rawlog," + b + "/long,partial,"), std::string::npos) << csv;
     EXPECT_NE(csv.find(",not_run,"), std::string::npos) << csv;
     EXPECT_NE(csv.find("interrupted by SIGTERM after "), std::string::npos) << csv;
+}
+
+// Found under AddressSanitizer (slower start): SIGINT before the first frame made dekf-slam fail
+// with "gnuplot failed" (a plot of no data) and exit 1. Now: exit 130, the outputs of zero
+// frames, and no error figures (not zeros) in summary.json. The signal is sent as soon as the
+// run has started; whether a frame was done by then depends on the machine, and both must hold.
+TEST(DekfSlam, InterruptAtTheStartWritesValidOutputs)
+{
+    const std::string d = dir("interrupt_start");
+    const std::string rawlog = d + "/long.rawlog";
+    auto r = sh(kBin + "/dekf-simulate --config " + kSrc + "/config/paper.ini --out " + rawlog +
+                " --set vehicle.loops=100 --set moves.moved_count=0 --quiet");
+    ASSERT_EQ(r.code, 0) << r.out;
+    const std::string out = d + "/single";
+    const std::string cmd = kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini " +
+                            "--set render.enabled=false --quiet --rawlog " + rawlog + " --out " +
+                            out;
+    const std::string script =
+        "( " + cmd + " ) > /dev/null 2>&1 & p=$!; for i in $(seq 6000); " + "do [ -e " + out +
+        "/config_effective.ini ] && break; sleep 0.005; " + "done; kill -INT $p; wait $p; exit $?";
+    EXPECT_EQ(sh("bash -c '" + script + "'").code, 130);
+    const std::string js = readFile(out + "/summary.json");
+    EXPECT_NE(js.find("\"interrupted\": true"), std::string::npos) << js;
+    const auto traj = core::readTum(out + "/trajectory.tum");
+    EXPECT_NE(js.find("\"frames\": " + std::to_string(traj.size())), std::string::npos) << js;
+    if (traj.empty())
+        EXPECT_EQ(js.find("\"ate_rmse_m\""), std::string::npos) << js;
+    else
+        EXPECT_NE(js.find("\"ate_rmse_m\""), std::string::npos) << js;
 }

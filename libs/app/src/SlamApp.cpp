@@ -738,8 +738,14 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
     std::vector<Eigen::Vector3d> gt_in_map;
     if (gt)
         for (const auto& g : gt->robot) gt_in_map.push_back(g.p);
+    // No frame (an interrupt before the first one): no error figures, rather than zeros.
+    const bool evaluable = gt && !res.steps.empty();
+    if (gt && !evaluable)
+        std::fprintf(stderr,
+                     "dekf-slam: no frame was processed: no figures against the ground "
+                     "truth in summary.json\n");
 #ifdef DEKF_HAVE_RGBD_SIM
-    if (rgbd && gt)
+    if (rgbd && evaluable)
     {
         // The RGB-D map starts at the origin, the simulated world elsewhere: robot errors over
         // time are taken after anchoring the first pose (ATE and RPE do not depend on it).
@@ -751,7 +757,7 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
     }
     else
 #endif
-        if (gt)
+        if (evaluable)
         ev = evaluate(res.steps, res.landmarks, res.events, *gt, pl.eval_params);
     core::JsonObject extra;
     bool have_extra = false;

@@ -36,6 +36,12 @@ std::vector<std::string> LandmarkMapPlot::write(const std::string& out_dir)
         MRPT_LOG_WARN("gnuplot not found: landmark map plot not written");
         return {};
     }
+    if (path_.empty())
+    {
+        // An interrupt before the first frame: nothing to draw (gnuplot fails on empty data).
+        MRPT_LOG_WARN("no frame was processed: landmark map plot not written");
+        return {};
+    }
     // landmarks.csv is written by the application before the mapping products.
     const std::string data = out_dir + "/map_topdown.dat";
     {

@@ -20,7 +20,6 @@
 #include <tuple>
 
 #if defined(__GNUC__) && defined(__x86_64__)
-#include <immintrin.h>
 #define DEKF_SURF_HAVE_AVX2 1
 #define DEKF_SURF_ALWAYS_INLINE __attribute__((always_inline))
 #else
@@ -446,26 +445,17 @@ struct OrientationWeights
     }
 };
 
-/// The 20 x 20 descriptor samples in the order n = 20 b + a (b: row, a: column): their grid
-/// coordinates u, v (units of s, keypoint frame), Gaussian weights (sigma 3.3 s) and the index
-/// of their 5 x 5 sub-region (4 (b / 5) + a / 5).
-struct DescriptorGrid
+/// Gaussian weights of the 20 x 20 descriptor samples (sigma 3.3 s).
+struct DescriptorWeights
 {
-    static constexpr int kCount = kDescSamples * kDescSamples;
-    alignas(32) float u[kCount];
-    alignas(32) float v[kCount];
-    alignas(32) float w[kCount];
-    int region[kCount];
-    DescriptorGrid()
+    float w[kDescSamples][kDescSamples];
+    DescriptorWeights()
     {
         for (int b = 0; b < kDescSamples; ++b)
             for (int a = 0; a < kDescSamples; ++a)
             {
-                const int n = b * kDescSamples + a;
-                u[n] = static_cast<float>(a) - 9.5f;
-                v[n] = static_cast<float>(b) - 9.5f;
-                w[n] = std::exp(-(u[n] * u[n] + v[n] * v[n]) / (2.0f * kDescSigma * kDescSigma));
-                region[n] = (b / kSubSamples) * 4 + a / kSubSamples;
+                const float u = static_cast<float>(a) - 9.5f, v = static_cast<float>(b) - 9.5f;
+                w[b][a] = std::exp(-(u * u + v * v) / (2.0f * kDescSigma * kDescSigma));
             }
     }
 };
@@ -611,93 +601,9 @@ float orientation(const Integral& in, const cv::KeyPoint& kp)
     return a;
 }
 
-/// The rotated, weighted Haar responses (du, dv) of the descriptor samples of one keypoint;
-/// a sample whose Haar box leaves the image gives (0, 0). x = kx + s (u co - v si),
-/// y = ky + s (u si + v co), rounded to the nearest (even) pixel.
-void descriptorSamples(const Integral& in, const DescriptorGrid& g, float kx, float ky, float s,
-                       int h, float co, float si, float* du, float* dv)
-{
-    const uint32_t* I = in.data();
-    const int S = in.stride();
-    for (int n = 0; n < DescriptorGrid::kCount; ++n)
-    {
-        const int x = cvRound(kx + s * (g.u[n] * co - g.v[n] * si));
-        const int y = cvRound(ky + s * (g.u[n] * si + g.v[n] * co));
-        if (x - h < 0 || y - h < 0 || x + h > in.w || y + h > in.h)
-        {
-            du[n] = dv[n] = 0.0f;
-            continue;
-        }
-        float rx, ry;
-        haarUnchecked(I, S, x, y, h, rx, ry);
-        du[n] = g.w[n] * (rx * co + ry * si);
-        dv[n] = g.w[n] * (-rx * si + ry * co);
-    }
-}
-
-#if DEKF_SURF_HAVE_AVX2
-__attribute__((target("avx2"), always_inline)) inline __m256i gather(const int* I, __m256i idx)
-{
-    return _mm256_i32gather_epi32(I, idx, 4);
-}
-
-/// descriptorSamples for a keypoint whose samples all lie inside the image, 8 samples at a
-/// time with gathers from the integral image: the same operations in the same order (no FMA),
-/// so the same bits (Surf.Avx2AndBaselineKernelsGiveTheSameBits).
-__attribute__((target("avx2"))) void descriptorSamplesInsideAvx2(const Integral& in,
-                                                                 const DescriptorGrid& g, float kx,
-                                                                 float ky, float s, int h, float co,
-                                                                 float si, float* du, float* dv)
-{
-    const auto* I = reinterpret_cast<const int*>(in.data());
-    const __m256 vkx = _mm256_set1_ps(kx), vky = _mm256_set1_ps(ky), vs = _mm256_set1_ps(s);
-    const __m256 vco = _mm256_set1_ps(co), vsi = _mm256_set1_ps(si);
-    const __m256 sign = _mm256_set1_ps(-0.0f);
-    const __m256i vS = _mm256_set1_epi32(in.stride()), vh = _mm256_set1_epi32(h);
-    static_assert(DescriptorGrid::kCount % 8 == 0, "whole vectors");
-    for (int n = 0; n < DescriptorGrid::kCount; n += 8)
-    {
-        const __m256 u = _mm256_load_ps(g.u + n), v = _mm256_load_ps(g.v + n);
-        const __m256 px = _mm256_add_ps(
-            vkx, _mm256_mul_ps(vs, _mm256_sub_ps(_mm256_mul_ps(u, vco), _mm256_mul_ps(v, vsi))));
-        const __m256 py = _mm256_add_ps(
-            vky, _mm256_mul_ps(vs, _mm256_add_ps(_mm256_mul_ps(u, vsi), _mm256_mul_ps(v, vco))));
-        const __m256i x = _mm256_cvtps_epi32(px), y = _mm256_cvtps_epi32(py);
-        const __m256i row0 = _mm256_mullo_epi32(_mm256_sub_epi32(y, vh), vS);
-        const __m256i rowc = _mm256_mullo_epi32(y, vS);
-        const __m256i row1 = _mm256_mullo_epi32(_mm256_add_epi32(y, vh), vS);
-        const __m256i x0 = _mm256_sub_epi32(x, vh), x1 = _mm256_add_epi32(x, vh);
-        const __m256i r0x0 = gather(I, _mm256_add_epi32(row0, x0));
-        const __m256i r0x = gather(I, _mm256_add_epi32(row0, x));
-        const __m256i r0x1 = gather(I, _mm256_add_epi32(row0, x1));
-        const __m256i rcx0 = gather(I, _mm256_add_epi32(rowc, x0));
-        const __m256i rcx1 = gather(I, _mm256_add_epi32(rowc, x1));
-        const __m256i r1x0 = gather(I, _mm256_add_epi32(row1, x0));
-        const __m256i r1x = gather(I, _mm256_add_epi32(row1, x));
-        const __m256i r1x1 = gather(I, _mm256_add_epi32(row1, x1));
-        // The integers of haarUnchecked (wrap-around arithmetic).
-        const __m256i mid_x = _mm256_sub_epi32(r1x, r0x);
-        const __m256i irx = _mm256_add_epi32(
-            _mm256_sub_epi32(_mm256_sub_epi32(r1x1, r0x1), _mm256_add_epi32(mid_x, mid_x)),
-            _mm256_sub_epi32(r1x0, r0x0));
-        const __m256i mid_y = _mm256_sub_epi32(rcx1, rcx0);
-        const __m256i iry = _mm256_add_epi32(
-            _mm256_sub_epi32(_mm256_sub_epi32(r1x1, r1x0), _mm256_add_epi32(mid_y, mid_y)),
-            _mm256_sub_epi32(r0x1, r0x0));
-        const __m256 rx = _mm256_cvtepi32_ps(irx), ry = _mm256_cvtepi32_ps(iry);
-        const __m256 w = _mm256_load_ps(g.w + n);
-        _mm256_storeu_ps(du + n, _mm256_mul_ps(w, _mm256_add_ps(_mm256_mul_ps(rx, vco),
-                                                                _mm256_mul_ps(ry, vsi))));
-        _mm256_storeu_ps(dv + n,
-                         _mm256_mul_ps(w, _mm256_add_ps(_mm256_mul_ps(_mm256_xor_ps(rx, sign), vsi),
-                                                        _mm256_mul_ps(ry, vco))));
-    }
-}
-#endif
-
 /// Descriptor of one keypoint (Bay et al. 2008 sec. 4.2); `out` has 64 or 128 floats.
-/// The samples' responses first (with AVX2 when every sample is inside the image), then their
-/// sums per sub-region in sample order.
+/// When the whole 20 s square (rotated, with the Haar half side) lies inside the image, no
+/// sample is checked against the borders.
 template <bool kExtended>
 void describeT(const Integral& in, const cv::KeyPoint& kp, bool upright, float* out)
 {
@@ -711,55 +617,62 @@ void describeT(const Integral& in, const cv::KeyPoint& kp, bool upright, float* 
         co = std::cos(a);
         si = std::sin(a);
     }
-    static const DescriptorGrid kGrid;
-    alignas(32) float du[DescriptorGrid::kCount];
-    alignas(32) float dv[DescriptorGrid::kCount];
-#if DEKF_SURF_HAVE_AVX2
+    static const DescriptorWeights kWeights;
+    constexpr int dim = kExtended ? 128 : 64;
+    std::fill(out, out + dim, 0.0f);
     // Farthest sample centre from the keypoint: 9.5 sqrt(2) s, plus 1 for the rounding.
     const float reach = 9.5f * 1.4142136f * s + 1.0f;
     const bool inside = kp.pt.x - reach >= static_cast<float>(h) &&
                         kp.pt.y - reach >= static_cast<float>(h) &&
                         kp.pt.x + reach <= static_cast<float>(in.w - h) &&
                         kp.pt.y + reach <= static_cast<float>(in.h - h);
-    if (inside && simdChoice().load(std::memory_order_relaxed) != 0)
-        descriptorSamplesInsideAvx2(in, kGrid, kp.pt.x, kp.pt.y, s, h, co, si, du, dv);
-    else
-#endif
-        descriptorSamples(in, kGrid, kp.pt.x, kp.pt.y, s, h, co, si, du, dv);
-    constexpr int dim = kExtended ? 128 : 64;
-    std::fill(out, out + dim, 0.0f);
-    for (int n = 0; n < DescriptorGrid::kCount; ++n)
+    const uint32_t* I = in.data();
+    const int S = in.stride();
+    for (int b = 0; b < kDescSamples; ++b)
     {
-        float* d = out + kGrid.region[n] * (kExtended ? 8 : 4);
-        if constexpr (!kExtended)
+        const float v = static_cast<float>(b) - 9.5f;  // in units of s, keypoint frame
+        for (int a = 0; a < kDescSamples; ++a)
         {
-            d[0] += du[n];
-            d[1] += dv[n];
-            d[2] += std::abs(du[n]);
-            d[3] += std::abs(dv[n]);
-        }
-        else
-        {
-            // Sums of du split by the sign of dv, sums of dv split by the sign of du.
-            if (dv[n] >= 0)
+            const float u = static_cast<float>(a) - 9.5f;
+            const int x = cvRound(kp.pt.x + s * (u * co - v * si));
+            const int y = cvRound(kp.pt.y + s * (u * si + v * co));
+            if (!inside && (x - h < 0 || y - h < 0 || x + h > in.w || y + h > in.h)) continue;
+            float rx, ry;
+            haarUnchecked(I, S, x, y, h, rx, ry);
+            const float w = kWeights.w[b][a];
+            const float du = w * (rx * co + ry * si);
+            const float dv = w * (-rx * si + ry * co);
+            float* d = out + ((b / kSubSamples) * 4 + a / kSubSamples) * (kExtended ? 8 : 4);
+            if constexpr (!kExtended)
             {
-                d[0] += du[n];
-                d[1] += std::abs(du[n]);
+                d[0] += du;
+                d[1] += dv;
+                d[2] += std::abs(du);
+                d[3] += std::abs(dv);
             }
             else
             {
-                d[2] += du[n];
-                d[3] += std::abs(du[n]);
-            }
-            if (du[n] >= 0)
-            {
-                d[4] += dv[n];
-                d[5] += std::abs(dv[n]);
-            }
-            else
-            {
-                d[6] += dv[n];
-                d[7] += std::abs(dv[n]);
+                // Sums of du split by the sign of dv, sums of dv split by the sign of du.
+                if (dv >= 0)
+                {
+                    d[0] += du;
+                    d[1] += std::abs(du);
+                }
+                else
+                {
+                    d[2] += du;
+                    d[3] += std::abs(du);
+                }
+                if (du >= 0)
+                {
+                    d[4] += dv;
+                    d[5] += std::abs(dv);
+                }
+                else
+                {
+                    d[6] += dv;
+                    d[7] += std::abs(dv);
+                }
             }
         }
     }

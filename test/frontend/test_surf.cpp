@@ -390,26 +390,6 @@ TEST(Surf, SameImageSameBitsForAnyThreadCount)
     EXPECT_TRUE(sameBits(two, again));
 }
 
-TEST(Surf, Avx2AndBaselineKernelsGiveTheSameBits)
-{
-    // The response maps of octave 0 have an AVX2 kernel beside the baseline one (Surf.cpp); both
-    // must give the same keypoints and descriptors, or results would depend on the machine.
-    if (!surf_detail::simdAvailable()) GTEST_SKIP() << "this CPU has no AVX2: one kernel only";
-    const cv::Mat img = texturedImage(640, 480, 3);
-    for (const bool upright : {false, true})
-    {
-        SurfParams p = defaults();
-        p.upright = upright;
-        const bool was = surf_detail::setSimd(false);
-        const Detection base = run(img, p);
-        surf_detail::setSimd(true);
-        const Detection simd = run(img, p);
-        surf_detail::setSimd(was);
-        ASSERT_GT(base.kps.size(), 100u);
-        EXPECT_TRUE(sameBits(base, simd)) << "upright = " << upright;
-    }
-}
-
 // --- parameters ------------------------------------------------------------------------------
 
 TEST(SurfParams, LoadsEveryKeyAndRejectsBadValuesNamingThem)

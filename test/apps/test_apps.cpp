@@ -596,15 +596,25 @@ TEST(DekfSlam, NanAndWrongObjectsInRawlogFailNamingTheRecord)
 namespace
 {
 /// Starts `cmd` in the background, waits for `marker` to exist (config_effective.ini: the run
-/// has started), then 2 s more so that frames are done (0.3 s was not enough on a loaded
-/// machine, where reading the rawlog and ground truth comes first), then sends `sig`; the exit
-/// status.
-int interruptAfterStart(const std::string& cmd, const std::string& marker, const char* sig)
+/// has started), then `delay` more (a sleep argument), then sends `sig`; the exit status. 2 s
+/// lets frames be done (0.3 s was not enough on a loaded machine, where reading the rawlog and
+/// ground truth comes first).
+int interruptAfterStart(const std::string& cmd, const std::string& marker, const char* sig,
+                        const std::string& delay = "2")
 {
-    const std::string script = "( " + cmd + " ) > /dev/null 2>&1 & p=$!; for i in $(seq 600); do " +
-                               "[ -e " + marker + " ] && break; sleep 0.05; done; sleep 2; " +
-                               "kill -" + sig + " $p; wait $p; exit $?";
+    const std::string script = "( " + cmd + " ) > /dev/null 2>&1 & p=$!; for i in $(seq 6000); " +
+                               "do [ -e " + marker + " ] && break; sleep 0.005; done; sleep " +
+                               delay + "; kill -" + sig + " $p; wait $p; exit $?";
     return sh("bash -c '" + script + "'").code;
+}
+
+/// The paper's world driven `loops` times, nothing moved: a run long enough to interrupt.
+void simulateLongRawlog(const std::string& rawlog, int loops)
+{
+    const auto r =
+        sh(kBin + "/dekf-simulate --config " + kSrc + "/config/paper.ini --out " + rawlog +
+           " --set vehicle.loops=" + std::to_string(loops) + " --set moves.moved_count=0 --quiet");
+    ASSERT_EQ(r.code, 0) << r.out;
 }
 }  // namespace
 
@@ -614,9 +624,7 @@ TEST(DekfSlam, InterruptWritesTheOutputsOfTheFramesDone)
 {
     const std::string d = dir("interrupt");
     const std::string rawlog = d + "/long.rawlog";
-    auto r = sh(kBin + "/dekf-simulate --config " + kSrc + "/config/paper.ini --out " + rawlog +
-                " --set vehicle.loops=300 --set moves.moved_count=0 --quiet");
-    ASSERT_EQ(r.code, 0) << r.out;
+    ASSERT_NO_FATAL_FAILURE(simulateLongRawlog(rawlog, 300));
     const std::string slam = kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini " +
                              "--set render.enabled=false --quiet ";
     const std::string out = d + "/single";
@@ -655,17 +663,13 @@ TEST(DekfSlam, InterruptAtTheStartWritesValidOutputs)
 {
     const std::string d = dir("interrupt_start");
     const std::string rawlog = d + "/long.rawlog";
-    auto r = sh(kBin + "/dekf-simulate --config " + kSrc + "/config/paper.ini --out " + rawlog +
-                " --set vehicle.loops=100 --set moves.moved_count=0 --quiet");
-    ASSERT_EQ(r.code, 0) << r.out;
+    ASSERT_NO_FATAL_FAILURE(simulateLongRawlog(rawlog, 100));
     const std::string out = d + "/single";
-    const std::string cmd = kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini " +
-                            "--set render.enabled=false --quiet --rawlog " + rawlog + " --out " +
-                            out;
-    const std::string script =
-        "( " + cmd + " ) > /dev/null 2>&1 & p=$!; for i in $(seq 6000); " + "do [ -e " + out +
-        "/config_effective.ini ] && break; sleep 0.005; " + "done; kill -INT $p; wait $p; exit $?";
-    EXPECT_EQ(sh("bash -c '" + script + "'").code, 130);
+    EXPECT_EQ(interruptAfterStart(kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini " +
+                                      "--set render.enabled=false --quiet --rawlog " + rawlog +
+                                      " --out " + out,
+                                  out + "/config_effective.ini", "INT", "0"),
+              130);
     const std::string js = readFile(out + "/summary.json");
     EXPECT_NE(js.find("\"interrupted\": true"), std::string::npos) << js;
     const auto traj = core::readTum(out + "/trajectory.tum");

@@ -11,6 +11,7 @@
 #include <gtest/gtest.h>
 #include <opencv2/imgproc.hpp>
 
+#include <cmath>
 #include <cstring>
 #include <random>
 
@@ -388,6 +389,64 @@ TEST(Surf, SameImageSameBitsForAnyThreadCount)
     ASSERT_FALSE(one.kps.empty());
     EXPECT_TRUE(sameBits(one, two));
     EXPECT_TRUE(sameBits(two, again));
+}
+
+TEST(Surf, Avx2AndBaselineKernelsGiveTheSameBits)
+{
+    // The response maps of octave 0 have an AVX2 kernel beside the baseline one (Surf.cpp); both
+    // must give the same keypoints and descriptors, or results would depend on the machine.
+    if (!surf_detail::simdAvailable()) GTEST_SKIP() << "this CPU has no AVX2: one kernel only";
+    const cv::Mat img = texturedImage(640, 480, 3);
+    for (const bool upright : {false, true})
+    {
+        SurfParams p = defaults();
+        p.upright = upright;
+        const bool was = surf_detail::setSimd(false);
+        const Detection base = run(img, p);
+        surf_detail::setSimd(true);
+        const Detection simd = run(img, p);
+        surf_detail::setSimd(was);
+        ASSERT_GT(base.kps.size(), 100u);
+        EXPECT_TRUE(sameBits(base, simd)) << "upright = " << upright;
+    }
+}
+
+TEST(Surf, OwnAtan2GivesTheBitsOfFastAtan2)
+{
+    // The orientation bins are the integer parts of these angles: any difference from
+    // cv::fastAtan2 moves some keypoints' orientations (and so their descriptors) from what they
+    // were. Haar responses are integers: test those, from small to large, and the axes.
+    std::mt19937 rng(7);
+    int checked = 0;
+    for (const int range : {4, 300, 40000, 5000000})
+    {
+        std::uniform_int_distribution<int> d(-range, range);
+        for (int i = 0; i < 200000; ++i)
+        {
+            const auto x = static_cast<float>(d(rng)), y = static_cast<float>(d(rng));
+            if (x == 0.0f && y == 0.0f) continue;
+            ASSERT_EQ(surf_detail::fastAtan2Degrees(y, x), cv::fastAtan2(y, x))
+                << "x = " << x << ", y = " << y;
+            ++checked;
+        }
+    }
+    EXPECT_GT(checked, 790000);
+}
+
+TEST(Surf, SamplePositionsRoundHalvesAwayFromZeroAsLround)
+{
+    // The sample grid rounds as std::lround (the reference the Oxford figures were taken with);
+    // exact halves are where it differs from cvRound's halves to even.
+    for (const float v : {0.5f, 1.5f, 2.5f, -0.5f, -1.5f, -2.5f, 0.49999997f, -0.49999997f,
+                          0.0f, -0.0f, 7.0f, 639.5f, 1e7f + 1.0f, -1e7f - 1.0f, 123.25f, -3.75f})
+        EXPECT_EQ(surf_detail::roundHalfAwayFromZero(v), std::lround(v)) << "v = " << v;
+    std::mt19937 rng(3);
+    std::uniform_real_distribution<float> d(-2000.0f, 2000.0f);
+    for (int i = 0; i < 100000; ++i)
+    {
+        const float v = d(rng);
+        ASSERT_EQ(surf_detail::roundHalfAwayFromZero(v), std::lround(v)) << "v = " << v;
+    }
 }
 
 // --- parameters ------------------------------------------------------------------------------

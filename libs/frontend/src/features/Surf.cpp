@@ -9,13 +9,25 @@
 
 #include <algorithm>
 #include <array>
+#include <atomic>
+#include <cfloat>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <mutex>
 #include <numeric>
 #include <set>
 #include <stdexcept>
 #include <tuple>
+
+#if defined(__GNUC__) && defined(__x86_64__)
+#include <immintrin.h>
+#define DEKF_SURF_HAVE_AVX2 1
+#define DEKF_SURF_ALWAYS_INLINE __attribute__((always_inline))
+#else
+#define DEKF_SURF_HAVE_AVX2 0
+#define DEKF_SURF_ALWAYS_INLINE
+#endif
 
 namespace dekf::frontend
 {
@@ -65,19 +77,6 @@ Integral makeIntegral(const cv::Mat& image)
     return in;
 }
 
-/// Haar responses of side `side` (even) centred at pixel (x, y); false if it leaves the image.
-inline bool haar(const Integral& in, int x, int y, int side, float& rx, float& ry)
-{
-    const int h = side / 2;
-    const int x0 = x - h, x1 = x + h, y0 = y - h, y1 = y + h;
-    if (x0 < 0 || y0 < 0 || x1 > in.w || y1 > in.h) return false;
-    const uint32_t* I = in.data();
-    const int S = in.stride();
-    rx = static_cast<float>(boxSum(I, S, y0, x, y1, x1) - boxSum(I, S, y0, x0, y1, x));
-    ry = static_cast<float>(boxSum(I, S, y, x0, y1, x1) - boxSum(I, S, y0, x0, y, x1));
-    return true;
-}
-
 /// One Fast-Hessian response map on the sampling grid of an octave.
 struct ResponseLayer
 {
@@ -93,15 +92,17 @@ struct BoxOffsets
     int tla, tlb, tlc, tld, tra, trb, trc, trd, bla, blb, blc, bld, bra, brb, brc, brd;  // Dxy
 };
 
-/// Determinant of the Hessian for grid columns [k0, k1) of one row; kUnit: step is 1.
-template <int kUnit>
-void responseRow(const uint32_t* row, int k0, int k1, float* out, float inv_area,
-                 const BoxOffsets& offsets, int step = 1)
+/// Determinant of the Hessian for grid columns [k0, k1) of one row, sampled every kStep pixels
+/// (kStep = 0: every `step` pixels, not known at compile time). Always inlined, so that each
+/// caller below compiles it for its own instruction set and its constant step.
+template <int kStep>
+DEKF_SURF_ALWAYS_INLINE inline void responseRow(const uint32_t* row, int k0, int k1, float* out,
+                                                float inv_area, const BoxOffsets& offsets, int step)
 {
     const BoxOffsets o = offsets;  // local copy: no reloads inside the loop
     for (int k = k0; k < k1; ++k)
     {
-        const uint32_t* p = row + (kUnit ? k : k * step);
+        const uint32_t* p = row + k * (kStep > 0 ? kStep : step);
         const auto dxx = static_cast<int32_t>(p[o.xa] - p[o.xb] - p[o.xc] + p[o.xd]) -
                          3 * static_cast<int32_t>(p[o.xma] - p[o.xmb] - p[o.xmc] + p[o.xmd]);
         const auto dyy = static_cast<int32_t>(p[o.ya] - p[o.yb] - p[o.yc] + p[o.yd]) -
@@ -115,6 +116,32 @@ void responseRow(const uint32_t* row, int k0, int k1, float* out, float inv_area
         const float fxy = static_cast<float>(dxy) * inv_area;
         out[k] = fxx * fyy - kDxyWeight * fxy * fxy;
     }
+}
+
+/// The rows of steps 1 and 2 (octaves 0 and 1, most of the work), once for the baseline
+/// instruction set and, on x86-64, once for AVX2 (8 samples per instruction instead of SSE2's 4).
+/// Integer box sums and float products without FMA contraction: both give the same bits.
+template <int kStep>
+void responseRowBaseline(const uint32_t* row, int k0, int k1, float* out, float inv_area,
+                         const BoxOffsets& o)
+{
+    responseRow<kStep>(row, k0, k1, out, inv_area, o, kStep);
+}
+#if DEKF_SURF_HAVE_AVX2
+template <int kStep>
+__attribute__((target("avx2"))) void responseRowAvx2(const uint32_t* row, int k0, int k1,
+                                                     float* out, float inv_area,
+                                                     const BoxOffsets& o)
+{
+    responseRow<kStep>(row, k0, k1, out, inv_area, o, kStep);
+}
+#endif
+
+/// 1 = AVX2 kernel, 0 = baseline; starts as what the CPU supports (surf_detail::setSimd).
+std::atomic<int>& simdChoice()
+{
+    static std::atomic<int> choice{surf_detail::simdAvailable() ? 1 : 0};
+    return choice;
 }
 
 /// Fills `layer.det` for the grid rows [r0, r1) of an octave with sampling step `step`.
@@ -149,6 +176,7 @@ void computeResponseRows(const Integral& in, int step, ResponseLayer& layer, int
     const BoxOffsets offs{xa,  xb,  xc,  xd,  xma, xmb, xmc, xmd, ya,  yb,  yc,
                           yd,  yma, ymb, ymc, ymd, tla, tlb, tlc, tld, tra, trb,
                           trc, trd, bla, blb, blc, bld, bra, brb, brc, brd};
+    [[maybe_unused]] const bool avx2 = simdChoice().load(std::memory_order_relaxed) != 0;
 
     for (int j = r0; j < r1; ++j)
     {
@@ -162,11 +190,15 @@ void computeResponseRows(const Integral& in, int step, ResponseLayer& layer, int
         std::fill(out, out + std::min(k0, cols), 0.0f);
         if (k1 < cols) std::fill(out + k1, out + cols, 0.0f);
         const uint32_t* row = I + y * S;
-        // Unit steps get their own loop so that the compiler vectorises it.
-        if (step == 1)
-            responseRow<1>(row, k0, k1, out, inv_area, offs);
+        // Steps 1 and 2 get loops of their own so that the compiler vectorises them.
+        if (step > 2) responseRow<0>(row, k0, k1, out, inv_area, offs, step);
+#if DEKF_SURF_HAVE_AVX2
+        else if (avx2)
+            (step == 1 ? responseRowAvx2<1> : responseRowAvx2<2>)(row, k0, k1, out, inv_area, offs);
+#endif
         else
-            responseRow<0>(row, k0, k1, out, inv_area, offs, step);
+            (step == 1 ? responseRowBaseline<1> : responseRowBaseline<2>)(row, k0, k1, out,
+                                                                          inv_area, offs);
     }
 }
 
@@ -258,18 +290,17 @@ std::vector<cv::KeyPoint> fastHessian(const Integral& in, const SurfParams& p)
             maps[static_cast<size_t>(i)].create(rows, cols, CV_32F);
             layers[i].det = maps[static_cast<size_t>(i)];
         }
-        // All (layer, row block) jobs in one parallel loop.
+        // One job per block of rows, all layers of the octave in turn: the layers read the
+        // same rows of the integral image while they are in cache.
         constexpr int kBlock = 16;
         const int blocks = (rows + kBlock - 1) / kBlock;
-        cv::parallel_for_(cv::Range(0, nl * blocks),
+        cv::parallel_for_(cv::Range(0, blocks),
                           [&](const cv::Range& range)
                           {
-                              for (int t = range.start; t < range.end; ++t)
-                              {
-                                  const int i = t / blocks, b = t % blocks;
-                                  computeResponseRows(in, step, layers[i], b * kBlock,
-                                                      std::min(rows, (b + 1) * kBlock));
-                              }
+                              for (int b = range.start; b < range.end; ++b)
+                                  for (int i = 0; i < nl; ++i)
+                                      computeResponseRows(in, step, layers[i], b * kBlock,
+                                                          std::min(rows, (b + 1) * kBlock));
                           });
 
         const int dL = 6 << o;  // filter side increment between layers of this octave
@@ -297,6 +328,18 @@ std::vector<cv::KeyPoint> fastHessian(const Integral& in, const SurfParams& p)
                         const float* m2 = mid.ptr<float>(j + 1);
                         for (int k = k0; k <= k1; ++k)
                         {
+                            // Most samples are below the threshold: test 8 at once (a loop
+                            // the compiler vectorises) and skip them together.
+                            if (k + 8 <= k1 + 1)
+                            {
+                                int above = 0;
+                                for (int q = 0; q < 8; ++q) above |= m1[k + q] > threshold;
+                                if (!above)
+                                {
+                                    k += 7;
+                                    continue;
+                                }
+                            }
                             const float v = m1[k];
                             if (v <= threshold) continue;
                             if (!(v > m1[k - 1] && v > m1[k + 1] && v > m0[k - 1] && v > m0[k] &&
@@ -404,81 +447,331 @@ struct OrientationWeights
     }
 };
 
-/// Gaussian weights of the 20 x 20 descriptor samples (sigma 3.3 s).
-struct DescriptorWeights
+/// The 20 x 20 descriptor samples in the order n = 20 b + a (b: row, a: column): their grid
+/// coordinates u, v (units of s, keypoint frame), Gaussian weights (sigma 3.3 s) and the index
+/// of their 5 x 5 sub-region (4 (b / 5) + a / 5).
+struct DescriptorGrid
 {
-    float w[kDescSamples][kDescSamples];
-    DescriptorWeights()
+    static constexpr int kCount = kDescSamples * kDescSamples;
+    alignas(32) float u[kCount];
+    alignas(32) float v[kCount];
+    alignas(32) float w[kCount];
+    int region[kCount];
+    DescriptorGrid()
     {
         for (int b = 0; b < kDescSamples; ++b)
             for (int a = 0; a < kDescSamples; ++a)
             {
-                const float u = static_cast<float>(a) - 9.5f, v = static_cast<float>(b) - 9.5f;
-                w[b][a] = std::exp(-(u * u + v * v) / (2.0f * kDescSigma * kDescSigma));
+                const int n = b * kDescSamples + a;
+                u[n] = static_cast<float>(a) - 9.5f;
+                v[n] = static_cast<float>(b) - 9.5f;
+                w[n] = std::exp(-(u[n] * u[n] + v[n] * v[n]) / (2.0f * kDescSigma * kDescSigma));
+                region[n] = (b / kSubSamples) * 4 + a / kSubSamples;
             }
     }
 };
 
+/// Haar responses of half side `h` centred at pixel (x, y), no bounds check: the caller has
+/// checked h <= x <= w - h and h <= y <= h_img - h. Eight integral values (the centre is not
+/// needed): rx = box(right half) - box(left half), ry = box(lower half) - box(upper half).
+DEKF_SURF_ALWAYS_INLINE inline void haarUnchecked(const uint32_t* I, int S, int x, int y, int h,
+                                                  float& rx, float& ry)
+{
+    const uint32_t* r0 = I + (y - h) * S;
+    const uint32_t* rc = I + y * S;
+    const uint32_t* r1 = I + (y + h) * S;
+    const int x0 = x - h, x1 = x + h;
+    rx = static_cast<float>(
+        static_cast<int32_t>((r1[x1] - r0[x1]) - 2u * (r1[x] - r0[x]) + (r1[x0] - r0[x0])));
+    ry = static_cast<float>(
+        static_cast<int32_t>((r1[x1] - r1[x0]) - 2u * (rc[x1] - rc[x0]) + (r0[x1] - r0[x0])));
+}
+
+/// atan2(y, x) in degrees, [0, 360): octant reduction and the odd degree-7 polynomial in
+/// c = min / (max + DBL_EPSILON) of OpenCV's cv::fastAtan2 (its coefficients and operation order,
+/// no FMA), so the same floats as cv::fastAtan2 and so the same orientation bins as before
+/// (Surf.OwnAtan2GivesTheBitsOfFastAtan2). Branch-free, so that a loop over samples vectorises.
+DEKF_SURF_ALWAYS_INLINE inline float atan2Degrees(float y, float x)
+{
+    constexpr float kDeg = static_cast<float>(180.0 / 3.14159265358979323846);
+    constexpr float p1 = 0.9997878412794807f * kDeg, p3 = -0.3258083974640975f * kDeg;
+    constexpr float p5 = 0.1555786518463281f * kDeg, p7 = -0.04432655554792128f * kDeg;
+    const float ax = std::abs(x), ay = std::abs(y);
+    const bool steep = ay > ax;
+    const float lo = steep ? ax : ay;
+    const float hi = steep ? ay : ax;
+    const float c = lo / (hi + static_cast<float>(DBL_EPSILON));
+    const float c2 = c * c;
+    float a = (((p7 * c2 + p5) * c2 + p3) * c2 + p1) * c;
+    a = steep ? 90.0f - a : a;
+    a = x < 0.0f ? 180.0f - a : a;
+    a = y < 0.0f ? 360.0f - a : a;
+    return a;
+}
+
+/// Nearest integer, halves away from zero: std::lround for |v| < 2^31, without its library
+/// call, so that loops over samples vectorise. v - trunc(v) is exact in float.
+DEKF_SURF_ALWAYS_INLINE inline int roundHalfAway(float v)
+{
+    const int t = static_cast<int>(v);
+    const float f = v - static_cast<float>(t);
+    return t + (f >= 0.5f ? 1 : 0) - (f <= -0.5f ? 1 : 0);
+}
+
 /// Dominant orientation in radians [0, 2 pi), image coordinates (Bay et al. 2008 sec. 4.1).
 /// The Haar responses are summed into 1-degree bins; the pi/3 window slides bin by bin.
-float orientation(const Integral& in, const cv::KeyPoint& kp)
+/// The sample grid is separable: column i and row j are rounded once each.
+DEKF_SURF_ALWAYS_INLINE inline float orientationImpl(const Integral& in, const cv::KeyPoint& kp)
 {
     static const OrientationWeights kOriWeights;
     constexpr int kBins = 360;
     constexpr int kWindowBins = 60;  // pi/3
+    constexpr int kSide = 2 * kOriRadius + 1;
+    constexpr int kMaxSamples = kSide * kSide;
     const float s = 1.2f * kp.size / 9.0f;
     const int side = std::max(2, 2 * static_cast<int>(std::lround(2.0f * s)));
-    std::array<float, kBins> bx{}, by{};
-    bool any = false;
+    const int h = side / 2;
+    int xs[kSide], ys[kSide];
+    bool x_ok[kSide], y_ok[kSide];
+    for (int i = -kOriRadius; i <= kOriRadius; ++i)
+    {
+        const int x = roundHalfAway(kp.pt.x + static_cast<float>(i) * s);
+        const int y = roundHalfAway(kp.pt.y + static_cast<float>(i) * s);
+        xs[i + kOriRadius] = x;
+        ys[i + kOriRadius] = y;
+        x_ok[i + kOriRadius] = x - h >= 0 && x + h <= in.w;
+        y_ok[i + kOriRadius] = y - h >= 0 && y + h <= in.h;
+    }
+    const uint32_t* I = in.data();
+    const int S = in.stride();
+    float rx[kMaxSamples], ry[kMaxSamples], wt[kMaxSamples];
+    int n = 0;
     for (int j = -kOriRadius; j <= kOriRadius; ++j)
     {
+        if (!y_ok[j + kOriRadius]) continue;
         for (int i = -kOriRadius; i <= kOriRadius; ++i)
         {
-            if (i * i + j * j >= kOriRadius * kOriRadius) continue;
-            const int x = static_cast<int>(std::lround(kp.pt.x + static_cast<float>(i) * s));
-            const int y = static_cast<int>(std::lround(kp.pt.y + static_cast<float>(j) * s));
-            float rx = 0, ry = 0;
-            if (!haar(in, x, y, side, rx, ry)) continue;
-            if (rx == 0.0f && ry == 0.0f) continue;
-            const float w = kOriWeights.w[j + kOriRadius][i + kOriRadius];
-            const int bin = std::min(kBins - 1, static_cast<int>(cv::fastAtan2(ry, rx)));
-            bx[static_cast<size_t>(bin)] += w * rx;
-            by[static_cast<size_t>(bin)] += w * ry;
-            any = true;
+            if (i * i + j * j >= kOriRadius * kOriRadius || !x_ok[i + kOriRadius]) continue;
+            float gx, gy;
+            haarUnchecked(I, S, xs[i + kOriRadius], ys[j + kOriRadius], h, gx, gy);
+            if (gx == 0.0f && gy == 0.0f) continue;
+            rx[n] = gx;
+            ry[n] = gy;
+            wt[n] = kOriWeights.w[j + kOriRadius][i + kOriRadius];
+            ++n;
         }
     }
-    if (!any) return 0.0f;
+    if (n == 0) return 0.0f;
+    int bins[kMaxSamples];
+    for (int k = 0; k < n; ++k)
+    {
+        const int b = static_cast<int>(atan2Degrees(ry[k], rx[k]));
+        bins[k] = b < kBins - 1 ? b : kBins - 1;
+    }
+    std::array<float, kBins> bx{}, by{};
+    for (int k = 0; k < n; ++k)
+    {
+        bx[static_cast<size_t>(bins[k])] += wt[k] * rx[k];
+        by[static_cast<size_t>(bins[k])] += wt[k] * ry[k];
+    }
+    // Window sums for every start, by the same serial additions as a sliding window (so the
+    // same floats), without a modulo or a branch inside the chain; then the first maximum.
+    std::array<float, kBins> wx, wy;
     float sx = 0.0f, sy = 0.0f;
     for (int b = 0; b < kWindowBins; ++b)
     {
         sx += bx[static_cast<size_t>(b)];
         sy += by[static_cast<size_t>(b)];
     }
-    float best = sx * sx + sy * sy, best_x = sx, best_y = sy;
-    for (int start = 1; start < kBins; ++start)
+    wx[0] = sx;
+    wy[0] = sy;
+    for (int start = 1; start <= kBins - kWindowBins; ++start)
     {
-        const auto out = static_cast<size_t>(start - 1);
-        const auto in_bin = static_cast<size_t>((start + kWindowBins - 1) % kBins);
-        sx += bx[in_bin] - bx[out];
-        sy += by[in_bin] - by[out];
-        const float m = sx * sx + sy * sy;
-        if (m > best)
-        {
-            best = m;
-            best_x = sx;
-            best_y = sy;
-        }
+        sx += bx[static_cast<size_t>(start + kWindowBins - 1)] - bx[static_cast<size_t>(start - 1)];
+        sy += by[static_cast<size_t>(start + kWindowBins - 1)] - by[static_cast<size_t>(start - 1)];
+        wx[static_cast<size_t>(start)] = sx;
+        wy[static_cast<size_t>(start)] = sy;
     }
+    for (int start = kBins - kWindowBins + 1; start < kBins; ++start)
+    {
+        sx += bx[static_cast<size_t>(start + kWindowBins - 1 - kBins)] -
+              bx[static_cast<size_t>(start - 1)];
+        sy += by[static_cast<size_t>(start + kWindowBins - 1 - kBins)] -
+              by[static_cast<size_t>(start - 1)];
+        wx[static_cast<size_t>(start)] = sx;
+        wy[static_cast<size_t>(start)] = sy;
+    }
+    // Squared lengths are >= 0, so their bit patterns order as the floats do: an integer
+    // maximum (vectorised), then its first start.
+    std::array<int32_t, kBins> m;
+    int32_t top = 0;
+    for (size_t b = 0; b < kBins; ++b)
+    {
+        const float len2 = wx[b] * wx[b] + wy[b] * wy[b];
+        int32_t bits;
+        std::memcpy(&bits, &len2, sizeof bits);
+        m[b] = bits;
+        top = bits > top ? bits : top;
+    }
+    int best = 0;
+    while (m[static_cast<size_t>(best)] != top) ++best;
+    const float best_x = wx[static_cast<size_t>(best)], best_y = wy[static_cast<size_t>(best)];
     float a = std::atan2(best_y, best_x);
     if (a < 0) a += 2 * kPi;
     return a;
 }
 
+/// The rotated, weighted Haar responses (du, dv) of the descriptor samples of one keypoint;
+/// a sample whose Haar box leaves the image gives (0, 0). x = kx + s (u co - v si),
+/// y = ky + s (u si + v co), rounded to the nearest pixel, halves away from zero.
+DEKF_SURF_ALWAYS_INLINE inline void descriptorSamplesImpl(const Integral& in,
+                                                          const DescriptorGrid& g, float kx,
+                                                          float ky, float s, int h, float co,
+                                                          float si, float* du, float* dv)
+{
+    const uint32_t* I = in.data();
+    const int S = in.stride();
+    for (int n = 0; n < DescriptorGrid::kCount; ++n)
+    {
+        const int x = roundHalfAway(kx + s * (g.u[n] * co - g.v[n] * si));
+        const int y = roundHalfAway(ky + s * (g.u[n] * si + g.v[n] * co));
+        if (x - h < 0 || y - h < 0 || x + h > in.w || y + h > in.h)
+        {
+            du[n] = dv[n] = 0.0f;
+            continue;
+        }
+        float rx, ry;
+        haarUnchecked(I, S, x, y, h, rx, ry);
+        du[n] = g.w[n] * (rx * co + ry * si);
+        dv[n] = g.w[n] * (-rx * si + ry * co);
+    }
+}
+
+#if DEKF_SURF_HAVE_AVX2
+__attribute__((target("avx2"), always_inline)) inline __m256i gather(const int* I, __m256i idx)
+{
+    return _mm256_i32gather_epi32(I, idx, 4);
+}
+
+/// roundHalfAway for 8 floats: truncate, then +1 where the remainder is >= 0.5 and -1 where it is
+/// <= -0.5 (a true comparison is all ones, -1 as an integer).
+__attribute__((target("avx2"), always_inline)) inline __m256i roundHalfAwayAvx2(__m256 v)
+{
+    const __m256i t = _mm256_cvttps_epi32(v);
+    const __m256 f = _mm256_sub_ps(v, _mm256_cvtepi32_ps(t));
+    const __m256i up = _mm256_castps_si256(_mm256_cmp_ps(f, _mm256_set1_ps(0.5f), _CMP_GE_OQ));
+    const __m256i down = _mm256_castps_si256(_mm256_cmp_ps(f, _mm256_set1_ps(-0.5f), _CMP_LE_OQ));
+    return _mm256_add_epi32(_mm256_sub_epi32(t, up), down);
+}
+
+/// descriptorSamples for a keypoint whose samples all lie inside the image, 8 samples at a
+/// time with gathers from the integral image: the same operations in the same order (no FMA),
+/// so the same bits (Surf.Avx2AndBaselineKernelsGiveTheSameBits).
+__attribute__((target("avx2"))) void descriptorSamplesInsideAvx2(const Integral& in,
+                                                                 const DescriptorGrid& g, float kx,
+                                                                 float ky, float s, int h, float co,
+                                                                 float si, float* du, float* dv)
+{
+    const auto* I = reinterpret_cast<const int*>(in.data());
+    const __m256 vkx = _mm256_set1_ps(kx), vky = _mm256_set1_ps(ky), vs = _mm256_set1_ps(s);
+    const __m256 vco = _mm256_set1_ps(co), vsi = _mm256_set1_ps(si);
+    const __m256 sign = _mm256_set1_ps(-0.0f);
+    const __m256i vS = _mm256_set1_epi32(in.stride()), vh = _mm256_set1_epi32(h);
+    static_assert(DescriptorGrid::kCount % 8 == 0, "whole vectors");
+    for (int n = 0; n < DescriptorGrid::kCount; n += 8)
+    {
+        const __m256 u = _mm256_load_ps(g.u + n), v = _mm256_load_ps(g.v + n);
+        const __m256 px = _mm256_add_ps(
+            vkx, _mm256_mul_ps(vs, _mm256_sub_ps(_mm256_mul_ps(u, vco), _mm256_mul_ps(v, vsi))));
+        const __m256 py = _mm256_add_ps(
+            vky, _mm256_mul_ps(vs, _mm256_add_ps(_mm256_mul_ps(u, vsi), _mm256_mul_ps(v, vco))));
+        const __m256i x = roundHalfAwayAvx2(px), y = roundHalfAwayAvx2(py);
+        const __m256i row0 = _mm256_mullo_epi32(_mm256_sub_epi32(y, vh), vS);
+        const __m256i rowc = _mm256_mullo_epi32(y, vS);
+        const __m256i row1 = _mm256_mullo_epi32(_mm256_add_epi32(y, vh), vS);
+        const __m256i x0 = _mm256_sub_epi32(x, vh), x1 = _mm256_add_epi32(x, vh);
+        const __m256i r0x0 = gather(I, _mm256_add_epi32(row0, x0));
+        const __m256i r0x = gather(I, _mm256_add_epi32(row0, x));
+        const __m256i r0x1 = gather(I, _mm256_add_epi32(row0, x1));
+        const __m256i rcx0 = gather(I, _mm256_add_epi32(rowc, x0));
+        const __m256i rcx1 = gather(I, _mm256_add_epi32(rowc, x1));
+        const __m256i r1x0 = gather(I, _mm256_add_epi32(row1, x0));
+        const __m256i r1x = gather(I, _mm256_add_epi32(row1, x));
+        const __m256i r1x1 = gather(I, _mm256_add_epi32(row1, x1));
+        // The integers of haarUnchecked (wrap-around arithmetic).
+        const __m256i mid_x = _mm256_sub_epi32(r1x, r0x);
+        const __m256i irx = _mm256_add_epi32(
+            _mm256_sub_epi32(_mm256_sub_epi32(r1x1, r0x1), _mm256_add_epi32(mid_x, mid_x)),
+            _mm256_sub_epi32(r1x0, r0x0));
+        const __m256i mid_y = _mm256_sub_epi32(rcx1, rcx0);
+        const __m256i iry = _mm256_add_epi32(
+            _mm256_sub_epi32(_mm256_sub_epi32(r1x1, r1x0), _mm256_add_epi32(mid_y, mid_y)),
+            _mm256_sub_epi32(r0x1, r0x0));
+        const __m256 rx = _mm256_cvtepi32_ps(irx), ry = _mm256_cvtepi32_ps(iry);
+        const __m256 w = _mm256_load_ps(g.w + n);
+        _mm256_storeu_ps(du + n, _mm256_mul_ps(w, _mm256_add_ps(_mm256_mul_ps(rx, vco),
+                                                                _mm256_mul_ps(ry, vsi))));
+        _mm256_storeu_ps(dv + n,
+                         _mm256_mul_ps(w, _mm256_add_ps(_mm256_mul_ps(_mm256_xor_ps(rx, sign), vsi),
+                                                        _mm256_mul_ps(ry, vco))));
+    }
+}
+#endif
+
+/// orientation and descriptorSamples compiled twice, for the baseline instruction set and for
+/// AVX2 (wider vectors for the angle and rounding loops); the same operations without FMA give
+/// the same bits (Surf.Avx2AndBaselineKernelsGiveTheSameBits).
+float orientationBaseline(const Integral& in, const cv::KeyPoint& kp)
+{
+    return orientationImpl(in, kp);
+}
+void descriptorSamplesBaseline(const Integral& in, const DescriptorGrid& g, float kx, float ky,
+                               float s, int h, float co, float si, float* du, float* dv)
+{
+    descriptorSamplesImpl(in, g, kx, ky, s, h, co, si, du, dv);
+}
+#if DEKF_SURF_HAVE_AVX2
+__attribute__((target("avx2"))) float orientationAvx2(const Integral& in, const cv::KeyPoint& kp)
+{
+    return orientationImpl(in, kp);
+}
+__attribute__((target("avx2"))) void descriptorSamplesAvx2(const Integral& in,
+                                                           const DescriptorGrid& g, float kx,
+                                                           float ky, float s, int h, float co,
+                                                           float si, float* du, float* dv)
+{
+    descriptorSamplesImpl(in, g, kx, ky, s, h, co, si, du, dv);
+}
+#endif
+
+/// Dominant orientation in radians [0, 2 pi) with the kernel chosen by surf_detail::setSimd.
+float orientation(const Integral& in, const cv::KeyPoint& kp)
+{
+#if DEKF_SURF_HAVE_AVX2
+    if (simdChoice().load(std::memory_order_relaxed) != 0) return orientationAvx2(in, kp);
+#endif
+    return orientationBaseline(in, kp);
+}
+
+void descriptorSamples(const Integral& in, const DescriptorGrid& g, float kx, float ky, float s,
+                       int h, float co, float si, float* du, float* dv)
+{
+#if DEKF_SURF_HAVE_AVX2
+    if (simdChoice().load(std::memory_order_relaxed) != 0)
+        return descriptorSamplesAvx2(in, g, kx, ky, s, h, co, si, du, dv);
+#endif
+    descriptorSamplesBaseline(in, g, kx, ky, s, h, co, si, du, dv);
+}
+
 /// Descriptor of one keypoint (Bay et al. 2008 sec. 4.2); `out` has 64 or 128 floats.
-void describe(const Integral& in, const cv::KeyPoint& kp, bool upright, bool extended, float* out)
+/// The samples' responses first (with AVX2 when every sample is inside the image), then their
+/// sums per sub-region in sample order.
+template <bool kExtended>
+void describeT(const Integral& in, const cv::KeyPoint& kp, bool upright, float* out)
 {
     const float s = 1.2f * kp.size / 9.0f;
     const int side = std::max(2, 2 * static_cast<int>(std::lround(s)));
+    const int h = side / 2;
     float co = 1.0f, si = 0.0f;
     if (!upright)
     {
@@ -486,55 +779,55 @@ void describe(const Integral& in, const cv::KeyPoint& kp, bool upright, bool ext
         co = std::cos(a);
         si = std::sin(a);
     }
-    static const DescriptorWeights kWeights;
-    const int dim = extended ? 128 : 64;
+    static const DescriptorGrid kGrid;
+    alignas(32) float du[DescriptorGrid::kCount];
+    alignas(32) float dv[DescriptorGrid::kCount];
+#if DEKF_SURF_HAVE_AVX2
+    // Farthest sample centre from the keypoint: 9.5 sqrt(2) s, plus 1 for the rounding.
+    const float reach = 9.5f * 1.4142136f * s + 1.0f;
+    const bool inside = kp.pt.x - reach >= static_cast<float>(h) &&
+                        kp.pt.y - reach >= static_cast<float>(h) &&
+                        kp.pt.x + reach <= static_cast<float>(in.w - h) &&
+                        kp.pt.y + reach <= static_cast<float>(in.h - h);
+    if (inside && simdChoice().load(std::memory_order_relaxed) != 0)
+        descriptorSamplesInsideAvx2(in, kGrid, kp.pt.x, kp.pt.y, s, h, co, si, du, dv);
+    else
+#endif
+        descriptorSamples(in, kGrid, kp.pt.x, kp.pt.y, s, h, co, si, du, dv);
+    constexpr int dim = kExtended ? 128 : 64;
     std::fill(out, out + dim, 0.0f);
-    for (int b = 0; b < kDescSamples; ++b)
+    for (int n = 0; n < DescriptorGrid::kCount; ++n)
     {
-        const float v = static_cast<float>(b) - 9.5f;  // in units of s, keypoint frame
-        for (int a = 0; a < kDescSamples; ++a)
+        float* d = out + kGrid.region[n] * (kExtended ? 8 : 4);
+        if constexpr (!kExtended)
         {
-            const float u = static_cast<float>(a) - 9.5f;
-            const float px = kp.pt.x + s * (u * co - v * si);
-            const float py = kp.pt.y + s * (u * si + v * co);
-            float rx = 0, ry = 0;
-            if (!haar(in, static_cast<int>(std::lround(px)), static_cast<int>(std::lround(py)),
-                      side, rx, ry))
-                continue;
-            const float w = kWeights.w[b][a];
-            const float du = w * (rx * co + ry * si);
-            const float dv = w * (-rx * si + ry * co);
-            float* d = out + ((b / kSubSamples) * 4 + a / kSubSamples) * (extended ? 8 : 4);
-            if (!extended)
+            d[0] += du[n];
+            d[1] += dv[n];
+            d[2] += std::abs(du[n]);
+            d[3] += std::abs(dv[n]);
+        }
+        else
+        {
+            // Sums of du split by the sign of dv, sums of dv split by the sign of du.
+            if (dv[n] >= 0)
             {
-                d[0] += du;
-                d[1] += dv;
-                d[2] += std::abs(du);
-                d[3] += std::abs(dv);
+                d[0] += du[n];
+                d[1] += std::abs(du[n]);
             }
             else
             {
-                // Sums of du split by the sign of dv, sums of dv split by the sign of du.
-                if (dv >= 0)
-                {
-                    d[0] += du;
-                    d[1] += std::abs(du);
-                }
-                else
-                {
-                    d[2] += du;
-                    d[3] += std::abs(du);
-                }
-                if (du >= 0)
-                {
-                    d[4] += dv;
-                    d[5] += std::abs(dv);
-                }
-                else
-                {
-                    d[6] += dv;
-                    d[7] += std::abs(dv);
-                }
+                d[2] += du[n];
+                d[3] += std::abs(du[n]);
+            }
+            if (du[n] >= 0)
+            {
+                d[4] += dv[n];
+                d[5] += std::abs(dv[n]);
+            }
+            else
+            {
+                d[6] += dv[n];
+                d[7] += std::abs(dv[n]);
             }
         }
     }
@@ -545,6 +838,14 @@ void describe(const Integral& in, const cv::KeyPoint& kp, bool upright, bool ext
         const float inv = 1.0f / std::sqrt(norm2);
         for (int i = 0; i < dim; ++i) out[i] *= inv;
     }
+}
+
+void describe(const Integral& in, const cv::KeyPoint& kp, bool upright, bool extended, float* out)
+{
+    if (extended)
+        describeT<true>(in, kp, upright, out);
+    else
+        describeT<false>(in, kp, upright, out);
 }
 
 void assignOrientations(const Integral& in, std::vector<cv::KeyPoint>& kps, bool only_missing)
@@ -597,6 +898,32 @@ std::vector<cv::KeyPoint> detectKeypoints(const Integral& in, const SurfParams& 
 
 namespace surf_detail
 {
+bool simdAvailable()
+{
+#if DEKF_SURF_HAVE_AVX2
+    static const bool avx2 = __builtin_cpu_supports("avx2") != 0;
+    return avx2;
+#else
+    return false;
+#endif
+}
+
+bool setSimd(bool enabled)
+{
+    const bool use = enabled && simdAvailable();
+    return simdChoice().exchange(use ? 1 : 0) != 0;
+}
+
+float fastAtan2Degrees(float y, float x)
+{
+    return atan2Degrees(y, x);
+}
+
+int roundHalfAwayFromZero(float v)
+{
+    return roundHalfAway(v);
+}
+
 int filterSize(int octave, int layer)
 {
     return 3 * ((2 << octave) * (layer + 1) + 1);

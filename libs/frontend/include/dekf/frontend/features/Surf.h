@@ -115,6 +115,19 @@ cv::Mat integralU32(const cv::Mat& grey8);
 void integralU32(const cv::Mat& grey8, cv::Mat& sum);
 /// Converts any supported input to a contiguous 8-bit grey image (throws on unsupported type).
 cv::Mat toGrey8(const cv::Mat& image);
+/// True when this CPU runs the AVX2 kernel of the response maps (x86-64 with AVX2). Both kernels
+/// give the same bits; the choice is made once, at the first call.
+bool simdAvailable();
+/// Uses the AVX2 kernel when `enabled` and available, else the baseline one, for every Surf
+/// from now on (for tests and benchmarks: the default is the fastest available). Returns
+/// whether AVX2 was in use before.
+bool setSimd(bool enabled);
+/// The angle of (x, y) in degrees, [0, 360), as SURF's orientation bins use it: the same floats as
+/// cv::fastAtan2 (its polynomial), computed so that loops over samples vectorise.
+float fastAtan2Degrees(float y, float x);
+/// Nearest integer with halves away from zero (std::lround) for |v| < 2^31, as SURF rounds its
+/// sample positions.
+int roundHalfAwayFromZero(float v);
 /// Filter side of layer `layer` (0 .. layers+1) in octave `octave`: 3 (2^(octave+1)(layer+1) + 1).
 int filterSize(int octave, int layer);
 /// Keeps the `n` best keypoints (by response), at most ceil(n / cells) per grid cell first.

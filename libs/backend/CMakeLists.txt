@@ -1,5 +1,17 @@
 # Backend stage: the EKF (main filter, state analysis, individual filters of dynamic landmarks),
 # one unit per phase of DynamicEkfBackend::process (docs/backend.md, code map).
+# The covariance rank update compiled for AVX2 + FMA, in a library of its own with hidden
+# symbols (its Eigen instantiations must not replace the baseline ones); called only on CPUs
+# that have both (src/simd/RankUpdate.h).
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+  add_library(dekf_backend_avx2 SHARED src/simd/RankUpdateAvx2.cpp)
+  target_link_libraries(dekf_backend_avx2 PRIVATE Eigen3::Eigen)
+  target_compile_options(dekf_backend_avx2 PRIVATE -mavx2 -mfma)
+  set_target_properties(dekf_backend_avx2 PROPERTIES
+    CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
+  dekf_set_warnings(dekf_backend_avx2)
+endif()
+
 dekf_add_library(dekf_backend
   SOURCES
     src/Models.cpp
@@ -23,6 +35,11 @@ dekf_add_library(dekf_backend
     src/PoseConsensus.cpp
     src/MovedObjectSearch.cpp
     src/GroundPlane.cpp
+    src/simd/RankUpdate.cpp
   DEPS
     dekf_core mrpt::slam mrpt::math
 )
+if(TARGET dekf_backend_avx2)
+  target_link_libraries(dekf_backend PRIVATE dekf_backend_avx2)
+  target_compile_definitions(dekf_backend PRIVATE DEKF_HAVE_AVX2_RANK_UPDATE=1)
+endif()

@@ -15,3 +15,6 @@ dekf_add_test(test_phase_map_management SOURCES test_phase_map_management.cpp DE
 dekf_add_test(test_individual_filters SOURCES test_individual_filters.cpp DEPS dekf_backend LABEL unit)
 # Issue 14, item 6: correlated re-observations (observation_decorrelation_m) keep the robot consistent.
 dekf_add_test(test_correlated_observations SOURCES test_correlated_observations.cpp DEPS dekf_backend LABEL integration)
+# Issue 16: the AVX2 rank update of the main filter's covariance against the baseline one.
+dekf_add_test(test_rank_update SOURCES test_rank_update.cpp DEPS dekf_backend LABEL unit)
+target_include_directories(test_rank_update PRIVATE ${PROJECT_SOURCE_DIR}/libs/backend/src)

@@ -6,6 +6,8 @@
 #include <cstring>
 #include <string>
 
+#include "simd/RankUpdate.h"
+
 namespace dekf::backend
 {
 EkfSlam::EkfSlam(int landmark_dim, PoseKind pose)
@@ -407,7 +409,7 @@ void EkfSlam::update(const std::vector<Measurement>& ms)
     const Eigen::VectorXd Linv_nu = llt.matrixL().solve(nu);
     x_.noalias() += Wt.transpose() * Linv_nu;
     if (pose_kind_ == PoseKind::Planar) x_[2] = wrapAngle(x_[2]);
-    Pw().selfadjointView<Eigen::Lower>().rankUpdate(Wt.transpose(), -1.0);
+    simd::lowerRankUpdate(Pw(), Wt, -1.0);  // AVX2 + FMA where the CPU has them
     upper_valid_ = false;
     if (pose_kind_ == PoseKind::Se3) foldSe3();
 }

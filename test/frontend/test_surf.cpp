@@ -437,8 +437,8 @@ TEST(Surf, SamplePositionsRoundHalvesAwayFromZeroAsLround)
 {
     // The sample grid rounds as std::lround (the reference the Oxford figures were taken with);
     // exact halves are where it differs from cvRound's halves to even.
-    for (const float v : {0.5f, 1.5f, 2.5f, -0.5f, -1.5f, -2.5f, 0.49999997f, -0.49999997f,
-                          0.0f, -0.0f, 7.0f, 639.5f, 1e7f + 1.0f, -1e7f - 1.0f, 123.25f, -3.75f})
+    for (const float v : {0.5f, 1.5f, 2.5f, -0.5f, -1.5f, -2.5f, 0.49999997f, -0.49999997f, 0.0f,
+                          -0.0f, 7.0f, 639.5f, 1e7f + 1.0f, -1e7f - 1.0f, 123.25f, -3.75f})
         EXPECT_EQ(surf_detail::roundHalfAwayFromZero(v), std::lround(v)) << "v = " << v;
     std::mt19937 rng(3);
     std::uniform_real_distribution<float> d(-2000.0f, 2000.0f);

@@ -253,6 +253,88 @@ TEST(Outputs, ReadableByTheirTools)
     fs::remove_all(d);
 }
 
+/// One entry of summary.json's stage_budgets: {"budget_ms", "measured_ms", "within"}.
+struct BudgetEntry
+{
+    double budget = std::nan(""), measured = std::nan("");
+    bool found = false, within = false;
+};
+
+BudgetEntry budgetEntry(const std::string& js, const std::string& name)
+{
+    BudgetEntry e;
+    const auto sb = js.find("\"stage_budgets\": {");
+    if (sb == std::string::npos) return e;
+    const auto p = js.find("\"" + name + "\": {", sb);
+    if (p == std::string::npos) return e;
+    const std::string obj = js.substr(p, js.find('}', p) - p + 1);
+    e.found = true;
+    e.budget = num(obj, "budget_ms");
+    e.measured = num(obj, "measured_ms");
+    e.within = obj.find("\"within\": true") != std::string::npos;
+    return e;
+}
+
+// Issue 16: each stage's time per frame against its [budget] key, the worker's per keyframe, in
+// summary.json and on the terminal; the mapping's own counters and every stage's sub-stages.
+TEST(Outputs, StageTimesAgainstTheirBudgets)
+{
+    const std::string d = tempDir("budgets");
+    const std::string rawlog = d + "/room.rawlog";
+    auto r = simulate("rgbd_test.ini", rawlog, 7);
+    ASSERT_EQ(r.code, 0) << r.out;
+    const std::string out = d + "/out";
+    // One budget nobody meets, one everybody meets, the rest as shipped.
+    r = sh(kBin + "/dekf-slam --config " + kSrc + "/config/rgbd.ini --rawlog " + rawlog +
+           " --out " + out + " --set budget.features_ms=0.000001 --set budget.filter_ms=100000");
+    ASSERT_EQ(r.code, 0) << r.out;
+    EXPECT_NE(r.out.find("over budget"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("features "), std::string::npos) << r.out;
+    EXPECT_EQ(r.out.find("filter "), std::string::npos) << r.out;
+    const std::string js = readFile(out + "/summary.json");
+    const double frames = num(js, "frames");
+    ASSERT_GT(frames, 10.0);
+
+    const BudgetEntry f = budgetEntry(js, "features_ms");
+    ASSERT_TRUE(f.found) << js;
+    EXPECT_EQ(f.budget, 0.000001);
+    EXPECT_FALSE(f.within);
+    EXPECT_NEAR(f.measured, 1e3 * num(js, "features_s") / frames, 1e-6 * f.measured);
+    const BudgetEntry k = budgetEntry(js, "filter_ms");
+    ASSERT_TRUE(k.found);
+    EXPECT_EQ(k.budget, 100000.0);
+    EXPECT_TRUE(k.within);
+    EXPECT_NEAR(k.measured, 1e3 * num(js, "filter_s") / frames, 1e-6 * k.measured + 1e-9);
+    for (const char* name : {"frame_ms", "ingest_ms", "visual_odometry_ms", "association_ms",
+                             "mapping_ms", "mapping_worker_ms_per_keyframe"})
+    {
+        const BudgetEntry e = budgetEntry(js, name);
+        ASSERT_TRUE(e.found) << name;
+        EXPECT_GT(e.budget, 0.0) << name;
+        EXPECT_GE(e.measured, 0.0) << name;
+        EXPECT_EQ(e.within, e.measured <= e.budget) << name;
+    }
+    // The worker's time is per keyframe: the mapping's own count divides it.
+    const double keyframes = num(js, "keyframes");
+    ASSERT_GE(keyframes, 1.0);
+    EXPECT_LE(keyframes, frames);
+    EXPECT_NEAR(budgetEntry(js, "mapping_worker_ms_per_keyframe").measured,
+                1e3 * num(js, "mapping_worker_s") / keyframes, 1e-6);
+    for (const char* key : {"\"frontend_stage_times\"", "\"backend_stage_times\"",
+                            "\"mapping_stage_times\"", "\"map_octomap_s\""})
+        EXPECT_NE(js.find(key), std::string::npos) << key;
+
+    // Bad budgets are named, with the file, the section and the key.
+    r = slam(rawlog, d + "/bad", " --set budget.filter_ms=-1");
+    EXPECT_NE(r.code, 0);
+    EXPECT_NE(r.out.find("filter_ms"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("budget"), std::string::npos) << r.out;
+    r = slam(rawlog, d + "/bad2", " --set budget.filter_mss=3");
+    EXPECT_NE(r.code, 0);
+    EXPECT_NE(r.out.find("filter_mss"), std::string::npos) << r.out;
+    fs::remove_all(d);
+}
+
 // The real Kinect-class frame of MRPT's test data: runs, yields features and map points.
 TEST(RealRawlog, TestsRgbdRuns)
 {

@@ -136,6 +136,7 @@ StudySetup loadStudy(const std::string& config_path, const std::vector<std::stri
     // The pipeline is fixed here (range_bearing + ekf, no map products).
     cfg.markSectionUsed("pipeline");
     cfg.markSectionUsed("mapping");
+    cfg.markSectionUsed("budget");  // dekf-slam's stage budgets: no per-frame report here
     cfg.checkAllUsed();
     st.effective = cfg.effective();
     return st;

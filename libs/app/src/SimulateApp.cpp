@@ -41,7 +41,8 @@ void SimulateApp::run(const std::string& config_path, const std::string& out_raw
     sim::LandmarkSimParams p;
     p.load(cfg);
     // Sections of dekf-slam and dekf-experiment in a shared study config are theirs to check.
-    for (const char* s : {"pipeline", "frontend", "backend", "mapping", "evaluation", "experiment"})
+    for (const char* s :
+         {"pipeline", "frontend", "backend", "mapping", "evaluation", "experiment", "budget"})
         cfg.markSectionUsed(s);
     cfg.checkAllUsed();
     const auto res = sim::simulateLandmarks(p, seed);

@@ -25,6 +25,7 @@
 #include <iostream>
 #include <mutex>
 #include <sstream>
+#include <tuple>
 
 namespace dekf::app
 {
@@ -34,6 +35,79 @@ void PipelineSpec::load(const core::Config& cfg)
     backend = cfg.getString("pipeline", "backend", backend);
     mapping = cfg.getString("pipeline", "mapping", mapping);
     plugins = cfg.getList("pipeline", "plugins", {});
+}
+
+void StageBudget::load(const core::Config& cfg, const std::string& s)
+{
+    DEKF_LOAD(cfg, s, *this, frame_ms);
+    DEKF_LOAD(cfg, s, *this, ingest_ms);
+    DEKF_LOAD(cfg, s, *this, features_ms);
+    DEKF_LOAD(cfg, s, *this, visual_odometry_ms);
+    DEKF_LOAD(cfg, s, *this, association_ms);
+    DEKF_LOAD(cfg, s, *this, filter_ms);
+    DEKF_LOAD(cfg, s, *this, mapping_ms);
+    DEKF_LOAD(cfg, s, *this, mapping_worker_ms_per_keyframe);
+    for (const auto& [k, v] : {std::pair<const char*, double>{"frame_ms", frame_ms},
+                               {"ingest_ms", ingest_ms},
+                               {"features_ms", features_ms},
+                               {"visual_odometry_ms", visual_odometry_ms},
+                               {"association_ms", association_ms},
+                               {"filter_ms", filter_ms},
+                               {"mapping_ms", mapping_ms},
+                               {"mapping_worker_ms_per_keyframe", mapping_worker_ms_per_keyframe}})
+        core::checkPositive(cfg, s, k, v);
+}
+
+namespace
+{
+/// (name, budget ms, measured ms) of every budget that has a measurement.
+std::vector<std::tuple<std::string, double, double>> budgetRows(const StageBudget& b,
+                                                                const RunResult& r)
+{
+    std::vector<std::tuple<std::string, double, double>> rows;
+    if (r.steps.empty()) return rows;
+    const double per_frame = 1e3 / static_cast<double>(r.steps.size());
+    rows = {{"frame_ms", b.frame_ms, r.runtime_s * per_frame},
+            {"ingest_ms", b.ingest_ms, r.ingest_s * per_frame},
+            {"features_ms", b.features_ms, r.features_s * per_frame},
+            {"visual_odometry_ms", b.visual_odometry_ms, r.visual_odometry_s * per_frame},
+            {"association_ms", b.association_ms, r.association_s * per_frame},
+            {"filter_ms", b.filter_ms, r.filter_s * per_frame},
+            {"mapping_ms", b.mapping_ms, r.mapping_s * per_frame}};
+    const auto kf = r.mapping_counters.find("keyframes");
+    if (kf != r.mapping_counters.end() && kf->second > 0 && r.mapping_worker_s > 0)
+        rows.emplace_back("mapping_worker_ms_per_keyframe", b.mapping_worker_ms_per_keyframe,
+                          1e3 * r.mapping_worker_s / static_cast<double>(kf->second));
+    return rows;
+}
+}  // namespace
+
+core::JsonObject budgetJson(const StageBudget& b, const RunResult& r)
+{
+    core::JsonObject j;
+    for (const auto& [name, budget, measured] : budgetRows(b, r))
+    {
+        core::JsonObject e;
+        e.set("budget_ms", budget).set("measured_ms", measured).set("within", measured <= budget);
+        j.set(name, e);
+    }
+    return j;
+}
+
+std::vector<std::string> overBudget(const StageBudget& b, const RunResult& r)
+{
+    std::vector<std::string> lines;
+    for (const auto& [name, budget, measured] : budgetRows(b, r))
+    {
+        if (measured <= budget) continue;
+        const bool worker = name == "mapping_worker_ms_per_keyframe";
+        const std::string stage = name.substr(0, name.find("_ms"));
+        char line[160];
+        std::snprintf(line, sizeof(line), "%s %.1f ms per %s, budget %.1f ms", stage.c_str(),
+                      measured, worker ? "keyframe" : "frame", budget);
+        lines.emplace_back(line);
+    }
+    return lines;
 }
 
 void MotionTally::add(const core::Step& step)
@@ -438,6 +512,7 @@ struct Pipeline
     std::unique_ptr<core::Backend> backend;
     std::unique_ptr<core::Mapping> mapping;
     EvaluationParams eval_params;
+    StageBudget budget;
 #ifdef DEKF_HAVE_RENDER
     mapping::RenderParams render_params;
 #endif
@@ -462,6 +537,7 @@ Pipeline buildPipeline(const std::string& config_path, const std::vector<std::st
     p.backend->configure(cfg, "backend");
     p.mapping->configure(cfg, "mapping");
     p.eval_params.load(cfg, "evaluation");
+    p.budget.load(cfg, "budget");
 #ifdef DEKF_HAVE_RENDER
     p.render_params.load(cfg, "render");
 #else
@@ -714,13 +790,15 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
     res.landmarks = backend->landmarks();
     res.stats = backend->stats();
     // Sub-stage split of the measured stage times (names reported by the stages).
-    res.features_s = std::min(
-        res.frontend_s, sumMatching(frontend->stageSeconds(), {"feature", "depth", "descriptor"}));
+    res.frontend_stage_seconds = frontend->stageSeconds();
+    res.backend_stage_seconds = backend->stageSeconds();
+    res.features_s = std::min(res.frontend_s, sumMatching(res.frontend_stage_seconds,
+                                                          {"feature", "depth", "descriptor"}));
     res.visual_odometry_s = std::min(res.frontend_s - res.features_s,
-                                     sumMatching(frontend->stageSeconds(), {"visual_odometry"}));
+                                     sumMatching(res.frontend_stage_seconds, {"visual_odometry"}));
     res.ingest_s = res.frontend_s - res.features_s - res.visual_odometry_s;
     res.association_s =
-        std::min(res.backend_s, sumMatching(backend->stageSeconds(), {"assoc", "match"}));
+        std::min(res.backend_s, sumMatching(res.backend_stage_seconds, {"assoc", "match"}));
     res.filter_s = res.backend_s - res.association_s;
 
     // Outputs. Errors of the renders and plots come after everything else is written.
@@ -729,7 +807,9 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
     mapping->write(out_dir);
     const core::MapPoints map = mapping->staticPoints();
     res.map_points = map.xyz.size();
-    res.mapping_worker_s = sumMatching(mapping->stageSeconds(), {"map_worker_cpu"});
+    res.mapping_stage_seconds = mapping->stageSeconds();
+    res.mapping_worker_s = sumMatching(res.mapping_stage_seconds, {"map_worker_cpu"});
+    res.mapping_counters = mapping->counters();
     res.export_s += since(tx);
 
     const auto te = Clock::now();
@@ -886,6 +966,23 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
 
     core::JsonObject j = summaryJson(res, ev, gt ? gt->origin : "");
     if (have_extra) j.set("rgbd_evaluation", extra);
+    j.set("stage_budgets", budgetJson(pl.budget, res));
+    if (!res.mapping_counters.empty())
+    {
+        core::JsonObject c;
+        for (const auto& [k, n] : res.mapping_counters) c.set(k, n);
+        j.set("mapping_counters", c);
+    }
+    for (const auto& [key, st] : {std::pair<const char*, const core::StageSeconds*>{
+                                      "frontend_stage_times", &res.frontend_stage_seconds},
+                                  {"backend_stage_times", &res.backend_stage_seconds},
+                                  {"mapping_stage_times", &res.mapping_stage_seconds}})
+    {
+        if (st->empty()) continue;
+        core::JsonObject t;
+        for (const auto& [k, s] : *st) t.set(k + "_s", s);
+        j.set(key, t);
+    }
     if (have_extra)
     {
         j.set("map_contamination", fig.map_contamination);
@@ -945,6 +1042,13 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
             std::printf("  robot error mean %.3f m, ATE %.3f m, landmark error %.3f m, NEES %.2f\n",
                         ev->robot_error_mean_m, ev->ate_rmse_m, ev->landmark_error_mean_m,
                         ev->nees_mean);
+        const auto over = overBudget(pl.budget, res);
+        if (!over.empty())
+        {
+            std::string text;
+            for (const auto& l : over) text += (text.empty() ? "" : "; ") + l;
+            std::printf("  over budget ([budget], summary.json stage_budgets): %s\n", text.c_str());
+        }
         const MotionTally& m = res.motion;
         if (m.reported)
         {

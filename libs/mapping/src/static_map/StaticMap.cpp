@@ -24,6 +24,7 @@
 #include <thread>
 #include <unordered_map>
 
+#include "OctoKeySet.h"
 #include "PclExport.h"
 
 namespace dekf::mapping
@@ -433,6 +434,8 @@ struct StaticMap::Impl
     void seeThrough(const core::RgbdFrame& f, const mrpt::poses::CPose3D& T_wc, const FrameGrid& g);
     size_t dropVanished();
     void insertRays(const octomap::Pointcloud& cloud, const octomap::point3d& origin);
+    /// insertRays' cell sets (worker side), kept so that their memory is reused.
+    OctoKeySet ray_occupied, ray_free;
     core::MapPoints points() const;
 };
 
@@ -827,7 +830,13 @@ void StaticMap::Impl::integrate(const core::RgbdFrame& f, const mrpt::poses::CPo
 /// clipped at max_depth_m. Lazy evaluation: inner nodes are updated when the tree is pruned.
 void StaticMap::Impl::insertRays(const octomap::Pointcloud& cloud, const octomap::point3d& origin)
 {
-    octomap::KeySet occupied, free_cells;
+    // Sets of this keyframe's cells, their memory kept between keyframes. A cell's new log-odds
+    // does not depend on the order of the updates within a keyframe: the tree is the same as
+    // with octomap::KeySet's order.
+    OctoKeySet& occupied = ray_occupied;
+    OctoKeySet& free_cells = ray_free;
+    occupied.clear();
+    free_cells.clear();
     std::unordered_map<uint64_t, octomap::point3d> ray_ends;
     const double max_range = p.max_depth_m;
     const double coarse = p.octomap_resolution_m * p.octomap_ray_stride;
@@ -852,9 +861,9 @@ void StaticMap::Impl::insertRays(const octomap::Pointcloud& cloud, const octomap
     for (const auto& kv : ray_ends)
         if (octree->computeRayKeys(origin, kv.second, ray))
             for (const auto& k : ray) free_cells.insert(k);
-    for (const auto& k : free_cells)
-        if (!occupied.count(k)) octree->updateNode(k, false, true);
-    for (const auto& k : occupied) octree->updateNode(k, true, true);
+    for (const auto& k : free_cells.keys())
+        if (!occupied.contains(k)) octree->updateNode(k, false, true);
+    for (const auto& k : occupied.keys()) octree->updateNode(k, true, true);
 }
 
 SeedBall::SeedBall(const std::vector<Eigen::Vector3f>& seed_points, double radius_m)
@@ -1642,6 +1651,20 @@ StaticMap::Stats StaticMap::stats() const
     s.voxels = impl_->voxels.size();
     s.structure_planes = impl_->planes.size();
     return s;
+}
+
+std::map<std::string, size_t> StaticMap::counters() const
+{
+    const Stats s = stats();
+    return {{"keyframes", s.keyframes},
+            {"voxels", s.voxels},
+            {"points_integrated", s.points_integrated},
+            {"points_excluded", s.points_excluded},
+            {"voxels_removed", s.voxels_removed},
+            {"voxels_dropped", s.voxels_dropped},
+            {"voxels_changed", s.voxels_changed},
+            {"voxels_vanished", s.voxels_vanished},
+            {"structure_planes", s.structure_planes}};
 }
 
 namespace

@@ -62,6 +62,30 @@ struct MotionTally
     }
 };
 
+/// Per-frame time budgets of the stages ([budget], milliseconds; issue 16). The defaults split
+/// 30 fps on two cores: the main thread's stages share one frame period (33.3 ms), the static
+/// map's worker has the other core (at most one keyframe per frame). summary.json
+/// `stage_budgets` reports each measured time against its budget; nothing fails on it.
+struct StageBudget
+{
+    double frame_ms = 33.3;
+    double ingest_ms = 1.0;
+    double features_ms = 12.0;
+    double visual_odometry_ms = 3.0;
+    double association_ms = 5.0;
+    double filter_ms = 10.0;
+    double mapping_ms = 2.0;
+    double mapping_worker_ms_per_keyframe = 15.0;
+    void load(const core::Config& cfg, const std::string& section = "budget");
+};
+
+struct RunResult;
+/// One entry per budget: {"budget_ms", "measured_ms", "within"}; measured per frame (the worker:
+/// per keyframe, absent without a "keyframes" mapping counter or with none).
+core::JsonObject budgetJson(const StageBudget& b, const RunResult& r);
+/// One line per stage over its budget ("features 15.3 ms per frame, budget 12"); empty: none.
+std::vector<std::string> overBudget(const StageBudget& b, const RunResult& r);
+
 struct RunResult
 {
     MotionTally motion;
@@ -94,6 +118,11 @@ struct RunResult
     std::string interrupted;
     /// The frontend's counts of input dropped without failing (Frontend::counters()).
     std::map<std::string, size_t> frontend_counters;
+    /// The mapping stage's counts (Mapping::counters(), e.g. keyframes) and sub-stage times.
+    std::map<std::string, size_t> mapping_counters;
+    /// Each stage's own sub-stage times (stageSeconds(); summary.json frontend_stage_times,
+    /// backend_stage_times, mapping_stage_times).
+    core::StageSeconds frontend_stage_seconds, backend_stage_seconds, mapping_stage_seconds;
 };
 
 /// Removes the temporaries a killed run leaves in `dir` (*.tmp, *.tmp.png, *.gp.run).

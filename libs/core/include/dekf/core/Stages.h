@@ -204,6 +204,9 @@ class Mapping : public mrpt::system::COutputLogger
     virtual MapPoints staticPoints() const { return {}; }
     /// Time spent so far per sub-stage (e.g. "integration", "export").
     virtual StageSeconds stageSeconds() const { return {}; }
+    /// Named counts of the mapping's work (summary.json `mapping_counters`), e.g.
+    /// {"keyframes": 120}; "keyframes" is what the worker's time per keyframe divides by.
+    virtual std::map<std::string, size_t> counters() const { return {}; }
 };
 
 Registry<Frontend>& frontendRegistry();

@@ -161,6 +161,9 @@ class StaticMap : public core::Mapping
         double change_seconds = 0;     ///< see-through tests and appeared-object growing
     };
     Stats stats() const;
+    /// stats() as named counts: keyframes, voxels, points_integrated, points_excluded,
+    /// voxels_removed, voxels_dropped, voxels_changed, voxels_vanished, structure_planes.
+    std::map<std::string, size_t> counters() const override;
     /// The current map (voxels with at least min_points_per_voxel points), sorted by voxel.
     core::MapPoints currentPoints() const;
 

@@ -1,0 +1,165 @@
+#include "OctoMapLayer.h"
+
+#include <octomap/ColorOcTree.h>
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <map>
+#include <sstream>
+#include <stdexcept>
+#include <unordered_map>
+
+namespace dekf::mapping::detail
+{
+namespace
+{
+/// The tree's nodes in OctoMap's binary encoding (what OcTree::writeBinaryData writes). Called
+/// through writeBinaryNode because liboctomap's writeBinaryData, built with debug output on in
+/// Debian 12, prints "Writing N nodes to output stream..." to stderr on every call.
+void writeOctomapNodes(const octomap::OcTree& tree, std::ostream& s)
+{
+    if (tree.getRoot() != nullptr) tree.writeBinaryNode(s, tree.getRoot());
+}
+
+/// OctoMap's first line of a binary file (a protected constant of the library's).
+struct OctomapHeader : octomap::AbstractOccupancyOcTree
+{
+    static const std::string& text() { return binaryFileHeader; }
+};
+}  // namespace
+
+/// OctoMap's binary header (format of AbstractOccupancyOcTree::writeBinaryConst: the file header
+/// line, a comment, id, size, res, data) and the nodes.
+void writeOctomapBinary(const octomap::OcTree& tree, std::ostream& s)
+{
+    s << OctomapHeader::text()
+      << "\n# (feel free to add / change comments, but leave the first line as it is!)\n#\n";
+    s << "id " << tree.getTreeType() << "\n";
+    s << "size " << tree.size() << "\n";
+    s << "res " << tree.getResolution() << "\n";
+    s << "data\n";
+    writeOctomapNodes(tree, s);
+}
+
+OctoMapLayer::OctoMapLayer(const StaticMapParams& params)
+    : p(params), octree(std::make_unique<octomap::OcTree>(params.octomap_resolution_m))
+{
+}
+
+void OctoMapLayer::insertRays(const octomap::Pointcloud& cloud, const octomap::point3d& origin)
+{
+    octomap::KeySet occupied, free_cells;
+    std::unordered_map<uint64_t, octomap::point3d> ray_ends;
+    const double max_range = p.max_depth_m;
+    const double coarse = p.octomap_resolution_m * p.octomap_ray_stride;
+    for (size_t i = 0; i < cloud.size(); ++i)
+    {
+        octomap::point3d e = cloud[i];
+        const octomap::point3d dir = e - origin;
+        const double len = dir.norm();
+        if (len > max_range)
+            e = origin + dir * static_cast<float>(max_range / len);
+        else
+        {
+            octomap::OcTreeKey k;
+            if (octree->coordToKeyChecked(e, k)) occupied.insert(k);
+        }
+        const uint64_t ck = packKey(static_cast<int64_t>(std::floor(e.x() / coarse)),
+                                    static_cast<int64_t>(std::floor(e.y() / coarse)),
+                                    static_cast<int64_t>(std::floor(e.z() / coarse)));
+        ray_ends.emplace(ck, e);  // first endpoint of a coarse cell, in image order
+    }
+    octomap::KeyRay ray;
+    for (const auto& kv : ray_ends)
+        if (octree->computeRayKeys(origin, kv.second, ray))
+            for (const auto& k : ray) free_cells.insert(k);
+    for (const auto& k : free_cells)
+        if (!occupied.count(k)) octree->updateNode(k, false, true);
+    for (const auto& k : occupied) octree->updateNode(k, true, true);
+}
+
+void OctoMapLayer::prune()
+{
+    octree->updateInnerOccupancy();
+    octree->prune();
+}
+
+void OctoMapLayer::releaseCells(const std::vector<Eigen::Vector3f>& removed, const VoxelMap& voxels,
+                                const SeedBall& ball)
+{
+    // The removed voxels' cells become free unless a remaining voxel of the grown region's
+    // extent (a candidate that was not taken) has its centroid inside.
+    std::map<octomap::OcTreeKey, bool,
+             bool (*)(const octomap::OcTreeKey&, const octomap::OcTreeKey&)>
+        cells([](const octomap::OcTreeKey& a, const octomap::OcTreeKey& b)
+              { return std::lexicographical_compare(&a.k[0], &a.k[3], &b.k[0], &b.k[3]); });
+    for (const auto& c : removed)
+    {
+        octomap::OcTreeKey ok;
+        if (octree->coordToKeyChecked(octomap::point3d(c.x(), c.y(), c.z()), ok)) cells[ok] = true;
+    }
+    const double res = octree->getResolution();
+    const double inv = 1.0 / p.voxel_size_m;
+    for (auto& kv : cells)
+    {
+        // the voxels that may hold a centroid in this cell (one voxel of margin for rounding)
+        const octomap::point3d ctr = octree->keyToCoord(kv.first);
+        int64_t lo[3], hi[3];
+        for (int a = 0; a < 3; ++a)
+        {
+            lo[a] = static_cast<int64_t>(std::floor((ctr(a) - 0.5 * res) * inv)) - 1;
+            hi[a] = static_cast<int64_t>(std::floor((ctr(a) + 0.5 * res) * inv)) + 1;
+        }
+        for (int64_t z = lo[2]; z <= hi[2] && kv.second; ++z)
+            for (int64_t y = lo[1]; y <= hi[1] && kv.second; ++y)
+                for (int64_t x = lo[0]; x <= hi[0] && kv.second; ++x)
+                {
+                    const Voxel* v = voxels.find(packKey(x, y, z));
+                    if (v == nullptr) continue;
+                    const Eigen::Vector3f c = v->centroid();
+                    if (!ball.contains(c)) continue;
+                    octomap::OcTreeKey ok;
+                    if (octree->coordToKeyChecked(octomap::point3d(c.x(), c.y(), c.z()), ok) &&
+                        ok == kv.first)
+                        kv.second = false;
+                }
+    }
+    // Free, but not confidently free: the removal is no observation of empty space, so it gives
+    // no appeared evidence (the surface still there) and no vanished drop; rays through the cell
+    // make it confidently free when it is empty.
+    const float removed_logodds =
+        octomap::logodds(std::min(0.45, p.appear_free_max_probability + 0.07));
+    for (const auto& kv : cells)
+        if (kv.second) octree->setNodeValue(kv.first, removed_logodds, true);
+}
+
+void OctoMapLayer::writeBt(const std::string& path) const
+{
+    std::ofstream f(path, std::ios::binary);
+    writeOctomapBinary(*octree, f);
+    f.close();
+    if (!f) throw std::runtime_error("cannot write '" + path + "' (OctoMap)");
+}
+
+void OctoMapLayer::writeOt(const std::string& path, const core::MapPoints& points) const
+{
+    // The colour tree: the maximum-likelihood occupancy of the OcTree (occupied and free),
+    // coloured by the voxel map's points.
+    octomap::ColorOcTree ct(p.octomap_resolution_m);
+    std::stringstream ss;
+    writeOctomapNodes(*octree, ss);
+    ct.readBinaryData(ss);
+    for (size_t i = 0; i < points.xyz.size(); ++i)
+    {
+        const auto& q = points.xyz[i];
+        const auto& c = points.bgr[i];
+        octomap::OcTreeKey k;
+        if (!ct.coordToKeyChecked(octomap::point3d(q.x(), q.y(), q.z()), k)) continue;
+        auto* node = ct.search(k);
+        if (node && ct.isNodeOccupied(node)) ct.integrateNodeColor(k, c[2], c[1], c[0]);
+    }
+    ct.updateInnerOccupancy();
+    if (!ct.write(path)) throw std::runtime_error("cannot write '" + path + "' (OctoMap)");
+}
+}  // namespace dekf::mapping::detail

@@ -1,0 +1,56 @@
+#pragma once
+/// \file OctoMapLayer.h
+/// The OctoMap of the static map: ray-cast insertion of a keyframe (free space carved),
+/// pruning, the release of the cells of removed objects, and the `.bt` / `.ot` writers.
+/// Internal to dekf_static_map; the only unit besides ChangeDetection.cpp and Exporters.cpp
+/// that needs OctoMap headers.
+
+#include <dekf/core/Stages.h>
+#include <dekf/mapping/StaticMap.h>
+#include <octomap/OcTree.h>
+
+#include <Eigen/Core>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "Segmentation.h"
+#include "VoxelMap.h"
+
+namespace dekf::mapping::detail
+{
+/// Keys used: octomap_resolution_m, octomap_ray_stride, max_depth_m, voxel_size_m,
+/// appear_free_max_probability.
+struct OctoMapLayer
+{
+    /// An empty tree of octomap_resolution_m.
+    explicit OctoMapLayer(const StaticMapParams& p = {});
+
+    /// Ray-cast insertion: every endpoint within max_depth_m is occupied; free space along the
+    /// rays to one endpoint per cell of octomap_ray_stride x the resolution (all cells for
+    /// stride 1), clipped at max_depth_m. Lazy evaluation: inner nodes are updated when the
+    /// tree is pruned.
+    void insertRays(const octomap::Pointcloud& cloud, const octomap::point3d& origin);
+    /// Updates the inner occupancies and prunes the tree.
+    void prune();
+    /// After voxels were removed from `voxels` (their centroids `removed`): their cells become
+    /// free, but not confidently free, unless a remaining voxel in `ball` has its centroid in
+    /// the cell. The removal is no observation of empty space, so it gives no appeared evidence
+    /// and no vanished drop; rays through the cell make it confidently free when it is empty.
+    void releaseCells(const std::vector<Eigen::Vector3f>& removed, const VoxelMap& voxels,
+                      const SeedBall& ball);
+
+    /// A `.bt` file (OctoMap's binary format); throws std::runtime_error naming `path`.
+    void writeBt(const std::string& path) const;
+    /// A `.ot` file: a ColorOcTree with the maximum-likelihood occupancy of the tree (occupied
+    /// and free), its occupied cells coloured by `points`; throws std::runtime_error.
+    void writeOt(const std::string& path, const core::MapPoints& points) const;
+
+    StaticMapParams p;
+    std::unique_ptr<octomap::OcTree> octree;
+};
+
+/// The tree in OctoMap's binary encoding with the header of a `.bt` file (format of
+/// AbstractOccupancyOcTree::writeBinaryConst), without liboctomap's message on stderr.
+void writeOctomapBinary(const octomap::OcTree& tree, std::ostream& s);
+}  // namespace dekf::mapping::detail

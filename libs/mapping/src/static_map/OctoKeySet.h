@@ -11,7 +11,7 @@
 #include <cstdint>
 #include <vector>
 
-namespace dekf::mapping
+namespace dekf::mapping::detail
 {
 class OctoKeySet
 {
@@ -91,4 +91,4 @@ class OctoKeySet
     std::vector<octomap::OcTreeKey> keys_;
     int shift_ = 64 - 12;  ///< 64 - log2(slots_.size())
 };
-}  // namespace dekf::mapping
+}  // namespace dekf::mapping::detail

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Speed ratios measured side by side in one run (issue 16), from Google Benchmark's JSON:
 #   our SURF against ORB and SIFT (detect + describe, 640x480, about 800 keypoints, 1 thread);
-#   the `dynamic` policy against `naive` at 50 to 2000 landmarks (the same 60 steps each).
+#   the `dynamic` policy against `gated` (the fair baseline) and `naive` at 50 to 2000 landmarks
+#   (the same 60 steps each).
 #   bash bench/ratios.sh [OUT_DIR]      needs a build (scripts/build.sh); about 3 minutes
 # Each benchmark is repeated (3 or 5 times, medians); ratios use CPU time of the calling thread,
 # which a loaded machine inflates less than wall-clock time. The load average is printed with them.
@@ -41,10 +42,11 @@ for name in ("surf", "surf_upright", "orb", "sift"):
     wall, cpu = pick(name)
     print(f"| {name} | {wall:.2f} | {cpu:.2f} | {cpu / orb:.2f} |")
 e = medians(out + "/ekf.json")
-print("\n| landmarks | dynamic CPU ms/step | naive CPU ms/step | dynamic / naive |\n|---:|---:|---:|---:|")
+print("\n| landmarks | dynamic CPU ms/step | gated CPU ms/step | naive CPU ms/step | dynamic / gated | dynamic / naive |\n|---:|---:|---:|---:|---:|---:|")
 sizes = sorted({int(m.group(1)) for k in e for m in [re.match(r"BM_StepMainFilter/\w+/(\d+)", k)] if m})
 for n in sizes:
     d = next(v for k, v in e.items() if k.startswith(f"BM_StepMainFilter/dynamic/{n}/"))
+    g = next(v for k, v in e.items() if k.startswith(f"BM_StepMainFilter/gated/{n}/"))
     v = next(v for k, v in e.items() if k.startswith(f"BM_StepMainFilter/naive/{n}/"))
-    print(f"| {n} | {d[1]:.3f} | {v[1]:.3f} | {d[1] / v[1]:.2f} |")
+    print(f"| {n} | {d[1]:.3f} | {g[1]:.3f} | {v[1]:.3f} | {d[1] / g[1]:.2f} | {d[1] / v[1]:.2f} |")
 PY

@@ -1,5 +1,6 @@
 // Issue 2: time per step of the main filter against the number of landmarks, for the
-// `dynamic` and `naive` policies on the same data (a robot circling in a ring of landmarks,
+// `dynamic`, `gated` (EKF SLAM as practitioners run it: the chi-square gate, no state analysis;
+// the fair baseline) and `naive` policies on the same data (a robot circling in a ring of landmarks,
 // about 10 in view per step). The map is built in a first lap (not timed); the second lap is
 // timed. Run: build/bin/bench_ekf [--benchmark_filter=...]
 #include <benchmark/benchmark.h>
@@ -201,5 +202,6 @@ void mapSizes(benchmark::internal::Benchmark* b)
 }
 
 BENCHMARK_CAPTURE(BM_StepMainFilter, dynamic, "dynamic")->Apply(mapSizes);
+BENCHMARK_CAPTURE(BM_StepMainFilter, gated, "gated")->Apply(mapSizes);
 BENCHMARK_CAPTURE(BM_StepMainFilter, naive, "naive")->Apply(mapSizes);
 BENCHMARK_MAIN();

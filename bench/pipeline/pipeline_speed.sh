@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Speed and memory of the whole RGB-D pipeline (issue 5), from dekf-slam's own timing report
-# (summary.json: fps, stage_times, peak_rss_mb).
+# Speed and memory of the whole RGB-D pipeline (issues 5, 16), from dekf-slam's own timing
+# report (summary.json: fps, stage_times, stage_budgets against [budget], peak_rss_mb).
 #   bash bench/pipeline/pipeline_speed.sh [OUT_DIR]            VGA room, 648 frames (rgbd_room.ini)
 #   DEKF_LONG_FRAMES=10000 bash bench/pipeline/pipeline_speed.sh  adds a long run for the memory bound
 # Every run also samples dekf-slam's VmRSS (/proc/PID/status) every DEKF_RSS_INTERVAL_S seconds
@@ -40,6 +40,18 @@ n = max(s["frames"], 1)
 for k in ("ingest_s", "features_s", "visual_odometry_s", "association_s", "filter_s", "mapping_s", "mapping_worker_s", "export_s"):
     if k in st:
         print(f"  {k[:-2]:<12} {st[k]:8.2f} s  {1e3 * st[k] / n:7.2f} ms/frame")
+sb = s.get("stage_budgets", {})
+if sb:
+    print("  against [budget] (ms; per frame, the worker per keyframe):")
+    for k, e in sb.items():
+        print(f"    {k[:-3] if k.endswith('_ms') else k:<32} {e['measured_ms']:8.2f} / {e['budget_ms']:6.1f}"
+              f"  {'within' if e['within'] else 'OVER'}")
+mc = s.get("mapping_counters", {})
+if "keyframes" in mc:
+    print(f"  mapping: {mc['keyframes']} keyframes of {s['frames']} frames; worker sub-stages (wall ms per keyframe): " +
+          ", ".join(f"{k[:-2]} {1e3 * v / max(mc['keyframes'], 1):.1f}"
+                    for k, v in s.get("mapping_stage_times", {}).items()
+                    if k.startswith("map_") and k not in ("map_worker_cpu_s", "map_queue_wait_s")))
 lm = {k: s[k] for k in ("landmarks_static", "landmarks_dynamic", "landmarks_created",
                          "landmarks_pruned", "landmarks_evicted", "events") if k in s}
 cs = s.get("covariance_sizes", {})

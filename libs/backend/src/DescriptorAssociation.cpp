@@ -104,8 +104,18 @@ std::vector<LandmarkId> DescriptorAssociation::associate(
         Eigen::MatrixXf G = -2.0f * (Q * D.transpose());
         G.colwise() += qn;
         G.rowwise() += dn;
-        // Scanned per observation below: one contiguous column per observation (exact copy).
-        const Eigen::MatrixXf Gt = G.transpose();
+        // Per landmark and observation the minimum over the landmark's views (its rows are
+        // contiguous, in map order): what both stages below scan, one contiguous column per
+        // observation. Minima of the same floats: the same values as scanning every view.
+        const auto L = static_cast<Eigen::Index>(owner_id.size());
+        Eigen::MatrixXf Mt =
+            Eigen::MatrixXf::Constant(G.rows(), L, std::numeric_limits<float>::infinity());
+        for (Eigen::Index j = 0; j < G.cols(); ++j)
+        {
+            auto m = Mt.col(row_lm[static_cast<size_t>(j)]);
+            m = m.cwiseMin(G.col(j));
+        }
+        const Eigen::MatrixXf M = Mt.transpose();  // L x observations
         // Where the landmarks are: the guided stage's located ones (main and individual filters)
         // and, for the alternatives, the fixed places of parked and lost ones too.
         std::vector<Eigen::VectorXd> lp(owner_id.size());
@@ -133,20 +143,13 @@ std::vector<LandmarkId> DescriptorAssociation::associate(
             {
                 const Eigen::VectorXd pw = main.observeInverse(
                     map.model(), step.observations[qi[k]].z, step.T_robot_sensor, nullptr, nullptr);
-                std::vector<double> dmin(owner_id.size(), std::numeric_limits<double>::infinity());
-                for (Eigen::Index j = 0; j < Gt.rows(); ++j)
-                {
-                    const int lm = row_lm[static_cast<size_t>(j)];
-                    if (!located[static_cast<size_t>(lm)]) continue;
-                    dmin[static_cast<size_t>(lm)] =
-                        std::min(dmin[static_cast<size_t>(lm)],
-                                 static_cast<double>(Gt(j, static_cast<Eigen::Index>(k))));
-                }
+                const auto mk = M.col(static_cast<Eigen::Index>(k));
                 for (size_t o = 0; o < owner_id.size(); ++o)
                 {
-                    if (!located[o] || !std::isfinite(dmin[o])) continue;
+                    const double dmin = mk(static_cast<Eigen::Index>(o));
+                    if (!located[o] || !std::isfinite(dmin)) continue;
                     if ((lp[o] - pw).squaredNorm() > r2) continue;
-                    const double d = std::sqrt(std::max(0.0, dmin[o]));
+                    const double d = std::sqrt(std::max(0.0, dmin));
                     if (d <= dmax) near.push_back({d, k, static_cast<int>(o)});
                 }
             }
@@ -171,8 +174,6 @@ std::vector<LandmarkId> DescriptorAssociation::associate(
             // tie the one met first (map order) stays ahead.
             std::array<std::pair<double, int>, 2> top;
             top.fill({std::numeric_limits<double>::infinity(), -1});
-            int cur = -1;
-            double cur_min = std::numeric_limits<double>::infinity();
 
             // Alternatives: the nearest by appearance among the landmarks away from the
             // observed point (farther than ingoing_agreement_m; a landmark there, such as one
@@ -184,27 +185,15 @@ std::vector<LandmarkId> DescriptorAssociation::associate(
             if (alternatives)
                 pw = main.observeInverse(map.model(), step.observations[qi[k]].z,
                                          step.T_robot_sensor, nullptr, nullptr);
-            auto flush = [&]
+            const auto mk = M.col(static_cast<Eigen::Index>(k));
+            for (int lm = 0; lm < static_cast<int>(L); ++lm)
             {
-                if (cur < 0) return;
-                insertNearest(top, cur_min, cur);
-                if (alternatives && !(placed[static_cast<size_t>(cur)] &&
-                                      (lp[static_cast<size_t>(cur)] - pw).squaredNorm() <= r2_alt))
-                    insertNearest(alt, cur_min, cur);
-            };
-            for (Eigen::Index j = 0; j < Gt.rows(); ++j)
-            {
-                const int lm = row_lm[static_cast<size_t>(j)];
-                if (lm != cur)
-                {
-                    flush();
-                    cur = lm;
-                    cur_min = std::numeric_limits<double>::infinity();
-                }
-                cur_min =
-                    std::min(cur_min, static_cast<double>(Gt(j, static_cast<Eigen::Index>(k))));
+                const double d2 = mk(lm);
+                insertNearest(top, d2, lm);
+                if (alternatives && !(placed[static_cast<size_t>(lm)] &&
+                                      (lp[static_cast<size_t>(lm)] - pw).squaredNorm() <= r2_alt))
+                    insertNearest(alt, d2, lm);
             }
-            flush();
             if (alternatives)
                 for (const auto& [d2, lm] : alt)
                 {

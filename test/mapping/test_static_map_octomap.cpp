@@ -9,6 +9,8 @@
 
 #include <filesystem>
 #include <memory>
+#include <random>
+#include <sstream>
 
 #include "OctoKeySet.h"
 #include "OctoMapLayer.h"
@@ -205,4 +207,68 @@ TEST(StaticMapOctoKeySet, BehavesAsASetInInsertionOrderThroughGrowthAndClear)
     EXPECT_TRUE(s.insert(order[5]));
     EXPECT_TRUE(s.contains(order[5]));
     EXPECT_FALSE(s.contains(order[6]));
+}
+
+// The batched update of insertRays against liboctomap's updateNode key by key, on a tree with
+// clamped cells, pruned blocks (clamped: the update aborts; not clamped: the block is expanded),
+// existing leaves and empty space: the two trees are the same, byte for byte in OctoMap's binary
+// encoding (which holds every node's log-odds and the tree's shape).
+TEST(StaticMapOctoMap, BatchedUpdateGivesTheTreeOfUpdateNode)
+{
+    std::mt19937 rng(11);
+    for (int round = 0; round < 4; ++round)
+    {
+        octomap::OcTree a(0.04), b(0.04);
+        // The same history for both: a free block clamped at the minimum, an occupied block
+        // updated once (not clamped), scattered cells, then prune (the blocks collapse).
+        auto both = [&](const octomap::OcTreeKey& k, bool occ)
+        {
+            a.updateNode(k, occ, true);
+            b.updateNode(k, occ, true);
+        };
+        const int base = 32768 + 64 * round;
+        for (int r = 0; r < 20; ++r)
+            for (int x = 0; x < 8; ++x)
+                for (int y = 0; y < 8; ++y)
+                    for (int z = 0; z < 8; ++z)
+                        both(octomap::OcTreeKey(base + x, base + y, base + z), false);
+        for (int x = 8; x < 16; ++x)
+            for (int y = 0; y < 8; ++y)
+                for (int z = 0; z < 8; ++z)
+                    both(octomap::OcTreeKey(base + x, base + y, base + z), true);
+        std::uniform_int_distribution<int> d(-40, 40);
+        for (int i = 0; i < 3000; ++i)
+            both(octomap::OcTreeKey(base + d(rng), base + d(rng), base + d(rng)), i % 3 == 0);
+        for (auto* t : {&a, &b})
+        {
+            t->updateInnerOccupancy();
+            t->prune();
+        }
+        // A batch of distinct keys: inside both blocks, on existing and on new cells.
+        OctoKeySet batch;
+        for (int i = 0; i < 4000; ++i)
+            batch.insert(
+                octomap::OcTreeKey(base + d(rng) / 2, base + d(rng) / 2, base + d(rng) / 2));
+        for (int x = 0; x < 16; x += 3)
+            batch.insert(octomap::OcTreeKey(base + x, base + 1, base + 2));
+        const bool occupied = round % 2 == 1;
+        const float update = occupied ? a.getProbHitLog() : a.getProbMissLog();
+        for (const auto& k : batch.keys()) a.updateNode(k, update, true);
+        updateCells(b, batch.keys(), update);
+        std::ostringstream sa, sb;
+        writeOctomapBinary(a, sa);
+        writeOctomapBinary(b, sb);
+        EXPECT_EQ(a.size(), b.size()) << "round " << round;
+        EXPECT_TRUE(sa.str() == sb.str()) << "round " << round;
+        EXPECT_GT(a.size(), 1000u);
+    }
+    // With no root yet (the first keyframe) the batch creates the tree as updateNode does.
+    octomap::OcTree a(0.04), b(0.04);
+    const std::vector<octomap::OcTreeKey> keys{{10, 20, 30}, {10, 20, 31}, {65535, 0, 7}};
+    for (const auto& k : keys) a.updateNode(k, a.getProbMissLog(), true);
+    updateCells(b, keys, b.getProbMissLog());
+    std::ostringstream sa, sb;
+    writeOctomapBinary(a, sa);
+    writeOctomapBinary(b, sb);
+    EXPECT_TRUE(sa.str() == sb.str());
 }

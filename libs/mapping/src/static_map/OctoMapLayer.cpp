@@ -22,6 +22,83 @@ void writeOctomapNodes(const octomap::OcTree& tree, std::ostream& s)
     if (tree.getRoot() != nullptr) tree.writeBinaryNode(s, tree.getRoot());
 }
 
+/// The key's child indices from the root down (OcTreeBaseImpl::computeChildIdx: bit d of k[0],
+/// k[1], k[2] as bits 0, 1, 2), 3 bits per level, the root's first: sorted codes list the cells
+/// subtree by subtree, children in index order.
+uint64_t mortonCode(const octomap::OcTreeKey& k)
+{
+    uint64_t code = 0;
+    for (int d = 15; d >= 0; --d)
+        code = (code << 3) | (uint64_t{(k.k[0] >> d) & 1u}) | (uint64_t{(k.k[1] >> d) & 1u} << 1) |
+               (uint64_t{(k.k[2] >> d) & 1u} << 2);
+    return code;
+}
+
+/// OccupancyOcTreeBase::updateNode(key, update, lazy_eval = true) for many distinct keys in one
+/// descent: the keys sorted by mortonCode share the path down to their common subtree. Each
+/// cell gets what updateNode gives it: the early abort of a cell (or of a pruned node above it)
+/// already clamped in the update's direction, the expansion of a pruned node, the creation of
+/// missing children, the clamped log-odds update of the leaf. The updates of distinct cells do
+/// not depend on their order, so the tree is the one of updateNode called key by key.
+struct BatchUpdate
+{
+    octomap::OcTree& t;
+    float update;
+    float lo, hi;
+    unsigned depth_max;
+    bool aborts(float v) const { return (update >= 0 && v >= hi) || (update <= 0 && v <= lo); }
+    void run(octomap::OcTreeNode* node, bool just_created, const uint64_t* b, const uint64_t* e,
+             unsigned depth) const
+    {
+        if (depth == depth_max)
+        {
+            if (!aborts(node->getLogOdds())) t.updateNodeLogOdds(node, update);
+            return;
+        }
+        if (!t.nodeHasChildren(node) && !just_created)
+        {
+            // A pruned node: OcTree::search gives it for every key below, so all of them abort
+            // together or the first one expands it.
+            if (aborts(node->getLogOdds())) return;
+            t.expandNode(node);
+        }
+        const unsigned shift = 3 * (depth_max - 1 - depth);
+        while (b != e)
+        {
+            const auto pos = static_cast<unsigned>((*b >> shift) & 7u);
+            const uint64_t* g = b;
+            while (g != e && ((*g >> shift) & 7u) == pos) ++g;
+            bool created = false;
+            if (!t.nodeChildExists(node, pos))
+            {
+                t.createNodeChild(node, pos);
+                created = true;
+            }
+            run(t.getNodeChild(node, pos), created, b, g, depth + 1);
+            b = g;
+        }
+    }
+};
+
+/// Applies `update` (log-odds) to the cells of `codes` (their mortonCode; sorted here). With no
+/// root yet (the first keyframe) the cells go through updateNode one by one, from `keys` (minus
+/// those in `skip`), which creates the root as liboctomap does.
+void updateCellsImpl(octomap::OcTree& t, std::vector<uint64_t>& codes,
+                     const std::vector<octomap::OcTreeKey>& keys, const OctoKeySet* skip,
+                     float update)
+{
+    if (t.getRoot() == nullptr)
+    {
+        for (const auto& k : keys)
+            if (skip == nullptr || !skip->contains(k)) t.updateNode(k, update, true);
+        return;
+    }
+    std::sort(codes.begin(), codes.end());
+    const BatchUpdate u{t, update, t.getClampingThresMinLog(), t.getClampingThresMaxLog(),
+                        t.getTreeDepth()};
+    u.run(t.getRoot(), false, codes.data(), codes.data() + codes.size(), 0);
+}
+
 /// OctoMap's first line of a binary file (a protected constant of the library's).
 struct OctomapHeader : octomap::AbstractOccupancyOcTree
 {
@@ -40,6 +117,14 @@ void writeOctomapBinary(const octomap::OcTree& tree, std::ostream& s)
     s << "res " << tree.getResolution() << "\n";
     s << "data\n";
     writeOctomapNodes(tree, s);
+}
+
+void updateCells(octomap::OcTree& tree, const std::vector<octomap::OcTreeKey>& keys, float update)
+{
+    std::vector<uint64_t> codes;
+    codes.reserve(keys.size());
+    for (const auto& k : keys) codes.push_back(mortonCode(k));
+    updateCellsImpl(tree, codes, keys, nullptr, update);
 }
 
 OctoMapLayer::OctoMapLayer(const StaticMapParams& params)
@@ -80,9 +165,13 @@ void OctoMapLayer::insertRays(const octomap::Pointcloud& cloud, const octomap::p
     for (const auto& kv : ray_ends)
         if (octree->computeRayKeys(origin, kv.second, ray))
             for (const auto& k : ray) free_cells.insert(k);
+    batch_codes.clear();
     for (const auto& k : free_cells.keys())
-        if (!occupied.contains(k)) octree->updateNode(k, false, true);
-    for (const auto& k : occupied.keys()) octree->updateNode(k, true, true);
+        if (!occupied.contains(k)) batch_codes.push_back(mortonCode(k));
+    updateCellsImpl(*octree, batch_codes, free_cells.keys(), &occupied, octree->getProbMissLog());
+    batch_codes.clear();
+    for (const auto& k : occupied.keys()) batch_codes.push_back(mortonCode(k));
+    updateCellsImpl(*octree, batch_codes, occupied.keys(), nullptr, octree->getProbHitLog());
 }
 
 void OctoMapLayer::prune()

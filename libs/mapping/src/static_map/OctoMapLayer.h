@@ -51,7 +51,14 @@ struct OctoMapLayer
     std::unique_ptr<octomap::OcTree> octree;
     /// insertRays' cell sets, kept so that their memory is reused from keyframe to keyframe.
     OctoKeySet ray_occupied, ray_free;
+    std::vector<uint64_t> batch_codes;  ///< the cells of one update, as sorted tree paths
 };
+
+/// OcTree::updateNode(k, update, true) for each of the distinct `keys`, in one descent of the
+/// tree along their sorted paths: the same tree as the calls key by key, in any order
+/// (StaticMapOctoMap.BatchedUpdateGivesTheTreeOfUpdateNode). insertRays' free and occupied cells
+/// go through it.
+void updateCells(octomap::OcTree& tree, const std::vector<octomap::OcTreeKey>& keys, float update);
 
 /// The tree in OctoMap's binary encoding with the header of a `.bt` file (format of
 /// AbstractOccupancyOcTree::writeBinaryConst), without liboctomap's message on stderr.

@@ -1,7 +1,7 @@
 // Static map unit "OctoMap layer" (src/static_map/OctoMapLayer.h): ray-cast insertion of one
 // ray (endpoint occupied, cells before it free, clipping at max_depth_m), the release of the
-// cells of removed voxels, the .bt and .ot writers read back by liboctomap; the key set of the
-// ray insertion (OctoKeySet.h).
+// cells of removed voxels, the .bt and .ot writers read back by liboctomap; the batched cell
+// update of the ray insertion against liboctomap's updateNode.
 #include <gtest/gtest.h>
 #include <octomap/ColorOcTree.h>
 #include <octomap/OcTree.h>
@@ -12,7 +12,6 @@
 #include <random>
 #include <sstream>
 
-#include "OctoKeySet.h"
 #include "OctoMapLayer.h"
 
 using namespace dekf;
@@ -171,44 +170,6 @@ TEST(StaticMapOctoMap, BtAndOtFilesReadBackByLiboctomap)
     EXPECT_THROW(layer.writeBt("/nonexistent_dir_dekf/map.bt"), std::runtime_error);
 }
 
-// The key set of insertRays (OctoKeySet.h): a set with octomap::KeySet's answers, in insertion
-// order, through growth and clear.
-TEST(StaticMapOctoKeySet, BehavesAsASetInInsertionOrderThroughGrowthAndClear)
-{
-    OctoKeySet s;
-    const size_t initial = s.capacity();
-    std::vector<octomap::OcTreeKey> order;
-    octomap::KeySet reference;
-    // Keys at the extremes of the 16-bit range and a dense block (neighbouring keys hash apart).
-    for (const octomap::key_type a : {octomap::key_type{0}, octomap::key_type{65535}})
-        for (const octomap::key_type b : {octomap::key_type{0}, octomap::key_type{65535}})
-            order.emplace_back(a, b, a);
-    for (octomap::key_type x = 32000; x < 32040; ++x)
-        for (octomap::key_type y = 100; y < 140; ++y)
-            for (octomap::key_type z = 7; z < 12; ++z) order.emplace_back(x, y, z);
-    for (const auto& k : order)
-    {
-        EXPECT_EQ(s.insert(k), reference.insert(k).second);
-        EXPECT_FALSE(s.insert(k));  // a second time: already there
-    }
-    EXPECT_EQ(s.size(), reference.size());
-    EXPECT_GT(s.capacity(), initial);  // it grew (8,004 keys, 4,096 slots at first)
-    ASSERT_EQ(s.keys().size(), order.size());
-    for (size_t i = 0; i < order.size(); ++i) EXPECT_EQ(s.keys()[i], order[i]) << i;
-    for (const auto& k : reference) EXPECT_TRUE(s.contains(k));
-    EXPECT_FALSE(s.contains(octomap::OcTreeKey(32040, 100, 7)));
-    EXPECT_FALSE(s.contains(octomap::OcTreeKey(1, 0, 0)));
-    // clear: empty, the memory kept, and usable again.
-    const size_t cap = s.capacity();
-    s.clear();
-    EXPECT_EQ(s.size(), 0u);
-    EXPECT_EQ(s.capacity(), cap);
-    for (const auto& k : reference) EXPECT_FALSE(s.contains(k));
-    EXPECT_TRUE(s.insert(order[5]));
-    EXPECT_TRUE(s.contains(order[5]));
-    EXPECT_FALSE(s.contains(order[6]));
-}
-
 // The batched update of insertRays against liboctomap's updateNode key by key, on a tree with
 // clamped cells, pruned blocks (clamped: the update aborts; not clamped: the block is expanded),
 // existing leaves and empty space: the two trees are the same, byte for byte in OctoMap's binary
@@ -245,16 +206,19 @@ TEST(StaticMapOctoMap, BatchedUpdateGivesTheTreeOfUpdateNode)
             t->prune();
         }
         // A batch of distinct keys: inside both blocks, on existing and on new cells.
-        OctoKeySet batch;
+        octomap::KeySet seen;
+        std::vector<octomap::OcTreeKey> batch;
+        auto add = [&](const octomap::OcTreeKey& k)
+        {
+            if (seen.insert(k).second) batch.push_back(k);
+        };
         for (int i = 0; i < 4000; ++i)
-            batch.insert(
-                octomap::OcTreeKey(base + d(rng) / 2, base + d(rng) / 2, base + d(rng) / 2));
-        for (int x = 0; x < 16; x += 3)
-            batch.insert(octomap::OcTreeKey(base + x, base + 1, base + 2));
+            add(octomap::OcTreeKey(base + d(rng) / 2, base + d(rng) / 2, base + d(rng) / 2));
+        for (int x = 0; x < 16; x += 3) add(octomap::OcTreeKey(base + x, base + 1, base + 2));
         const bool occupied = round % 2 == 1;
         const float update = occupied ? a.getProbHitLog() : a.getProbMissLog();
-        for (const auto& k : batch.keys()) a.updateNode(k, update, true);
-        updateCells(b, batch.keys(), update);
+        for (const auto& k : batch) a.updateNode(k, update, true);
+        updateCells(b, batch, update);
         std::ostringstream sa, sb;
         writeOctomapBinary(a, sa);
         writeOctomapBinary(b, sb);

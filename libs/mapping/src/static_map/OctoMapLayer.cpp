@@ -8,7 +8,6 @@
 #include <map>
 #include <sstream>
 #include <stdexcept>
-#include <unordered_map>
 
 namespace dekf::mapping::detail
 {
@@ -25,13 +24,29 @@ void writeOctomapNodes(const octomap::OcTree& tree, std::ostream& s)
 /// The key's child indices from the root down (OcTreeBaseImpl::computeChildIdx: bit d of k[0],
 /// k[1], k[2] as bits 0, 1, 2), 3 bits per level, the root's first: sorted codes list the cells
 /// subtree by subtree, children in index order.
+/// Bit i of a byte moved to bit 3 i.
+struct SpreadTable
+{
+    uint32_t t[256];
+    SpreadTable()
+    {
+        for (uint32_t b = 0; b < 256; ++b)
+        {
+            t[b] = 0;
+            for (uint32_t i = 0; i < 8; ++i) t[b] |= ((b >> i) & 1u) << (3 * i);
+        }
+    }
+};
+const SpreadTable kSpread;
+
+uint64_t spread16(octomap::key_type x)
+{
+    return uint64_t{kSpread.t[x & 0xffu]} | (uint64_t{kSpread.t[x >> 8]} << 24);
+}
+
 uint64_t mortonCode(const octomap::OcTreeKey& k)
 {
-    uint64_t code = 0;
-    for (int d = 15; d >= 0; --d)
-        code = (code << 3) | (uint64_t{(k.k[0] >> d) & 1u}) | (uint64_t{(k.k[1] >> d) & 1u} << 1) |
-               (uint64_t{(k.k[2] >> d) & 1u} << 2);
-    return code;
+    return spread16(k.k[0]) | (spread16(k.k[1]) << 1) | (spread16(k.k[2]) << 2);
 }
 
 /// OccupancyOcTreeBase::updateNode(key, update, lazy_eval = true) for many distinct keys in one
@@ -80,20 +95,59 @@ struct BatchUpdate
     }
 };
 
-/// Applies `update` (log-odds) to the cells of `codes` (their mortonCode; sorted here). With no
-/// root yet (the first keyframe) the cells go through updateNode one by one, from `keys` (minus
-/// those in `skip`), which creates the root as liboctomap does.
-void updateCellsImpl(octomap::OcTree& t, std::vector<uint64_t>& codes,
-                     const std::vector<octomap::OcTreeKey>& keys, const OctoKeySet* skip,
-                     float update)
+/// The key of a mortonCode.
+octomap::OcTreeKey keyOfCode(uint64_t code)
 {
+    octomap::OcTreeKey k(0, 0, 0);
+    for (int d = 0; d < 16; ++d)
+    {
+        const auto pos = static_cast<unsigned>((code >> (3 * d)) & 7u);
+        k.k[0] = static_cast<octomap::key_type>(k.k[0] | ((pos & 1u) << d));
+        k.k[1] = static_cast<octomap::key_type>(k.k[1] | (((pos >> 1) & 1u) << d));
+        k.k[2] = static_cast<octomap::key_type>(k.k[2] | (((pos >> 2) & 1u) << d));
+    }
+    return k;
+}
+
+/// Sorts the 48-bit codes and drops repeats: three passes of a 16-bit radix sort (std::sort for
+/// short lists); `tmp` and `count` are scratch memory kept by the caller.
+void sortUnique(std::vector<uint64_t>& v, std::vector<uint64_t>& tmp, std::vector<uint32_t>& count)
+{
+    if (v.size() < 4096)
+        std::sort(v.begin(), v.end());
+    else
+    {
+        tmp.resize(v.size());
+        count.resize(size_t{1} << 16);
+        for (int shift = 0; shift < 48; shift += 16)
+        {
+            std::fill(count.begin(), count.end(), 0u);
+            for (const uint64_t x : v) ++count[(x >> shift) & 0xffffu];
+            uint32_t sum = 0;
+            for (auto& c : count)
+            {
+                const uint32_t n = c;
+                c = sum;
+                sum += n;
+            }
+            for (const uint64_t x : v) tmp[count[(x >> shift) & 0xffffu]++] = x;
+            v.swap(tmp);
+        }
+    }
+    v.erase(std::unique(v.begin(), v.end()), v.end());
+}
+
+/// Applies `update` (log-odds) to the cells of `codes` (sorted, distinct). With no root yet (the
+/// first keyframe) they go through updateNode one by one, which creates the root as liboctomap
+/// does.
+void updateSortedCells(octomap::OcTree& t, const std::vector<uint64_t>& codes, float update)
+{
+    if (codes.empty()) return;
     if (t.getRoot() == nullptr)
     {
-        for (const auto& k : keys)
-            if (skip == nullptr || !skip->contains(k)) t.updateNode(k, update, true);
+        for (const uint64_t c : codes) t.updateNode(keyOfCode(c), update, true);
         return;
     }
-    std::sort(codes.begin(), codes.end());
     const BatchUpdate u{t, update, t.getClampingThresMinLog(), t.getClampingThresMaxLog(),
                         t.getTreeDepth()};
     u.run(t.getRoot(), false, codes.data(), codes.data() + codes.size(), 0);
@@ -121,10 +175,12 @@ void writeOctomapBinary(const octomap::OcTree& tree, std::ostream& s)
 
 void updateCells(octomap::OcTree& tree, const std::vector<octomap::OcTreeKey>& keys, float update)
 {
-    std::vector<uint64_t> codes;
+    std::vector<uint64_t> codes, tmp;
+    std::vector<uint32_t> count;
     codes.reserve(keys.size());
     for (const auto& k : keys) codes.push_back(mortonCode(k));
-    updateCellsImpl(tree, codes, keys, nullptr, update);
+    sortUnique(codes, tmp, count);
+    updateSortedCells(tree, codes, update);
 }
 
 OctoMapLayer::OctoMapLayer(const StaticMapParams& params)
@@ -134,14 +190,18 @@ OctoMapLayer::OctoMapLayer(const StaticMapParams& params)
 
 void OctoMapLayer::insertRays(const octomap::Pointcloud& cloud, const octomap::point3d& origin)
 {
-    // Sets of this keyframe's cells, their memory kept between keyframes. A cell's new log-odds
-    // does not depend on the order of the updates within a keyframe: the tree is the same as
-    // with octomap::KeySet's order.
-    OctoKeySet& occupied = ray_occupied;
-    OctoKeySet& free_cells = ray_free;
+    // The cells as tree paths (mortonCode), repeats included, then sorted and made distinct: no
+    // set with a node per key. The updates of distinct cells do not depend on their order, so
+    // the tree is the one of updateNode called cell by cell.
+    std::vector<uint64_t>& occupied = occupied_codes;
+    std::vector<uint64_t>& free_cells = free_codes;
     occupied.clear();
     free_cells.clear();
-    std::unordered_map<uint64_t, octomap::point3d> ray_ends;
+    // (coarse cell, point index): one ray per coarse cell, to its first endpoint in image order.
+    std::vector<std::pair<uint64_t, uint32_t>>& ends = ray_ends;
+    ends.clear();
+    std::vector<octomap::point3d>& clipped = ray_points;
+    clipped.resize(cloud.size());
     const double max_range = p.max_depth_m;
     const double coarse = p.octomap_resolution_m * p.octomap_ray_stride;
     for (size_t i = 0; i < cloud.size(); ++i)
@@ -154,24 +214,30 @@ void OctoMapLayer::insertRays(const octomap::Pointcloud& cloud, const octomap::p
         else
         {
             octomap::OcTreeKey k;
-            if (octree->coordToKeyChecked(e, k)) occupied.insert(k);
+            if (octree->coordToKeyChecked(e, k)) occupied.push_back(mortonCode(k));
         }
         const uint64_t ck = packKey(static_cast<int64_t>(std::floor(e.x() / coarse)),
                                     static_cast<int64_t>(std::floor(e.y() / coarse)),
                                     static_cast<int64_t>(std::floor(e.z() / coarse)));
-        ray_ends.emplace(ck, e);  // first endpoint of a coarse cell, in image order
+        clipped[i] = e;
+        ends.emplace_back(ck, static_cast<uint32_t>(i));
     }
+    std::sort(ends.begin(), ends.end());
     octomap::KeyRay ray;
-    for (const auto& kv : ray_ends)
-        if (octree->computeRayKeys(origin, kv.second, ray))
-            for (const auto& k : ray) free_cells.insert(k);
-    batch_codes.clear();
-    for (const auto& k : free_cells.keys())
-        if (!occupied.contains(k)) batch_codes.push_back(mortonCode(k));
-    updateCellsImpl(*octree, batch_codes, free_cells.keys(), &occupied, octree->getProbMissLog());
-    batch_codes.clear();
-    for (const auto& k : occupied.keys()) batch_codes.push_back(mortonCode(k));
-    updateCellsImpl(*octree, batch_codes, occupied.keys(), nullptr, octree->getProbHitLog());
+    for (size_t j = 0; j < ends.size(); ++j)
+    {
+        if (j > 0 && ends[j].first == ends[j - 1].first) continue;  // not the cell's first
+        if (octree->computeRayKeys(origin, clipped[ends[j].second], ray))
+            for (const auto& k : ray) free_cells.push_back(mortonCode(k));
+    }
+    sortUnique(occupied, sort_tmp, sort_count);
+    sortUnique(free_cells, sort_tmp, sort_count);
+    // Free: the cells on rays that are no endpoint (both lists sorted).
+    free_cells.erase(std::set_difference(free_cells.begin(), free_cells.end(), occupied.begin(),
+                                         occupied.end(), free_cells.begin()),
+                     free_cells.end());
+    updateSortedCells(*octree, free_cells, octree->getProbMissLog());
+    updateSortedCells(*octree, occupied, octree->getProbHitLog());
 }
 
 void OctoMapLayer::prune()

@@ -10,11 +10,12 @@
 #include <octomap/OcTree.h>
 
 #include <Eigen/Core>
+#include <cstdint>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
-#include "OctoKeySet.h"
 #include "Segmentation.h"
 #include "VoxelMap.h"
 
@@ -49,9 +50,12 @@ struct OctoMapLayer
 
     StaticMapParams p;
     std::unique_ptr<octomap::OcTree> octree;
-    /// insertRays' cell sets, kept so that their memory is reused from keyframe to keyframe.
-    OctoKeySet ray_occupied, ray_free;
-    std::vector<uint64_t> batch_codes;  ///< the cells of one update, as sorted tree paths
+    /// insertRays' cells as tree paths and its sort buffers, kept so that their memory is reused
+    /// from keyframe to keyframe.
+    std::vector<uint64_t> occupied_codes, free_codes, sort_tmp;
+    std::vector<uint32_t> sort_count;
+    std::vector<std::pair<uint64_t, uint32_t>> ray_ends;
+    std::vector<octomap::point3d> ray_points;
 };
 
 /// OcTree::updateNode(k, update, true) for each of the distinct `keys`, in one descent of the

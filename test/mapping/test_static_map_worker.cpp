@@ -147,9 +147,14 @@ TEST(StaticMapWorker, StopFinishesTheJobInProgressAndDropsTheQueuedOnes)
     started.get_future().wait();  // k0 in progress
     w.submit(job("k1"), true, 8);
     w.submit(job("k2"), true, 8);
+    EXPECT_EQ(w.queued(), 2u);
     std::thread stopper([&] { w.stop(); });
-    // stop() clears the queue, then joins the worker, which is still in k0.
-    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    // stop() clears the queue, then joins the worker, which is still in k0: release k0 only
+    // once the queue is empty (no fixed sleep: a loaded machine may start the thread late).
+    const auto t0 = std::chrono::steady_clock::now();
+    while (w.queued() != 0 && std::chrono::steady_clock::now() - t0 < std::chrono::seconds(60))
+        std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    EXPECT_EQ(w.queued(), 0u);
     release.set_value();
     stopper.join();
     EXPECT_EQ(rec.sources(), (std::vector<std::string>{"k0"}));

@@ -75,6 +75,12 @@ double KeyframeWorker::queueWaitSeconds() const
     return t_queue_wait_;
 }
 
+size_t KeyframeWorker::queued() const
+{
+    std::lock_guard<std::mutex> lk(mtx_);
+    return queue_.size();
+}
+
 void KeyframeWorker::runJob(const KeyframeJob& job)
 {
     const double c0 = threadCpuSeconds();

@@ -70,6 +70,8 @@ class KeyframeWorker
     double cpuSeconds() const;
     /// Seconds the caller waited for the worker (full queue in submit(), finish()).
     double queueWaitSeconds() const;
+    /// Jobs waiting in the queue (not the one in progress).
+    size_t queued() const;
 
    private:
     void workerLoop();

@@ -28,7 +28,7 @@ def medians(path):
     r = {}
     for b in json.load(open(path))["benchmarks"]:
         if b.get("aggregate_name") == "median":
-            r[b["run_name"]] = (b["real_time"], b["cpu_time"])
+            r[b["run_name"]] = (b["real_time"], b["cpu_time"], b.get("used_per_step", float("nan")))
     return r
 f = medians(out + "/features.json")
 def pick(name):
@@ -39,14 +39,17 @@ print(f"load average {load0} before, {load1} after (2 cores)\n")
 print("| detector | detect + describe, wall ms | CPU ms | CPU / ORB |\n|---|---:|---:|---:|")
 orb = pick("orb")[1]
 for name in ("surf", "surf_upright", "orb", "sift"):
-    wall, cpu = pick(name)
+    wall, cpu = pick(name)[:2]
     print(f"| {name} | {wall:.2f} | {cpu:.2f} | {cpu / orb:.2f} |")
 e = medians(out + "/ekf.json")
-print("\n| landmarks | dynamic CPU ms/step | gated CPU ms/step | naive CPU ms/step | dynamic / gated | dynamic / naive |\n|---:|---:|---:|---:|---:|---:|")
+print("\n| landmarks | dynamic CPU ms/step | gated CPU ms/step | naive CPU ms/step | dynamic / gated | dynamic / naive | observations used per step (dynamic, gated, naive) |\n|---:|---:|---:|---:|---:|---:|---|")
 sizes = sorted({int(m.group(1)) for k in e for m in [re.match(r"BM_StepMainFilter/\w+/(\d+)", k)] if m})
 for n in sizes:
     d = next(v for k, v in e.items() if k.startswith(f"BM_StepMainFilter/dynamic/{n}/"))
     g = next(v for k, v in e.items() if k.startswith(f"BM_StepMainFilter/gated/{n}/"))
     v = next(v for k, v in e.items() if k.startswith(f"BM_StepMainFilter/naive/{n}/"))
-    print(f"| {n} | {d[1]:.3f} | {g[1]:.3f} | {v[1]:.3f} | {d[1] / g[1]:.2f} | {d[1] / v[1]:.2f} |")
+    # A policy that used no observation did no filter work: its time is no baseline.
+    dg = f"{d[1] / g[1]:.2f}" if g[2] > 0 else "n/a (gated used none)"
+    print(f"| {n} | {d[1]:.3f} | {g[1]:.3f} | {v[1]:.3f} | {dg} | {d[1] / v[1]:.2f} | "
+          f"{d[2]:.1f}, {g[2]:.1f}, {v[2]:.1f} |")
 PY

@@ -94,6 +94,7 @@ void BM_StepMainFilter(benchmark::State& state, const char* policy)
     be.setParams(p);
     for (const auto& s : d.lap1) be.process(s);
     size_t k = 0, obs = 0;
+    const auto st0 = be.stats();
     for (auto _ : state)
     {
         // Lap 2 revisits the mapped landmarks; the map does not grow any more.
@@ -107,6 +108,14 @@ void BM_StepMainFilter(benchmark::State& state, const char* policy)
     state.counters["landmarks"] = static_cast<double>(st.static_landmarks + st.dynamic_landmarks);
     state.counters["main_cov_side"] = static_cast<double>(st.main_covariance_side);
     state.counters["obs_per_step"] = static_cast<double>(obs) / std::max<size_t>(1, k);
+    // Observations the update used and the gate rejected: a policy that gates everything out
+    // has cheap steps that are no filter work (gated at 1000 landmarks, docs/backend.md).
+    state.counters["used_per_step"] =
+        static_cast<double>(st.observations_used - st0.observations_used) /
+        static_cast<double>(std::max<size_t>(1, k));
+    state.counters["gated_per_step"] =
+        static_cast<double>(st.observations_gated - st0.observations_gated) /
+        static_cast<double>(std::max<size_t>(1, k));
 }
 }  // namespace
 

@@ -1,8 +1,8 @@
 // Issue 2: time per step of the main filter against the number of landmarks, for the
 // `dynamic`, `gated` (EKF SLAM as practitioners run it: the chi-square gate, no state analysis;
-// the fair baseline) and `naive` policies on the same data (a robot circling in a ring of landmarks,
-// about 10 in view per step). The map is built in a first lap (not timed); the second lap is
-// timed. Run: build/bin/bench_ekf [--benchmark_filter=...]
+// the fair baseline) and `naive` policies on the same data (a robot circling in a ring of
+// landmarks, about 10 in view per step). The map is built in a first lap (not timed); the second
+// lap is timed. Run: build/bin/bench_ekf [--benchmark_filter=...]
 #include <benchmark/benchmark.h>
 #include <dekf/backend/DynamicEkfBackend.h>
 

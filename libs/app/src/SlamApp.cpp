@@ -37,29 +37,25 @@ void PipelineSpec::load(const core::Config& cfg)
     plugins = cfg.getList("pipeline", "plugins", {});
 }
 
-void StageBudget::load(const core::Config& cfg, const std::string& s)
-{
-    DEKF_LOAD(cfg, s, *this, frame_ms);
-    DEKF_LOAD(cfg, s, *this, ingest_ms);
-    DEKF_LOAD(cfg, s, *this, features_ms);
-    DEKF_LOAD(cfg, s, *this, visual_odometry_ms);
-    DEKF_LOAD(cfg, s, *this, association_ms);
-    DEKF_LOAD(cfg, s, *this, filter_ms);
-    DEKF_LOAD(cfg, s, *this, mapping_ms);
-    DEKF_LOAD(cfg, s, *this, mapping_worker_ms_per_keyframe);
-    for (const auto& [k, v] : {std::pair<const char*, double>{"frame_ms", frame_ms},
-                               {"ingest_ms", ingest_ms},
-                               {"features_ms", features_ms},
-                               {"visual_odometry_ms", visual_odometry_ms},
-                               {"association_ms", association_ms},
-                               {"filter_ms", filter_ms},
-                               {"mapping_ms", mapping_ms},
-                               {"mapping_worker_ms_per_keyframe", mapping_worker_ms_per_keyframe}})
-        core::checkPositive(cfg, s, k, v);
-}
-
 namespace
 {
+/// The per-frame budgets: key, the budget's member, the measured stage time's member.
+struct FrameBudget
+{
+    const char* key;
+    double StageBudget::*budget;
+    double RunResult::*seconds;
+};
+constexpr FrameBudget kFrameBudgets[] = {
+    {"frame_ms", &StageBudget::frame_ms, &RunResult::runtime_s},
+    {"ingest_ms", &StageBudget::ingest_ms, &RunResult::ingest_s},
+    {"features_ms", &StageBudget::features_ms, &RunResult::features_s},
+    {"visual_odometry_ms", &StageBudget::visual_odometry_ms, &RunResult::visual_odometry_s},
+    {"association_ms", &StageBudget::association_ms, &RunResult::association_s},
+    {"filter_ms", &StageBudget::filter_ms, &RunResult::filter_s},
+    {"mapping_ms", &StageBudget::mapping_ms, &RunResult::mapping_s}};
+constexpr const char* kWorkerBudget = "mapping_worker_ms_per_keyframe";
+
 /// (name, budget ms, measured ms) of every budget that has a measurement.
 std::vector<std::tuple<std::string, double, double>> budgetRows(const StageBudget& b,
                                                                 const RunResult& r)
@@ -67,20 +63,26 @@ std::vector<std::tuple<std::string, double, double>> budgetRows(const StageBudge
     std::vector<std::tuple<std::string, double, double>> rows;
     if (r.steps.empty()) return rows;
     const double per_frame = 1e3 / static_cast<double>(r.steps.size());
-    rows = {{"frame_ms", b.frame_ms, r.runtime_s * per_frame},
-            {"ingest_ms", b.ingest_ms, r.ingest_s * per_frame},
-            {"features_ms", b.features_ms, r.features_s * per_frame},
-            {"visual_odometry_ms", b.visual_odometry_ms, r.visual_odometry_s * per_frame},
-            {"association_ms", b.association_ms, r.association_s * per_frame},
-            {"filter_ms", b.filter_ms, r.filter_s * per_frame},
-            {"mapping_ms", b.mapping_ms, r.mapping_s * per_frame}};
+    for (const auto& f : kFrameBudgets)
+        rows.emplace_back(f.key, b.*f.budget, r.*f.seconds * per_frame);
     const auto kf = r.mapping_counters.find("keyframes");
     if (kf != r.mapping_counters.end() && kf->second > 0 && r.mapping_worker_s > 0)
-        rows.emplace_back("mapping_worker_ms_per_keyframe", b.mapping_worker_ms_per_keyframe,
+        rows.emplace_back(kWorkerBudget, b.mapping_worker_ms_per_keyframe,
                           1e3 * r.mapping_worker_s / static_cast<double>(kf->second));
     return rows;
 }
 }  // namespace
+
+void StageBudget::load(const core::Config& cfg, const std::string& s)
+{
+    for (const auto& f : kFrameBudgets)
+    {
+        cfg.read(s, f.key, this->*f.budget);
+        core::checkPositive(cfg, s, f.key, this->*f.budget);
+    }
+    cfg.read(s, kWorkerBudget, mapping_worker_ms_per_keyframe);
+    core::checkPositive(cfg, s, kWorkerBudget, mapping_worker_ms_per_keyframe);
+}
 
 core::JsonObject budgetJson(const StageBudget& b, const RunResult& r)
 {
@@ -100,7 +102,7 @@ std::vector<std::string> overBudget(const StageBudget& b, const RunResult& r)
     for (const auto& [name, budget, measured] : budgetRows(b, r))
     {
         if (measured <= budget) continue;
-        const bool worker = name == "mapping_worker_ms_per_keyframe";
+        const bool worker = name == kWorkerBudget;
         const std::string stage = name.substr(0, name.find("_ms"));
         char line[160];
         std::snprintf(line, sizeof(line), "%s %.1f ms per %s, budget %.1f ms", stage.c_str(),
@@ -393,11 +395,25 @@ core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>
     j.set("events", r.events.size());
     j.set("input_complete", r.input_damage.empty() && r.interrupted.empty());
     j.set("interrupted", !r.interrupted.empty());
-    if (!r.frontend_counters.empty())
+    // The stages' own counts and sub-stage times, each as reported (empty: not written).
+    for (const auto& [key, counts] : {std::pair<const char*, const std::map<std::string, size_t>*>{
+                                          "frontend_counters", &r.frontend_counters},
+                                      {"mapping_counters", &r.mapping_counters}})
     {
+        if (counts->empty()) continue;
         core::JsonObject c;
-        for (const auto& [k, n] : r.frontend_counters) c.set(k, n);
-        j.set("frontend_counters", c);
+        for (const auto& [k, n] : *counts) c.set(k, n);
+        j.set(key, c);
+    }
+    for (const auto& [key, st] : {std::pair<const char*, const core::StageSeconds*>{
+                                      "frontend_stage_times", &r.frontend_stage_seconds},
+                                  {"backend_stage_times", &r.backend_stage_seconds},
+                                  {"mapping_stage_times", &r.mapping_stage_seconds}})
+    {
+        if (st->empty()) continue;
+        core::JsonObject t;
+        for (const auto& [k, s] : *st) t.set(k + "_s", s);
+        j.set(key, t);
     }
     if (!r.interrupted.empty()) j.set("interrupted_by", r.interrupted);
     if (!r.input_damage.empty())
@@ -967,22 +983,6 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
     core::JsonObject j = summaryJson(res, ev, gt ? gt->origin : "");
     if (have_extra) j.set("rgbd_evaluation", extra);
     j.set("stage_budgets", budgetJson(pl.budget, res));
-    if (!res.mapping_counters.empty())
-    {
-        core::JsonObject c;
-        for (const auto& [k, n] : res.mapping_counters) c.set(k, n);
-        j.set("mapping_counters", c);
-    }
-    for (const auto& [key, st] : {std::pair<const char*, const core::StageSeconds*>{
-                                      "frontend_stage_times", &res.frontend_stage_seconds},
-                                  {"backend_stage_times", &res.backend_stage_seconds},
-                                  {"mapping_stage_times", &res.mapping_stage_seconds}})
-    {
-        if (st->empty()) continue;
-        core::JsonObject t;
-        for (const auto& [k, s] : *st) t.set(k + "_s", s);
-        j.set(key, t);
-    }
     if (have_extra)
     {
         j.set("map_contamination", fig.map_contamination);

@@ -718,18 +718,9 @@ __attribute__((target("avx2"))) void descriptorSamplesInsideAvx2(const Integral&
 }
 #endif
 
-/// orientation and descriptorSamples compiled twice, for the baseline instruction set and for
-/// AVX2 (wider vectors for the angle and rounding loops); the same operations without FMA give
-/// the same bits (Surf.Avx2AndBaselineKernelsGiveTheSameBits).
-float orientationBaseline(const Integral& in, const cv::KeyPoint& kp)
-{
-    return orientationImpl(in, kp);
-}
-void descriptorSamplesBaseline(const Integral& in, const DescriptorGrid& g, float kx, float ky,
-                               float s, int h, float co, float si, float* du, float* dv)
-{
-    descriptorSamplesImpl(in, g, kx, ky, s, h, co, si, du, dv);
-}
+/// orientation and descriptorSamples compiled twice, for the baseline instruction set (inlined
+/// into the dispatchers below) and for AVX2 (wider vectors for the angle and rounding loops);
+/// the same operations without FMA give the same bits (Surf.Avx2AndBaselineKernelsGiveTheSameBits).
 #if DEKF_SURF_HAVE_AVX2
 __attribute__((target("avx2"))) float orientationAvx2(const Integral& in, const cv::KeyPoint& kp)
 {
@@ -750,7 +741,7 @@ float orientation(const Integral& in, const cv::KeyPoint& kp)
 #if DEKF_SURF_HAVE_AVX2
     if (simdChoice().load(std::memory_order_relaxed) != 0) return orientationAvx2(in, kp);
 #endif
-    return orientationBaseline(in, kp);
+    return orientationImpl(in, kp);
 }
 
 void descriptorSamples(const Integral& in, const DescriptorGrid& g, float kx, float ky, float s,
@@ -760,7 +751,7 @@ void descriptorSamples(const Integral& in, const DescriptorGrid& g, float kx, fl
     if (simdChoice().load(std::memory_order_relaxed) != 0)
         return descriptorSamplesAvx2(in, g, kx, ky, s, h, co, si, du, dv);
 #endif
-    descriptorSamplesBaseline(in, g, kx, ky, s, h, co, si, du, dv);
+    descriptorSamplesImpl(in, g, kx, ky, s, h, co, si, du, dv);
 }
 
 /// Descriptor of one keypoint (Bay et al. 2008 sec. 4.2); `out` has 64 or 128 floats.

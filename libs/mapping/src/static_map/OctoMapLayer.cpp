@@ -21,9 +21,6 @@ void writeOctomapNodes(const octomap::OcTree& tree, std::ostream& s)
     if (tree.getRoot() != nullptr) tree.writeBinaryNode(s, tree.getRoot());
 }
 
-/// The key's child indices from the root down (OcTreeBaseImpl::computeChildIdx: bit d of k[0],
-/// k[1], k[2] as bits 0, 1, 2), 3 bits per level, the root's first: sorted codes list the cells
-/// subtree by subtree, children in index order.
 /// Bit i of a byte moved to bit 3 i.
 struct SpreadTable
 {
@@ -44,6 +41,9 @@ uint64_t spread16(octomap::key_type x)
     return uint64_t{kSpread.t[x & 0xffu]} | (uint64_t{kSpread.t[x >> 8]} << 24);
 }
 
+/// The key's child indices from the root down (OcTreeBaseImpl::computeChildIdx: bit d of k[0],
+/// k[1], k[2] as bits 0, 1, 2), 3 bits per level, the root's first: sorted codes list the cells
+/// subtree by subtree, children in index order.
 uint64_t mortonCode(const octomap::OcTreeKey& k)
 {
     return spread16(k.k[0]) | (spread16(k.k[1]) << 1) | (spread16(k.k[2]) << 2);
@@ -138,19 +138,16 @@ void sortUnique(std::vector<uint64_t>& v, std::vector<uint64_t>& tmp, std::vecto
 }
 
 /// Applies `update` (log-odds) to the cells of `codes` (sorted, distinct). With no root yet (the
-/// first keyframe) they go through updateNode one by one, which creates the root as liboctomap
-/// does.
+/// first keyframe) the first cell goes through updateNode, which creates the root as liboctomap
+/// does (the root is protected); the order of distinct cells does not matter.
 void updateSortedCells(octomap::OcTree& t, const std::vector<uint64_t>& codes, float update)
 {
     if (codes.empty()) return;
-    if (t.getRoot() == nullptr)
-    {
-        for (const uint64_t c : codes) t.updateNode(keyOfCode(c), update, true);
-        return;
-    }
+    const uint64_t* b = codes.data();
+    if (t.getRoot() == nullptr) t.updateNode(keyOfCode(*b++), update, true);
     const BatchUpdate u{t, update, t.getClampingThresMinLog(), t.getClampingThresMaxLog(),
                         t.getTreeDepth()};
-    u.run(t.getRoot(), false, codes.data(), codes.data() + codes.size(), 0);
+    u.run(t.getRoot(), false, b, codes.data() + codes.size(), 0);
 }
 
 /// OctoMap's first line of a binary file (a protected constant of the library's).
@@ -197,11 +194,10 @@ void OctoMapLayer::insertRays(const octomap::Pointcloud& cloud, const octomap::p
     std::vector<uint64_t>& free_cells = free_codes;
     occupied.clear();
     free_cells.clear();
-    // (coarse cell, point index): one ray per coarse cell, to its first endpoint in image order.
-    std::vector<std::pair<uint64_t, uint32_t>>& ends = ray_ends;
+    // (coarse cell, point index, endpoint clipped at max_depth_m): one ray per coarse cell, to
+    // its first endpoint in image order.
+    std::vector<RayEnd>& ends = ray_ends;
     ends.clear();
-    std::vector<octomap::point3d>& clipped = ray_points;
-    clipped.resize(cloud.size());
     const double max_range = p.max_depth_m;
     const double coarse = p.octomap_resolution_m * p.octomap_ray_stride;
     for (size_t i = 0; i < cloud.size(); ++i)
@@ -219,15 +215,16 @@ void OctoMapLayer::insertRays(const octomap::Pointcloud& cloud, const octomap::p
         const uint64_t ck = packKey(static_cast<int64_t>(std::floor(e.x() / coarse)),
                                     static_cast<int64_t>(std::floor(e.y() / coarse)),
                                     static_cast<int64_t>(std::floor(e.z() / coarse)));
-        clipped[i] = e;
-        ends.emplace_back(ck, static_cast<uint32_t>(i));
+        ends.push_back({ck, static_cast<uint32_t>(i), e});
     }
-    std::sort(ends.begin(), ends.end());
+    std::sort(ends.begin(), ends.end(),
+              [](const RayEnd& a, const RayEnd& b)
+              { return a.cell < b.cell || (a.cell == b.cell && a.index < b.index); });
     octomap::KeyRay ray;
     for (size_t j = 0; j < ends.size(); ++j)
     {
-        if (j > 0 && ends[j].first == ends[j - 1].first) continue;  // not the cell's first
-        if (octree->computeRayKeys(origin, clipped[ends[j].second], ray))
+        if (j > 0 && ends[j].cell == ends[j - 1].cell) continue;  // not the cell's first
+        if (octree->computeRayKeys(origin, ends[j].end, ray))
             for (const auto& k : ray) free_cells.push_back(mortonCode(k));
     }
     sortUnique(occupied, sort_tmp, sort_count);

@@ -13,7 +13,6 @@
 #include <cstdint>
 #include <memory>
 #include <string>
-#include <utility>
 #include <vector>
 
 #include "Segmentation.h"
@@ -54,14 +53,19 @@ struct OctoMapLayer
     /// from keyframe to keyframe.
     std::vector<uint64_t> occupied_codes, free_codes, sort_tmp;
     std::vector<uint32_t> sort_count;
-    std::vector<std::pair<uint64_t, uint32_t>> ray_ends;
-    std::vector<octomap::point3d> ray_points;
+    struct RayEnd
+    {
+        uint64_t cell;         ///< coarse cell of the endpoint (packKey)
+        uint32_t index;        ///< the point's index in the cloud
+        octomap::point3d end;  ///< the endpoint, clipped at max_depth_m
+    };
+    std::vector<RayEnd> ray_ends;
 };
 
 /// OcTree::updateNode(k, update, true) for each of the distinct `keys`, in one descent of the
 /// tree along their sorted paths: the same tree as the calls key by key, in any order
-/// (StaticMapOctoMap.BatchedUpdateGivesTheTreeOfUpdateNode). insertRays' free and occupied cells
-/// go through it.
+/// (StaticMapOctoMap.BatchedUpdateGivesTheTreeOfUpdateNode). insertRays updates its free and
+/// occupied cells by the same descent.
 void updateCells(octomap::OcTree& tree, const std::vector<octomap::OcTreeKey>& keys, float update);
 
 /// The tree in OctoMap's binary encoding with the header of a `.bt` file (format of

@@ -8,6 +8,7 @@
 #include <dekf/core/Stages.h>
 
 #include <Eigen/Core>
+#include <chrono>
 #include <condition_variable>
 #include <deque>
 #include <functional>
@@ -20,6 +21,9 @@
 
 namespace dekf::mapping::detail
 {
+/// Wall seconds since `t0` (the static map's stage and sub-stage times).
+double secondsSince(std::chrono::steady_clock::time_point t0);
+
 /// What the processing of a keyframe needs, taken in update() (a snapshot: the worker never
 /// touches the backend or the step).
 struct KeyframeJob

@@ -115,10 +115,7 @@ void StaticMapParams::validate(const core::Config& cfg, const std::string& s) co
 namespace
 {
 using Clock = std::chrono::steady_clock;
-double secondsSince(Clock::time_point t0)
-{
-    return std::chrono::duration<double>(Clock::now() - t0).count();
-}
+using detail::secondsSince;
 }  // namespace
 
 struct StaticMap::Impl

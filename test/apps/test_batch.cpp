@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <fstream>
 #include <random>
+#include <set>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -391,6 +392,67 @@ TEST(DekfExperiment, KilledAtRandomTimesLeavesNoHalfWrittenFile)
     EXPECT_EQ(stable(readFile(out + "/results.csv"), true),
               stable(readFile(d + "/ref/results.csv"), true));
     std::printf("[          ] %zu temporaries seen after kills\n", seen_tmp);
+}
+
+// Issue 15, item 4: SIGINT stops dekf-experiment's 2-D study (no run starts, the running ones
+// stop). results.csv and report.md hold the (seed, K) pairs whose runs all finished, each row
+// as in an uninterrupted study, and the exit status is 130. A seed block interrupted by SIGTERM
+// (what Slurm sends) writes no block file: a block is whole or absent.
+TEST(DekfExperiment, InterruptWritesTheFinishedRuns)
+{
+    const std::string d = dir("experiment_interrupt");
+    const std::string study = kBin + "/dekf-experiment --config " + kSrc +
+                              "/config/paper.ini --set experiment.moved_counts=0,4 --set "
+                              "vehicle.loops=2 --quiet ";
+    // 200 seeds: minutes of work, interrupted after about a second.
+    const std::string out = d + "/out";
+    const std::string cmd = study + "--set experiment.seeds=200 --out " + out;
+    const std::string script = "( " + cmd + " ) > /dev/null 2>&1 & p=$!; for i in $(seq 6000); " +
+                               "do [ -e " + out +
+                               "/config_effective.ini ] && break; sleep 0.005; " +
+                               "done; sleep 1; kill -INT $p; wait $p; exit $?";
+    EXPECT_EQ(sh("bash -c '" + script + "'").code, 130);
+    const auto got = lines(readFile(out + "/results.csv"));
+    ASSERT_GE(got.size(), 1u);
+    const size_t runs = got.size() - 1;
+    EXPECT_LT(runs, 200u * 2 * 4);
+    EXPECT_EQ(runs % 4, 0u) << "whole (seed, K) pairs only";
+    const std::string report = readFile(out + "/report.md");
+    EXPECT_NE(report.find("**Partial study: interrupted by SIGINT after " + std::to_string(runs) +
+                          " of 1600 runs.**"),
+              std::string::npos)
+        << report;
+    for (const auto& e : fs::directory_iterator(out))  // no temporary left behind
+        EXPECT_EQ(e.path().string().find(".tmp"), std::string::npos) << e.path();
+
+    // Each row is the one an uninterrupted study of the same seeds gives (but its run time).
+    int last_seed = 0;
+    for (size_t i = 1; i < got.size(); ++i) last_seed = std::max(last_seed, std::stoi(got[i]));
+    if (runs > 0)
+    {
+        const std::string ref = d + "/ref";
+        const auto r =
+            sh(study + "--set experiment.seeds=" + std::to_string(last_seed) + " --out " + ref);
+        ASSERT_EQ(r.code, 0) << r.out;
+        auto untimed = [](const std::string& l)
+        {
+            size_t a = 0;
+            for (int k = 0; k < 4; ++k) a = l.find(',', a) + 1;
+            return l.substr(0, a) + l.substr(l.find(',', a) + 1);
+        };
+        std::set<std::string> want;
+        for (const auto& l : lines(readFile(ref + "/results.csv"))) want.insert(untimed(l));
+        for (const auto& l : got) EXPECT_EQ(want.count(untimed(l)), 1u) << l;
+    }
+
+    // A seed block stopped by SIGTERM: exit 143, no block file.
+    const std::string blk = d + "/block";
+    const std::string bcmd =
+        study + "--set experiment.seeds=200 --seed-block 0 --block-seeds 200 --out " + blk;
+    const std::string bscript =
+        "( " + bcmd + " ) > /dev/null 2>&1 & p=$!; sleep 1; " + "kill -TERM $p; wait $p; exit $?";
+    EXPECT_EQ(sh("bash -c '" + bscript + "'").code, 143);
+    EXPECT_FALSE(fs::exists(blk + "/blocks/block_0000.rows"));
 }
 
 TEST(DekfSlamBatch, GlobListFileAndUniqueStems)

@@ -248,3 +248,40 @@ TEST(RgbdStudy, AFailingSceneIsReportedAndTheExitCodeIsNonZero)
     EXPECT_EQ(jsonNumber(readFile(d + "/report.json"), "{", "failed_runs"), 2);
     EXPECT_NE(readFile(d + "/report.md").find("## Failed runs"), std::string::npos);
 }
+
+// Issue 15, item 4: SIGINT during the RGB-D study. The run in hand stops, no other starts; every
+// run is a row, those not finished with status not_run (not counted as failed), the report says
+// the study is partial, and the exit status is 130.
+TEST(RgbdStudy, InterruptWritesTheFinishedRunsAndMarksTheRestNotRun)
+{
+    const std::string d = dir("interrupt");
+    const std::string cmd = kBin + "/dekf-experiment --config " + kStudy + " --out " + d +
+                            " --set experiment.seeds=3 --set experiment.jobs=1 --quiet";
+    // Interrupted while the second run (seed 1, gated) is under way.
+    const std::string marker = d + "/runs/seed_1/gated/config_effective.ini";
+    const std::string script = "( " + cmd + " ) > /dev/null 2>&1 & p=$!; for i in $(seq 60000); " +
+                               "do [ -e " + marker + " ] && break; sleep 0.005; done; " +
+                               "sleep 0.5; kill -INT $p; wait $p; exit $?";
+    EXPECT_EQ(sh("bash -c '" + script + "'").code, 130);
+    const auto rows = table(d + "/results.csv");
+    ASSERT_EQ(rows.size(), 6u);
+    EXPECT_EQ(rows[0].at("status"), "ok") << rows[0].at("error");
+    EXPECT_GT(std::stoi(rows[0].at("frames")), 50);
+    size_t not_run = 0;
+    for (size_t i = 1; i < rows.size(); ++i)
+    {
+        SCOPED_TRACE(i);
+        if (rows[i].at("status") == "ok") continue;  // finished before the signal came
+        EXPECT_EQ(rows[i].at("status"), "not_run");
+        EXPECT_NE(rows[i].at("error").find("SIGINT"), std::string::npos) << rows[i].at("error");
+        ++not_run;
+    }
+    EXPECT_GE(not_run, 4u);  // seeds 2 and 3 never start
+    const std::string js = readFile(d + "/report.json");
+    EXPECT_EQ(jsonNumber(js, "{", "failed_runs"), 0);
+    EXPECT_EQ(jsonNumber(js, "{", "not_run_runs"), static_cast<double>(not_run));
+    EXPECT_NE(js.find("\"interrupted\": true"), std::string::npos) << js;
+    EXPECT_NE(readFile(d + "/report.md").find("**Partial study: interrupted by SIGINT"),
+              std::string::npos);
+    EXPECT_FALSE(fs::exists(d + "/scenes/seed_3"));  // no scene is simulated after the signal
+}

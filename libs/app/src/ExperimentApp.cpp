@@ -5,6 +5,7 @@
 #include <dekf/backend/DynamicEkfBackend.h>
 #include <dekf/core/CommandLine.h>
 #include <dekf/core/Gnuplot.h>
+#include <dekf/core/Interrupt.h>
 #include <dekf/core/Json.h>
 #include <dekf/core/Progress.h>
 #include <dekf/frontend/RangeBearingFrontend.h>
@@ -155,8 +156,22 @@ std::vector<ExperimentRow> ExperimentApp::run(const std::string& config_path,
     auto rows = computeRows(config_path, overrides, st.ep.first_seed, st.ep.seeds, quiet);
     const double wall =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
-    const std::string timing = std::to_string(rows.size()) + " runs in " + fmt(wall, 1) +
-                               " s wall time on " + std::to_string(st.ep.threads) + " threads";
+    std::string timing = std::to_string(rows.size()) + " runs in " + fmt(wall, 1) +
+                         " s wall time on " + std::to_string(st.ep.threads) + " threads";
+    if (!interrupted_by_.empty())
+    {
+        const size_t planned =
+            static_cast<size_t>(st.ep.seeds) * st.ep.moved_counts.size() * st.ep.policies.size();
+        const std::string what = "interrupted by " + interrupted_by_ + " after " +
+                                 std::to_string(rows.size()) + " of " + std::to_string(planned) +
+                                 " runs";
+        timing = "**Partial study: " + what +
+                 ".** The tables and results.csv hold only the (seed, K) pairs whose runs all "
+                 "finished; the other runs are not in them. " +
+                 timing;
+        std::cerr << "dekf-experiment: " << what << "; " << out_dir
+                  << "/results.csv and report.md hold the finished (seed, K) pairs\n";
+    }
     writeStudy(rows, config_path, overrides, out_dir, timing, quiet);
     if (!quiet)
         std::printf("dekf-experiment: %zu runs in %.1f s; %s/results.csv, %s/report.md\n",
@@ -180,17 +195,22 @@ std::vector<ExperimentRow> ExperimentApp::computeRows(const std::string& config_
         for (double k : ep.moved_counts) jobs.push_back({first_seed + s, static_cast<int>(k)});
     const size_t P = ep.policies.size();
     std::vector<ExperimentRow> rows(jobs.size() * P);
-    std::atomic<size_t> next{0}, done{0};
+    std::atomic<size_t> next{0}, done{0}, workers_done{0};
+    // 1: every policy of the job ran to its end (an interrupted study keeps only these).
+    std::vector<std::atomic<int>> job_done(jobs.size());
+    for (auto& d : job_done) d = 0;
+    interrupted_by_.clear();
     std::mutex err_m;
     std::string first_error;
     core::Progress progress("dekf-experiment", rows.size(), "runs");
 
-    auto worker = [&]()
+    auto work = [&]()
     {
         while (true)
         {
             const size_t j = next++;
             if (j >= jobs.size()) return;
+            if (core::interruptRequested()) continue;  // not run
             try
             {
                 sim::LandmarkSimParams spj = sp;
@@ -220,6 +240,7 @@ std::vector<ExperimentRow> ExperimentApp::computeRows(const std::string& config_
                     const auto t0 = std::chrono::steady_clock::now();
                     for (const auto& s : steps)
                     {
+                        if (core::interruptRequested()) break;
                         be.process(s);
                         StepRecord rec = makeStepRecord(s, be.robot());
                         if (series)
@@ -234,6 +255,7 @@ std::vector<ExperimentRow> ExperimentApp::computeRows(const std::string& config_
                         recs.push_back(std::move(rec));
                         for (auto& e : be.takeEvents()) events.push_back(e);
                     }
+                    if (core::interruptRequested()) break;  // this job stays unfinished
                     row.runtime_s =
                         std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
                             .count();
@@ -246,6 +268,7 @@ std::vector<ExperimentRow> ExperimentApp::computeRows(const std::string& config_
                     row.static_landmarks = st2.static_landmarks;
                     row.dynamic_landmarks = st2.dynamic_landmarks;
                     ++done;
+                    if (pi + 1 == P) job_done[j] = 1;
                 }
             }
             catch (const std::exception& e)
@@ -259,26 +282,32 @@ std::vector<ExperimentRow> ExperimentApp::computeRows(const std::string& config_
             }
         }
     };
+    auto worker = [&]()
+    {
+        work();
+        ++workers_done;
+    };
     std::vector<std::thread> pool;
     for (int i = 0; i < ep.threads; ++i) pool.emplace_back(worker);
-    while (done < rows.size())
+    while (workers_done < pool.size())
     {
-        {
-            std::lock_guard<std::mutex> lk(err_m);
-            if (!first_error.empty()) break;
-        }
         progress.update(done);
         std::this_thread::sleep_for(std::chrono::milliseconds(100));
-        bool alive = false;
-        for (auto& th : pool) alive = alive || th.joinable();
-        if (!alive) break;
-        if (next >= jobs.size() && done >= rows.size()) break;
     }
     for (auto& th : pool) th.join();
     progress.update(done);
     progress.finish();
     if (!first_error.empty()) throw std::runtime_error(first_error);
-    return rows;
+    size_t jobs_done = 0;
+    for (const auto& d : job_done) jobs_done += d ? 1 : 0;
+    if (jobs_done == jobs.size()) return rows;
+    // SIGINT/SIGTERM: the rows of the jobs that finished, in the same order.
+    interrupted_by_ = core::interruptSignalName();
+    std::vector<ExperimentRow> finished;
+    for (size_t j = 0; j < jobs.size(); ++j)
+        if (job_done[j])
+            for (size_t pi = 0; pi < P; ++pi) finished.push_back(std::move(rows[j * P + pi]));
+    return finished;
 }
 
 void ExperimentApp::writeStudy(const std::vector<ExperimentRow>& rows,
@@ -511,9 +540,10 @@ void ExperimentApp::writeStudy(const std::vector<ExperimentRow>& rows,
            << fa << " in " << runs << " runs.\n";
     }
 
-    // Plots.
+    // Plots (none when an interrupted study finished no run).
     const std::string pd = out_dir;
     std::vector<std::string> plots;
+    if (!rows.empty())
     {
         // Time series averaged over seeds, by step index.
         std::map<std::string, std::vector<std::vector<double>>> err, sd;
@@ -660,7 +690,10 @@ void ExperimentApp::writeStudy(const std::vector<ExperimentRow>& rows,
         }
     }
     md << "\n## Figures\n\n";
-    if (plots.empty()) md << "gnuplot was not found: no figures (the .dat files hold the data).\n";
+    if (rows.empty())
+        md << "No figures: no run finished.\n";
+    else if (plots.empty())
+        md << "gnuplot was not found: no figures (the .dat files hold the data).\n";
     for (const auto& p : plots) md << "![" << p << "](" << p << ")\n\n";
     core::writeFileAtomic(out_dir + "/report.md", md.str());
 }
@@ -849,6 +882,13 @@ void ExperimentApp::runBlock(const std::string& config_path, const std::string& 
     const auto rows = computeRows(config_path, overrides, first, n, quiet);
     const double wall =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+    if (!interrupted_by_.empty())
+    {
+        // A block is whole or absent: the merge job names it missing and a rerun redoes it.
+        std::cerr << "dekf-experiment: block " << block << " interrupted by " << interrupted_by_
+                  << ": no " << file << " written\n";
+        return;
+    }
     core::writeFileAtomic(file, "dekf-experiment block " + std::to_string(block) + " key " +
                                     studyKey(st.effective, block_seeds) + " wall_s " + hex(wall) +
                                     "\n" + rowsText(rows));
@@ -976,6 +1016,7 @@ int ExperimentApp::main(int argc, const char* const* argv)
         if (modes > 1)
             throw core::CommandLineError(
                 "options --slurm, --seed-block and --merge-blocks exclude each other");
+        core::installInterruptHandlers();  // SIGINT/SIGTERM: the finished runs are written
         const auto peek = core::Config::fromFile(cl.get("config"), cl.getAll("set"));
         if (RgbdStudy::selected(peek))
         {
@@ -991,7 +1032,7 @@ int ExperimentApp::main(int argc, const char* const* argv)
                 RgbdStudy().run(cl.get("config"), out, cl.getAll("set"), cl.has("quiet"));
             size_t failed = 0;
             for (const auto& r : rows)
-                if (!r.ok)
+                if (!r.ok && !r.not_run)
                 {
                     if (failed == 0)
                         std::cerr << "dekf-experiment: error: seed " << r.seed << ", " << r.policy
@@ -1016,6 +1057,7 @@ int ExperimentApp::main(int argc, const char* const* argv)
                           << " runs failed (see " << out << "/results.csv)\n";
                 return 1;
             }
+            if (core::interruptRequested()) return 128 + core::interruptSignal();
             return partial ? kExitPartialInput : 0;
         }
         if (!cl.has("out"))
@@ -1030,7 +1072,7 @@ int ExperimentApp::main(int argc, const char* const* argv)
                         cl.has("quiet"));
         else
             run(cl.get("config"), cl.get("out"), cl.getAll("set"), cl.has("quiet"));
-        return 0;
+        return interrupted_by_.empty() ? 0 : 128 + core::interruptSignal();
     }
     catch (const std::exception& e)
     {

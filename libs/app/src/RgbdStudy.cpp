@@ -1,5 +1,6 @@
 #include <dekf/app/RgbdStudy.h>
 #include <dekf/core/GroundTruth.h>
+#include <dekf/core/Interrupt.h>
 #include <dekf/core/Json.h>
 #include <dekf/core/Progress.h>
 #include <dekf/core/Trajectory.h>
@@ -64,7 +65,7 @@ struct Pooled
 {
     DetectionCounts in, out;
     ObjectDetectionCounts in_obj, out_obj;
-    size_t false_dynamic = 0, runs = 0, failed = 0, ate_over_limit = 0;
+    size_t false_dynamic = 0, runs = 0, failed = 0, not_run = 0, ate_over_limit = 0;
     double ate_max = std::numeric_limits<double>::quiet_NaN();
     std::vector<double> ate, lm, cont, fdo, nees;
     double dyn_nees_sum = 0;
@@ -72,6 +73,11 @@ struct Pooled
     int pose_dim = 3;
     void add(const RgbdStudyRow& r, double ate_limit)
     {
+        if (r.not_run)
+        {
+            ++not_run;
+            return;
+        }
         if (!r.ok)
         {
             ++failed;
@@ -288,6 +294,16 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
             const std::string scene_dir = out_dir + "/scenes/seed_" + std::to_string(seed);
             const std::string rawlog = scene_dir + "/scene.rawlog";
             std::string scene_error;
+            if (core::interruptRequested())
+            {
+                for (size_t p = 0; p < P; ++p)
+                {
+                    rows[i * P + p].not_run = true;
+                    rows[i * P + p].error = std::string("not run: ") + core::interruptSignalName();
+                    ++runs_done;
+                }
+                continue;
+            }
             try
             {
                 ensureWritableDir(scene_dir);
@@ -311,7 +327,12 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
             {
                 auto& r = rows[i * P + p];
                 const auto t0 = std::chrono::steady_clock::now();
-                if (!scene_error.empty())
+                if (core::interruptRequested())
+                {
+                    r.not_run = true;
+                    r.error = std::string("not run: ") + core::interruptSignalName();
+                }
+                else if (!scene_error.empty())
                     r.error = scene_error;
                 else
                     try
@@ -326,8 +347,11 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
                         else
                             shared.lock();
                         r.fig = SlamApp().run(sp.slam_config, rawlog, r.out_dir, o, true, &mon);
-                        r.ok = true;
-                        r.error = r.fig.input_error;  // partial input: the first bad record
+                        r.ok = !r.fig.interrupted;
+                        r.not_run = r.fig.interrupted;
+                        // Partial input: the first bad record; interrupted: after how many frames.
+                        r.error = r.fig.interrupted ? "not run to its end: " + r.fig.input_error
+                                                    : r.fig.input_error;
                     }
                     catch (const std::exception& e)
                     {
@@ -416,15 +440,20 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
                 << "\n";
         }
         else
-            csv << std::string(31, ',') << "error," << csvQuote(r.error) << ",,,\n";
+            csv << std::string(31, ',') << (r.not_run ? "not_run," : "error,") << csvQuote(r.error)
+                << ",,,\n";
     }
     core::writeFileAtomic(out_dir + "/results.csv", csv.str());
 
     // Aggregates per policy.
     std::map<std::string, Pooled> pooled;
     for (const auto& r : rows) pooled[r.policy].add(r, sp.ate_limit_m);
-    size_t failed = 0;
-    for (const auto& r : rows) failed += r.ok ? 0 : 1;
+    size_t failed = 0, not_run = 0;
+    for (const auto& r : rows)
+    {
+        not_run += r.not_run ? 1 : 0;
+        failed += r.ok || r.not_run ? 0 : 1;
+    }
 
     core::JsonObject js;
     js.set("kind", "rgbd")
@@ -435,6 +464,8 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
         .set("first_seed", sp.first_seed)
         .set("runs", rows.size())
         .set("failed_runs", failed)
+        .set("not_run_runs", not_run)
+        .set("interrupted", not_run > 0)
         .set("wall_s", wall)
         .set("jobs", static_cast<int>(nthreads))
         .set("ate_limit_m", sp.ate_limit_m);
@@ -445,8 +476,14 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
        << sp.first_seed + sp.seeds - 1 << " (" << sp.seeds << "), SLAM config `" << sp.slam_config
        << "`, policies {";
     for (size_t i = 0; i < P; ++i) md << (i ? ", " : "") << sp.policies[i];
-    md << "}.\n\n"
-       << rows.size() << " runs (" << failed << " failed) in " << fmt(wall, 1) << " s wall time, "
+    md << "}.\n\n";
+    if (not_run)
+        md << "**Partial study: interrupted by " << core::interruptSignalName() << ", " << not_run
+           << " of " << rows.size()
+           << " runs not run to their end** (status `not_run` in results.csv). The tables hold "
+              "the finished runs; the paired comparisons only the scenes where both policies "
+              "finished.\n\n";
+    md << rows.size() << " runs (" << failed << " failed) in " << fmt(wall, 1) << " s wall time, "
        << nthreads << " seeds at a time (study config `" << config_path << "`).\n\n"
        << "Means over scenes with 95 % confidence half-widths (Student t). Change detection is "
           "pooled over scenes: counts summed, then the ratio. Per object: a change is found when "
@@ -459,7 +496,8 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
     {
         const auto& q = pooled[pol];
         md << "| " << pol << " | " << q.runs
-           << (q.failed ? " (" + std::to_string(q.failed) + " failed)" : std::string()) << " | "
+           << (q.failed ? " (" + std::to_string(q.failed) + " failed)" : std::string())
+           << (q.not_run ? " (" + std::to_string(q.not_run) + " not run)" : std::string()) << " | "
            << meanCi(core::sampleStats(q.ate)) << " | " << fmt(q.ate_max) << " | "
            << q.ate_over_limit << " | " << meanCi(core::sampleStats(q.lm)) << " | "
            << meanCi(core::sampleStats(q.cont), 5) << " |\n";
@@ -519,6 +557,7 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
         core::JsonObject o;
         o.set("runs", q.runs)
             .set("failed", q.failed)
+            .set("not_run", q.not_run)
             .set("ate_rmse_m", statsJson(core::sampleStats(q.ate)))
             .set("ate_rmse_max_m", q.ate_max)
             .set("scenes_ate_over_limit", q.ate_over_limit)
@@ -629,9 +668,13 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
     {
         md << "\n## Failed runs\n\n| seed | policy | error |\n|---:|---|---|\n";
         for (const auto& r : rows)
-            if (!r.ok)
+            if (!r.ok && !r.not_run)
                 md << "| " << r.seed << " | " << r.policy << " | " << mdCell(r.error) << " |\n";
     }
+    if (not_run)
+        std::cerr << "dekf-experiment: " << core::interruptSignalName() << ": " << not_run << " of "
+                  << rows.size() << " runs not run to their end (status \"not_run\" in " << out_dir
+                  << "/results.csv); the report holds the finished runs\n";
     core::writeFileAtomic(out_dir + "/report.md", md.str());
     core::writeFileAtomic(out_dir + "/report.json", js.dump() + "\n");
     if (!quiet)

@@ -59,7 +59,10 @@ class ExperimentApp
                                    const std::vector<std::string>& overrides, bool quiet);
 
     /// The rows of seeds first_seed .. first_seed + seeds - 1 (every K and policy of the
-    /// config), in the order of run(). Throws naming the first run that failed.
+    /// config), in the order of run(). Throws naming the first run that failed. After SIGINT or
+    /// SIGTERM (core/Interrupt.h, installed by main()) no run starts and the running ones stop:
+    /// only the (seed, K) pairs whose runs all finished are returned, and interruptedBy() names
+    /// the signal.
     std::vector<ExperimentRow> computeRows(const std::string& config_path,
                                            const std::vector<std::string>& overrides,
                                            int first_seed, int seeds, bool quiet);
@@ -73,7 +76,8 @@ class ExperimentApp
     /// first_seed + b * block_seeds onwards, at most block_seeds of them.
     static int blockCount(int seeds, int block_seeds);
     /// Runs block `block` and writes its rows, exactly, to DIR/blocks/block_<b>.rows (with the
-    /// parameters' key); writes no table.
+    /// parameters' key); writes no table. Interrupted (interruptedBy()), it writes no block
+    /// file: a block is whole or absent.
     void runBlock(const std::string& config_path, const std::string& out_dir,
                   const std::vector<std::string>& overrides, int block, int block_seeds,
                   bool quiet);
@@ -85,9 +89,14 @@ class ExperimentApp
                                            const std::vector<std::string>& overrides,
                                            int block_seeds, bool quiet);
 
+    /// The signal that cut the last computeRows() short ("SIGINT", "SIGTERM"), or empty.
+    const std::string& interruptedBy() const { return interrupted_by_; }
+
    private:
     /// --slurm: submits the study as seed blocks (Slurm.h); returns the exit status.
     int submit(const core::CommandLine& cl);
+
+    std::string interrupted_by_;
 };
 
 }  // namespace dekf::app

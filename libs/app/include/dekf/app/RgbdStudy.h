@@ -43,6 +43,9 @@ struct RgbdStudyRow
     int seed = 0;
     std::string policy;
     bool ok = false;
+    /// Not ok because SIGINT/SIGTERM came before the run finished (results.csv status
+    /// `not_run`); not counted as failed.
+    bool not_run = false;
     std::string error;  ///< one line: why it failed, or (ok, partial input) the first bad record
     std::string out_dir;
     double wall_s = 0;

@@ -83,6 +83,34 @@ int main(int argc, char** argv)
             prev_g = gp;
         }
         std::printf("%s: %zu steps\n", rawlog.c_str(), inc.size());
+        {
+            // Bias: the mean per-step error against its spread, and the path-length scale
+            // error (sum of forward errors over sum of true forward steps).
+            Eigen::Vector3d mean = Eigen::Vector3d::Zero(), sq = Eigen::Vector3d::Zero();
+            double fwd_err = 0, fwd = 0;
+            size_t n = 0;
+            for (const auto& c : inc)
+            {
+                if (!c.ok) continue;
+                Eigen::Vector3d e = c.d - c.g;
+                e[2] = backend::wrapAngle(e[2]);
+                mean += e;
+                sq += e.cwiseProduct(e);
+                fwd_err += e.x();
+                fwd += c.g.x();
+                ++n;
+            }
+            if (n)
+            {
+                mean /= double(n);
+                const Eigen::Vector3d rms = (sq / double(n)).cwiseSqrt();
+                std::printf(
+                    "per-step error: mean x %.2e y %.2e m yaw %.2e rad; rms x %.2e y %.2e m yaw "
+                    "%.2e rad; forward scale error %.3f %%\n",
+                    mean.x(), mean.y(), mean.z(), rms.x(), rms.y(), rms.z(),
+                    fwd != 0 ? 100.0 * fwd_err / fwd : NAN);
+            }
+        }
         for (size_t w : {1, 5, 20, 50})
         {
             double sum = 0, sum_xy = 0, sum_th = 0;

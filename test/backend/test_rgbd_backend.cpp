@@ -47,6 +47,11 @@ struct Result
     double out_recall = 0, out_precision = 0, in_recall = 0, in_precision = 0;
     size_t out_events = 0, in_events = 0, false_out_static = 0, false_in_static = 0;
     size_t restored = 0;  ///< outgoing landmarks that returned to the map as static (existing)
+    /// Dynamic (ingoing) landmarks that rejoined the main filter (dynamic_rejoin_observations):
+    /// of the moved object, of anything else; the largest distance of a rejoined landmark of the
+    /// moved object, static at the end, from its true (new) place.
+    size_t rejoined = 0, rejoined_wrong = 0, rejoined_static_at_end = 0;
+    double rejoined_err_max_m = 0;
     size_t occluded_tracks = 0, occluded_false_out = 0;
     size_t max_filter_landmarks = 0, pruned = 0;
     size_t peak_filters = 0, filters_after_peak_min = 1000;
@@ -61,7 +66,7 @@ Result run(const rgbdsim::WorldConfig& wc, const BackendParams& p, uint32_t seed
     be.setParams(p);
     std::map<core::LandmarkId, int> truth_of;  // backend id -> world landmark (-1 clutter)
     std::map<core::LandmarkId, size_t> created;
-    std::set<core::LandmarkId> out_ids, in_ids;
+    std::set<core::LandmarkId> out_ids, in_ids, rejoined_ids;
     std::map<int, int> hidden_run;  // world landmark -> consecutive occluded steps
     std::set<int> occluded_long;
     Result res;
@@ -87,6 +92,8 @@ Result run(const rgbdsim::WorldConfig& wc, const BackendParams& p, uint32_t seed
             if (e.to == LandmarkState::Ingoing) in_ids.insert(e.id);
             if (e.from == LandmarkState::Outgoing && e.to == LandmarkState::Existing)
                 ++res.restored;
+            if (e.from == LandmarkState::Ingoing && e.to == LandmarkState::Existing)
+                rejoined_ids.insert(e.id);
             if (std::getenv("DEKF_DEBUG") && e.to != LandmarkState::New &&
                 e.to != LandmarkState::Existing)
                 std::printf("event step %zu id %lld -> %s truth %d obj %d\n", k,
@@ -148,6 +155,22 @@ Result run(const rgbdsim::WorldConfig& wc, const BackendParams& p, uint32_t seed
         for (int t : changed_mapped)
             if (!out_true.count(t))
                 std::printf("changed %d (object %d) without outgoing\n", t, w.lms[t].object);
+    for (auto id : rejoined_ids)
+    {
+        const int t = truth_of.count(id) ? truth_of[id] : -1;
+        if (t >= 0 && w.lms[t].object == w.objectA())
+            ++res.rejoined;
+        else
+            ++res.rejoined_wrong;
+    }
+    for (const auto& l : be.landmarks())
+    {
+        if (!rejoined_ids.count(l.id) || l.cls != core::LandmarkClass::Static) continue;
+        const int t = truth_of.count(l.id) ? truth_of[l.id] : -1;
+        if (t < 0 || w.lms[t].object != w.objectA()) continue;
+        ++res.rejoined_static_at_end;
+        res.rejoined_err_max_m = std::max(res.rejoined_err_max_m, (l.p_world - w.lms[t].p).norm());
+    }
     res.out_events = out_ids.size();
     res.in_events = in_ids.size();
     res.out_recall = changed_mapped.empty() ? 0 : double(out_true.size()) / changed_mapped.size();
@@ -163,11 +186,13 @@ Result run(const rgbdsim::WorldConfig& wc, const BackendParams& p, uint32_t seed
         "rgbd world seed %u: robot error max %.3f rms %.3f final %.3f m; outgoing recall %.2f "
         "precision %.2f (%zu events, %zu static); ingoing recall %.2f precision %.2f (%zu "
         "events); occluded static tracks %zu, outgoing among them %zu; map max %zu, pruned "
-        "%zu; individual filters peak %zu, later min %zu; %.2f ms/step\n",
+        "%zu; individual filters peak %zu, later min %zu; rejoined %zu (other %zu, static at "
+        "the end %zu, max error %.3f m); %.2f ms/step\n",
         seed, res.max_err_m, res.rms_err_m, res.final_err_m, res.out_recall, res.out_precision,
         res.out_events, res.false_out_static, res.in_recall, res.in_precision, res.in_events,
         res.occluded_tracks, res.occluded_false_out, res.max_filter_landmarks, res.pruned,
-        res.peak_filters, res.filters_after_peak_min, res.ms_per_step);
+        res.peak_filters, res.filters_after_peak_min, res.rejoined, res.rejoined_wrong,
+        res.rejoined_static_at_end, res.rejoined_err_max_m, res.ms_per_step);
     return res;
 }
 
@@ -197,6 +222,34 @@ TEST(RgbdBackend, MovedAndRemovedObjectsDetectedStaticOnesKept)
         // The moved object's individual filters are retired while it is out of view.
         EXPECT_GE(r.peak_filters, 8u) << seed;
         EXPECT_LT(r.filters_after_peak_min, r.peak_filters) << seed;
+    }
+}
+
+// Issue 14, item 1, on the RGB-D side: with dynamic_rejoin_observations the moved object's
+// landmarks, seen again and again at their new place, rejoin the main filter as static
+// landmarks there; nothing else rejoins, and change detection and the robot are as without it.
+TEST(RgbdBackend, SettledMovedObjectRejoinsTheMapAtItsNewPlace)
+{
+    rgbdsim::WorldConfig wc;
+    wc.steps = kSteps;
+    wc.clutter_per_step = 2;
+    BackendParams p = rgbdParams();
+    p.dynamic_rejoin_observations = 10;
+    for (uint32_t seed : {1u, 2u})
+    {
+        const Result base = run(wc, rgbdParams(), seed);
+        const Result r = run(wc, p, seed);
+        EXPECT_EQ(base.rejoined + base.rejoined_wrong, 0u) << seed;  // 0: never (the paper)
+        // Most of the moved object's ingoing landmarks rejoin, and only those.
+        EXPECT_GE(r.rejoined, 5u) << seed;
+        EXPECT_GE(double(r.rejoined), 0.5 * double(r.in_events)) << seed;
+        EXPECT_EQ(r.rejoined_wrong, 0u) << seed;
+        EXPECT_EQ(r.rejoined_static_at_end, r.rejoined) << seed;  // it does not move again
+        EXPECT_LT(r.rejoined_err_max_m, 0.10) << seed;  // at the new place, not the old one
+        EXPECT_GE(r.in_recall, 0.9) << seed;
+        EXPECT_GE(r.out_precision, 0.9) << seed;
+        EXPECT_LT(r.max_err_m, 0.15) << seed;
+        EXPECT_LT(r.final_err_m, 0.10) << seed;
     }
 }
 

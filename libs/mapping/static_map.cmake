@@ -21,3 +21,6 @@ dekf_add_library(dekf_static_map
 )
 target_include_directories(dekf_static_map SYSTEM PRIVATE ${PCL_INCLUDE_DIRS} ${OCTOMAP_INCLUDE_DIRS})
 target_compile_definitions(dekf_static_map PRIVATE ${PCL_DEFINITIONS})
+# OctoMapLayer.cpp repeats liboctomap's ray traversal and must round as the library does: no
+# fused multiply-add, whatever the flags (-march=native).
+set_source_files_properties(src/static_map/OctoMapLayer.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")

@@ -236,3 +236,59 @@ TEST(StaticMapOctoMap, BatchedUpdateGivesTheTreeOfUpdateNode)
     writeOctomapBinary(b, sb);
     EXPECT_TRUE(sa.str() == sb.str());
 }
+
+// insertRays walks the rays itself (rayCellCodes) instead of calling computeRayKeys: on random
+// rays (long and short, along axes and diagonals, from cell centres and from cell borders, out
+// of the tree) it gives computeRayKeys' cells in its order, and its return value.
+TEST(StaticMapOctoMap, RayCodesAreTheCellsOfComputeRayKeys)
+{
+    octomap::OcTree t(0.04);
+    std::mt19937 rng(16);
+    std::uniform_real_distribution<float> u(-6.0f, 6.0f), small(-0.1f, 0.1f);
+    std::uniform_int_distribution<int> cell(-150, 150), kind(0, 4);
+    size_t rays = 0, cells = 0, outside = 0;
+    for (int i = 0; i < 200000; ++i)
+    {
+        octomap::point3d o(u(rng), u(rng), u(rng) * 0.3f), e;
+        // (every 2000th ray leaves the tree: liboctomap prints a warning for each)
+        switch (i % 2000 == 0 ? 5 : kind(rng))
+        {
+            case 0:  // anywhere
+                e = octomap::point3d(u(rng), u(rng), u(rng));
+                break;
+            case 1:  // short
+                e = o + octomap::point3d(small(rng), small(rng), small(rng));
+                break;
+            case 2:  // along an axis, between cell centres
+                o = octomap::point3d(0.04f * cell(rng) + 0.02f, 0.02f, 0.02f);
+                e = octomap::point3d(0.04f * cell(rng) + 0.02f, 0.02f, 0.02f);
+                break;
+            case 3:  // from a cell border, diagonal
+            {
+                const float b = 0.04f * cell(rng);
+                o = octomap::point3d(b, b, b);
+                e = o + octomap::point3d(1.0f, 1.0f, 1.0f) * u(rng);
+                break;
+            }
+            case 4:  // in a plane
+                e = octomap::point3d(u(rng), o.y(), u(rng));
+                break;
+            default:  // outside the tree (about 1300 m at 4 cm)
+                e = octomap::point3d(2000.0f, u(rng), u(rng));
+                break;
+        }
+        octomap::KeyRay ray;
+        const bool lib = t.computeRayKeys(o, e, ray);
+        bool inside = !lib;
+        const auto codes = rayCellCodes(t, o, e, &inside);
+        ASSERT_EQ(inside, lib) << i;
+        outside += lib ? 0 : 1;
+        ASSERT_EQ(codes.size(), ray.size()) << i;
+        size_t k = 0;
+        for (const auto& key : ray) ASSERT_EQ(codes[k++], cellCode(key)) << i;
+        ++rays;
+        cells += codes.size();
+    }
+    EXPECT_GT(cells, 20 * rays);
+    EXPECT_EQ(outside, 100u);
+}

@@ -157,9 +157,13 @@ void seeThrough(const StaticMapParams& p, VoxelMap& voxels, const core::RgbdFram
             const float ru = fx * block_r / zn + 1.0f, rv = fy * block_r / zn + 1.0f;
             if (ub + ru < 0 || ub - ru > w || vb + rv < 0 || vb - rv > h) continue;
         }
-        for (Voxel* vp : bk.second)
+        const std::vector<Voxel*>& list = bk.second;
+        for (size_t k = 0; k < list.size(); ++k)
         {
-            Voxel& v = *vp;
+            // The voxels are scattered in memory (hash map nodes): fetch a few ahead.
+            constexpr size_t kAhead = 8;
+            if (k + kAhead < list.size()) __builtin_prefetch(list[k + kAhead]);
+            Voxel& v = *list[k];
             if (v.changed || v.through_kf == 255 ||
                 v.count < static_cast<uint32_t>(p.min_points_per_voxel))
                 continue;

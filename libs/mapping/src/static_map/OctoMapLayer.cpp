@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <sstream>
 #include <stdexcept>
@@ -47,6 +48,53 @@ uint64_t spread16(octomap::key_type x)
 uint64_t mortonCode(const octomap::OcTreeKey& k)
 {
     return spread16(k.k[0]) | (spread16(k.k[1]) << 1) | (spread16(k.k[2]) << 2);
+}
+
+/// The cells of OcTreeBaseImpl::computeRayKeys(origin, end) as mortonCodes, passed to `emit` in
+/// its order: Amanatides and Woo's traversal with liboctomap's arithmetic (float direction, double
+/// crossing distances, the stop when the next crossing lies beyond the ray's length), so the
+/// cells are the same (StaticMapOctoMap.RayCodesAreTheCellsOfComputeRayKeys). No key list in
+/// between, and each step changes one axis of the code. False when either point is outside the
+/// tree, as computeRayKeys.
+template <class Emit>
+bool rayCodes(const octomap::OcTree& t, const octomap::point3d& origin, const octomap::point3d& end,
+              Emit&& emit)
+{
+    octomap::OcTreeKey k, k_end;
+    if (!t.coordToKeyChecked(origin, k) || !t.coordToKeyChecked(end, k_end)) return false;
+    if (k == k_end) return true;
+    uint64_t axis[3] = {spread16(k[0]), spread16(k[1]) << 1, spread16(k[2]) << 2};
+    emit(axis[0] | axis[1] | axis[2]);
+    octomap::point3d dir = end - origin;
+    const float length = static_cast<float>(dir.norm());
+    dir /= length;
+    const double res = t.getResolution();
+    int step[3];
+    double t_max[3], t_delta[3];
+    for (int i = 0; i < 3; ++i)
+    {
+        step[i] = dir(i) > 0.0 ? 1 : (dir(i) < 0.0 ? -1 : 0);
+        if (step[i] == 0)
+        {
+            t_max[i] = t_delta[i] = std::numeric_limits<double>::max();
+            continue;
+        }
+        double border = t.keyToCoord(k[i]);
+        border += static_cast<float>(step[i] * res * 0.5);
+        t_max[i] = (border - origin(i)) / dir(i);
+        t_delta[i] = res / std::fabs(static_cast<double>(dir(i)));
+    }
+    while (true)
+    {
+        const int d =
+            t_max[0] < t_max[1] ? (t_max[0] < t_max[2] ? 0 : 2) : (t_max[1] < t_max[2] ? 1 : 2);
+        k[d] = static_cast<octomap::key_type>(k[d] + step[d]);
+        t_max[d] += t_delta[d];
+        if (k == k_end) return true;
+        if (std::min(std::min(t_max[0], t_max[1]), t_max[2]) > length) return true;
+        axis[d] = spread16(k[d]) << d;
+        emit(axis[0] | axis[1] | axis[2]);
+    }
 }
 
 /// OccupancyOcTreeBase::updateNode(key, update, lazy_eval = true) for many distinct keys in one
@@ -170,6 +218,20 @@ void writeOctomapBinary(const octomap::OcTree& tree, std::ostream& s)
     writeOctomapNodes(tree, s);
 }
 
+std::vector<uint64_t> rayCellCodes(const octomap::OcTree& tree, const octomap::point3d& origin,
+                                   const octomap::point3d& end, bool* inside)
+{
+    std::vector<uint64_t> codes;
+    const bool ok = rayCodes(tree, origin, end, [&](uint64_t c) { codes.push_back(c); });
+    if (inside) *inside = ok;
+    return codes;
+}
+
+uint64_t cellCode(const octomap::OcTreeKey& key)
+{
+    return mortonCode(key);
+}
+
 void updateCells(octomap::OcTree& tree, const std::vector<octomap::OcTreeKey>& keys, float update)
 {
     std::vector<uint64_t> codes, tmp;
@@ -220,12 +282,20 @@ void OctoMapLayer::insertRays(const octomap::Pointcloud& cloud, const octomap::p
     std::sort(ends.begin(), ends.end(),
               [](const RayEnd& a, const RayEnd& b)
               { return a.cell < b.cell || (a.cell == b.cell && a.index < b.index); });
-    octomap::KeyRay ray;
+    constexpr int kRecentBits = 15;
+    constexpr uint64_t kEmpty = ~uint64_t(0);  // no 48-bit code
+    recent_free.assign(size_t{1} << kRecentBits, kEmpty);
+    auto push_free = [&](uint64_t c)
+    {
+        uint64_t& slot = recent_free[(c * 0x9E3779B97F4A7C15ull) >> (64 - kRecentBits)];
+        if (slot == c) return;
+        slot = c;
+        free_cells.push_back(c);
+    };
     for (size_t j = 0; j < ends.size(); ++j)
     {
         if (j > 0 && ends[j].cell == ends[j - 1].cell) continue;  // not the cell's first
-        if (octree->computeRayKeys(origin, ends[j].end, ray))
-            for (const auto& k : ray) free_cells.push_back(mortonCode(k));
+        rayCodes(*octree, origin, ends[j].end, push_free);
     }
     sortUnique(occupied, sort_tmp, sort_count);
     sortUnique(free_cells, sort_tmp, sort_count);

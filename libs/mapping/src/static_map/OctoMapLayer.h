@@ -52,6 +52,10 @@ struct OctoMapLayer
     /// insertRays' cells as tree paths and its sort buffers, kept so that their memory is reused
     /// from keyframe to keyframe.
     std::vector<uint64_t> occupied_codes, free_codes, sort_tmp;
+    /// The free cells pushed lately, by hash (one per slot): rays from one origin cross the
+    /// same cells, and a cell already in its slot is not pushed again. Only exact repeats are
+    /// skipped, so the distinct cells are the same.
+    std::vector<uint64_t> recent_free;
     std::vector<uint32_t> sort_count;
     struct RayEnd
     {
@@ -67,6 +71,13 @@ struct OctoMapLayer
 /// (StaticMapOctoMap.BatchedUpdateGivesTheTreeOfUpdateNode). insertRays updates its free and
 /// occupied cells by the same descent.
 void updateCells(octomap::OcTree& tree, const std::vector<octomap::OcTreeKey>& keys, float update);
+
+/// The cells of tree.computeRayKeys(origin, end) as tree paths (cellCode), in its order, from
+/// insertRays' own traversal; `inside` (optional) gets computeRayKeys' return value.
+std::vector<uint64_t> rayCellCodes(const octomap::OcTree& tree, const octomap::point3d& origin,
+                                   const octomap::point3d& end, bool* inside = nullptr);
+/// The tree path of a cell: its child indices from the root down, 3 bits per level.
+uint64_t cellCode(const octomap::OcTreeKey& key);
 
 /// The tree in OctoMap's binary encoding with the header of a `.bt` file (format of
 /// AbstractOccupancyOcTree::writeBinaryConst), without liboctomap's message on stderr.

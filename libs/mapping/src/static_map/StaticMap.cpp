@@ -135,6 +135,10 @@ struct StaticMap::Impl
     double t_appeared = 0;
     size_t fail_at_keyframe = 0;
     std::string fail_message;
+    /// Per-keyframe scratch (the worker's), kept so that its memory is reused: the decimated
+    /// grid, the points for the OctoMap.
+    detail::FrameGrid grid;
+    octomap::Pointcloud cloud;
 
     // ---- Caller's side (update(), write(), queries; never touched by the worker).
     /// The dynamic landmarks of the latest estimate: what write() applies (final exclusions).
@@ -198,16 +202,29 @@ void StaticMap::Impl::integrate(const core::RgbdFrame& f, const mrpt::poses::CPo
                                 detail::FrameGrid& g)
 {
     const int s = p.depth_stride_px;
-    octomap::Pointcloud cloud;
+    cloud.clear();
     cloud.reserve(g.depth.size());
     const bool colour = p.use_colour && f.hasColour();
     const bool appear = p.exclude_dynamic && p.detect_appeared;
     const auto stamp = static_cast<uint16_t>(stats.keyframes & 0xffff);
     const auto min_kf = static_cast<uint8_t>(p.change_min_keyframes);
     detail::AppearedCellCache cell_cache;
+    // The voxels of the left and the upper neighbour: at the map's stride and voxel size most
+    // points share a voxel with one of them, and this skips the hash lookup (a cache miss) for
+    // those. Voxel addresses are stable while nothing is erased (VoxelMap.h).
+    constexpr uint64_t kNoKey = ~uint64_t(0);
+    struct Memo
+    {
+        uint64_t key = kNoKey;
+        detail::Voxel* v = nullptr;
+    };
+    std::vector<Memo> up(static_cast<size_t>(std::max(g.gw, 0)));
     for (int gy = 0; gy < g.gh; ++gy)
+    {
+        Memo left;
         for (int gx = 0; gx < g.gw; ++gx)
         {
+            Memo& above = up[static_cast<size_t>(gx)];
             const size_t i = g.index(gx, gy);
             if (g.depth[i] <= 0) continue;
             if (g.member[i])
@@ -219,7 +236,9 @@ void StaticMap::Impl::integrate(const core::RgbdFrame& f, const mrpt::poses::CPo
             cloud.push_back(q.x(), q.y(), q.z());
             if (g.depth[i] > p.max_depth_m) continue;
             const uint64_t key = voxels.keyOf(q);
-            detail::Voxel* vp = voxels.find(key);
+            detail::Voxel* vp = key == left.key    ? left.v
+                                : key == above.key ? above.v
+                                                   : voxels.find(key);
             const bool is_new = vp == nullptr;
             if (is_new)
             {
@@ -256,7 +275,9 @@ void StaticMap::Impl::integrate(const core::RgbdFrame& f, const mrpt::poses::CPo
             ++v.count;
             v.through_kf = 0;
             ++stats.points_integrated;
+            left = above = Memo{key, vp};
         }
+    }
     if (appear && !seeds.pending.empty())
     {
         const auto t_app = Clock::now();
@@ -293,7 +314,7 @@ void StaticMap::Impl::processKeyframe(const detail::KeyframeJob& job)
     const mrpt::poses::CPose3D& T_world_camera = job.T_world_camera;
 
     auto t0 = Clock::now();
-    detail::FrameGrid g;
+    detail::FrameGrid& g = grid;
     detail::buildGrid(f, T_world_camera, p.depth_stride_px, g);
     t_integration += secondsSince(t0);
     t_insert += secondsSince(t0);

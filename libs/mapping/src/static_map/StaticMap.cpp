@@ -291,7 +291,7 @@ void StaticMap::Impl::integrate(const core::RgbdFrame& f, const mrpt::poses::CPo
                                 static_cast<float>(T_wc.z())));
     // Lazy evaluation skips inner nodes and pruning per insertion; catch up regularly so that
     // the tree stays pruned (memory) and inner occupancies are valid.
-    constexpr size_t kPruneEvery = 10;
+    constexpr size_t kPruneEvery = 20;
     if (stats.keyframes % kPruneEvery == 0) occupancy.prune();
     stats.octomap_seconds += secondsSince(t_oct);
 }

@@ -251,8 +251,9 @@ TEST(RgbdStudy, AFailingSceneIsReportedAndTheExitCodeIsNonZero)
 
 // Issue 15, item 4: SIGINT during the RGB-D study. The run in hand stops, no other starts; every
 // run is a row, those not finished with status not_run (not counted as failed), the report says
-// the study is partial, and the exit status is 130.
-TEST(RgbdStudy, InterruptWritesTheFinishedRunsAndMarksTheRestNotRun)
+// the study is partial, and the exit status is 130. Run again with --resume, the study does only
+// what is left.
+TEST(RgbdStudy, InterruptWritesTheFinishedRunsAndResumeRunsTheRest)
 {
     const std::string d = dir("interrupt");
     const std::string cmd = kBin + "/dekf-experiment --config " + kStudy + " --out " + d +
@@ -284,4 +285,32 @@ TEST(RgbdStudy, InterruptWritesTheFinishedRunsAndMarksTheRestNotRun)
     EXPECT_NE(readFile(d + "/report.md").find("**Partial study: interrupted by SIGINT"),
               std::string::npos);
     EXPECT_FALSE(fs::exists(d + "/scenes/seed_3"));  // no scene is simulated after the signal
+
+    // Run again with --resume: the finished run is read back (its row the same, bit for bit,
+    // timings included), the others are run; nothing is left not_run.
+    const auto before = table(d + "/results.csv");
+    auto r = sh(cmd + " --resume");
+    ASSERT_EQ(r.code, 0) << r.out;
+    const auto after = table(d + "/results.csv");
+    ASSERT_EQ(after.size(), 6u);
+    EXPECT_EQ(after[0], before[0]);
+    for (const auto& row : after) EXPECT_EQ(row.at("status"), "ok") << row.at("error");
+    EXPECT_EQ(jsonNumber(readFile(d + "/report.json"), "{", "resumed_runs"),
+              static_cast<double>(6 - not_run));
+    EXPECT_NE(readFile(d + "/report.md").find("resumed: done by an earlier run"),
+              std::string::npos);
+    // All done: a second resume runs nothing and gives the same table.
+    r = sh(cmd + " --resume");
+    ASSERT_EQ(r.code, 0) << r.out;
+    EXPECT_EQ(table(d + "/results.csv"), after);
+    EXPECT_EQ(jsonNumber(readFile(d + "/report.json"), "{", "resumed_runs"), 6);
+    // Other parameters: nothing is resumed.
+    r = sh(cmd + " --resume --set experiment.seeds=1 --set backend.dynamic_rejoin_observations=3");
+    ASSERT_EQ(r.code, 0) << r.out;
+    EXPECT_EQ(jsonNumber(readFile(d + "/report.json"), "{", "resumed_runs"), 0);
+    // The 2-D study has no --resume.
+    r = sh(kBin + "/dekf-experiment --config " + kSrc + "/config/paper.ini --out " + d +
+           "/paper --resume");
+    EXPECT_EQ(r.code, 1);
+    EXPECT_NE(r.out.find("--resume is for the RGB-D study"), std::string::npos) << r.out;
 }

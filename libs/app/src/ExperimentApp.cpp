@@ -1000,6 +1000,9 @@ int ExperimentApp::main(int argc, const char* const* argv)
                      "results/<config stem>)");
         cl.addOption("set", "section.key=value", "override an INI key", false, true);
         cl.addFlag("quiet", "print nothing but errors");
+        cl.addFlag("resume",
+                   "RGB-D study: do not run again the runs an earlier study into the same --out "
+                   "finished with the same parameters (runs/seed_N/POLICY/study_row)");
         cl.addFlag("slurm",
                    "2-D study: submit it to Slurm as a job array of seed blocks (each into "
                    "DIR/blocks/) and a merge job that writes results.csv and report.md after "
@@ -1028,8 +1031,8 @@ int ExperimentApp::main(int argc, const char* const* argv)
                 cl.has("out")
                     ? cl.get("out")
                     : "results/" + std::filesystem::path(cl.get("config")).stem().string();
-            const auto rows =
-                RgbdStudy().run(cl.get("config"), out, cl.getAll("set"), cl.has("quiet"));
+            const auto rows = RgbdStudy().run(cl.get("config"), out, cl.getAll("set"),
+                                              cl.has("quiet"), cl.has("resume"));
             size_t failed = 0;
             for (const auto& r : rows)
                 if (!r.ok && !r.not_run)
@@ -1060,6 +1063,10 @@ int ExperimentApp::main(int argc, const char* const* argv)
             if (core::interruptRequested()) return 128 + core::interruptSignal();
             return partial ? kExitPartialInput : 0;
         }
+        if (cl.has("resume"))
+            throw core::CommandLineError(
+                "option --resume is for the RGB-D study ([experiment] kind = rgbd); a 2-D study "
+                "is run again whole (its seed blocks, --seed-block, are the unit to redo)");
         if (!cl.has("out"))
             throw core::CommandLineError("missing required option --out\n" + cl.usage());
         const int block_seeds = static_cast<int>(cl.getInt("block-seeds", 5));

@@ -14,7 +14,9 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <iostream>
 #include <map>
 #include <mutex>
@@ -120,6 +122,121 @@ struct Pooled
     }
 };
 
+/// The finished run's mark (RgbdStudy::run, resume): "key K", then its figures, one per line
+/// as "name value" (doubles in hexadecimal: read back bit for bit), and the error line last.
+constexpr const char* kRowFile = "study_row";
+
+std::string hexDouble(double v)
+{
+    char b[48];
+    std::snprintf(b, sizeof(b), "%a", v);
+    return b;
+}
+
+std::string rowText(const RgbdStudyRow& r, const std::string& key)
+{
+    const RunFigures& f = r.fig;
+    std::ostringstream o;
+    o << "key " << key << "\n";
+    auto d = [&](const char* name, double v) { o << name << " " << hexDouble(v) << "\n"; };
+    auto n = [&](const char* name, size_t v) { o << name << " " << v << "\n"; };
+    n("frames", f.frames);
+    d("fps", f.fps);
+    d("ate_rmse_m", f.ate_rmse_m);
+    d("landmark_error_mean_m", f.landmark_error_mean_m);
+    d("map_contamination", f.map_contamination);
+    d("ingoing_precision", f.ingoing_precision);
+    d("ingoing_recall", f.ingoing_recall);
+    d("outgoing_precision", f.outgoing_precision);
+    d("outgoing_recall", f.outgoing_recall);
+    d("nees_mean", f.nees_mean);
+    d("dynamic_nees_sum", f.dynamic_nees_sum);
+    n("dynamic_evaluated", f.dynamic_evaluated);
+    n("pose_dim", static_cast<size_t>(f.pose_dim));
+    d("runtime_s", f.runtime_s);
+    for (const auto& [name, c] :
+         {std::pair<const char*, const DetectionCounts*>{"ingoing", &f.ingoing},
+          {"outgoing", &f.outgoing}})
+        o << name << " " << c->correct << " " << c->wrong << " " << c->expected << " " << c->found
+          << "\n";
+    n("has_objects", f.has_objects ? 1 : 0);
+    for (const auto& [name, c] : {std::pair<const char*, const ObjectDetectionCounts*>{
+                                      "ingoing_objects", &f.ingoing_objects},
+                                  {"outgoing_objects", &f.outgoing_objects}})
+        o << name << " " << c->expected << " " << c->found << " " << c->declared << " "
+          << c->declared_wrong << "\n";
+    n("false_dynamic_objects", f.false_dynamic_objects);
+    n("input_complete", f.input_complete ? 1 : 0);
+    d("wall_s", r.wall_s);
+    o << "input_error " << f.input_error << "\n";
+    o << "error " << r.error << "\n";
+    return o.str();
+}
+
+/// Reads `dir`/study_row into `r` when it is whole and has `key`.
+bool loadRow(const std::string& dir, const std::string& key, RgbdStudyRow& r)
+{
+    std::ifstream in(dir + "/" + kRowFile);
+    std::string line;
+    if (!std::getline(in, line) || line != "key " + key) return false;
+    std::map<std::string, std::string> v;
+    while (std::getline(in, line))
+    {
+        const auto sp = line.find(' ');
+        v[line.substr(0, sp)] = sp == std::string::npos ? "" : line.substr(sp + 1);
+    }
+    if (!v.count("error")) return false;  // cut short: the error line is written last
+    try
+    {
+        RunFigures f;
+        auto d = [&](const char* name) { return std::strtod(v.at(name).c_str(), nullptr); };
+        auto n = [&](const char* name) { return static_cast<size_t>(std::stoull(v.at(name))); };
+        f.frames = n("frames");
+        f.fps = d("fps");
+        f.ate_rmse_m = d("ate_rmse_m");
+        f.landmark_error_mean_m = d("landmark_error_mean_m");
+        f.map_contamination = d("map_contamination");
+        f.ingoing_precision = d("ingoing_precision");
+        f.ingoing_recall = d("ingoing_recall");
+        f.outgoing_precision = d("outgoing_precision");
+        f.outgoing_recall = d("outgoing_recall");
+        f.nees_mean = d("nees_mean");
+        f.dynamic_nees_sum = d("dynamic_nees_sum");
+        f.dynamic_evaluated = n("dynamic_evaluated");
+        f.pose_dim = static_cast<int>(n("pose_dim"));
+        f.runtime_s = d("runtime_s");
+        for (const auto& [name, c] :
+             {std::pair<const char*, DetectionCounts*>{"ingoing", &f.ingoing},
+              {"outgoing", &f.outgoing}})
+        {
+            std::istringstream is(v.at(name));
+            if (!(is >> c->correct >> c->wrong >> c->expected >> c->found)) return false;
+        }
+        f.has_objects = n("has_objects") != 0;
+        for (const auto& [name, c] :
+             {std::pair<const char*, ObjectDetectionCounts*>{"ingoing_objects", &f.ingoing_objects},
+              {"outgoing_objects", &f.outgoing_objects}})
+        {
+            std::istringstream is(v.at(name));
+            if (!(is >> c->expected >> c->found >> c->declared >> c->declared_wrong)) return false;
+        }
+        f.false_dynamic_objects = n("false_dynamic_objects");
+        f.input_complete = n("input_complete") != 0;
+        f.input_error = v.at("input_error");
+        f.policy = r.policy;
+        r.wall_s = d("wall_s");
+        r.error = v.at("error");
+        r.fig = f;
+    }
+    catch (const std::exception&)
+    {
+        return false;  // a line missing or not a number: run it again
+    }
+    r.ok = true;
+    r.resumed = true;
+    return true;
+}
+
 core::JsonObject statsJson(const core::SampleStats& s)
 {
     core::JsonObject j;
@@ -208,11 +325,13 @@ bool RgbdStudy::selected(const core::Config& cfg)
 }
 
 std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const std::string& out_dir,
-                                         const std::vector<std::string>& overrides, bool quiet)
+                                         const std::vector<std::string>& overrides, bool quiet,
+                                         bool resume)
 {
 #ifndef DEKF_HAVE_RGBD_SIM
     (void)out_dir;
     (void)quiet;
+    (void)resume;
     const core::Config c = core::Config::fromFile(config_path, overrides);
     c.fail(kSection, "kind", "the RGB-D simulator is not part of this build");
 #else
@@ -281,6 +400,21 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
             r.policy = sp.policies[p];
             r.out_dir = out_dir + "/runs/seed_" + std::to_string(r.seed) + "/" + sp.policies[p];
         }
+    // A run's key: the study's parameters, the scene's and the SLAM config's in effect (with
+    // the study's overrides and the run's policy), the seed.
+    const std::string scene_effective = core::Config::fromFile(sp.scene, scene_set).effective();
+    std::vector<std::string> keys(rows.size());
+    size_t resumed = 0;
+    for (size_t i = 0; i < rows.size(); ++i)
+    {
+        auto& r = rows[i];
+        auto o = slam_set;
+        o.push_back("backend.policy=" + r.policy);
+        keys[i] =
+            core::fnv1aHex(cfg.effective() + "\nseed " + std::to_string(r.seed) + "\n" +
+                           scene_effective + "\n" + SlamApp::effectiveConfig(sp.slam_config, o));
+        if (resume && loadRow(r.out_dir, keys[i], r)) ++resumed;
+    }
     std::atomic<size_t> next{0}, scenes_done{0}, runs_done{0};
     // MRPT resolves external images through one process-wide folder (BatchRunner.cpp): runs on
     // scenes with a <stem>_Images folder hold this exclusively, the others share it.
@@ -294,6 +428,14 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
             const std::string scene_dir = out_dir + "/scenes/seed_" + std::to_string(seed);
             const std::string rawlog = scene_dir + "/scene.rawlog";
             std::string scene_error;
+            bool all_resumed = true;
+            for (size_t p = 0; p < P; ++p) all_resumed = all_resumed && rows[i * P + p].resumed;
+            if (all_resumed)
+            {
+                ++scenes_done;
+                runs_done += P;
+                continue;
+            }
             if (core::interruptRequested())
             {
                 for (size_t p = 0; p < P; ++p)
@@ -326,7 +468,14 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
             for (size_t p = 0; p < P; ++p)
             {
                 auto& r = rows[i * P + p];
+                if (r.resumed)
+                {
+                    ++runs_done;
+                    continue;
+                }
                 const auto t0 = std::chrono::steady_clock::now();
+                std::error_code rm_ec;  // an old mark would describe outputs about to be replaced
+                fs::remove(r.out_dir + "/" + kRowFile, rm_ec);
                 if (core::interruptRequested())
                 {
                     r.not_run = true;
@@ -360,6 +509,19 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
                 std::replace(r.error.begin(), r.error.end(), '\n', ' ');
                 r.wall_s =
                     std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+                if (r.ok)
+                {
+                    try
+                    {
+                        core::writeFileAtomic(r.out_dir + "/" + kRowFile,
+                                              rowText(r, keys[i * P + p]));
+                    }
+                    catch (const std::exception& e)
+                    {
+                        r.ok = false;
+                        r.error = "cannot write its study_row: " + errorText(e);
+                    }
+                }
                 ++runs_done;
             }
             if (!sp.keep_rawlogs)
@@ -465,6 +627,7 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
         .set("runs", rows.size())
         .set("failed_runs", failed)
         .set("not_run_runs", not_run)
+        .set("resumed_runs", resumed)
         .set("interrupted", not_run > 0)
         .set("wall_s", wall)
         .set("jobs", static_cast<int>(nthreads))
@@ -483,8 +646,10 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
            << " runs not run to their end** (status `not_run` in results.csv). The tables hold "
               "the finished runs; the paired comparisons only the scenes where both policies "
               "finished.\n\n";
-    md << rows.size() << " runs (" << failed << " failed) in " << fmt(wall, 1) << " s wall time, "
-       << nthreads << " seeds at a time (study config `" << config_path << "`).\n\n"
+    md << rows.size() << " runs (" << failed << " failed"
+       << (resumed ? ", " + std::to_string(resumed) + " resumed: done by an earlier run" : "")
+       << ") in " << fmt(wall, 1) << " s wall time, " << nthreads
+       << " seeds at a time (study config `" << config_path << "`).\n\n"
        << "Means over scenes with 95 % confidence half-widths (Student t). Change detection is "
           "pooled over scenes: counts summed, then the ratio. Per object: a change is found when "
           "most of its eligible landmarks got a correct event; a declared surface that does not "

@@ -50,6 +50,8 @@ struct RgbdStudyRow
     std::string out_dir;
     double wall_s = 0;
     RunFigures fig;
+    /// Taken from an earlier study's run folder (resume): not run again.
+    bool resumed = false;
 };
 
 class RgbdStudy
@@ -60,9 +62,14 @@ class RgbdStudy
 
     /// Runs the study; returns the rows sorted by seed, then by the order of `policies`. A run
     /// that fails does not stop the others (its row says why). Throws for problems common to
-    /// every run (study keys, scene or SLAM config, out folder).
+    /// every run (study keys, scene or SLAM config, out folder). Each finished run leaves
+    /// `runs/seed_N/POLICY/study_row` (its figures and a key of the parameters in effect, the
+    /// scene's and the SLAM config's, written last). With `resume`, a run whose study_row has
+    /// the same key is not run again: its row is read back, and a scene whose runs are all
+    /// done is not simulated again. Failed and interrupted runs are redone.
     std::vector<RgbdStudyRow> run(const std::string& config_path, const std::string& out_dir,
-                                  const std::vector<std::string>& overrides, bool quiet);
+                                  const std::vector<std::string>& overrides, bool quiet,
+                                  bool resume = false);
 };
 
 }  // namespace dekf::app

@@ -10,6 +10,7 @@
 #endif
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -133,43 +134,58 @@ std::string hexDouble(double v)
     return b;
 }
 
+/// The figures of a study_row, each once for writing and reading.
+struct DoubleField
+{
+    const char* name;
+    double RunFigures::*member;
+};
+const DoubleField kDoubleFields[] = {{"fps", &RunFigures::fps},
+                                     {"ate_rmse_m", &RunFigures::ate_rmse_m},
+                                     {"landmark_error_mean_m", &RunFigures::landmark_error_mean_m},
+                                     {"map_contamination", &RunFigures::map_contamination},
+                                     {"ingoing_precision", &RunFigures::ingoing_precision},
+                                     {"ingoing_recall", &RunFigures::ingoing_recall},
+                                     {"outgoing_precision", &RunFigures::outgoing_precision},
+                                     {"outgoing_recall", &RunFigures::outgoing_recall},
+                                     {"nees_mean", &RunFigures::nees_mean},
+                                     {"dynamic_nees_sum", &RunFigures::dynamic_nees_sum},
+                                     {"runtime_s", &RunFigures::runtime_s}};
+struct CountField
+{
+    const char* name;
+    size_t RunFigures::*member;
+};
+const CountField kCountFields[] = {{"frames", &RunFigures::frames},
+                                   {"dynamic_evaluated", &RunFigures::dynamic_evaluated},
+                                   {"false_dynamic_objects", &RunFigures::false_dynamic_objects}};
+/// The four counts of a detection count line, in file order.
+std::array<size_t*, 4> countsOf(DetectionCounts& c)
+{
+    return {&c.correct, &c.wrong, &c.expected, &c.found};
+}
+std::array<size_t*, 4> countsOf(ObjectDetectionCounts& c)
+{
+    return {&c.expected, &c.found, &c.declared, &c.declared_wrong};
+}
+
 std::string rowText(const RgbdStudyRow& r, const std::string& key)
 {
-    const RunFigures& f = r.fig;
+    RunFigures f = r.fig;
     std::ostringstream o;
     o << "key " << key << "\n";
-    auto d = [&](const char* name, double v) { o << name << " " << hexDouble(v) << "\n"; };
-    auto n = [&](const char* name, size_t v) { o << name << " " << v << "\n"; };
-    n("frames", f.frames);
-    d("fps", f.fps);
-    d("ate_rmse_m", f.ate_rmse_m);
-    d("landmark_error_mean_m", f.landmark_error_mean_m);
-    d("map_contamination", f.map_contamination);
-    d("ingoing_precision", f.ingoing_precision);
-    d("ingoing_recall", f.ingoing_recall);
-    d("outgoing_precision", f.outgoing_precision);
-    d("outgoing_recall", f.outgoing_recall);
-    d("nees_mean", f.nees_mean);
-    d("dynamic_nees_sum", f.dynamic_nees_sum);
-    n("dynamic_evaluated", f.dynamic_evaluated);
-    n("pose_dim", static_cast<size_t>(f.pose_dim));
-    d("runtime_s", f.runtime_s);
-    for (const auto& [name, c] :
-         {std::pair<const char*, const DetectionCounts*>{"ingoing", &f.ingoing},
-          {"outgoing", &f.outgoing}})
-        o << name << " " << c->correct << " " << c->wrong << " " << c->expected << " " << c->found
-          << "\n";
-    n("has_objects", f.has_objects ? 1 : 0);
-    for (const auto& [name, c] : {std::pair<const char*, const ObjectDetectionCounts*>{
-                                      "ingoing_objects", &f.ingoing_objects},
-                                  {"outgoing_objects", &f.outgoing_objects}})
-        o << name << " " << c->expected << " " << c->found << " " << c->declared << " "
-          << c->declared_wrong << "\n";
-    n("false_dynamic_objects", f.false_dynamic_objects);
-    n("input_complete", f.input_complete ? 1 : 0);
-    d("wall_s", r.wall_s);
-    o << "input_error " << f.input_error << "\n";
-    o << "error " << r.error << "\n";
+    for (const auto& d : kDoubleFields) o << d.name << " " << hexDouble(f.*d.member) << "\n";
+    for (const auto& c : kCountFields) o << c.name << " " << f.*c.member << "\n";
+    o << "pose_dim " << f.pose_dim << "\nhas_objects " << (f.has_objects ? 1 : 0)
+      << "\ninput_complete " << (f.input_complete ? 1 : 0) << "\n";
+    auto line = [&](const char* name, const std::array<size_t*, 4>& c)
+    { o << name << " " << *c[0] << " " << *c[1] << " " << *c[2] << " " << *c[3] << "\n"; };
+    line("ingoing", countsOf(f.ingoing));
+    line("outgoing", countsOf(f.outgoing));
+    line("ingoing_objects", countsOf(f.ingoing_objects));
+    line("outgoing_objects", countsOf(f.outgoing_objects));
+    o << "wall_s " << hexDouble(r.wall_s) << "\ninput_error " << f.input_error << "\nerror "
+      << r.error << "\n";
     return o.str();
 }
 
@@ -189,42 +205,25 @@ bool loadRow(const std::string& dir, const std::string& key, RgbdStudyRow& r)
     try
     {
         RunFigures f;
-        auto d = [&](const char* name) { return std::strtod(v.at(name).c_str(), nullptr); };
-        auto n = [&](const char* name) { return static_cast<size_t>(std::stoull(v.at(name))); };
-        f.frames = n("frames");
-        f.fps = d("fps");
-        f.ate_rmse_m = d("ate_rmse_m");
-        f.landmark_error_mean_m = d("landmark_error_mean_m");
-        f.map_contamination = d("map_contamination");
-        f.ingoing_precision = d("ingoing_precision");
-        f.ingoing_recall = d("ingoing_recall");
-        f.outgoing_precision = d("outgoing_precision");
-        f.outgoing_recall = d("outgoing_recall");
-        f.nees_mean = d("nees_mean");
-        f.dynamic_nees_sum = d("dynamic_nees_sum");
-        f.dynamic_evaluated = n("dynamic_evaluated");
-        f.pose_dim = static_cast<int>(n("pose_dim"));
-        f.runtime_s = d("runtime_s");
-        for (const auto& [name, c] :
-             {std::pair<const char*, DetectionCounts*>{"ingoing", &f.ingoing},
-              {"outgoing", &f.outgoing}})
+        auto count = [&](const char* name) { return static_cast<size_t>(std::stoull(v.at(name))); };
+        for (const auto& d : kDoubleFields)
+            f.*d.member = std::strtod(v.at(d.name).c_str(), nullptr);
+        for (const auto& c : kCountFields) f.*c.member = count(c.name);
+        f.pose_dim = static_cast<int>(count("pose_dim"));
+        f.has_objects = count("has_objects") != 0;
+        f.input_complete = count("input_complete") != 0;
+        auto read = [&](const char* name, const std::array<size_t*, 4>& c)
         {
             std::istringstream is(v.at(name));
-            if (!(is >> c->correct >> c->wrong >> c->expected >> c->found)) return false;
-        }
-        f.has_objects = n("has_objects") != 0;
-        for (const auto& [name, c] :
-             {std::pair<const char*, ObjectDetectionCounts*>{"ingoing_objects", &f.ingoing_objects},
-              {"outgoing_objects", &f.outgoing_objects}})
-        {
-            std::istringstream is(v.at(name));
-            if (!(is >> c->expected >> c->found >> c->declared >> c->declared_wrong)) return false;
-        }
-        f.false_dynamic_objects = n("false_dynamic_objects");
-        f.input_complete = n("input_complete") != 0;
+            return static_cast<bool>(is >> *c[0] >> *c[1] >> *c[2] >> *c[3]);
+        };
+        if (!read("ingoing", countsOf(f.ingoing)) || !read("outgoing", countsOf(f.outgoing)) ||
+            !read("ingoing_objects", countsOf(f.ingoing_objects)) ||
+            !read("outgoing_objects", countsOf(f.outgoing_objects)))
+            return false;
         f.input_error = v.at("input_error");
         f.policy = r.policy;
-        r.wall_s = d("wall_s");
+        r.wall_s = std::strtod(v.at("wall_s").c_str(), nullptr);
         r.error = v.at("error");
         r.fig = f;
     }

@@ -66,7 +66,17 @@ std::vector<LandmarkId> DescriptorAssociation::associate(
     Eigen::MatrixXf D(static_cast<Eigen::Index>(rows), dd);
     std::vector<int> row_lm;
     row_lm.reserve(rows);
-    Eigen::Index row = 0;
+    // D is column-major (the product and the norms below are evaluated on it as they always
+    // were), so a descriptor is a strided row: the views go in through a row-major block of
+    // kBlock descriptors, copied into D a block of rows at a time (contiguous per column).
+    constexpr Eigen::Index kBlock = 16;
+    Eigen::Matrix<float, kBlock, Eigen::Dynamic, Eigen::RowMajor> block(kBlock, dd);
+    Eigen::Index row = 0, in_block = 0;
+    auto flush = [&]
+    {
+        D.middleRows(row - in_block, in_block) = block.topRows(in_block);
+        in_block = 0;
+    };
     for (const auto& [id, r] : map.records())
     {
         if (r.ignored || r.desc.empty()) continue;
@@ -76,11 +86,14 @@ std::vector<LandmarkId> DescriptorAssociation::associate(
                 throw std::runtime_error(step.source + ": descriptor size " + std::to_string(dd) +
                                          " differs from the map's (" + std::to_string(d.size()) +
                                          ")");
-            D.row(row++) = Eigen::Map<const Eigen::RowVectorXf>(d.data(), dd);
+            block.row(in_block++) = Eigen::Map<const Eigen::RowVectorXf>(d.data(), dd);
+            ++row;
+            if (in_block == kBlock) flush();
             row_lm.push_back(static_cast<int>(owner_id.size()));
         }
         owner_id.push_back(id);
     }
+    if (in_block > 0) flush();
     std::vector<size_t> qi;
     for (size_t i = 0; i < M; ++i)
         if (step.observations[i].id == core::kNoId) qi.push_back(i);
@@ -104,9 +117,10 @@ std::vector<LandmarkId> DescriptorAssociation::associate(
         Eigen::MatrixXf G = -2.0f * (Q * D.transpose());
         G.colwise() += qn;
         G.rowwise() += dn;
-        // Per landmark and observation the minimum over the landmark's views (its rows are
-        // contiguous, in map order): what both stages below scan, one contiguous column per
-        // observation. Minima of the same floats: the same values as scanning every view.
+        // Per observation and landmark the minimum over the landmark's views (its rows are
+        // contiguous, in map order): what both stages below scan, landmark by landmark (one
+        // contiguous column each), so each observation still meets the landmarks in map order.
+        // Minima of the same floats: the same values as scanning every view.
         const auto L = static_cast<Eigen::Index>(owner_id.size());
         Eigen::MatrixXf Mt =
             Eigen::MatrixXf::Constant(G.rows(), L, std::numeric_limits<float>::infinity());
@@ -115,7 +129,6 @@ std::vector<LandmarkId> DescriptorAssociation::associate(
             auto m = Mt.col(row_lm[static_cast<size_t>(j)]);
             m = m.cwiseMin(G.col(j));
         }
-        const Eigen::MatrixXf M = Mt.transpose();  // L x observations
         // Where the landmarks are: the guided stage's located ones (main and individual filters)
         // and, for the alternatives, the fixed places of parked and lost ones too.
         std::vector<Eigen::VectorXd> lp(owner_id.size());
@@ -132,6 +145,12 @@ std::vector<LandmarkId> DescriptorAssociation::associate(
                     lp[o] = r.last_p;
                 placed[o] = lp[o].size() > 0;
             }
+        // The observed points in the world, for the guided stage and the alternatives.
+        std::vector<Eigen::VectorXd> pw(qi.size());
+        if (p_.guided_radius_m > 0 || alternatives)
+            for (size_t k = 0; k < qi.size(); ++k)
+                pw[k] = main.observeInverse(map.model(), step.observations[qi[k]].z,
+                                            step.T_robot_sensor, nullptr, nullptr);
         // Guided stage (guided_radius_m > 0): near located landmarks first.
         std::vector<bool> guided_done(qi.size(), false);
         if (p_.guided_radius_m > 0)
@@ -139,20 +158,20 @@ std::vector<LandmarkId> DescriptorAssociation::associate(
             // Per observation the landmark views' minimum distance, for the near landmarks.
             std::vector<Cand> near;
             const double r2 = p_.guided_radius_m * p_.guided_radius_m;
-            for (size_t k = 0; k < qi.size(); ++k)
+            for (size_t o = 0; o < owner_id.size(); ++o)
             {
-                const Eigen::VectorXd pw = main.observeInverse(
-                    map.model(), step.observations[qi[k]].z, step.T_robot_sensor, nullptr, nullptr);
-                const auto mk = M.col(static_cast<Eigen::Index>(k));
-                for (size_t o = 0; o < owner_id.size(); ++o)
+                if (!located[o]) continue;
+                const auto mo = Mt.col(static_cast<Eigen::Index>(o));
+                for (size_t k = 0; k < qi.size(); ++k)
                 {
-                    const double dmin = mk(static_cast<Eigen::Index>(o));
-                    if (!located[o] || !std::isfinite(dmin)) continue;
-                    if ((lp[o] - pw).squaredNorm() > r2) continue;
+                    const double dmin = mo(static_cast<Eigen::Index>(k));
+                    if (!std::isfinite(dmin)) continue;
+                    if ((lp[o] - pw[k]).squaredNorm() > r2) continue;
                     const double d = std::sqrt(std::max(0.0, dmin));
                     if (d <= dmax) near.push_back({d, k, static_cast<int>(o)});
                 }
             }
+            // A total order (each pair once): the result does not depend on the push order.
             std::sort(near.begin(), near.end(),
                       [](const Cand& a, const Cand& b) {
                           return a.d < b.d ||
@@ -167,43 +186,47 @@ std::vector<LandmarkId> DescriptorAssociation::associate(
                 dist[qi[c.obs]] = c.d;
             }
         }
+        // Per observation the nearest distinct landmarks (min over each one's views), nearest
+        // first; on a tie the one met first (map order) stays ahead. Alternatives: the nearest
+        // by appearance among the landmarks away from the observed point (farther than
+        // ingoing_agreement_m; a landmark there, such as one made from this surface at an
+        // earlier step, is no move candidate).
+        using Top = std::array<std::pair<double, int>, 2>;
+        using Alt = std::array<std::pair<double, int>, kAppearanceAlternatives>;
+        Top top_init;
+        top_init.fill({std::numeric_limits<double>::infinity(), -1});
+        Alt alt_init;
+        alt_init.fill({std::numeric_limits<double>::infinity(), -1});
+        std::vector<Top> top(qi.size(), top_init);
+        std::vector<Alt> alt(alternatives ? qi.size() : 0, alt_init);
+        std::vector<size_t> active;  // the observations scanned
         for (size_t k = 0; k < qi.size(); ++k)
+            if (!guided_done[k] || alternatives) active.push_back(k);
+        const double r2_alt = p_.ingoing_agreement_m * p_.ingoing_agreement_m;
+        for (int lm = 0; lm < static_cast<int>(L); ++lm)
         {
-            if (guided_done[k] && !alternatives) continue;
-            // The nearest distinct landmarks (min over each one's views), nearest first; on a
-            // tie the one met first (map order) stays ahead.
-            std::array<std::pair<double, int>, 2> top;
-            top.fill({std::numeric_limits<double>::infinity(), -1});
-
-            // Alternatives: the nearest by appearance among the landmarks away from the
-            // observed point (farther than ingoing_agreement_m; a landmark there, such as one
-            // made from this surface at an earlier step, is no move candidate).
-            std::array<std::pair<double, int>, kAppearanceAlternatives> alt;
-            alt.fill({std::numeric_limits<double>::infinity(), -1});
-            Eigen::VectorXd pw;
-            const double r2_alt = p_.ingoing_agreement_m * p_.ingoing_agreement_m;
-            if (alternatives)
-                pw = main.observeInverse(map.model(), step.observations[qi[k]].z,
-                                         step.T_robot_sensor, nullptr, nullptr);
-            const auto mk = M.col(static_cast<Eigen::Index>(k));
-            for (int lm = 0; lm < static_cast<int>(L); ++lm)
+            const auto ml = Mt.col(lm);
+            const auto ulm = static_cast<size_t>(lm);
+            for (const size_t k : active)
             {
-                const double d2 = mk(lm);
-                insertNearest(top, d2, lm);
-                if (alternatives && !(placed[static_cast<size_t>(lm)] &&
-                                      (lp[static_cast<size_t>(lm)] - pw).squaredNorm() <= r2_alt))
-                    insertNearest(alt, d2, lm);
+                const double d2 = ml(static_cast<Eigen::Index>(k));
+                insertNearest(top[k], d2, lm);
+                if (alternatives && !(placed[ulm] && (lp[ulm] - pw[k]).squaredNorm() <= r2_alt))
+                    insertNearest(alt[k], d2, lm);
             }
+        }
+        for (const size_t k : active)
+        {
             if (alternatives)
-                for (const auto& [d2, lm] : alt)
+                for (const auto& [d2, lm] : alt[k])
                 {
                     const double d = std::sqrt(std::max(0.0, d2));
                     if (lm >= 0 && d <= dmax)
                         (*alternatives)[qi[k]].emplace_back(owner_id[static_cast<size_t>(lm)], d);
                 }
             if (guided_done[k]) continue;
-            const double b1 = top[0].first, b2 = top[1].first;
-            const int l1 = top[0].second;
+            const double b1 = top[k][0].first, b2 = top[k][1].first;
+            const int l1 = top[k][0].second;
             const double d1 = std::sqrt(std::max(0.0, b1));
             const double d2 = std::sqrt(std::max(0.0, b2));
             const size_t i = qi[k];

@@ -701,17 +701,12 @@ void ExperimentApp::writeStudy(const std::vector<ExperimentRow>& rows,
 namespace
 {
 // A block's rows, exactly: doubles as C99 hexadecimal floats (nan and inf as such).
-std::string hex(double v)
-{
-    char b[40];
-    std::snprintf(b, sizeof(b), "%a", v);
-    return b;
-}
+using detail::exactNumber;
 
 void putSeries(std::ostringstream& o, const char* name, const std::vector<double>& v)
 {
     o << name << " " << v.size();
-    for (double x : v) o << " " << hex(x);
+    for (double x : v) o << " " << exactNumber(x);
     o << "\n";
 }
 
@@ -722,12 +717,14 @@ std::string rowsText(const std::vector<ExperimentRow>& rows)
     {
         const auto& e = r.ev;
         o << "row " << r.seed << " " << r.moved << " " << r.policy << " " << r.frames << " "
-          << hex(r.runtime_s) << " " << e.matched_steps << " " << hex(e.robot_error_mean_m) << " "
-          << hex(e.robot_error_max_m) << " " << hex(e.ate_rmse_m) << " " << hex(e.rpe_trans_m)
-          << " " << hex(e.nees_mean) << " " << e.nees_steps << " " << hex(e.landmark_error_mean_m)
-          << " " << e.landmarks_evaluated << " " << hex(e.landmark_error_unmoved_mean_m) << " "
-          << e.moved_landmarks << " " << e.dynamic_evaluated << " " << hex(e.dynamic_error_mean_m)
-          << " " << hex(e.dynamic_nees_sum) << " " << hex(e.dynamic_nees_mean);
+          << exactNumber(r.runtime_s) << " " << e.matched_steps << " "
+          << exactNumber(e.robot_error_mean_m) << " " << exactNumber(e.robot_error_max_m) << " "
+          << exactNumber(e.ate_rmse_m) << " " << exactNumber(e.rpe_trans_m) << " "
+          << exactNumber(e.nees_mean) << " " << e.nees_steps << " "
+          << exactNumber(e.landmark_error_mean_m) << " " << e.landmarks_evaluated << " "
+          << exactNumber(e.landmark_error_unmoved_mean_m) << " " << e.moved_landmarks << " "
+          << e.dynamic_evaluated << " " << exactNumber(e.dynamic_error_mean_m) << " "
+          << exactNumber(e.dynamic_nees_sum) << " " << exactNumber(e.dynamic_nees_mean);
         for (const auto* d : {&e.ingoing, &e.outgoing})
             o << " " << d->correct << " " << d->wrong << " " << d->expected << " " << d->found;
         o << " " << r.static_landmarks << " " << r.dynamic_landmarks << "\n";
@@ -890,8 +887,8 @@ void ExperimentApp::runBlock(const std::string& config_path, const std::string& 
         return;
     }
     core::writeFileAtomic(file, "dekf-experiment block " + std::to_string(block) + " key " +
-                                    studyKey(st.effective, block_seeds) + " wall_s " + hex(wall) +
-                                    "\n" + rowsText(rows));
+                                    studyKey(st.effective, block_seeds) + " wall_s " +
+                                    exactNumber(wall) + "\n" + rowsText(rows));
     if (!quiet)
         std::printf("dekf-experiment: block %d (seeds %d..%d): %zu runs in %.1f s; %s\n", block,
                     first, first + n - 1, rows.size(), wall, file.c_str());

@@ -55,6 +55,7 @@ std::string fmt(double v, int decimals = 4)
 }
 
 using detail::csvQuote;
+using detail::exactNumber;
 using detail::mdCell;
 
 double ratio(size_t a, size_t b)
@@ -127,13 +128,6 @@ struct Pooled
 /// as "name value" (doubles in hexadecimal: read back bit for bit), and the error line last.
 constexpr const char* kRowFile = "study_row";
 
-std::string hexDouble(double v)
-{
-    char b[48];
-    std::snprintf(b, sizeof(b), "%a", v);
-    return b;
-}
-
 /// The figures of a study_row, each once for writing and reading.
 struct DoubleField
 {
@@ -174,7 +168,7 @@ std::string rowText(const RgbdStudyRow& r, const std::string& key)
     RunFigures f = r.fig;
     std::ostringstream o;
     o << "key " << key << "\n";
-    for (const auto& d : kDoubleFields) o << d.name << " " << hexDouble(f.*d.member) << "\n";
+    for (const auto& d : kDoubleFields) o << d.name << " " << exactNumber(f.*d.member) << "\n";
     for (const auto& c : kCountFields) o << c.name << " " << f.*c.member << "\n";
     o << "pose_dim " << f.pose_dim << "\nhas_objects " << (f.has_objects ? 1 : 0)
       << "\ninput_complete " << (f.input_complete ? 1 : 0) << "\n";
@@ -184,7 +178,7 @@ std::string rowText(const RgbdStudyRow& r, const std::string& key)
     line("outgoing", countsOf(f.outgoing));
     line("ingoing_objects", countsOf(f.ingoing_objects));
     line("outgoing_objects", countsOf(f.outgoing_objects));
-    o << "wall_s " << hexDouble(r.wall_s) << "\ninput_error " << f.input_error << "\nerror "
+    o << "wall_s " << exactNumber(r.wall_s) << "\ninput_error " << f.input_error << "\nerror "
       << r.error << "\n";
     return o.str();
 }

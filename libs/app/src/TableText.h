@@ -33,4 +33,13 @@ inline std::string fixedNumber(double v, int decimals, const char* missing)
     std::snprintf(b, sizeof(b), "%.*f", decimals, v);
     return b;
 }
+
+/// `v` exactly, as a C99 hexadecimal float ("nan" and "inf" as such): strtod reads back the same
+/// bits (the seed blocks of the 2-D study, the RGB-D study's study_row).
+inline std::string exactNumber(double v)
+{
+    char b[48];
+    std::snprintf(b, sizeof(b), "%a", v);
+    return b;
+}
 }  // namespace dekf::app::detail

@@ -285,7 +285,7 @@ TEST(StaticMapOctoMap, RayCodesAreTheCellsOfComputeRayKeys)
         outside += lib ? 0 : 1;
         ASSERT_EQ(codes.size(), ray.size()) << i;
         size_t k = 0;
-        for (const auto& key : ray) ASSERT_EQ(codes[k++], cellCode(key)) << i;
+        for (const auto& key : ray) ASSERT_EQ(codes[k++], mortonCode(key)) << i;
         ++rays;
         cells += codes.size();
     }

@@ -42,20 +42,12 @@ uint64_t spread16(octomap::key_type x)
     return uint64_t{kSpread.t[x & 0xffu]} | (uint64_t{kSpread.t[x >> 8]} << 24);
 }
 
-/// The key's child indices from the root down (OcTreeBaseImpl::computeChildIdx: bit d of k[0],
-/// k[1], k[2] as bits 0, 1, 2), 3 bits per level, the root's first: sorted codes list the cells
-/// subtree by subtree, children in index order.
-uint64_t mortonCode(const octomap::OcTreeKey& k)
-{
-    return spread16(k.k[0]) | (spread16(k.k[1]) << 1) | (spread16(k.k[2]) << 2);
-}
-
-/// The cells of OcTreeBaseImpl::computeRayKeys(origin, end) as mortonCodes, passed to `emit` in
-/// its order: Amanatides and Woo's traversal with liboctomap's arithmetic (float direction, double
-/// crossing distances, the stop when the next crossing lies beyond the ray's length), so the
-/// cells are the same (StaticMapOctoMap.RayCodesAreTheCellsOfComputeRayKeys). No key list in
-/// between, and each step changes one axis of the code. False when either point is outside the
-/// tree, as computeRayKeys.
+/// The cells of OcTreeBaseImpl::computeRayKeys(origin, end) as mortonCodes (OctoMapLayer.h), passed
+/// to `emit` in its order: Amanatides and Woo's traversal with liboctomap's arithmetic (float
+/// direction, double crossing distances, the stop when the next crossing lies beyond the ray's
+/// length), so the cells are the same (StaticMapOctoMap.RayCodesAreTheCellsOfComputeRayKeys). No
+/// key list in between, and each step changes one axis of the code. False when either point is
+/// outside the tree, as computeRayKeys.
 template <class Emit>
 bool rayCodes(const octomap::OcTree& t, const octomap::point3d& origin, const octomap::point3d& end,
               Emit&& emit)
@@ -63,6 +55,7 @@ bool rayCodes(const octomap::OcTree& t, const octomap::point3d& origin, const oc
     octomap::OcTreeKey k, k_end;
     if (!t.coordToKeyChecked(origin, k) || !t.coordToKeyChecked(end, k_end)) return false;
     if (k == k_end) return true;
+    // mortonCode(k) per axis: a step re-spreads one of them.
     uint64_t axis[3] = {spread16(k[0]), spread16(k[1]) << 1, spread16(k[2]) << 2};
     emit(axis[0] | axis[1] | axis[2]);
     octomap::point3d dir = end - origin;
@@ -227,9 +220,9 @@ std::vector<uint64_t> rayCellCodes(const octomap::OcTree& tree, const octomap::p
     return codes;
 }
 
-uint64_t cellCode(const octomap::OcTreeKey& key)
+uint64_t mortonCode(const octomap::OcTreeKey& k)
 {
-    return mortonCode(key);
+    return spread16(k.k[0]) | (spread16(k.k[1]) << 1) | (spread16(k.k[2]) << 2);
 }
 
 void updateCells(octomap::OcTree& tree, const std::vector<octomap::OcTreeKey>& keys, float update)

@@ -72,12 +72,15 @@ struct OctoMapLayer
 /// occupied cells by the same descent.
 void updateCells(octomap::OcTree& tree, const std::vector<octomap::OcTreeKey>& keys, float update);
 
-/// The cells of tree.computeRayKeys(origin, end) as tree paths (cellCode), in its order, from
-/// insertRays' own traversal; `inside` (optional) gets computeRayKeys' return value.
+/// The tree path of a cell: the key's child indices from the root down
+/// (OcTreeBaseImpl::computeChildIdx: bit d of k[0], k[1], k[2] as bits 0, 1, 2), 3 bits per
+/// level, the root's first. Sorted codes list the cells subtree by subtree, children in index
+/// order (insertRays' sort and batched update).
+uint64_t mortonCode(const octomap::OcTreeKey& key);
+/// The cells of tree.computeRayKeys(origin, end) as mortonCodes, in its order, from insertRays'
+/// own traversal; `inside` (optional) gets computeRayKeys' return value.
 std::vector<uint64_t> rayCellCodes(const octomap::OcTree& tree, const octomap::point3d& origin,
                                    const octomap::point3d& end, bool* inside = nullptr);
-/// The tree path of a cell: its child indices from the root down, 3 bits per level.
-uint64_t cellCode(const octomap::OcTreeKey& key);
 
 /// The tree in OctoMap's binary encoding with the header of a `.bt` file (format of
 /// AbstractOccupancyOcTree::writeBinaryConst), without liboctomap's message on stderr.

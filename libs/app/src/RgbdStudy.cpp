@@ -429,33 +429,27 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
                 runs_done += P;
                 continue;
             }
-            if (core::interruptRequested())
+            // After SIGINT/SIGTERM no scene is simulated; its runs are marked not_run below.
+            if (!core::interruptRequested())
             {
-                for (size_t p = 0; p < P; ++p)
+                try
                 {
-                    rows[i * P + p].not_run = true;
-                    rows[i * P + p].error = std::string("not run: ") + core::interruptSignalName();
-                    ++runs_done;
+                    ensureWritableDir(scene_dir);
+                    // As dekf-simulate --config SCENE --seed N (SimulateApp::run).
+                    const core::Config scene = core::Config::fromFile(sp.scene, scene_set);
+                    scene.getChoice("simulation", "mode", "landmarks2d", {"landmarks2d", "rgbd"});
+                    scene.getInt("simulation", "seed", 1);  // the study's seed replaces it
+                    // The study's progress line replaces the simulator's own messages.
+                    sim::simulateRgbd(scene, rawlog, static_cast<uint64_t>(seed),
+                                      mrpt::system::LVL_WARN);
+                    scene.checkAllUsed();
                 }
-                continue;
+                catch (const std::exception& e)
+                {
+                    scene_error = "scene of seed " + std::to_string(seed) + ": " + errorText(e);
+                }
+                ++scenes_done;
             }
-            try
-            {
-                ensureWritableDir(scene_dir);
-                // As dekf-simulate --config SCENE --seed N (SimulateApp::run).
-                const core::Config scene = core::Config::fromFile(sp.scene, scene_set);
-                scene.getChoice("simulation", "mode", "landmarks2d", {"landmarks2d", "rgbd"});
-                scene.getInt("simulation", "seed", 1);  // the study's seed replaces it
-                // The study's progress line replaces the simulator's own messages.
-                sim::simulateRgbd(scene, rawlog, static_cast<uint64_t>(seed),
-                                  mrpt::system::LVL_WARN);
-                scene.checkAllUsed();
-            }
-            catch (const std::exception& e)
-            {
-                scene_error = "scene of seed " + std::to_string(seed) + ": " + errorText(e);
-            }
-            ++scenes_done;
             const bool external =
                 scene_error.empty() && fs::is_directory(core::stripExtension(rawlog) + "_Images");
             for (size_t p = 0; p < P; ++p)

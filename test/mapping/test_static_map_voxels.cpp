@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <map>
+#include <random>
 #include <set>
 
 #include "VoxelMap.h"
@@ -12,18 +13,42 @@ using namespace dekf::mapping::detail;
 
 namespace
 {
-/// Every voxel is listed exactly once, in the list of its block, and the lists hold nothing else.
+/// Every voxel is listed exactly once, in the list of its block, at the position of its key;
+/// the lists hold nothing else, and find() reaches each voxel by its key.
 void expectBlocksConsistent(const VoxelMap& m)
 {
     size_t listed = 0;
-    for (const auto& [block, list] : m.blocks()) listed += list.size();
-    EXPECT_EQ(listed, m.size());
-    for (const auto& [key, voxel] : m.voxels())
+    for (const auto& [block, b] : m.blocks())
     {
-        const auto b = m.blocks().find(blockOf(key));
-        ASSERT_NE(b, m.blocks().end()) << key;
-        EXPECT_EQ(std::count(b->second.begin(), b->second.end(), &voxel), 1) << key;
+        listed += b.size();
+        ASSERT_EQ(b.local.size(), b.voxels.size()) << block;
+        if (b.size() >= VoxelBlock::kDenseFrom)
+        {
+            EXPECT_NE(b.slot, nullptr) << block;
+        }
+        if (b.slot)  // no stale entries: one per voxel
+        {
+            EXPECT_EQ(static_cast<size_t>(std::count_if(b.slot.get(), b.slot.get() + kBlockVoxels,
+                                                        [](uint16_t s) { return s != 0; })),
+                      b.size())
+                << block;
+        }
+        for (size_t i = 0; i < b.size(); ++i)
+            EXPECT_EQ(b.indexOf(b.local[i]), static_cast<int>(i)) << block << " " << i;
     }
+    EXPECT_EQ(listed, m.size());
+    size_t visited = 0;
+    m.forEach(
+        [&](uint64_t key, const Voxel& voxel)
+        {
+            ++visited;
+            const auto b = m.blocks().find(blockOf(key));
+            ASSERT_NE(b, m.blocks().end()) << key;
+            EXPECT_EQ(std::count(b->second.voxels.begin(), b->second.voxels.end(), &voxel), 1)
+                << key;
+            EXPECT_EQ(m.find(key), &voxel) << key;
+        });
+    EXPECT_EQ(visited, m.size());
 }
 }  // namespace
 
@@ -109,8 +134,8 @@ TEST(StaticMapVoxels, InsertAndEraseKeepBlocksConsistent)
     }
     // The block pointers reach the same voxels (their tags).
     std::multiset<uint32_t> via_blocks, expected;
-    for (const auto& [block, list] : m.blocks())
-        for (const Voxel* v : list) via_blocks.insert(v->count);
+    for (const auto& [block, b] : m.blocks())
+        for (const Voxel* v : b.voxels) via_blocks.insert(v->count);
     for (const auto& [key, count] : tag) expected.insert(count);
     EXPECT_EQ(via_blocks, expected);
 
@@ -118,6 +143,65 @@ TEST(StaticMapVoxels, InsertAndEraseKeepBlocksConsistent)
     EXPECT_EQ(m.size(), 0u);
     EXPECT_TRUE(m.blocks().empty());
     EXPECT_DOUBLE_EQ(m.voxelSize(), 0.05);
+}
+
+TEST(StaticMapVoxels, LocalPositionsAndKeysRoundTrip)
+{
+    for (const VoxelIndex& c : std::vector<VoxelIndex>{
+             {0, 0, 0}, {15, 15, 15}, {16, 0, -1}, {-1, -16, -17}, {-12345, 678, 31}})
+    {
+        const uint64_t k = packKey(c.x, c.y, c.z);
+        EXPECT_LT(localOf(k), kBlockVoxels);
+        EXPECT_EQ(voxelKey(blockOf(k), localOf(k)), k);
+    }
+    EXPECT_EQ(localOf(packKey(1, 2, 3)), (1 << 8) | (2 << 4) | 3);
+    EXPECT_EQ(localOf(packKey(-1, -1, -1)), kBlockVoxels - 1);
+}
+
+TEST(StaticMapVoxels, RandomInsertsAndErasesMatchAReferenceMapInSparseAndDenseBlocks)
+{
+    // Keys in a few blocks (so that some pass kDenseFrom and fall back below it as voxels are
+    // erased) and scattered ones (sparse blocks); the map must agree with std::map throughout.
+    std::mt19937 rng(7);
+    std::uniform_int_distribution<int64_t> near(-20, 20), far(-5000, 5000);
+    std::uniform_int_distribution<int> coin(0, 99);
+    VoxelMap m(0.02);
+    std::map<uint64_t, uint32_t> ref;
+    uint32_t next = 1;
+    for (int step = 0; step < 40000; ++step)
+    {
+        const bool scattered = coin(rng) < 20;
+        const uint64_t k = scattered ? packKey(far(rng), far(rng), far(rng))
+                                     : packKey(near(rng), near(rng), near(rng) / 4);
+        const auto it = ref.find(k);
+        Voxel* v = m.find(k);
+        ASSERT_EQ(v != nullptr, it != ref.end()) << step;
+        if (v)
+        {
+            EXPECT_EQ(v->count, it->second) << step;
+        }
+        if (coin(rng) < (step < 20000 ? 30 : 70))
+        {
+            m.erase(k);
+            ref.erase(k);
+        }
+        else if (!v)
+        {
+            m.insert(k).count = next;
+            ref[k] = next++;
+        }
+        ASSERT_EQ(m.size(), ref.size()) << step;
+    }
+    size_t dense = 0;
+    for (const auto& [block, b] : m.blocks()) dense += b.slot != nullptr;
+    EXPECT_GT(dense, 0u);
+    expectBlocksConsistent(m);
+    for (const auto& [key, count] : ref)
+    {
+        const Voxel* v = static_cast<const VoxelMap&>(m).find(key);
+        ASSERT_NE(v, nullptr);
+        EXPECT_EQ(v->count, count);
+    }
 }
 
 TEST(StaticMapVoxels, PointsAreSortedFilteredAndRounded)

@@ -136,7 +136,7 @@ void seeThrough(const StaticMapParams& p, VoxelMap& voxels, const core::RgbdFram
     const float w = static_cast<float>(g.gw), h = static_cast<float>(g.gh);
     for (const auto& bk : voxels.blocks())
     {
-        if (bk.second.empty()) continue;
+        if (bk.second.voxels.empty()) continue;
         // Block test: centre of the block in the camera, with its half diagonal.
         const uint64_t b = bk.first;
         const Eigen::Vector3f bc(
@@ -157,10 +157,10 @@ void seeThrough(const StaticMapParams& p, VoxelMap& voxels, const core::RgbdFram
             const float ru = fx * block_r / zn + 1.0f, rv = fy * block_r / zn + 1.0f;
             if (ub + ru < 0 || ub - ru > w || vb + rv < 0 || vb - rv > h) continue;
         }
-        const std::vector<Voxel*>& list = bk.second;
+        const std::vector<Voxel*>& list = bk.second.voxels;
         for (size_t k = 0; k < list.size(); ++k)
         {
-            // The voxels are scattered in memory (hash map nodes): fetch a few ahead.
+            // The voxels are scattered in memory (in order of insertion): fetch a few ahead.
             constexpr size_t kAhead = 8;
             if (k + kAhead < list.size()) __builtin_prefetch(list[k + kAhead]);
             Voxel& v = *list[k];
@@ -191,9 +191,11 @@ void seeThrough(const StaticMapParams& p, VoxelMap& voxels, const core::RgbdFram
 size_t dropVanished(const StaticMapParams& p, VoxelMap& voxels)
 {
     std::vector<uint64_t> gone;
-    for (const auto& kv : voxels.voxels())
-        if (!kv.second.changed && kv.second.through_kf >= p.vanish_min_keyframes)
-            gone.push_back(kv.first);
+    voxels.forEach(
+        [&](uint64_t key, const Voxel& v)
+        {
+            if (!v.changed && v.through_kf >= p.vanish_min_keyframes) gone.push_back(key);
+        });
     for (uint64_t k : gone) voxels.erase(k);
     return gone.size();
 }

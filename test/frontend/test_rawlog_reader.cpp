@@ -339,6 +339,37 @@ TEST(RawlogReader, NullPointerReadInsideMrptIsACorruptRecordNotACrash)
     EXPECT_EQ(dekf::core::allocationLimit(), 0u);
 }
 
+// A resynchronisation candidate is decoded first in a forked copy (tryInChildProcess). A
+// candidate on which MRPT's deserialiser faults (the record of 507bed45, behind a bad record)
+// is not a record start: reading goes on to the good records after it, and this process has
+// not faulted (the records after the fault are decoded).
+TEST(RawlogReader, CandidateOnWhichMrptFaultsIsSkippedAndReadingGoesOn)
+{
+    const std::string crash =
+        readBytes(std::string(DEKF_SOURCE_DIR) +
+                  "/test/frontend/fuzz_regressions/rawlog_crash_507bed45.rawlog");
+    const std::string good = readBytes(writeRawlog("good_for_skip.rawlog", 10));
+    const std::string garbage("\x01\x02\x03\x04", 4);
+    const std::string f = dir() + "/good_garbage_crash_good.rawlog";
+    writeBytes(f, good + garbage + crash + good);
+    const auto r = readAll(f, false);
+    // The fuzzed file holds more records after its first (some decode, some are damaged): what
+    // matters is that the faulting record is passed over and the good frames after it are read.
+    EXPECT_GE(r.frames.size(), 20u);
+    ASSERT_GE(r.damage.size(), 1u);
+    EXPECT_EQ(r.damage[0].record, 20u);
+    EXPECT_EQ(r.damage[0].byte_offset, good.size());
+    EXPECT_TRUE(r.damage[0].resynchronised) << r.damage[0].what;
+    // Not the faulting record right after the garbage: a later place.
+    EXPECT_GT(r.damage[0].bytes_skipped, garbage.size());
+    for (const auto& d : r.damage)
+    {
+        EXPECT_TRUE(d.resynchronised) << d.what;
+        EXPECT_EQ(d.what.find("null pointer"), std::string::npos) << d.what;
+        EXPECT_EQ(d.what.find("the input ends here"), std::string::npos) << d.what;
+    }
+}
+
 // Found by scripts/fuzz.sh (UBSan): a CActionRobotMovement2D whose hasEncodersInfo holds the
 // byte 18. MRPT reads a bool as a raw byte, and the odometry converter's use of that bool was
 // undefined behaviour. The reader now checks the bool members that the frontends read: the

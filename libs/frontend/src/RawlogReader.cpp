@@ -11,12 +11,14 @@
 #include <mrpt/rtti/CObject.h>
 #include <mrpt/serialization/CArchive.h>
 #include <mrpt/system/filesystem.h>
+#include <poll.h>
 #include <sys/wait.h>
 #include <unistd.h>
 #include <zlib.h>
 
 #include <algorithm>
 #include <cctype>
+#include <cerrno>
 #include <chrono>
 #include <csetjmp>
 #include <csignal>
@@ -295,7 +297,10 @@ class RawlogReader::ReplayStream : public mrpt::io::CStream
     uint64_t offset_ = 0;
 };
 
-RawlogReader::~RawlogReader() = default;
+RawlogReader::~RawlogReader()
+{
+    reapChildren(true);
+}
 
 RawlogReader::RawlogReader(const std::string& path, bool strict) : path_(path), strict_(strict)
 {
@@ -476,51 +481,97 @@ RawlogReader::Trial RawlogReader::tryInChildProcess()
     // CActionRobotMovement2D::serializeFrom after a flipped gz stream). Decode it first in a
     // forked copy of this process; only what decodes there is decoded here (same bytes, same
     // result), so a candidate that fails costs one decoding, not two.
+    // The copy writes its verdict into a pipe and exits; the verdict is read as soon as it is
+    // there, and the copy is reaped later (its exit, the teardown of a copied address space,
+    // overlaps what this process does next). A copy that dies without a verdict closes the pipe.
+    reapChildren(false);
+    int fds[2];
+    if (::pipe2(fds, O_CLOEXEC) != 0) return Trial::Unknown;  // decode here, as strict reading
     std::fflush(nullptr);
     const pid_t pid = ::fork();
-    if (pid < 0) return Trial::Unknown;  // cannot fork: decode here, as strict reading would
+    if (pid < 0)
+    {
+        ::close(fds[0]);
+        ::close(fds[1]);
+        return Trial::Unknown;
+    }
     if (pid == 0)
     {
-        int code = 3;  // could not reopen the file: nothing decoded
+        ::close(fds[0]);
+        char code = 'u';  // could not reopen the file: nothing decoded
         if (static_cast<GzFileStream&>(*file_).detachFromParent())
         {
             const size_t refused_before = core::allocationsRefused();
             try
             {
                 (void)readOne();  // an object or a clean end: the parent decodes the same
-                code = 0;
+                code = 'd';
             }
             catch (...)
             {
-                code = core::allocationsRefused() != refused_before ? 4 : 1;
+                code = core::allocationsRefused() != refused_before ? 'c' : 'f';
             }
         }
-        ::_exit(code);
+        const ssize_t written = ::write(fds[1], &code, 1);
+        ::_exit(written == 1 ? 0 : 1);
     }
-    int status = 0;
-    const auto t0 = std::chrono::steady_clock::now();
-    while (::waitpid(pid, &status, WNOHANG) == 0)
+    ::close(fds[1]);
+    const auto deadline =
+        std::chrono::steady_clock::now() + std::chrono::seconds(kCandidateTimeoutS);
+    char code = 0;
+    ssize_t got = -1;
+    for (;;)
     {
-        if (std::chrono::steady_clock::now() - t0 > std::chrono::seconds(kCandidateTimeoutS))
+        const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
+                              deadline - std::chrono::steady_clock::now())
+                              .count();
+        pollfd pfd{fds[0], POLLIN, 0};
+        const int ready = left > 0 ? ::poll(&pfd, 1, static_cast<int>(left)) : 0;
+        if (ready < 0 && errno == EINTR) continue;  // a signal (SIGINT is the caller's to see)
+        if (ready > 0)
         {
-            ::kill(pid, SIGKILL);
-            ::waitpid(pid, &status, 0);
-            return Trial::Crashes;
+            do got = ::read(fds[0], &code, 1);
+            while (got < 0 && errno == EINTR);
         }
-        std::this_thread::sleep_for(std::chrono::milliseconds(1));
+        break;  // a verdict, a copy that died (end of file, got = 0), or the deadline
     }
-    if (!WIFEXITED(status)) return Trial::Crashes;
-    switch (WEXITSTATUS(status))
+    ::close(fds[0]);
+    if (got != 1)
     {
-        case 0:
+        if (got < 0) ::kill(pid, SIGKILL);  // no end within kCandidateTimeoutS
+        int status = 0;
+        while (::waitpid(pid, &status, 0) < 0 && errno == EINTR)
+        {
+        }
+        return Trial::Crashes;
+    }
+    children_.push_back(pid);
+    switch (code)
+    {
+        case 'd':
             return Trial::Decodes;
-        case 1:
+        case 'f':
             return Trial::Fails;
-        case 4:
+        case 'c':
             return Trial::FailsByCap;
         default:
             return Trial::Unknown;
     }
+}
+
+void RawlogReader::reapChildren(bool wait)
+{
+    // Copies that gave their verdict: their exit is all that is left (a blocking wait ends).
+    size_t kept = 0;
+    for (const pid_t pid : children_)
+    {
+        int status = 0;
+        pid_t r;
+        do r = ::waitpid(pid, &status, wait ? 0 : WNOHANG);
+        while (r < 0 && errno == EINTR);
+        if (r == 0) children_[kept++] = pid;  // still exiting
+    }
+    children_.resize(kept);
 }
 
 mrpt::serialization::CSerializable::Ptr RawlogReader::resynchronise(core::InputDamage& d)

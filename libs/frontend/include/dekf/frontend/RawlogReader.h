@@ -12,6 +12,7 @@
 #include <dekf/core/Stages.h>
 #include <mrpt/io/CStream.h>
 #include <mrpt/serialization/CSerializable.h>
+#include <sys/types.h>
 
 #include <memory>
 #include <mutex>
@@ -88,6 +89,9 @@ class RawlogReader
         Unknown
     };
     Trial tryInChildProcess();
+    /// Waits for (wait) or collects (not wait) the copies of tryInChildProcess that gave their
+    /// verdict and are exiting.
+    void reapChildren(bool wait);
     /// After this many candidates of one bad place that fail by the allocation cap (each
     /// allocates up to kTotalFactor times the cap, about 3 s for 1 GiB in a deque's 512-byte
     /// chunks), the input is taken to end there (found by scripts/fuzz.sh: 55 s on 20 kB).
@@ -108,6 +112,7 @@ class RawlogReader
     bool strict_ = true;
     std::unique_ptr<mrpt::io::CStream> file_;  ///< the file through zlib
     std::unique_ptr<ReplayStream> replay_;
+    std::vector<pid_t> children_;  ///< copies of tryInChildProcess not reaped yet
     size_t record_ = 0;
     uint64_t size_ = 0;
     bool ended_ = false;  ///< a bad end was met (not strict): no more records

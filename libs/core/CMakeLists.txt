@@ -12,6 +12,7 @@ dekf_add_library(dekf_core
     src/Gnuplot.cpp
     src/Interrupt.cpp
     src/SO3.cpp
+    src/Simd.cpp
   DEPS
     mrpt::config mrpt::system mrpt::poses Eigen3::Eigen
 )

@@ -12,6 +12,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <random>
 
@@ -409,6 +410,19 @@ TEST(Surf, Avx2AndBaselineKernelsGiveTheSameBits)
         ASSERT_GT(base.kps.size(), 100u);
         EXPECT_TRUE(sameBits(base, simd)) << "upright = " << upright;
     }
+}
+
+// DEKF_SIMD=0 (core::simdAllowed) starts SURF on its baseline kernels, as on a CPU without AVX2
+// (in a fresh process: the choice is made once).
+TEST(Surf, DekfSimdZeroStartsOnTheBaselineKernels)
+{
+    if (!surf_detail::simdAvailable()) GTEST_SKIP() << "this CPU has no AVX2: one kernel only";
+    GTEST_FLAG_SET(death_test_style, "threadsafe");
+    ASSERT_EQ(::setenv("DEKF_SIMD", "0", 1), 0);
+    // setSimd returns the choice in effect before it.
+    EXPECT_EXIT(std::exit(surf_detail::setSimd(true) ? 1 : 0), ::testing::ExitedWithCode(0), "");
+    ASSERT_EQ(::unsetenv("DEKF_SIMD"), 0);
+    EXPECT_EXIT(std::exit(surf_detail::setSimd(true) ? 1 : 0), ::testing::ExitedWithCode(1), "");
 }
 
 TEST(Surf, OwnAtan2GivesTheBitsOfFastAtan2)

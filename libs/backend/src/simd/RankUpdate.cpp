@@ -1,8 +1,8 @@
 #include "RankUpdate.h"
 
+#include <dekf/core/Simd.h>
+
 #include <atomic>
-#include <cstdlib>
-#include <cstring>
 
 namespace dekf::backend::simd
 {
@@ -17,15 +17,10 @@ bool cpuHasAvx2Fma()
 #endif
 }
 
-/// Starts as what the CPU has, unless DEKF_SIMD=0 (read once).
+/// Starts as what the CPU has, unless DEKF_SIMD=0 (core::simdAllowed).
 std::atomic<bool>& choice()
 {
-    static std::atomic<bool> on{[]
-                                {
-                                    const char* env = std::getenv("DEKF_SIMD");
-                                    return cpuHasAvx2Fma() &&
-                                           !(env != nullptr && std::strcmp(env, "0") == 0);
-                                }()};
+    static std::atomic<bool> on{cpuHasAvx2Fma() && core::simdAllowed()};
     return on;
 }
 }  // namespace

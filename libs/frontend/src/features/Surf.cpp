@@ -4,6 +4,7 @@
 #include "dekf/frontend/features/Surf.h"
 
 #include <dekf/core/Config.h>
+#include <dekf/core/Simd.h>
 
 #include <opencv2/imgproc.hpp>
 
@@ -137,10 +138,11 @@ __attribute__((target("avx2"))) void responseRowAvx2(const uint32_t* row, int k0
 }
 #endif
 
-/// 1 = AVX2 kernel, 0 = baseline; starts as what the CPU supports (surf_detail::setSimd).
+/// 1 = AVX2 kernel, 0 = baseline; starts as what the CPU supports, unless DEKF_SIMD=0
+/// (core::simdAllowed); surf_detail::setSimd changes it.
 std::atomic<int>& simdChoice()
 {
-    static std::atomic<int> choice{surf_detail::simdAvailable() ? 1 : 0};
+    static std::atomic<int> choice{surf_detail::simdAvailable() && core::simdAllowed() ? 1 : 0};
     return choice;
 }
 

@@ -628,14 +628,24 @@ TEST(DekfSlam, InterruptWritesTheOutputsOfTheFramesDone)
     const std::string slam = kBin + "/dekf-slam --config " + kSrc + "/config/paper.ini " +
                              "--set render.enabled=false --quiet ";
     const std::string out = d + "/single";
-    EXPECT_EQ(interruptAfterStart(slam + "--rawlog " + rawlog + " --out " + out,
-                                  out + "/config_effective.ini", "INT"),
-              130);
+    // 2 s after the start is enough for frames to be done here; under AddressSanitizer the
+    // first frame can come later (measured: none after 2 s), so the run is made again with a
+    // longer wait (zero frames done is InterruptAtTheStartWritesValidOutputs's case). The run
+    // takes about 15-25 s in a Release build, more under a sanitizer.
+    core::Trajectory traj;
+    for (const char* delay : {"2", "5", "10"})
+    {
+        fs::remove_all(out);
+        EXPECT_EQ(interruptAfterStart(slam + "--rawlog " + rawlog + " --out " + out,
+                                      out + "/config_effective.ini", "INT", delay),
+                  130);
+        traj = core::readTum(out + "/trajectory.tum");
+        if (!traj.empty()) break;
+    }
     const std::string js = readFile(out + "/summary.json");
     EXPECT_NE(js.find("\"interrupted\": true"), std::string::npos) << js;
     EXPECT_NE(js.find("\"interrupted_by\": \"SIGINT\""), std::string::npos) << js;
     EXPECT_NE(js.find("\"input_complete\": false"), std::string::npos) << js;
-    const auto traj = core::readTum(out + "/trajectory.tum");
     const auto gt = core::readTum(core::stripExtension(rawlog) + ".gt.tum");
     EXPECT_GT(traj.size(), 0u);
     EXPECT_LT(traj.size(), gt.size());

@@ -43,3 +43,6 @@ if(TARGET dekf_backend_avx2)
   target_link_libraries(dekf_backend PRIVATE dekf_backend_avx2)
   target_compile_definitions(dekf_backend PRIVATE DEKF_HAVE_AVX2_RANK_UPDATE=1)
 endif()
+# The descriptor distances are (-2 q.d + |q|^2) + |d|^2 in that order on every machine: no fused
+# multiply-add, even when the build adds -march=native (near-ties of the ratio test).
+set_source_files_properties(src/DescriptorAssociation.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")

@@ -114,20 +114,26 @@ std::vector<LandmarkId> DescriptorAssociation::associate(
     {
         const Eigen::VectorXf qn = Q.rowwise().squaredNorm();
         const Eigen::RowVectorXf dn = D.rowwise().squaredNorm().transpose();
-        Eigen::MatrixXf G = -2.0f * (Q * D.transpose());
-        G.colwise() += qn;
-        G.rowwise() += dn;
-        // Per observation and landmark the minimum over the landmark's views (its rows are
-        // contiguous, in map order): what both stages below scan, landmark by landmark (one
-        // contiguous column each), so each observation still meets the landmarks in map order.
-        // Minima of the same floats: the same values as scanning every view.
+        // Squared distances (-2 q.d + |q|^2) + |d|^2, then per observation and landmark the
+        // minimum over the landmark's views (its rows are contiguous, in map order): what both
+        // stages below scan, landmark by landmark (one contiguous column each), so each
+        // observation still meets the landmarks in map order. One pass over the product P
+        // instead of three over a distance matrix: the same float operations in the same order
+        // (the factor -2 is exact), so the same values as before; this file is compiled without
+        // contraction into fused multiply-adds (CMakeLists.txt).
+        const Eigen::MatrixXf P = Q * D.transpose();
         const auto L = static_cast<Eigen::Index>(owner_id.size());
         Eigen::MatrixXf Mt =
-            Eigen::MatrixXf::Constant(G.rows(), L, std::numeric_limits<float>::infinity());
-        for (Eigen::Index j = 0; j < G.cols(); ++j)
+            Eigen::MatrixXf::Constant(P.rows(), L, std::numeric_limits<float>::infinity());
+        const Eigen::Index n_obs = P.rows();
+        for (Eigen::Index j = 0; j < P.cols(); ++j)
         {
-            auto m = Mt.col(row_lm[static_cast<size_t>(j)]);
-            m = m.cwiseMin(G.col(j));
+            float* m = Mt.col(row_lm[static_cast<size_t>(j)]).data();
+            const float* pj = P.col(j).data();
+            const float* q2 = qn.data();
+            const float d2 = dn(j);
+            for (Eigen::Index i = 0; i < n_obs; ++i)
+                m[i] = std::min(m[i], (-2.0f * pj[i] + q2[i]) + d2);
         }
         // Where the landmarks are: the guided stage's located ones (main and individual filters)
         // and, for the alternatives, the fixed places of parked and lost ones too.

@@ -270,7 +270,12 @@ TEST(RawlogReader, FuzzFindingsReadWithoutHangOrBlowUp)
     // than 64 times the bytes left (at least 16 MiB: RawlogReader::allocationCap).
     // rawlog_slow_bf3996b6: a 20 kB gz file that libFuzzer reported as slow (19 s under UBSan
     // and coverage on a loaded machine; about 3.5 s per read in a Release build under load).
-    // Kept so that it stays bounded; not analysed further yet.
+    // Kept so that it stays bounded. Analysed: 161 damaged places (the same corrupt record
+    // copied by deflate), each found again by resynchronisation: 224 candidates, each decoded
+    // first in a forked copy (about 5 ms each); 1.3 s on a quiet machine.
+    // rawlog_slow_0c478e30: a 20 kB gz file, 30 s under the fuzzer, 11.5 s in a Release build
+    // on a quiet machine: one damaged place after 8 records, and all 64 candidates fail in the
+    // copy after allocating within the cap (about 180 ms each); the input ends there.
     const size_t refused0 = dekf::core::allocationsRefused();
     size_t inputs = 0;
     for (const auto& e : fs::directory_iterator(dir_in))

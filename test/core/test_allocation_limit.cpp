@@ -98,3 +98,26 @@ TEST(AllocationLimit, SumCountsEachAllocationAsAtLeastFourKiB)
     // Outside the scopes nothing is capped.
     EXPECT_NO_THROW(for (int i = 0; i < 100000; ++i) allocate<char>(16));
 }
+
+TEST(AllocationLimit, ChargedBytesCountEveryChargeUnderAnyScopeAndAreNeverReset)
+{
+#if defined(__SANITIZE_ADDRESS__)
+    GTEST_SKIP() << "AddressSanitizer's operator new replaces dekf's: nothing is charged";
+#endif
+    ASSERT_TRUE(dekf::core::allocationCapInEffect()) << "dekf's operator new is not this process's";
+    const size_t c0 = dekf::core::chargedBytes();
+    allocate<char>(1 << 20);  // outside any scope: not charged
+    EXPECT_EQ(dekf::core::chargedBytes(), c0);
+    {
+        const dekf::core::ScopedAllocationLimit cap(8 << 20, 64 << 20);
+        allocate<char>(1 << 20);
+        allocate<char>(16);  // charged as kMinChargeBytes
+    }
+    const size_t c1 = dekf::core::chargedBytes();
+    EXPECT_EQ(c1 - c0, (size_t{1} << 20) + dekf::core::kMinChargeBytes);
+    {
+        const dekf::core::ScopedAllocationLimit cap(8 << 20);  // a new scope: the sum restarts
+        allocate<char>(2 << 20);
+    }
+    EXPECT_EQ(dekf::core::chargedBytes() - c1, size_t{2} << 20);  // the count goes on
+}

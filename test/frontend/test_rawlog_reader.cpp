@@ -307,6 +307,27 @@ TEST(RawlogReader, FuzzFindingsReadWithoutHangOrBlowUp)
     EXPECT_LT(ru.ru_maxrss / 1024, 192) << "peak RSS [MiB]";
 }
 
+// Found by scripts/fuzz.sh (0c478e30, 11.5 s): after one bad place of a gz file, every one of the
+// 64 candidates failed in its copy after allocating within the cap. What the candidates of one
+// place allocate in all is bounded by what one record may (kMaxCandidateBytes): the search ends
+// after a few of them, and the input there, as after 64 candidates.
+TEST(RawlogReader, CandidatesOfOneBadPlaceShareOneAllocationBudget)
+{
+#if defined(__SANITIZE_ADDRESS__)
+    GTEST_SKIP() << "AddressSanitizer's operator new replaces dekf's: nothing is charged";
+#endif
+    ASSERT_TRUE(dekf::core::allocationCapInEffect());
+    const auto r = readAll(std::string(DEKF_SOURCE_DIR) +
+                               "/test/frontend/fuzz_regressions/rawlog_slow_0c478e30.rawlog",
+                           false);
+    ASSERT_EQ(r.damage.size(), 1u);
+    EXPECT_EQ(r.damage[0].record, 8u);
+    EXPECT_FALSE(r.damage[0].resynchronised);
+    EXPECT_NE(r.damage[0].what.find("MiB in all while decoded, above 1024 MiB for one bad place"),
+              std::string::npos)
+        << r.damage[0].what;
+}
+
 // Found by scripts/fuzz.sh: an action collection whose CActionRobotMovement2D makes MRPT's
 // deserialiser read through a null pointer (SIGSEGV: dekf-slam crashed on this 4 kB file). The
 // reader recovers from the fault: alone, the file has no readable record (an error naming

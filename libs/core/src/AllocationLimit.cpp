@@ -7,8 +7,9 @@ namespace
 {
 // initial-exec: dekf_core is loaded with the program (plugins link it, they do not bring it).
 __attribute__((tls_model("initial-exec"))) thread_local std::size_t t_limit = 0;
-__attribute__((tls_model("initial-exec"))) thread_local std::size_t t_total = 0;  // cap on sum
-__attribute__((tls_model("initial-exec"))) thread_local std::size_t t_used = 0;   // sum so far
+__attribute__((tls_model("initial-exec"))) thread_local std::size_t t_total = 0;    // cap on sum
+__attribute__((tls_model("initial-exec"))) thread_local std::size_t t_used = 0;     // sum so far
+__attribute__((tls_model("initial-exec"))) thread_local std::size_t t_charged = 0;  // never reset
 __attribute__((tls_model("initial-exec"))) thread_local std::size_t t_refused = 0;
 __attribute__((tls_model("initial-exec"))) thread_local std::size_t t_refusals = 0;
 }  // namespace
@@ -63,6 +64,10 @@ bool allocationCapInEffect()
     return in_effect;
 }
 
+std::size_t chargedBytes()
+{
+    return t_charged;
+}
 std::size_t allocationsRefused()
 {
     return t_refusals;
@@ -87,6 +92,7 @@ void charge(std::size_t n)
         throw std::bad_alloc();
     }
     t_used += cost;
+    t_charged += cost;
 }
 }  // namespace
 

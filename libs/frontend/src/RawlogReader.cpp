@@ -474,7 +474,7 @@ std::string RawlogReader::endText() const
     return "truncated (file ends inside the record)";
 }
 
-RawlogReader::Trial RawlogReader::tryInChildProcess()
+RawlogReader::Trial RawlogReader::tryInChildProcess(uint64_t& charged)
 {
     // A candidate is bytes of unknown origin: garbage that looks like a record header reaches
     // code paths of MRPT's deserialisers that crash on it (measured: a null sub-object in
@@ -484,6 +484,7 @@ RawlogReader::Trial RawlogReader::tryInChildProcess()
     // The copy writes its verdict into a pipe and exits; the verdict is read as soon as it is
     // there, and the copy is reaped later (its exit, the teardown of a copied address space,
     // overlaps what this process does next). A copy that dies without a verdict closes the pipe.
+    charged = 0;
     reapChildren(false);
     int fds[2];
     if (::pipe2(fds, O_CLOEXEC) != 0) return Trial::Unknown;  // decode here, as strict reading
@@ -498,27 +499,31 @@ RawlogReader::Trial RawlogReader::tryInChildProcess()
     if (pid == 0)
     {
         ::close(fds[0]);
-        char code = 'u';  // could not reopen the file: nothing decoded
+        // The verdict: a code, then what the decoding allocated (one write, atomic on a pipe).
+        char verdict[1 + sizeof(uint64_t)] = {'u'};  // could not reopen the file
+        const size_t charged_before = core::chargedBytes();
         if (static_cast<GzFileStream&>(*file_).detachFromParent())
         {
             const size_t refused_before = core::allocationsRefused();
             try
             {
                 (void)readOne();  // an object or a clean end: the parent decodes the same
-                code = 'd';
+                verdict[0] = 'd';
             }
             catch (...)
             {
-                code = core::allocationsRefused() != refused_before ? 'c' : 'f';
+                verdict[0] = core::allocationsRefused() != refused_before ? 'c' : 'f';
             }
         }
-        const ssize_t written = ::write(fds[1], &code, 1);
-        ::_exit(written == 1 ? 0 : 1);
+        const uint64_t used = core::chargedBytes() - charged_before;
+        std::memcpy(verdict + 1, &used, sizeof used);
+        const ssize_t written = ::write(fds[1], verdict, sizeof verdict);
+        ::_exit(written == static_cast<ssize_t>(sizeof verdict) ? 0 : 1);
     }
     ::close(fds[1]);
     const auto deadline =
         std::chrono::steady_clock::now() + std::chrono::seconds(kCandidateTimeoutS);
-    char code = 0;
+    char verdict[1 + sizeof(uint64_t)] = {0};
     ssize_t got = -1;
     for (;;)
     {
@@ -530,13 +535,13 @@ RawlogReader::Trial RawlogReader::tryInChildProcess()
         if (ready < 0 && errno == EINTR) continue;  // a signal (SIGINT is the caller's to see)
         if (ready > 0)
         {
-            do got = ::read(fds[0], &code, 1);
+            do got = ::read(fds[0], verdict, sizeof verdict);
             while (got < 0 && errno == EINTR);
         }
         break;  // a verdict, a copy that died (end of file, got = 0), or the deadline
     }
     ::close(fds[0]);
-    if (got != 1)
+    if (got != static_cast<ssize_t>(sizeof verdict))
     {
         if (got < 0) ::kill(pid, SIGKILL);  // no end within kCandidateTimeoutS
         int status = 0;
@@ -546,7 +551,8 @@ RawlogReader::Trial RawlogReader::tryInChildProcess()
         return Trial::Crashes;
     }
     children_.push_back(pid);
-    switch (code)
+    std::memcpy(&charged, verdict + 1, sizeof charged);
+    switch (verdict[0])
     {
         case 'd':
             return Trial::Decodes;
@@ -579,6 +585,7 @@ mrpt::serialization::CSerializable::Ptr RawlogReader::resynchronise(core::InputD
     replay_->rewindAfterFirst();
     ReplayStream& r = *replay_;
     size_t tried = 0, over_cap = 0;
+    uint64_t place_charged = 0;  // what the candidates' decoding allocated, in their copies
     for (;;)
     {
         // A candidate start: the length byte of a class name (| 0x80), then that many bytes
@@ -609,7 +616,17 @@ mrpt::serialization::CSerializable::Ptr RawlogReader::resynchronise(core::InputD
                       " places that look like one (garbage, e.g. a broken gz stream decoded on)";
             return nullptr;
         }
-        const Trial trial = tryInChildProcess();
+        uint64_t charged = 0;
+        const Trial trial = tryInChildProcess(charged);
+        place_charged += charged;
+        if (trial != Trial::Decodes && place_charged > kMaxCandidateBytes)
+        {
+            d.what += "; no record found: the places that look like one allocated " +
+                      std::to_string(place_charged >> 20) + " MiB in all while decoded, above " +
+                      std::to_string(kMaxCandidateBytes >> 20) +
+                      " MiB for one bad place (garbage, e.g. a broken gz stream decoded on)";
+            return nullptr;
+        }
         if (trial == Trial::FailsByCap && ++over_cap > kMaxCandidatesOverCap)
         {
             d.what += "; no record found: " + std::to_string(kMaxCandidatesOverCap) +

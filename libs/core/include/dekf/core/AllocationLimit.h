@@ -54,6 +54,10 @@ void* cappedNewAligned(std::size_t n, std::align_val_t al);
 /// cap skip themselves then.
 bool allocationCapInEffect();
 
+/// All that was charged on this thread under any ScopedAllocationLimit so far (each allocation
+/// as against the sum: at least kMinChargeBytes; never reset). 0 where the cap is not in
+/// effect (allocationCapInEffect).
+std::size_t chargedBytes();
 /// Allocations refused on this thread so far, and the size of the last one.
 std::size_t allocationsRefused();
 std::size_t lastRefusedAllocation();

@@ -88,7 +88,8 @@ class RawlogReader
         Crashes,     ///< a signal, or no end within kCandidateTimeoutS
         Unknown
     };
-    Trial tryInChildProcess();
+    /// `charged`: what the copy's decoding allocated (core::chargedBytes), 0 when unknown.
+    Trial tryInChildProcess(uint64_t& charged);
     /// Waits for (wait) or collects (not wait) the copies of tryInChildProcess that gave their
     /// verdict and are exiting.
     void reapChildren(bool wait);
@@ -97,6 +98,11 @@ class RawlogReader
     /// chunks), the input is taken to end there (found by scripts/fuzz.sh: 55 s on 20 kB).
     static constexpr size_t kMaxCandidatesOverCap = 4;
     static constexpr int kCandidateTimeoutS = 20;
+    /// What the candidates of one bad place may allocate in all while they are decoded (in
+    /// their copies) before the input is taken to end there: what one record may allocate
+    /// (kTotalFactor times kMaxAllocationBytes). Found by scripts/fuzz.sh: 64 candidates of one
+    /// place that each failed after allocating within the cap took 11.5 s (0c478e30).
+    static constexpr uint64_t kMaxCandidateBytes = uint64_t{kTotalFactor} * kMaxAllocationBytes;
     /// Places that look like a record start tried after one bad record before the input is
     /// taken to end there. A local corruption of a plain file needs one or two; the deflate
     /// output after a flipped gz byte copies real headers into garbage by the thousand.

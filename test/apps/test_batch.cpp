@@ -194,18 +194,24 @@ TEST(DekfSlamBatch, KilledAtRandomTimesResumesToTheSameTable)
     ASSERT_EQ(r.code, 0) << r.out;
     const std::string inputs = "--rawlog " + raw + "/run1.rawlog --rawlog " + d +
                                "/long.rawlog --rawlog " + raw + "/run2.rawlog --jobs 1 --quiet";
+    const auto t0 = std::chrono::steady_clock::now();
     r = sh(slam(inputs + " --out " + d + "/ref"));
     ASSERT_EQ(r.code, 0) << r.out;
+    const double batch_s =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
-    // Kill times from a fixed seed (same test every run), across the three runs.
+    // Kill times from a fixed seed, as fractions of the uninterrupted batch's wall time (so the
+    // kills fall inside the batch on a fast machine as on a slow one). At most 0.6 of it: a
+    // killed run is redone from its start, so two such invocations cannot finish the batch and
+    // at least two kills cut it.
     std::mt19937 rng(15);
-    std::uniform_real_distribution<double> when(0.05, 1.0);
+    std::uniform_real_distribution<double> when(0.05 * batch_s, 0.6 * batch_s);
     size_t cut = 0;  // kills that came before the batch was done
     const std::string out = d + "/out";
     for (int k = 0; k < 6; ++k)
     {
         char t[16];
-        std::snprintf(t, sizeof(t), "%.2f", when(rng));
+        std::snprintf(t, sizeof(t), "%.3f", when(rng));
         sh("bash -c '( " + slam(inputs + " --resume --out " + out) +
            " ) > /dev/null 2>&1 & p=$!; sleep " + t + "; kill -KILL $p; wait $p'");
         if (!fs::exists(out + "/run2/batch_row")) ++cut;
@@ -353,7 +359,7 @@ TEST(DekfExperiment, KilledAtRandomTimesLeavesNoHalfWrittenFile)
     for (int k = 0; k < 6; ++k)
     {
         char t[16];
-        std::snprintf(t, sizeof(t), "%.2f", when(rng));
+        std::snprintf(t, sizeof(t), "%.3f", when(rng));
         fs::remove_all(out);
         sh("bash -c '( " + study + out + " ) > /dev/null 2>&1 & p=$!; sleep " + t +
            "; kill -KILL $p; wait $p'");

@@ -11,6 +11,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -22,17 +23,20 @@ int main(int argc, char** argv)
     {
         std::fprintf(stderr,
                      "usage: motion_consistency RAWLOG [--config FILE.ini] "
-                     "[--set section.key=value]...\n");
+                     "[--set section.key=value]... [--dump FILE.csv]\n");
         return 2;
     }
     const std::string rawlog = argv[1];
     std::string config = std::string(DEKF_SOURCE_DIR) + "/config/rgbd.ini";
     std::vector<std::string> sets;
+    std::string dump;
     for (int i = 2; i + 1 < argc; i += 2)
     {
         const std::string a = argv[i];
         if (a == "--config")
             config = argv[i + 1];
+        else if (a == "--dump")
+            dump = argv[i + 1];
         else if (a == "--set")
             sets.push_back(argv[i + 1]);
         else
@@ -83,6 +87,23 @@ int main(int argc, char** argv)
             prev_g = gp;
         }
         std::printf("%s: %zu steps\n", rawlog.c_str(), inc.size());
+        if (!dump.empty())
+        {
+            // One row per step: the increment, the true one and the covariance's diagonal.
+            std::FILE* f = std::fopen(dump.c_str(), "w");
+            if (!f) throw std::runtime_error("cannot write '" + dump + "'");
+            std::fprintf(f, "step,ok,dx,dy,dyaw,true_dx,true_dy,true_dyaw,var_x,var_y,var_yaw\n");
+            for (size_t k = 0; k < inc.size(); ++k)
+            {
+                const auto& c = inc[k];
+                std::fprintf(f, "%zu,%d,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g\n", k + 1,
+                             c.ok ? 1 : 0, c.ok ? c.d.x() : NAN, c.ok ? c.d.y() : NAN,
+                             c.ok ? c.d.z() : NAN, c.g.x(), c.g.y(), c.g.z(),
+                             c.ok ? c.P(0, 0) : NAN, c.ok ? c.P(1, 1) : NAN,
+                             c.ok ? c.P(2, 2) : NAN);
+            }
+            std::fclose(f);
+        }
         {
             // Bias: the mean per-step error against its spread, and the path-length scale
             // error (sum of forward errors over sum of true forward steps).
@@ -109,6 +130,36 @@ int main(int argc, char** argv)
                     "%.2e rad; forward scale error %.3f %%\n",
                     mean.x(), mean.y(), mean.z(), rms.x(), rms.y(), rms.z(),
                     fwd != 0 ? 100.0 * fwd_err / fwd : NAN);
+            }
+        }
+        {
+            // Step-to-step correlation of the errors: the autocorrelation at a few lags of each
+            // component's error (x forward, y left, yaw), over consecutive valid steps.
+            std::vector<Eigen::Vector3d> e;
+            for (const auto& c : inc)
+            {
+                if (!c.ok) continue;
+                Eigen::Vector3d d = c.d - c.g;
+                d[2] = backend::wrapAngle(d[2]);
+                e.push_back(d);
+            }
+            if (e.size() > 20)
+            {
+                Eigen::Vector3d m = Eigen::Vector3d::Zero();
+                for (const auto& d : e) m += d;
+                m /= double(e.size());
+                Eigen::Vector3d var = Eigen::Vector3d::Zero();
+                for (const auto& d : e) var += (d - m).cwiseProduct(d - m);
+                std::printf("error autocorrelation (x y yaw):");
+                for (size_t lag : {1, 2, 5, 10})
+                {
+                    Eigen::Vector3d c = Eigen::Vector3d::Zero();
+                    for (size_t k = lag; k < e.size(); ++k)
+                        c += (e[k] - m).cwiseProduct(e[k - lag] - m);
+                    c = c.cwiseQuotient(var);
+                    std::printf("  lag %zu: %.2f %.2f %.2f", lag, c.x(), c.y(), c.z());
+                }
+                std::printf("\n");
             }
         }
         for (size_t w : {1, 5, 20, 50})

@@ -2,6 +2,7 @@
 # with SURF (or another registered detector) and depth. Registers itself in frontendRegistry().
 dekf_add_library(dekf_frontend_rgbd
   SOURCES
+    src/rgbd/OpenCvThreads.cpp
     src/rgbd/RgbdFrontend.cpp
     src/rgbd/VisualOdometry.cpp
   DEPS

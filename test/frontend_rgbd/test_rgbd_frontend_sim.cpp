@@ -8,6 +8,7 @@
 #include <mrpt/math/CQuaternion.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <fstream>
 #include <iterator>
@@ -290,11 +291,14 @@ TEST(RgbdFrontendSim, DeterministicAndRegistered)
     const std::string rawlog = simulate(dir);
     ASSERT_TRUE(rgbdFrontendRegistered());
     ASSERT_TRUE(core::frontendRegistry().has("rgbd"));
+    // Two OpenCV workers, then one (each frontend alone: OpenCV's count is process-wide and
+    // does not change while another frontend is open).
+    const auto b = runAll(rawlog, {"frontend.threads=2"});
     auto fe = core::frontendRegistry().create("rgbd", "test");
     const auto cfg = frontendConfig({"frontend.threads=1", "frontend.prefetch=false"});
     fe->configure(cfg, "frontend");
     fe->open(rawlog);
-    const auto b = runAll(rawlog, {"frontend.threads=2"});
+    EXPECT_EQ(cv::getNumThreads(), 1);
     core::Step s;
     size_t k = 0;
     while (fe->next(s))
@@ -303,6 +307,45 @@ TEST(RgbdFrontendSim, DeterministicAndRegistered)
         expectSameObservations(s, b[k++]);
     }
     EXPECT_EQ(k, b.size());
+}
+
+// A frontend reading on one thread while another thread keeps asking for other OpenCV worker
+// counts, as the frontends of the other runs of dekf-experiment or a batch do when they open.
+// Before OpenCvThreadsLease every open called cv::setNumThreads, and one called while another
+// frontend was inside SURF's cv::parallel_for_ crashes or hangs OpenCV 4.6's TBB backend
+// (dekf-experiment hung so with two jobs; without the lease this test crashes).
+TEST(RgbdFrontendSim, OtherRunsOpeningNeverChangeOpenCvThreadsUnderAReadingFrontend)
+{
+    const int before = cv::getNumThreads();
+    const std::string dir = freshDir("opencv_threads");
+    const std::string rawlog = simulate(dir);
+    auto fe = makeFrontend(frontendConfig({"frontend.threads=2", "frontend.prefetch=false"}));
+    fe->open(rawlog);
+    ASSERT_EQ(cv::getNumThreads(), 2);
+    std::atomic<bool> done{false};
+    std::atomic<size_t> refused{0}, changed{0};
+    std::thread other(
+        [&]
+        {
+            for (int k = 0; !done; ++k)
+            {
+                OpenCvThreadsLease lease;
+                if (!lease.acquire(1 + (k % 3 == 0 ? 2 : 0))) ++refused;
+                if (cv::getNumThreads() != 2) ++changed;
+            }
+        });
+    size_t frames = 0;
+    core::Step s;
+    while (fe->next(s)) ++frames;
+    done = true;
+    other.join();
+    EXPECT_GT(frames, 80u);
+    EXPECT_GT(refused.load(), 0u);
+    EXPECT_EQ(changed.load(), 0u);
+    EXPECT_EQ(cv::getNumThreads(), 2);
+    fe.reset();
+    EXPECT_EQ(OpenCvThreadsLease::heldCount(), 0);
+    cv::setNumThreads(before);
 }
 
 }  // namespace dekf::frontend::test

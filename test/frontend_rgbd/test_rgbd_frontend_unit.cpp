@@ -6,6 +6,8 @@
 
 #include <gtest/gtest.h>
 
+#include <opencv2/core.hpp>
+
 #include <random>
 
 namespace dekf::frontend
@@ -191,4 +193,36 @@ TEST(RgbdDescriptors, BitsToFloatsGivesHammingAsSquaredL2)
     EXPECT_EQ(fa[1], 0.0f);
 }
 
+}  // namespace dekf::frontend
+
+namespace dekf::frontend
+{
+namespace
+{
+// OpenCV's worker count is process-wide: it changes only while no other lease is held, and a
+// lease given back lets the next change happen.
+TEST(OpenCvThreads, CountChangesOnlyWhileNoOtherFrontendIsOpen)
+{
+    const int before = cv::getNumThreads();
+    {
+        OpenCvThreadsLease a, b;
+        EXPECT_TRUE(a.acquire(1));
+        EXPECT_EQ(cv::getNumThreads(), 1);
+        EXPECT_FALSE(b.acquire(3));  // a is open: the count stays
+        EXPECT_EQ(cv::getNumThreads(), 1);
+        EXPECT_EQ(OpenCvThreadsLease::heldCount(), 2);
+        EXPECT_TRUE(b.acquire(1));                      // the count it asks for: nothing to change
+        EXPECT_TRUE(b.acquire(0));                      // 0: whatever the count is
+        EXPECT_EQ(OpenCvThreadsLease::heldCount(), 2);  // taken again, not twice
+        a.release();
+        a.release();  // nothing when not held
+        EXPECT_EQ(OpenCvThreadsLease::heldCount(), 1);
+        EXPECT_TRUE(b.acquire(3));  // b alone: re-acquiring may change the count
+        EXPECT_EQ(cv::getNumThreads(), 3);
+    }
+    EXPECT_EQ(OpenCvThreadsLease::heldCount(), 0);
+    cv::setNumThreads(before);
+}
+
+}  // namespace
 }  // namespace dekf::frontend

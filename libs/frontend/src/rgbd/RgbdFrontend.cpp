@@ -375,7 +375,13 @@ void RgbdFrontend::open(const std::string& path)
     if (dir.back() != '/') dir += '/';
     images_dir_ = dir + mrpt::system::extractFileName(path) + "_Images";
     mrpt::img::CImage::setImagesPathBase(images_dir_);
-    if (params_.threads > 0) cv::setNumThreads(params_.threads);
+    // OpenCV's worker count is process-wide; another open frontend (a parallel run of
+    // dekf-experiment or a batch) keeps it (OpenCvThreads.h).
+    if (!threads_lease_.acquire(params_.threads))
+        MRPT_LOG_WARN_STREAM(path << ": frontend.threads = " << params_.threads
+                                  << " not applied: OpenCV keeps its " << cv::getNumThreads()
+                                  << " worker threads while another run of this process is "
+                                     "open (the count is process-wide)");
     if (params_.prefetch)
         prefetcher_ = std::make_unique<Prefetcher>(std::move(reader_), images_dir_);
 }

@@ -15,6 +15,7 @@
 #include <dekf/frontend/RawlogReader.h>
 #include <dekf/frontend/features/Depth.h>
 #include <dekf/frontend/features/Detectors.h>
+#include <dekf/frontend/rgbd/OpenCvThreads.h>
 #include <dekf/frontend/rgbd/VisualOdometry.h>
 #include <mrpt/obs/CObservation3DRangeScan.h>
 
@@ -136,6 +137,8 @@ class RgbdFrontend : public core::Frontend
     void makeMotion(const Pending& p, const VoFrame& cur, const Eigen::Isometry3d& T_robot_camera,
                     core::Step& step);
 
+    /// OpenCV's worker count, held from open() to destruction (declared first: released last).
+    OpenCvThreadsLease threads_lease_;
     RgbdFrontendParams params_;
     DepthParams depth_;
     SelectionParams selection_;

@@ -39,7 +39,8 @@ struct RgbdFrontendParams
     std::string detector = "surf";
     /// Keep at most this many observations per frame (the strongest responses); 0 = all.
     int max_features = 300;
-    /// OpenCV worker threads for detection (cv::setNumThreads at open); 0 = OpenCV's default.
+    /// OpenCV worker threads for detection (cv::setNumThreads at open, unless another frontend
+    /// of the process is open: OpenCvThreads.h); 0 = OpenCV's default.
     int threads = 0;
     /// Read, decompress and deserialise the next records (and load external images) in a
     /// background thread while the current frame is processed. Same output either way.

@@ -105,57 +105,50 @@ int main(int argc, char** argv)
             std::fclose(f);
         }
         {
-            // Bias: the mean per-step error against its spread, and the path-length scale
-            // error (sum of forward errors over sum of true forward steps).
-            Eigen::Vector3d mean = Eigen::Vector3d::Zero(), sq = Eigen::Vector3d::Zero();
-            double fwd_err = 0, fwd = 0;
-            size_t n = 0;
-            for (const auto& c : inc)
-            {
-                if (!c.ok) continue;
-                Eigen::Vector3d e = c.d - c.g;
-                e[2] = backend::wrapAngle(e[2]);
-                mean += e;
-                sq += e.cwiseProduct(e);
-                fwd_err += e.x();
-                fwd += c.g.x();
-                ++n;
-            }
-            if (n)
-            {
-                mean /= double(n);
-                const Eigen::Vector3d rms = (sq / double(n)).cwiseSqrt();
-                std::printf(
-                    "per-step error: mean x %.2e y %.2e m yaw %.2e rad; rms x %.2e y %.2e m yaw "
-                    "%.2e rad; forward scale error %.3f %%\n",
-                    mean.x(), mean.y(), mean.z(), rms.x(), rms.y(), rms.z(),
-                    fwd != 0 ? 100.0 * fwd_err / fwd : NAN);
-            }
-        }
-        {
-            // Step-to-step correlation of the errors: the autocorrelation at a few lags of each
-            // component's error (x forward, y left, yaw), over consecutive valid steps.
+            // The per-step errors (x forward, y left, yaw) of the steps with a motion, once.
             std::vector<Eigen::Vector3d> e;
+            double fwd = 0;  // true forward path of those steps
             for (const auto& c : inc)
             {
                 if (!c.ok) continue;
                 Eigen::Vector3d d = c.d - c.g;
                 d[2] = backend::wrapAngle(d[2]);
                 e.push_back(d);
+                fwd += c.g.x();
             }
+            // Bias: the mean per-step error against its spread, and the path-length scale
+            // error (sum of forward errors over sum of true forward steps).
+            Eigen::Vector3d mean = Eigen::Vector3d::Zero(), sq = Eigen::Vector3d::Zero();
+            double fwd_err = 0;
+            for (const auto& d : e)
+            {
+                mean += d;
+                sq += d.cwiseProduct(d);
+                fwd_err += d.x();
+            }
+            if (!e.empty())
+            {
+                const double n = static_cast<double>(e.size());
+                mean /= n;
+                const Eigen::Vector3d rms = (sq / n).cwiseSqrt();
+                std::printf(
+                    "per-step error: mean x %.2e y %.2e m yaw %.2e rad; rms x %.2e y %.2e m yaw "
+                    "%.2e rad; forward scale error %.3f %%\n",
+                    mean.x(), mean.y(), mean.z(), rms.x(), rms.y(), rms.z(),
+                    fwd != 0 ? 100.0 * fwd_err / fwd : NAN);
+            }
+            // Step-to-step correlation of the errors: the autocorrelation at a few lags of each
+            // component, over consecutive valid steps.
             if (e.size() > 20)
             {
-                Eigen::Vector3d m = Eigen::Vector3d::Zero();
-                for (const auto& d : e) m += d;
-                m /= double(e.size());
                 Eigen::Vector3d var = Eigen::Vector3d::Zero();
-                for (const auto& d : e) var += (d - m).cwiseProduct(d - m);
+                for (const auto& d : e) var += (d - mean).cwiseProduct(d - mean);
                 std::printf("error autocorrelation (x y yaw):");
                 for (size_t lag : {1, 2, 5, 10})
                 {
                     Eigen::Vector3d c = Eigen::Vector3d::Zero();
                     for (size_t k = lag; k < e.size(); ++k)
-                        c += (e[k] - m).cwiseProduct(e[k - lag] - m);
+                        c += (e[k] - mean).cwiseProduct(e[k - lag] - mean);
                     c = c.cwiseQuotient(var);
                     std::printf("  lag %zu: %.2f %.2f %.2f", lag, c.x(), c.y(), c.z());
                 }

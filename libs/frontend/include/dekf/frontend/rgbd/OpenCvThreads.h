@@ -25,7 +25,6 @@ class OpenCvThreadsLease
     bool acquire(int threads);
     /// Gives the lease back; nothing when it is not held.
     void release();
-    bool held() const { return held_; }
 
     /// Leases held in the process now.
     static int heldCount();

@@ -9,6 +9,9 @@ add_dependencies(test_apps dekf-slam dekf-simulate dekf-experiment dekf_test_plu
 # Issue 5: batch runs of dekf-slam (several rawlogs, parallel jobs, summary table).
 dekf_add_test(test_batch SOURCES test_batch.cpp DEPS dekf_core dekf_test_support LABEL integration)
 add_dependencies(test_batch dekf-slam dekf-simulate)
+# Issue 14: the robot NEES of the evaluation (every step with a covariance, its position and
+# rotation parts).
+dekf_add_test(test_evaluation SOURCES test_evaluation.cpp DEPS dekf_app LABEL unit)
 # Issue 5: the RGB-D ground-truth evaluation (contamination, landmark truth, detections).
 if(TARGET dekf_simulation_rgbd)
   dekf_add_test(test_rgbd_evaluation SOURCES test_rgbd_evaluation.cpp DEPS dekf_app LABEL unit)

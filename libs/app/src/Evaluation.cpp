@@ -4,6 +4,7 @@
 #include <dekf/backend/Visibility.h>
 
 #include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 #include <cmath>
 #include <limits>
@@ -97,6 +98,18 @@ namespace
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 /// Index of the ground-truth pose matching each step, or -1.
+/// Whether a pose covariance can judge an error: positive definite, every variance above
+/// kMinPoseVariance. Not a determinant threshold: that depends on the pose's dimension and units
+/// and drops the most confident steps (a 6-DoF pose known to 1 mm and 0.1 deg has a
+/// determinant near 1e-35), which biases the mean NEES low.
+constexpr double kMinPoseVariance = 1e-18;  // (1 nm)^2 or (1 nrad)^2: the anchored first pose
+bool hasCovariance(const Eigen::MatrixXd& P)
+{
+    if (!P.allFinite()) return false;
+    const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(P);
+    return es.info() == Eigen::Success && es.eigenvalues().minCoeff() > kMinPoseVariance;
+}
+
 std::vector<long> matchSteps(const std::vector<StepRecord>& steps, const core::GroundTruth& gt,
                              double max_dt)
 {
@@ -128,9 +141,28 @@ Evaluation evaluate(const std::vector<StepRecord>& steps,
     Evaluation ev;
     const auto match = matchSteps(steps, gt, p.max_time_difference_s);
     core::Trajectory est, ref;
-    double sum_err = 0, sum_nees = 0;
+    double sum_err = 0, sum_nees = 0, sum_pos = 0, sum_rot = 0;
     ev.robot_error_per_step.assign(steps.size(), kNaN);
     ev.nees_per_step.assign(steps.size(), kNaN);
+    ev.nees_position_per_step.assign(steps.size(), kNaN);
+    ev.nees_rotation_per_step.assign(steps.size(), kNaN);
+    // The full NEES and the marginal NEES of the position rows [0, np) and the rotation rows
+    // [np, n) of the error d against P, at step i.
+    const auto record =
+        [&](size_t i, const Eigen::VectorXd& d, const Eigen::MatrixXd& P, Eigen::Index np)
+    {
+        const Eigen::Index nr = d.size() - np;
+        const double full = d.dot(P.ldlt().solve(d));
+        const double pos = d.head(np).dot(P.topLeftCorner(np, np).ldlt().solve(d.head(np)));
+        const double rot = d.tail(nr).dot(P.bottomRightCorner(nr, nr).ldlt().solve(d.tail(nr)));
+        ev.nees_per_step[i] = full;
+        ev.nees_position_per_step[i] = pos;
+        ev.nees_rotation_per_step[i] = rot;
+        sum_nees += full;
+        sum_pos += pos;
+        sum_rot += rot;
+        ++ev.nees_steps;
+    };
     for (size_t i = 0; i < steps.size(); ++i)
     {
         if (match[i] < 0) continue;
@@ -153,26 +185,12 @@ Evaluation evaluate(const std::vector<StepRecord>& steps,
         {
             // NEES over the 6-DoF error (Se3Models.h convention).
             const backend::Vec6 d = backend::localSe3(r.T, core::isometryOf(g));
-            const Eigen::LDLT<backend::Mat6> ldlt(r.P6);
-            if (ldlt.info() == Eigen::Success && r.P6.determinant() > 1e-30)
-            {
-                const double nees = d.dot(ldlt.solve(d));
-                ev.nees_per_step[i] = nees;
-                sum_nees += nees;
-                ++ev.nees_steps;
-            }
+            if (hasCovariance(r.P6)) record(i, d, r.P6, 3);
             continue;
         }
         const Eigen::Vector3d d(r.x[0] - g.p.x(), r.x[1] - g.p.y(),
                                 backend::wrapAngle(r.x[2] - g.yaw()));
-        const Eigen::LLT<Eigen::Matrix3d> llt(r.P);
-        if (llt.info() == Eigen::Success && r.P.determinant() > 1e-18)
-        {
-            const double nees = d.dot(llt.solve(d));
-            ev.nees_per_step[i] = nees;
-            sum_nees += nees;
-            ++ev.nees_steps;
-        }
+        if (hasCovariance(r.P)) record(i, d, r.P, 2);
     }
     if (ev.matched_steps)
     {
@@ -181,7 +199,12 @@ Evaluation evaluate(const std::vector<StepRecord>& steps,
         ev.ate_rmse_m = te.ate_rmse_m;
         ev.rpe_trans_m = te.rpe_trans_m;
     }
-    if (ev.nees_steps) ev.nees_mean = sum_nees / ev.nees_steps;
+    if (ev.nees_steps)
+    {
+        ev.nees_mean = sum_nees / ev.nees_steps;
+        ev.nees_position_mean = sum_pos / ev.nees_steps;
+        ev.nees_rotation_mean = sum_rot / ev.nees_steps;
+    }
 
     // Landmark error at the end.
     const double t_end = steps.empty() ? 0.0 : steps.back().t;

@@ -483,6 +483,8 @@ core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>
         j.set("ate_rmse_m", ev->ate_rmse_m);
         j.set("rpe_trans_m", ev->rpe_trans_m);
         j.set("nees_mean", ev->nees_mean);
+        j.set("nees_position_mean", ev->nees_position_mean);
+        j.set("nees_rotation_mean", ev->nees_rotation_mean);
         if (ev->dynamic_evaluated)
         {
             j.set("dynamic_landmarks_evaluated", ev->dynamic_evaluated);
@@ -593,15 +595,19 @@ std::vector<std::string> writePlots(const std::string& dir, const RunResult& r,
     const double t0 = r.steps.front().t;
     {
         std::ostringstream d;
-        d << "# time_s robot_position_error_m landmarks robot_nees\n";
-        char b[128];
+        d << "# time_s robot_position_error_m landmarks robot_nees robot_nees_position "
+             "robot_nees_rotation\n";
+        char b[192];
         for (size_t i = 0; i < r.steps.size(); ++i)
         {
             const double e =
                 i < ev.robot_error_per_step.size() ? ev.robot_error_per_step[i] : std::nan("");
-            const double nees = i < ev.nees_per_step.size() ? ev.nees_per_step[i] : std::nan("");
-            std::snprintf(b, sizeof(b), "%.6f %.6g %zu %.6g\n", r.steps[i].t - t0, e,
-                          i < r.landmark_count.size() ? r.landmark_count[i] : size_t{0}, nees);
+            const auto at = [i](const std::vector<double>& v)
+            { return i < v.size() ? v[i] : std::nan(""); };
+            std::snprintf(b, sizeof(b), "%.6f %.6g %zu %.6g %.6g %.6g\n", r.steps[i].t - t0, e,
+                          i < r.landmark_count.size() ? r.landmark_count[i] : size_t{0},
+                          at(ev.nees_per_step), at(ev.nees_position_per_step),
+                          at(ev.nees_rotation_per_step));
             d << b;
         }
         core::writeFileAtomic(dir + "/plot_error.dat", d.str());

@@ -105,6 +105,11 @@ struct Evaluation
     double rpe_trans_m = 0;
     double nees_mean = 0;  ///< robot pose NEES (3 dof), mean over steps with invertible P
     size_t nees_steps = 0;
+    /// The NEES of the pose's position block alone (2 dof planar, 3 dof se3) and of its
+    /// rotation block alone (1 dof planar heading, 3 dof se3 rotation vector), each against its
+    /// own marginal covariance, mean over the same steps: which part is overconfident.
+    double nees_position_mean = std::numeric_limits<double>::quiet_NaN();
+    double nees_rotation_mean = std::numeric_limits<double>::quiet_NaN();
     double landmark_error_mean_m = 0;  ///< estimated static landmarks vs truth at the end
     size_t landmarks_evaluated = 0;
     double landmark_error_unmoved_mean_m = 0;  ///< static landmarks that never moved
@@ -117,8 +122,10 @@ struct Evaluation
     double dynamic_nees_sum = 0;
     double dynamic_nees_mean = std::numeric_limits<double>::quiet_NaN();
     DetectionCounts ingoing, outgoing;
-    std::vector<double> robot_error_per_step;  ///< NaN where unmatched
-    std::vector<double> nees_per_step;         ///< NaN where P not invertible or unmatched
+    std::vector<double> robot_error_per_step;    ///< NaN where unmatched
+    std::vector<double> nees_per_step;           ///< NaN where P not invertible or unmatched
+    std::vector<double> nees_position_per_step;  ///< as nees_per_step, position block only
+    std::vector<double> nees_rotation_per_step;  ///< as nees_per_step, rotation block only
 };
 
 Evaluation evaluate(const std::vector<StepRecord>& steps,

@@ -53,7 +53,7 @@ bool IndividualFilters::updateOne(LandmarkRecord& r, const core::LandmarkObserva
     r.mismatch = 0;
     // Correlated re-observations, as for the main filter's landmarks (MainUpdate.h).
     const double f =
-        takeDecorrelationFactor(r, map.model(), pred.z_hat, p_.observation_decorrelation_m);
+        takeDecorrelationFactor(r, map, step, pred.z_hat, p_.observation_decorrelation_m);
     if (f == 1.0)
         main.considerUpdate(r.fkey, pred, nu);
     else

@@ -87,7 +87,7 @@ void LandmarkMap::startIndividual(LandmarkRecord& r, const core::LandmarkObserva
     r.fkey = next_key_++;
     main_.addLandmark(r.fkey, model_, z.z, z.R, step.T_robot_sensor);
     main_.setConsider(r.fkey, true);
-    setUpdatePoint(r, model_, z.z);
+    setUpdatePoint(r, *this, step, z.z);
     r.has_filter = true;
     r.lost = false;
 }
@@ -128,7 +128,7 @@ void LandmarkMap::addToMain(LandmarkRecord& r, const core::LandmarkObservation& 
     endIndividual(r);
     r.key = next_key_++;
     main_.addLandmark(r.key, model_, z.z, z.R, step.T_robot_sensor);
-    setUpdatePoint(r, model_, z.z);
+    setUpdatePoint(r, *this, step, z.z);
     r.cls = LandmarkClass::Static;
     r.lost = false;
 }

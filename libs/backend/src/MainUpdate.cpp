@@ -23,19 +23,33 @@ double decorrelationFactor(double decorrelation_m, const Eigen::Vector3d& now, b
     return std::min(kMaxDecorrelationInflation, decorrelation_m / std::max(d, 1e-12));
 }
 
-double takeDecorrelationFactor(LandmarkRecord& r, core::ObservationModel m,
+namespace
+{
+/// The sensor-to-landmark vector of the observation (or prediction) z in world axes: what
+/// observation_decorrelation_m measures the change of view on. A turn on the spot leaves it
+/// as it was (the same surface seen along the same ray); a step sideways changes it.
+Eigen::Vector3d viewVector(const LandmarkMap& map, const core::Step& step, const Eigen::VectorXd& z)
+{
+    const Eigen::Matrix3d R_world_sensor =
+        map.filter().robotPose().linear() * step.T_robot_sensor.getRotationMatrix().asEigen();
+    return R_world_sensor * sensorPoint(map.model(), z);
+}
+}  // namespace
+
+double takeDecorrelationFactor(LandmarkRecord& r, const LandmarkMap& map, const core::Step& step,
                                const Eigen::VectorXd& z_hat, double decorrelation_m)
 {
-    const Eigen::Vector3d sp = sensorPoint(m, z_hat);
+    const Eigen::Vector3d sp = viewVector(map, step, z_hat);
     const double f = decorrelationFactor(decorrelation_m, sp, r.has_update_point, r.update_point);
     r.update_point = sp;
     r.has_update_point = true;
     return f;
 }
 
-void setUpdatePoint(LandmarkRecord& r, core::ObservationModel m, const Eigen::VectorXd& z)
+void setUpdatePoint(LandmarkRecord& r, const LandmarkMap& map, const core::Step& step,
+                    const Eigen::VectorXd& z)
 {
-    r.update_point = sensorPoint(m, z);
+    r.update_point = viewVector(map, step, z);
     r.has_update_point = true;
 }
 
@@ -84,7 +98,7 @@ std::vector<EkfSlam::Measurement> acceptStatics(const core::Step& step, const St
         // Correlated re-observations (observation_decorrelation_m): the view's change since
         // the landmark's last accepted update decides how much of an observation is new.
         const double f =
-            takeDecorrelationFactor(r, map.model(), so.pred.z_hat, p.observation_decorrelation_m);
+            takeDecorrelationFactor(r, map, step, so.pred.z_hat, p.observation_decorrelation_m);
         accepted.push_back(EkfSlam::Measurement{std::move(so.pred), std::move(so.nu),
                                                 f == 1.0 ? z.R : Eigen::MatrixXd(f * z.R)});
         if (r.state != core::LandmarkState::Existing)

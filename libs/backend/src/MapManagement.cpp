@@ -159,7 +159,7 @@ void MapManager::createNew(const ObservationList& fresh, const core::Step& step,
         r.last_seen = step.index;
         r.last_R = z.R;
         // The creating observation counts as its first update (observation_decorrelation_m).
-        setUpdatePoint(r, map.model(), z.z);
+        setUpdatePoint(r, map, step, z.z);
         if (z.size_px > 0 && z.z.size() == 3) r.size_depth = z.size_px * z.z[2];
         r.key = map.newKey();
         r.cls = LandmarkClass::Static;

@@ -100,9 +100,11 @@ struct BackendParams
     /// it barely changes, so two observations from almost the same place are not two
     /// independent ones. An accepted observation's noise is inflated by
     /// observation_decorrelation_m / d (at most kMaxDecorrelationInflation, never below 1),
-    /// where d is how far its predicted position in the sensor frame has moved since the
-    /// landmark's last accepted update (metres; range-bearing in Cartesian form). The information
-    /// per metre of viewpoint change is then bounded and does not grow with the frame rate.
+    /// where d is how far the sensor has moved relative to the landmark since the landmark's
+    /// last accepted update: the change of the sensor-to-landmark vector in world axes (metres;
+    /// range-bearing in Cartesian form). A turn on the spot does not change it: the same point
+    /// seen along the same ray brings the same error. The information per metre of viewpoint
+    /// change is then bounded and does not grow with the frame rate.
     /// 0: off (each observation independent).
     double observation_decorrelation_m = 0.0;
     /// Descriptor association, guided stage: an observation whose world point lies within this

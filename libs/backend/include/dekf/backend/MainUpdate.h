@@ -18,22 +18,24 @@ namespace dekf::backend
 /// from a standing robot still counts, as one observation per this many frames.
 constexpr double kMaxDecorrelationInflation = 20.0;
 
-/// A predicted observation as a point in the sensor frame (range-bearing in Cartesian form):
-/// what the viewpoint change of observation_decorrelation_m is measured on.
+/// A predicted observation as a point in the sensor frame (range-bearing in Cartesian form).
 Eigen::Vector3d sensorPoint(core::ObservationModel m, const Eigen::VectorXd& z_hat);
 
-/// Noise inflation of an observation whose predicted sensor-frame point is `now`, when the
-/// landmark's last accepted update had it at `last` (observation_decorrelation_m). 1 when
-/// `decorrelation_m` is 0 or there was no earlier update.
+/// Noise inflation of an observation whose sensor-to-landmark vector (world axes) is `now`,
+/// when the landmark's last accepted update had it at `last` (observation_decorrelation_m).
+/// 1 when `decorrelation_m` is 0 or there was no earlier update.
 double decorrelationFactor(double decorrelation_m, const Eigen::Vector3d& now, bool has_last,
                            const Eigen::Vector3d& last);
 
-/// An accepted observation of `r` with predicted observation `z_hat`: its decorrelation factor
-/// against r's last update point, which then moves to it.
-double takeDecorrelationFactor(LandmarkRecord& r, core::ObservationModel m,
+/// An accepted observation of `r` with predicted observation `z_hat` at `step`: its
+/// decorrelation factor against r's last update point, which then moves to it. The point is
+/// the sensor-to-landmark vector in world axes, at the filter's current pose: the sensor's
+/// displacement relative to the landmark, which a turn on the spot does not change.
+double takeDecorrelationFactor(LandmarkRecord& r, const LandmarkMap& map, const core::Step& step,
                                const Eigen::VectorXd& z_hat, double decorrelation_m);
 /// Observation `z` creates (or re-creates) `r`'s estimate: it is r's first update point.
-void setUpdatePoint(LandmarkRecord& r, core::ObservationModel m, const Eigen::VectorXd& z);
+void setUpdatePoint(LandmarkRecord& r, const LandmarkMap& map, const core::Step& step,
+                    const Eigen::VectorXd& z);
 
 /// Innovations (into `statics`) and the gate: pass, all active, n_pass.
 StaticGate gateStatics(const core::Step& step, std::vector<StaticObservation>& statics,

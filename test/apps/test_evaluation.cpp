@@ -9,6 +9,8 @@
 
 #include <cmath>
 #include <random>
+#include <utility>
+#include <vector>
 
 using namespace dekf;
 
@@ -34,6 +36,24 @@ Eigen::MatrixXd covariance(const std::vector<double>& sd, double c)
     return P;
 }
 
+/// n + 1 steps 0.1 s apart; `make(step, i, rng)` sets step i's estimate (step 0: the anchored
+/// first pose, P = 0, which cannot be judged) and returns its true pose.
+template <class Make>
+std::pair<std::vector<app::StepRecord>, core::GroundTruth> makeRun(size_t n, unsigned seed,
+                                                                   Make make)
+{
+    std::mt19937 rng(seed);
+    std::vector<app::StepRecord> steps(n + 1);
+    core::GroundTruth gt;
+    for (size_t i = 0; i <= n; ++i)
+    {
+        steps[i].t = static_cast<double>(i) * 0.1;
+        steps[i].index = i;
+        gt.robot.push_back(make(steps[i], i, rng));
+    }
+    return {steps, gt};
+}
+
 // Mean of n chi-square(dof) draws lies within +-4 of its standard deviation sqrt(2 dof / n).
 void expectChiSquareMean(double mean, int dof, size_t n, const char* what)
 {
@@ -49,24 +69,19 @@ TEST(RobotNees, ConfidentSixDofPosesAreJudgedNotDropped)
     const Eigen::MatrixXd P =
         covariance({0.5e-3, 0.4e-3, 0.6e-3, 0.05 * deg, 0.04 * deg, 0.06 * deg}, 0.3);
     ASSERT_LT(P.determinant(), 1e-35);
-    std::mt19937 rng(14);
     const size_t n = 3000;
-    std::vector<app::StepRecord> steps(n + 1);
-    core::GroundTruth gt;
-    for (size_t i = 0; i <= n; ++i)
-    {
-        auto& s = steps[i];
-        s.t = static_cast<double>(i) * 0.1;
-        s.index = i;
-        s.robot.full = true;
-        s.robot.T = backend::retractSe3(
-            backend::Pose3::Identity(),
-            (backend::Vec6() << 0.01 * i, 0.2, 0.1, 0.0, 0.2, 0.001 * i).finished());
-        // Step 0 is the anchored first pose, P = 0: it cannot be judged.
-        s.robot.P6 = i == 0 ? backend::Mat6::Zero() : backend::Mat6(P);
-        const backend::Vec6 d = i == 0 ? backend::Vec6::Zero() : backend::Vec6(draw(P, rng));
-        gt.robot.push_back(core::stampedPose(s.t, backend::retractSe3(s.robot.T, d)));
-    }
+    auto [steps, gt] = makeRun(
+        n, 14,
+        [&](app::StepRecord& s, size_t i, std::mt19937& rng)
+        {
+            s.robot.full = true;
+            s.robot.T = backend::retractSe3(
+                backend::Pose3::Identity(),
+                (backend::Vec6() << 0.01 * i, 0.2, 0.1, 0.0, 0.2, 0.001 * i).finished());
+            s.robot.P6 = i == 0 ? backend::Mat6::Zero() : backend::Mat6(P);
+            const backend::Vec6 d = i == 0 ? backend::Vec6::Zero() : backend::Vec6(draw(P, rng));
+            return core::stampedPose(s.t, backend::retractSe3(s.robot.T, d));
+        });
     const auto ev = app::evaluate(steps, {}, {}, gt, app::EvaluationParams{});
     EXPECT_EQ(ev.nees_steps, n);
     EXPECT_TRUE(std::isnan(ev.nees_per_step[0]));
@@ -86,21 +101,18 @@ TEST(RobotNees, ConfidentPlanarPosesAreJudgedNotDropped)
     // Known to 1 mm and 0.05 deg: the determinant is about 1e-18.
     const Eigen::MatrixXd P = covariance({1e-3, 0.8e-3, 0.05 * M_PI / 180}, 0.4);
     ASSERT_LT(P.determinant(), 1e-18);
-    std::mt19937 rng(15);
     const size_t n = 3000;
-    std::vector<app::StepRecord> steps(n + 1);
-    core::GroundTruth gt;
-    for (size_t i = 0; i <= n; ++i)
-    {
-        auto& s = steps[i];
-        s.t = static_cast<double>(i) * 0.1;
-        s.index = i;
-        s.robot.x = Eigen::Vector3d(0.01 * i, -0.3, backend::wrapAngle(0.002 * i));
-        s.robot.P = i == 0 ? Eigen::Matrix3d::Zero() : Eigen::Matrix3d(P);
-        const Eigen::Vector3d d = i == 0 ? Eigen::Vector3d::Zero() : Eigen::Vector3d(draw(P, rng));
-        const Eigen::Vector3d g = s.robot.x - d;
-        gt.robot.push_back(core::planarPose(s.t, g[0], g[1], g[2]));
-    }
+    auto [steps, gt] =
+        makeRun(n, 15,
+                [&](app::StepRecord& s, size_t i, std::mt19937& rng)
+                {
+                    s.robot.x = Eigen::Vector3d(0.01 * i, -0.3, backend::wrapAngle(0.002 * i));
+                    s.robot.P = i == 0 ? Eigen::Matrix3d::Zero() : Eigen::Matrix3d(P);
+                    const Eigen::Vector3d d =
+                        i == 0 ? Eigen::Vector3d::Zero() : Eigen::Vector3d(draw(P, rng));
+                    const Eigen::Vector3d g = s.robot.x - d;
+                    return core::planarPose(s.t, g[0], g[1], g[2]);
+                });
     const auto ev = app::evaluate(steps, {}, {}, gt, app::EvaluationParams{});
     EXPECT_EQ(ev.nees_steps, n);
     expectChiSquareMean(ev.nees_mean, 3, n, "planar NEES");

@@ -39,9 +39,9 @@ Eigen::Vector3d viewVector(const LandmarkMap& map, const core::Step& step, const
 double takeDecorrelationFactor(LandmarkRecord& r, const LandmarkMap& map, const core::Step& step,
                                const Eigen::VectorXd& z_hat, double decorrelation_m)
 {
-    const Eigen::Vector3d sp = viewVector(map, step, z_hat);
-    const double f = decorrelationFactor(decorrelation_m, sp, r.has_update_point, r.update_point);
-    r.update_point = sp;
+    const Eigen::Vector3d v = viewVector(map, step, z_hat);
+    const double f = decorrelationFactor(decorrelation_m, v, r.has_update_point, r.update_point);
+    r.update_point = v;
     r.has_update_point = true;
     return f;
 }

@@ -103,7 +103,7 @@ struct Evaluation
     double robot_error_max_m = 0;
     double ate_rmse_m = 0;
     double rpe_trans_m = 0;
-    double nees_mean = 0;  ///< robot pose NEES (3 dof), mean over steps with invertible P
+    double nees_mean = 0;  ///< robot pose NEES (pose dimension), mean over steps with P > 0
     size_t nees_steps = 0;
     /// The NEES of the pose's position block alone (2 dof planar, 3 dof se3) and of its
     /// rotation block alone (1 dof planar heading, 3 dof se3 rotation vector), each against its
@@ -123,7 +123,7 @@ struct Evaluation
     double dynamic_nees_mean = std::numeric_limits<double>::quiet_NaN();
     DetectionCounts ingoing, outgoing;
     std::vector<double> robot_error_per_step;    ///< NaN where unmatched
-    std::vector<double> nees_per_step;           ///< NaN where P not invertible or unmatched
+    std::vector<double> nees_per_step;           ///< NaN where P not positive definite or unmatched
     std::vector<double> nees_position_per_step;  ///< as nees_per_step, position block only
     std::vector<double> nees_rotation_per_step;  ///< as nees_per_step, rotation block only
 };

@@ -65,8 +65,8 @@ struct LandmarkRecord
     /// place is still checked for outgoing evidence.
     bool parked = false;
     Eigen::VectorXd ev_p;  ///< running mean of the gate-failing observations (world)
-    /// Predicted sensor-frame point of its last accepted main-filter update
-    /// (observation_decorrelation_m).
+    /// Sensor-to-landmark vector in world axes at its last accepted update
+    /// (observation_decorrelation_m; MainUpdate.h).
     bool has_update_point = false;
     Eigen::Vector3d update_point = Eigen::Vector3d::Zero();
 };

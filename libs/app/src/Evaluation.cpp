@@ -97,11 +97,11 @@ namespace
 {
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
-/// Index of the ground-truth pose matching each step, or -1.
 /// Whether a pose covariance can judge an error: positive definite, every variance above
 /// kMinPoseVariance. Not a determinant threshold: that depends on the pose's dimension and units
 /// and drops the most confident steps (a 6-DoF pose known to 1 mm and 0.1 deg has a
-/// determinant near 1e-35), which biases the mean NEES low.
+/// determinant near 1e-35), so the mean was not over the run (on hand-held runs it came
+/// out high: 8.11 against 7.33 with every step).
 constexpr double kMinPoseVariance = 1e-18;  // (1 nm)^2 or (1 nrad)^2: the anchored first pose
 bool hasCovariance(const Eigen::MatrixXd& P)
 {
@@ -110,6 +110,7 @@ bool hasCovariance(const Eigen::MatrixXd& P)
     return es.info() == Eigen::Success && es.eigenvalues().minCoeff() > kMinPoseVariance;
 }
 
+/// Index of the ground-truth pose matching each step, or -1.
 std::vector<long> matchSteps(const std::vector<StepRecord>& steps, const core::GroundTruth& gt,
                              double max_dt)
 {

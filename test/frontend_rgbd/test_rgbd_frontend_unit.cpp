@@ -193,10 +193,6 @@ TEST(RgbdDescriptors, BitsToFloatsGivesHammingAsSquaredL2)
     EXPECT_EQ(fa[1], 0.0f);
 }
 
-}  // namespace dekf::frontend
-
-namespace dekf::frontend
-{
 namespace
 {
 // OpenCV's worker count is process-wide: it changes only while no other lease is held, and a

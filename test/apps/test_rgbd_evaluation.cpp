@@ -403,6 +403,42 @@ bool project(const SimulatedRoom& r, size_t k, const Eigen::Vector3d& p, double&
     if (!r.scene->castRay(c.p, p - c.p, hit)) return false;
     return std::abs(hit.t - 1.0f) * (p - c.p).norm() < 2e-3;  // nothing in front of it
 }
+
+/// The RGB-D frame of the observations: the scene camera's intrinsics, no images.
+std::shared_ptr<core::RgbdFrame> frameOf(const sim::PinholeModel& cam)
+{
+    auto frame = std::make_shared<core::RgbdFrame>();
+    frame->width = cam.width;
+    frame->height = cam.height;
+    frame->fx = cam.fx;
+    frame->fy = cam.fy;
+    frame->cx = cam.cx;
+    frame->cy = cam.cy;
+    return frame;
+}
+
+/// Step k at ground-truth frame k's time, without observations; `scene` as it is then.
+core::Step stepAt(const SimulatedRoom& r, sim::RgbdScene& scene, size_t k,
+                  const std::shared_ptr<core::RgbdFrame>& f)
+{
+    setObjects(scene, r.gt, r.gt.frames[k].time_s);
+    core::Step step;
+    step.index = k;
+    step.stamp = mrpt::Clock::fromDouble(r.gt.frames[k].time_s);
+    step.rgbd = f;
+    return step;
+}
+
+/// The step's record with the true (planar) robot pose of frame k.
+app::StepRecord trueRecord(const SimulatedRoom& r, size_t k, const core::Step& step)
+{
+    app::StepRecord rec;
+    rec.t = core::toSeconds(step.stamp);
+    rec.index = k;
+    const auto& g = r.gt.robot[k];
+    rec.robot.x = Eigen::Vector3d(g.p.x(), g.p.y(), g.yaw());
+    return rec;
+}
 }  // namespace
 
 TEST(RgbdEvaluation, LandmarkTruthByRayCastIsTheTrueSurfacePoint)
@@ -460,20 +496,10 @@ TEST(RgbdEvaluation, LandmarkTruthByRayCastIsTheTrueSurfacePoint)
                          .toRotationMatrix();
     const Eigen::Vector3d P2_new = T_new * (T_old.inverse() * P2);
     size_t n1 = 0, n2 = 0;
-    auto frame = std::make_shared<core::RgbdFrame>();
-    frame->width = cam.width;
-    frame->height = cam.height;
-    frame->fx = cam.fx;
-    frame->fy = cam.fy;
-    frame->cx = cam.cx;
-    frame->cy = cam.cy;
+    const auto frame = frameOf(cam);
     for (size_t k = 0; k < r.gt.frames.size(); ++k)
     {
-        setObjects(scene, r.gt, r.gt.frames[k].time_s);
-        core::Step step;
-        step.index = k;
-        step.stamp = mrpt::Clock::fromDouble(r.gt.frames[k].time_s);
-        step.rgbd = frame;
+        core::Step step = stepAt(r, scene, k, frame);
         std::vector<core::LandmarkId> assoc;
         double u = 0, v = 0;
         if (project(r, k, P1, u, v))
@@ -501,12 +527,7 @@ TEST(RgbdEvaluation, LandmarkTruthByRayCastIsTheTrueSurfacePoint)
         assoc.push_back(core::kNoId);
         evaluator.observe(step, assoc);
 
-        app::StepRecord rec;
-        rec.t = core::toSeconds(step.stamp);
-        rec.index = k;
-        const auto& g = r.gt.robot[k];
-        rec.robot.x = Eigen::Vector3d(g.p.x(), g.p.y(), g.yaw());
-        steps.push_back(rec);
+        steps.push_back(trueRecord(r, k, step));
     }
     ASSERT_GE(n1, 2u);
     ASSERT_GE(n2, 2u);
@@ -545,4 +566,119 @@ TEST(RgbdEvaluation, LandmarkTruthByRayCastIsTheTrueSurfacePoint)
     res = evaluator.finish(steps, lms, {}, map);
     EXPECT_EQ(res.contamination.points, 4u);
     EXPECT_EQ(res.contamination.inside, 2u);
+}
+
+TEST(RgbdEvaluation, LandmarkAndDepthConsistencyAgainstTheirCovariances)
+{
+    const auto& r = room();
+    auto& scene = *r.scene;
+    const auto cam = sim::pinholeFrom(r.camera);
+    setObjects(scene, r.gt, r.gt.frames[0].time_s);
+    // A room surface point at the image centre of frame 0.
+    const auto& c0 = r.gt.camera[0];
+    const Eigen::Vector3d d0 = c0.q.toRotationMatrix() * Eigen::Vector3d(0, 0, 1);
+    sim::SurfaceHit hit;
+    ASSERT_TRUE(scene.castRay(c0.p, d0, hit));
+    ASSERT_LT(hit.label, sim::label::kFirstObject);
+    const Eigen::Vector3d P = c0.p + static_cast<double>(hit.t) * d0;
+
+    // Observations of P whose depth is off by exactly one sigma (alternating sign), sigma 1 cm:
+    // every sample's depth NEES is 1.
+    app::EvaluationParams ep;
+    app::RgbdEvaluator evaluator(r.rawlog, ep);
+    const auto frame = frameOf(cam);
+    const double sigma = 0.01;
+    std::vector<app::StepRecord> steps;
+    size_t n = 0;
+    double sum_dist = 0;
+    for (size_t k = 0; k < r.gt.frames.size(); ++k)
+    {
+        core::Step step = stepAt(r, scene, k, frame);
+        std::vector<core::LandmarkId> assoc;
+        double u = 0, v = 0;
+        if (project(r, k, P, u, v))
+        {
+            const auto& c = r.gt.camera[k];
+            const double z = (c.q.toRotationMatrix().transpose() * (P - c.p)).z();
+            const double d = z + (n % 2 ? sigma : -sigma);
+            core::LandmarkObservation o;
+            o.u_px = u;
+            o.v_px = v;
+            o.z = Eigen::Vector3d((u - cam.cx) / cam.fx * d, (v - cam.cy) / cam.fy * d, d);
+            o.R = Eigen::Matrix3d::Identity() * 1e-6;
+            o.R(2, 2) = sigma * sigma;
+            step.observations.push_back(o);
+            assoc.push_back(1);
+            sum_dist += (P - c.p).norm();
+            ++n;
+        }
+        evaluator.observe(step, assoc);
+        // Landmark 1 as a dynamic landmark updated at this step, 10 cm off with a 5 cm sigma;
+        // landmark 7, not updated at this step, is not recorded.
+        std::vector<core::LandmarkEstimate> dyn(2);
+        dyn[0].id = 1;
+        dyn[0].cls = core::LandmarkClass::Dynamic;
+        dyn[0].last_seen_step = assoc.empty() ? k + 1 : k;
+        dyn[0].p_world = P + Eigen::Vector3d(0, 0, 0.1);
+        dyn[0].cov = Eigen::Matrix3d::Identity() * 0.05 * 0.05;
+        dyn[1] = dyn[0];
+        dyn[1].id = 7;
+        dyn[1].last_seen_step = k + 1;
+        evaluator.observeDynamic(step, dyn);
+        steps.push_back(trueRecord(r, k, step));
+    }
+    ASSERT_GE(n, 5u);
+
+    // The landmark 10 cm off along z with a 5 cm sigma per axis: NEES (0.1 / 0.05)^2 = 4, in
+    // the band of the mean distance it was seen from.
+    std::vector<core::LandmarkEstimate> lms(1);
+    lms[0].id = 1;
+    lms[0].p_world = P + Eigen::Vector3d(0, 0, 0.1);
+    lms[0].cov = Eigen::Matrix3d::Identity() * 0.05 * 0.05;
+    const auto res = evaluator.finish(steps, lms, {}, {});
+    EXPECT_EQ(res.landmark_nees.samples, 1u);
+    EXPECT_NEAR(res.landmark_nees.neesMean(), 4.0, 0.2);
+    EXPECT_NEAR(res.landmark_nees.errorRms(), 0.1, 3e-3);
+    EXPECT_NEAR(res.landmark_nees.sigmaRms(), std::sqrt(3.0) * 0.05, 1e-9);
+    const double mean_dist = sum_dist / static_cast<double>(n);
+    size_t in_bins = 0;
+    for (const auto& b : res.landmark_nees_by_distance)
+    {
+        const bool here = mean_dist >= b.from_m && mean_dist < b.to_m;
+        EXPECT_EQ(b.samples, here ? 1u : 0u) << b.from_m << "-" << b.to_m;
+        in_bins += b.samples;
+    }
+    EXPECT_EQ(in_bins, 1u);
+    EXPECT_EQ(res.landmark_nees.over_99, 0u);
+
+    size_t depth_samples = 0;
+    for (const auto& b : res.observation_depth_by_distance)
+    {
+        if (!b.samples) continue;
+        depth_samples += b.samples;
+        EXPECT_NEAR(b.neesMean(), 1.0, 1e-3) << b.from_m << "-" << b.to_m;
+        EXPECT_NEAR(b.errorRms(), sigma, 1e-5);
+        EXPECT_NEAR(b.sigmaRms(), sigma, 1e-12);
+        EXPECT_EQ(b.over_99, 0u);
+    }
+    EXPECT_EQ(depth_samples, n);
+
+    // The dynamic landmark after each of its n updates: NEES 4 each; on a room surface, so
+    // none on a changed object.
+    EXPECT_EQ(res.dynamic_landmarks, 1u);
+    EXPECT_EQ(res.dynamic_nees.samples, n);
+    EXPECT_NEAR(res.dynamic_nees.neesMean(), 4.0, 0.2);
+    EXPECT_NEAR(res.dynamic_nees_median, 4.0, 0.2);
+    EXPECT_EQ(res.dynamic_nees_on_changed.samples, 0u);
+
+    // 50 cm off: NEES 100, beyond the chi-square 99 % quantile (11.34).
+    lms[0].p_world = P + Eigen::Vector3d(0, 0, 0.5);
+    const auto far = evaluator.finish(steps, lms, {}, {});
+    EXPECT_EQ(far.landmark_nees.over_99, 1u);
+    EXPECT_NEAR(far.landmark_nees.overShare(), 1.0, 1e-12);
+    EXPECT_NEAR(far.landmark_nees.neesMean(), 100.0, 2.0);
+
+    // A landmark whose covariance is not positive definite is left out of the NEES.
+    lms[0].cov.setZero();
+    EXPECT_EQ(evaluator.finish(steps, lms, {}, {}).landmark_nees.samples, 0u);
 }

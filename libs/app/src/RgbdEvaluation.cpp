@@ -1,6 +1,7 @@
 #include <dekf/app/RgbdEvaluation.h>
 #include <dekf/core/GroundTruth.h>
 #include <dekf/core/Json.h>
+#include <dekf/core/Trajectory.h>
 #include <dekf/simulation/rgbd/RgbdScenario.h>
 #include <mrpt/system/filesystem.h>
 
@@ -125,6 +126,60 @@ double LandmarkTruthTrack::spread() const
     const double n = static_cast<double>(n_on_label);
     return std::sqrt(std::max(0.0, sum_sq_local / n - (sum_local / n).squaredNorm()));
 }
+
+void ConsistencyBin::add(double nees, double error_sq, double sigma_sq)
+{
+    ++samples;
+    if (nees > limit_99) ++over_99;
+    nees_sum += nees;
+    error_sq_sum += error_sq;
+    sigma_sq_sum += sigma_sq;
+}
+
+double ConsistencyBin::neesMean() const
+{
+    return samples ? nees_sum / static_cast<double>(samples) : kNaN;
+}
+
+double ConsistencyBin::overShare() const
+{
+    return samples ? static_cast<double>(over_99) / static_cast<double>(samples) : kNaN;
+}
+
+double ConsistencyBin::errorRms() const
+{
+    return samples ? std::sqrt(error_sq_sum / static_cast<double>(samples)) : kNaN;
+}
+
+double ConsistencyBin::sigmaRms() const
+{
+    return samples ? std::sqrt(sigma_sq_sum / static_cast<double>(samples)) : kNaN;
+}
+
+std::vector<ConsistencyBin> distanceBins(int dof)
+{
+    const double inf = std::numeric_limits<double>::infinity();
+    std::vector<ConsistencyBin> bins(4);
+    const double edges[] = {0, 1.5, 2.5, 3.5, inf};
+    const double limit = core::chi2Quantile(0.99, dof);
+    for (size_t k = 0; k < bins.size(); ++k)
+    {
+        bins[k].from_m = edges[k];
+        bins[k].to_m = edges[k + 1];
+        bins[k].limit_99 = limit;
+    }
+    return bins;
+}
+
+namespace
+{
+ConsistencyBin* binOf(std::vector<ConsistencyBin>& bins, double distance_m)
+{
+    for (auto& b : bins)
+        if (distance_m >= b.from_m && distance_m < b.to_m) return &b;
+    return nullptr;
+}
+}  // namespace
 
 double ContaminationCount::fraction() const
 {
@@ -401,6 +456,8 @@ uint16_t RgbdEvaluator::labelFromImage(size_t frame, double u, double v)
 
 void RgbdEvaluator::observe(const core::Step& step, const std::vector<core::LandmarkId>& assoc)
 {
+    step_truth_.clear();
+    step_truth_index_ = step.index;
     const double t = core::toSeconds(step.stamp);
     const long fl = frameOf(t);
     if (step_frame_.size() <= step.index) step_frame_.resize(step.index + 1, kNoFrame);
@@ -443,6 +500,14 @@ void RgbdEvaluator::observe(const core::Step& step, const std::vector<core::Land
                 hit_label = hit.label;
                 p_true = cp.p + static_cast<double>(hit.t) * (R * d_cam);
                 have_point = true;
+                // Point3D observations are in the camera's optical frame, on this same ray:
+                // their error against the truth is the depth's (along the optical axis).
+                if (o.z.size() == 3 && o.R.rows() == 3 && o.R(2, 2) > 0)
+                {
+                    const double e = o.z.z() - static_cast<double>(hit.t);
+                    if (auto* b = binOf(obs_depth_, static_cast<double>(hit.t)))
+                        b->add(e * e / o.R(2, 2), e * e, o.R(2, 2));
+                }
             }
         }
         else if (first)
@@ -458,6 +523,7 @@ void RgbdEvaluator::observe(const core::Step& step, const std::vector<core::Land
         ++tr.n_total;
         ++obs_total_;
         if (!have_point) continue;
+        step_truth_[id] = {p_true, hit_label};
         if (hit_label != tr.label)
         {
             ++obs_off_label_;
@@ -481,7 +547,28 @@ void RgbdEvaluator::observe(const core::Step& step, const std::vector<core::Land
         tr.sum_local += local;
         tr.sum_sq_local += local.squaredNorm();
         tr.sum_view_local += view;
+        tr.sum_distance_m += (cp.p - p_true).norm();
         ++tr.n_on_label;
+    }
+}
+
+void RgbdEvaluator::observeDynamic(const core::Step& step,
+                                   const std::vector<core::LandmarkEstimate>& landmarks)
+{
+    for (const auto& l : landmarks)
+    {
+        if (l.cls != core::LandmarkClass::Dynamic || !l.located || l.last_seen_step != step.index)
+            continue;
+        if (dynamic_samples_.size() >= kMaxDynamicSamples) return;
+        // Judged against the true point of the observation it was updated with: where the
+        // individual filter should be, whichever surface point it follows (a landmark declared
+        // moved wrongly may have been matched to another point of a similar texture).
+        const auto it = step_truth_.find(l.id);
+        if (step_truth_index_ != step.index || it == step_truth_.end()) continue;
+        const uint16_t label = it->second.second;
+        const bool changed = label >= sim::label::kFirstObject && label < object_changes_.size() &&
+                             object_changes_[label];
+        dynamic_samples_.push_back({l.id, changed, it->second.first, l.p_world, l.cov});
     }
 }
 
@@ -704,6 +791,10 @@ RgbdEvaluation RgbdEvaluator::finish(const std::vector<StepRecord>& steps,
 {
     RgbdEvaluation ev;
     ev.has_scene = scene_ != nullptr;
+    ev.landmark_nees.to_m = std::numeric_limits<double>::infinity();
+    ev.landmark_nees.limit_99 = core::chi2Quantile(0.99, 3);
+    ev.landmark_nees_by_distance = distanceBins(3);
+    ev.observation_depth_by_distance = obs_depth_;
     const FrameAnchor anchor = firstPoseAnchor(steps, gt_.robot, p_.max_time_difference_s);
     ev.anchor_offset_m = anchor.t.norm();
 
@@ -738,8 +829,21 @@ RgbdEvaluation RgbdEvaluator::finish(const std::vector<StepRecord>& steps,
                 truth = boxFrame(b->second) * truth;
                 unmoved = !(tr.label < object_changes_.size() && object_changes_[tr.label]);
             }
-            const double e = (anchor(l.p_world) - truth).norm();
+            const Eigen::Vector3d ev3 = anchor(l.p_world) - truth;
+            const double e = ev3.norm();
             err.push_back(e);
+            // Its covariance in the world: the anchor's rotation (the anchored first pose has
+            // no uncertainty, so the estimate's frame is the world's up to that rotation).
+            const Eigen::Matrix3d C = anchor.R * l.cov * anchor.R.transpose();
+            const Eigen::LDLT<Eigen::Matrix3d> ldlt(C);
+            if (unmoved && ldlt.info() == Eigen::Success && (ldlt.vectorD().array() > 0).all())
+            {
+                const double nees = ev3.dot(ldlt.solve(ev3));
+                ev.landmark_nees.add(nees, e * e, C.trace());
+                const double dist = tr.sum_distance_m / static_cast<double>(tr.n_on_label);
+                if (auto* b = binOf(ev.landmark_nees_by_distance, dist))
+                    b->add(nees, e * e, C.trace());
+            }
             spread.push_back(tr.spread());
             if (spread.back() > 0.05) ++ev.landmarks_spread_over_5cm;
             if (unmoved) err_unmoved.push_back(e);
@@ -766,6 +870,36 @@ RgbdEvaluation RgbdEvaluator::finish(const std::vector<StepRecord>& steps,
         if (obs_total_)
             ev.observations_off_label_share =
                 static_cast<double>(obs_off_label_) / static_cast<double>(obs_total_);
+    }
+
+    // Dynamic landmarks after each of their updates, against their observation's true point.
+    ev.dynamic_nees.to_m = ev.dynamic_nees_on_changed.to_m =
+        std::numeric_limits<double>::infinity();
+    ev.dynamic_nees.limit_99 = ev.dynamic_nees_on_changed.limit_99 = core::chi2Quantile(0.99, 3);
+    {
+        std::set<core::LandmarkId> seen;
+        std::vector<double> all;
+        for (const auto& d : dynamic_samples_)
+        {
+            const Eigen::Vector3d& truth = d.truth;
+            const bool changed = d.on_changed_object;
+            const Eigen::Vector3d e = anchor(d.p) - truth;
+            const Eigen::Matrix3d C = anchor.R * d.cov * anchor.R.transpose();
+            const Eigen::LDLT<Eigen::Matrix3d> ldlt(C);
+            if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().array() > 0).all()) continue;
+            const double nees = e.dot(ldlt.solve(e));
+            ev.dynamic_nees.add(nees, e.squaredNorm(), C.trace());
+            all.push_back(nees);
+            if (changed) ev.dynamic_nees_on_changed.add(nees, e.squaredNorm(), C.trace());
+            seen.insert(d.id);
+        }
+        ev.dynamic_landmarks = seen.size();
+        if (!all.empty())
+        {
+            auto mid = all.begin() + static_cast<long>(all.size() / 2);
+            std::nth_element(all.begin(), mid, all.end());
+            ev.dynamic_nees_median = *mid;
+        }
     }
 
     // Change detection.
@@ -855,7 +989,7 @@ void RgbdEvaluator::writeTracks(const std::string& path) const
     for (const auto& b : gt_.objectsAt(t_end + kRowTimeTolerance_s)) final_box[b.object_id] = b;
     std::ostringstream o;
     o << "landmark,label,surface,first_frame,observations,observations_on_surface,true_x_m,"
-         "true_y_m,true_z_m\n";
+         "true_y_m,true_z_m,truth_spread_m\n";
     char b[256];
     for (const auto& [id, t] : tracks_)
     {

@@ -72,8 +72,11 @@ struct Pooled
     size_t false_dynamic = 0, runs = 0, failed = 0, not_run = 0, ate_over_limit = 0;
     double ate_max = std::numeric_limits<double>::quiet_NaN();
     std::vector<double> ate, lm, cont, fdo, nees;
+    std::vector<double> nees_pos, nees_rot, lm_nees;  ///< robot position, rotation; landmarks
     double dyn_nees_sum = 0;
     size_t dyn_n = 0;
+    double dyn_upd_sum = 0;  ///< dynamic landmarks after each update (RGB-D with the scene)
+    size_t dyn_upd = 0;
     int pose_dim = 3;
     void add(const RgbdStudyRow& r, double ate_limit)
     {
@@ -118,7 +121,12 @@ struct Pooled
         if (std::isfinite(f.landmark_error_mean_m)) lm.push_back(f.landmark_error_mean_m);
         if (std::isfinite(f.map_contamination)) cont.push_back(f.map_contamination);
         if (std::isfinite(f.nees_mean)) nees.push_back(f.nees_mean);
+        if (std::isfinite(f.nees_position_mean)) nees_pos.push_back(f.nees_position_mean);
+        if (std::isfinite(f.nees_rotation_mean)) nees_rot.push_back(f.nees_rotation_mean);
+        if (std::isfinite(f.landmark_nees_mean)) lm_nees.push_back(f.landmark_nees_mean);
         dyn_nees_sum += f.dynamic_nees_sum;
+        dyn_upd_sum += f.dynamic_update_nees_sum;
+        dyn_upd += f.dynamic_updates;
         dyn_n += f.dynamic_evaluated;
         pose_dim = f.pose_dim;
     }
@@ -134,17 +142,22 @@ struct DoubleField
     const char* name;
     double RunFigures::*member;
 };
-const DoubleField kDoubleFields[] = {{"fps", &RunFigures::fps},
-                                     {"ate_rmse_m", &RunFigures::ate_rmse_m},
-                                     {"landmark_error_mean_m", &RunFigures::landmark_error_mean_m},
-                                     {"map_contamination", &RunFigures::map_contamination},
-                                     {"ingoing_precision", &RunFigures::ingoing_precision},
-                                     {"ingoing_recall", &RunFigures::ingoing_recall},
-                                     {"outgoing_precision", &RunFigures::outgoing_precision},
-                                     {"outgoing_recall", &RunFigures::outgoing_recall},
-                                     {"nees_mean", &RunFigures::nees_mean},
-                                     {"dynamic_nees_sum", &RunFigures::dynamic_nees_sum},
-                                     {"runtime_s", &RunFigures::runtime_s}};
+const DoubleField kDoubleFields[] = {
+    {"fps", &RunFigures::fps},
+    {"ate_rmse_m", &RunFigures::ate_rmse_m},
+    {"landmark_error_mean_m", &RunFigures::landmark_error_mean_m},
+    {"map_contamination", &RunFigures::map_contamination},
+    {"ingoing_precision", &RunFigures::ingoing_precision},
+    {"ingoing_recall", &RunFigures::ingoing_recall},
+    {"outgoing_precision", &RunFigures::outgoing_precision},
+    {"outgoing_recall", &RunFigures::outgoing_recall},
+    {"nees_mean", &RunFigures::nees_mean},
+    {"nees_position_mean", &RunFigures::nees_position_mean},
+    {"nees_rotation_mean", &RunFigures::nees_rotation_mean},
+    {"landmark_nees_mean", &RunFigures::landmark_nees_mean},
+    {"dynamic_update_nees_sum", &RunFigures::dynamic_update_nees_sum},
+    {"dynamic_nees_sum", &RunFigures::dynamic_nees_sum},
+    {"runtime_s", &RunFigures::runtime_s}};
 struct CountField
 {
     const char* name;
@@ -152,6 +165,7 @@ struct CountField
 };
 const CountField kCountFields[] = {{"frames", &RunFigures::frames},
                                    {"dynamic_evaluated", &RunFigures::dynamic_evaluated},
+                                   {"dynamic_updates", &RunFigures::dynamic_updates},
                                    {"false_dynamic_objects", &RunFigures::false_dynamic_objects}};
 /// The four counts of a detection count line, in file order.
 std::array<size_t*, 4> countsOf(DetectionCounts& c)
@@ -565,7 +579,8 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
            "ingoing_object_recall,outgoing_objects_expected,outgoing_objects_found,"
            "outgoing_objects_declared,outgoing_objects_declared_wrong,outgoing_object_precision,"
            "outgoing_object_recall,false_dynamic_objects,runtime_s,fps,status,error,nees_mean,"
-           "dynamic_evaluated,dynamic_nees_mean\n";
+           "dynamic_evaluated,dynamic_nees_mean,nees_position_mean,nees_rotation_mean,"
+           "landmark_nees_mean,dynamic_updates,dynamic_update_nees_mean\n";
     for (const auto& r : rows)
     {
         const auto& f = r.fig;
@@ -586,11 +601,15 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
                 << csvQuote(r.error) << "," << num(f.nees_mean) << "," << f.dynamic_evaluated << ","
                 << num(f.dynamic_evaluated ? f.dynamic_nees_sum / double(f.dynamic_evaluated)
                                            : std::numeric_limits<double>::quiet_NaN())
+                << "," << num(f.nees_position_mean) << "," << num(f.nees_rotation_mean) << ","
+                << num(f.landmark_nees_mean) << "," << f.dynamic_updates << ","
+                << num(f.dynamic_updates ? f.dynamic_update_nees_sum / double(f.dynamic_updates)
+                                         : std::numeric_limits<double>::quiet_NaN())
                 << "\n";
         }
         else
             csv << std::string(31, ',') << (r.not_run ? "not_run," : "error,") << csvQuote(r.error)
-                << ",,,\n";
+                << ",,,,,,,,\n";
     }
     core::writeFileAtomic(out_dir + "/results.csv", csv.str());
 
@@ -703,6 +722,29 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
            << (q.dyn_n ? fmt(q.dyn_nees_sum / static_cast<double>(q.dyn_n), 2) : std::string("-"))
            << " | " << band(q.dyn_n, 3) << " |\n";
     }
+    // The robot's two parts, each against its own marginal (3 dof each in 6 DoF; 2 and 1
+    // planar), and the static landmarks at the end (3 dof, mean over each run's landmarks).
+    md << "\nThe robot's position and rotation alone, each against its own marginal "
+          "covariance, and the static landmarks' NEES (3 dof) at the end, mean over each run's "
+          "evaluated landmarks on surfaces that never change, then over the runs; the "
+          "dynamic landmarks' NEES (3 dof) right after each update of their individual "
+          "filter, pooled over the runs (ground truth with its scene only).\n\n"
+       << "| policy | position NEES | band | rotation NEES | band | static landmark NEES | "
+          "runs | dynamic landmark updates | NEES per update |\n"
+          "|---|---|---|---|---|---|---:|---:|---|\n";
+    for (const auto& pol : sp.policies)
+    {
+        const auto& q = pooled[pol];
+        const int pos_dim = q.pose_dim == 6 ? 3 : 2, rot_dim = q.pose_dim == 6 ? 3 : 1;
+        md << "| " << pol << " | " << meanCi(core::sampleStats(q.nees_pos), 2) << " | "
+           << band(q.nees_pos.size(), pos_dim) << " | " << meanCi(core::sampleStats(q.nees_rot), 2)
+           << " | " << band(q.nees_rot.size(), rot_dim) << " | "
+           << meanCi(core::sampleStats(q.lm_nees), 2) << " | " << q.lm_nees.size() << " | "
+           << q.dyn_upd << " | "
+           << (q.dyn_upd ? fmt(q.dyn_upd_sum / static_cast<double>(q.dyn_upd), 2)
+                         : std::string("-"))
+           << " |\n";
+    }
     for (const auto& pol : sp.policies)
     {
         const auto& q = pooled[pol];
@@ -722,11 +764,20 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
             .set("false_dynamic_objects", q.false_dynamic)
             .set("false_dynamic_objects_per_scene", statsJson(core::sampleStats(q.fdo)))
             .set("robot_nees", statsJson(core::sampleStats(q.nees)))
+            .set("robot_nees_position", statsJson(core::sampleStats(q.nees_pos)))
+            .set("robot_nees_rotation", statsJson(core::sampleStats(q.nees_rot)))
+            .set("static_landmark_nees", statsJson(core::sampleStats(q.lm_nees)))
+            .set("dynamic_landmark_updates", q.dyn_upd)
             .set("dynamic_landmarks_evaluated", q.dyn_n);
         if (q.dyn_n)
             o.set("dynamic_landmark_nees_mean", q.dyn_nees_sum / static_cast<double>(q.dyn_n));
         else
             o.setNull("dynamic_landmark_nees_mean");
+        if (q.dyn_upd)
+            o.set("dynamic_landmark_nees_per_update",
+                  q.dyn_upd_sum / static_cast<double>(q.dyn_upd));
+        else
+            o.setNull("dynamic_landmark_nees_per_update");
         jp.set(pol, o);
     }
     js.set("policies", jp);

@@ -663,6 +663,30 @@ std::vector<std::string> writePlots(const std::string& dir, const RunResult& r,
     }
     return written;
 }
+
+#ifdef DEKF_HAVE_RGBD_SIM
+/// Per distance band, e.g. "2.5-3.5m": samples, NEES mean, error and model sigma RMS.
+core::JsonObject consistencyJson(const std::vector<ConsistencyBin>& bins)
+{
+    core::JsonObject o;
+    for (const auto& b : bins)
+    {
+        char name[48];
+        if (std::isfinite(b.to_m))
+            std::snprintf(name, sizeof(name), "%.1f-%.1fm", b.from_m, b.to_m);
+        else
+            std::snprintf(name, sizeof(name), "beyond_%.1fm", b.from_m);
+        core::JsonObject e;
+        e.set("samples", b.samples)
+            .set("nees_mean", b.neesMean())
+            .set("share_over_99", b.overShare())
+            .set("error_rms_m", b.errorRms())
+            .set("sigma_rms_m", b.sigmaRms());
+        o.set(name, e);
+    }
+    return o;
+}
+#endif
 }  // namespace
 
 void SlamApp::checkConfig(const std::string& config_path, const std::vector<std::string>& overrides)
@@ -782,6 +806,9 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
         {
             const auto e0 = Clock::now();
             rgbd->observe(step, backend->associations());
+            // The individual filters right after their updates (a few landmarks, when any).
+            if (st.dynamic_landmarks > 0 && rgbd->hasScene())
+                rgbd->observeDynamic(step, backend->landmarks());
             if (res.steps.size() % 256 == 0) rgbd->retain(backend->landmarks(), res.events);
             res.evaluation_s += since(e0);
         }
@@ -891,6 +918,27 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
             .set("observations_off_surface_share", rv.observations_off_label_share)
             .set("landmark_truth_spread_median_m", rv.truth_spread_median_m)
             .set("landmarks_truth_spread_over_5cm", rv.landmarks_spread_over_5cm)
+            .set("landmark_nees_mean", rv.landmark_nees.neesMean())
+            .set("landmark_nees_landmarks", rv.landmark_nees.samples)
+            .set("landmark_nees_share_over_99", rv.landmark_nees.overShare())
+            .set("landmark_nees_by_distance", consistencyJson(rv.landmark_nees_by_distance))
+            .set("observation_depth_by_distance", consistencyJson(rv.observation_depth_by_distance))
+            .set("dynamic_landmark_nees_per_update",
+                 [&]
+                 {
+                     core::JsonObject o;
+                     o.set("landmarks", rv.dynamic_landmarks)
+                         .set("updates", rv.dynamic_nees.samples)
+                         .set("nees_mean", rv.dynamic_nees.neesMean())
+                         .set("nees_median", rv.dynamic_nees_median)
+                         .set("share_over_99", rv.dynamic_nees.overShare())
+                         .set("error_rms_m", rv.dynamic_nees.errorRms())
+                         .set("sigma_rms_m", rv.dynamic_nees.sigmaRms())
+                         .set("updates_on_changed_objects", rv.dynamic_nees_on_changed.samples)
+                         .set("nees_mean_on_changed_objects",
+                              rv.dynamic_nees_on_changed.neesMean());
+                     return o;
+                 }())
             .set("moved_objects", rv.detection.moved_objects)
             .set("moved_landmarks_outgoing", rv.detection.moved_landmarks_outgoing)
             .set("moved_landmarks_ingoing", rv.detection.moved_landmarks_ingoing)
@@ -922,6 +970,9 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
                  }());
         have_extra = true;
         fig.map_contamination = rv.contamination.fraction();
+        fig.landmark_nees_mean = rv.landmark_nees.neesMean();
+        fig.dynamic_update_nees_sum = rv.dynamic_nees.nees_sum;
+        fig.dynamic_updates = rv.dynamic_nees.samples;
         fig.has_objects = true;
         fig.ingoing_objects = rv.detection.ingoing_objects;
         fig.outgoing_objects = rv.detection.outgoing_objects;
@@ -1028,6 +1079,8 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
         fig.ingoing = ev->ingoing;
         fig.outgoing = ev->outgoing;
         fig.nees_mean = ev->nees_mean;
+        fig.nees_position_mean = ev->nees_position_mean;
+        fig.nees_rotation_mean = ev->nees_rotation_mean;
         fig.dynamic_nees_sum = ev->dynamic_nees_sum;
         fig.dynamic_evaluated = ev->dynamic_evaluated;
     }

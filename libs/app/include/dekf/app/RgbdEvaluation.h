@@ -65,7 +65,31 @@ struct LandmarkTruthTrack
     /// Sum of the unit vectors from the true point towards the camera, in the same frame as
     /// sum_local, over the observations on `label` (the directions it was seen from).
     Eigen::Vector3d sum_view_local = Eigen::Vector3d::Zero();
+    /// Sum of the distances from the true camera to the true point over the same observations
+    /// (the mean distance the landmark was seen from).
+    double sum_distance_m = 0;
 };
+
+/// Consistency of a measured quantity against the covariance the pipeline gave it, over the
+/// samples of one distance band: NEES mean and the RMS of the error and of the model's sigma.
+struct ConsistencyBin
+{
+    double from_m = 0, to_m = 0;  ///< distance band [from_m, to_m)
+    double limit_99 = 0;          ///< chi-square 99 % quantile of the samples' dimension
+    size_t samples = 0;
+    size_t over_99 = 0;       ///< samples whose NEES is above limit_99 (1 % if consistent)
+    double nees_sum = 0;      ///< sum of e' C^-1 e
+    double error_sq_sum = 0;  ///< sum of |e|^2, m^2
+    double sigma_sq_sum = 0;  ///< sum of trace(C) (1 dof: C), m^2
+    void add(double nees, double error_sq, double sigma_sq);
+    double overShare() const;  ///< over_99 / samples (NaN without samples)
+    double neesMean() const;
+    double errorRms() const;
+    double sigmaRms() const;
+};
+/// The distance bands of the consistency figures for samples of dimension `dof`: below 1.5 m,
+/// 1.5-2.5, 2.5-3.5, beyond 3.5.
+std::vector<ConsistencyBin> distanceBins(int dof);
 
 /// Per move (row of gt_moves.csv), frames after it in which the change could be seen.
 struct MoveVisibility
@@ -181,6 +205,24 @@ struct RgbdEvaluation
     /// spread above 5 cm (their observations were not one surface point).
     double truth_spread_median_m = std::numeric_limits<double>::quiet_NaN();
     size_t landmarks_spread_over_5cm = 0;
+    /// Static landmarks: NEES (3 dof) of the final estimates (anchored) of the evaluated
+    /// landmarks on surfaces that never change, against their marginal covariance, over all of
+    /// them and per band of the mean distance they were seen from. Does the filter's landmark
+    /// covariance hold what it knows? (A few mis-associated landmarks dominate a mean: see
+    /// over_99.)
+    ConsistencyBin landmark_nees;
+    std::vector<ConsistencyBin> landmark_nees_by_distance;
+    /// Each associated observation's depth against the true depth along its pixel's ray
+    /// (1 dof, variance from the observation's covariance), per band of the true depth: is a
+    /// single view's depth noise what the frontend says?
+    std::vector<ConsistencyBin> observation_depth_by_distance;
+    /// Dynamic landmarks (their individual filters), judged right after each step that
+    /// updated them (RgbdEvaluator::observeDynamic): NEES (3 dof) against the true point of
+    /// the observation of that step, all of them and those whose observation hit an object
+    /// that really moves or is removed; `dynamic_landmarks` distinct landmarks.
+    ConsistencyBin dynamic_nees, dynamic_nees_on_changed;
+    size_t dynamic_landmarks = 0;
+    double dynamic_nees_median = std::numeric_limits<double>::quiet_NaN();  ///< over the updates
     RgbdDetection detection;
     ContaminationCount contamination;
     /// Contamination points per changed object and place, e.g. "table_old": 12.
@@ -216,6 +258,13 @@ class RgbdEvaluator
     /// the step's frame: the per-object rule only looks at landmarks alive when their object
     /// changed (a landmark pruned or evicted before cannot get an event).
     void noteAlive(const core::Step& step, const std::vector<core::LandmarkEstimate>& alive);
+    /// Records the estimates of the dynamic landmarks that `step` updated (class Dynamic,
+    /// located, last seen at this step) from `landmarks` (the backend's, after the step), with
+    /// the true point of their observation in `step` (call after observe() of the same step),
+    /// for their NEES at finish(). At most kMaxDynamicSamples are kept.
+    void observeDynamic(const core::Step& step,
+                        const std::vector<core::LandmarkEstimate>& landmarks);
+    static constexpr size_t kMaxDynamicSamples = 200000;
     /// Drops the tracks of landmarks not in `alive`, except those on objects that change
     /// (their events and landmark-level counts need them) and those with an ingoing or outgoing
     /// event in `events` (per-object precision needs their surface). Keeps memory bounded on
@@ -261,6 +310,19 @@ class RgbdEvaluator
     std::vector<size_t> step_frame_;
     std::map<core::LandmarkId, LandmarkTruthTrack> tracks_;
     size_t obs_total_ = 0, obs_off_label_ = 0;
+    std::vector<ConsistencyBin> obs_depth_ = distanceBins(1);
+    struct DynamicSample
+    {
+        core::LandmarkId id = core::kNoId;
+        bool on_changed_object = false;  ///< its observation hit an object that moves
+        Eigen::Vector3d truth = Eigen::Vector3d::Zero();  ///< that observation's true point
+        Eigen::Vector3d p = Eigen::Vector3d::Zero();
+        Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+    };
+    std::vector<DynamicSample> dynamic_samples_;
+    /// The true point and surface of each landmark's observation in the last observe() step.
+    std::map<core::LandmarkId, std::pair<Eigen::Vector3d, uint16_t>> step_truth_;
+    size_t step_truth_index_ = static_cast<size_t>(-1);
     std::vector<bool> object_changes_;  ///< per object index: some move/removal in the truth
     /// Per change: the backend's landmarks just before it (noteAlive), when recorded.
     std::vector<std::optional<std::set<core::LandmarkId>>> alive_at_change_;

@@ -162,6 +162,16 @@ struct RunFigures
     /// Mean robot NEES over the steps (pose dimension) and the dynamic landmarks' mean NEES at
     /// the end with their count (summary.json nees_mean, dynamic_landmark_nees_mean).
     double nees_mean = std::numeric_limits<double>::quiet_NaN();
+    /// The position part and the rotation part alone (summary.json nees_position_mean,
+    /// nees_rotation_mean), and the static landmarks' NEES at the end (RGB-D evaluation with
+    /// the scene: rgbd_evaluation.landmark_nees_mean).
+    double nees_position_mean = std::numeric_limits<double>::quiet_NaN();
+    double nees_rotation_mean = std::numeric_limits<double>::quiet_NaN();
+    double landmark_nees_mean = std::numeric_limits<double>::quiet_NaN();
+    /// RGB-D evaluation with the scene: the dynamic landmarks' NEES right after each update,
+    /// summed, and the number of updates (rgbd_evaluation.dynamic_landmark_nees_per_update).
+    double dynamic_update_nees_sum = 0;
+    size_t dynamic_updates = 0;
     double dynamic_nees_sum = 0;
     size_t dynamic_evaluated = 0;
     int pose_dim = 3;

@@ -157,6 +157,35 @@ TEST(FeatureDepth, CovarianceMatchesTheNumericalJacobianAndGrowsWithDepthSquared
     EXPECT_NEAR(b.cov_camera(2, 2) / a.cov_camera(2, 2), 16.0, 1e-9);
 }
 
+TEST(FeatureDepth, PixelNoiseGrowsWithTheKeypointSizeBeyondTheFloor)
+{
+    CameraModel cam;
+    cam.fx = cam.fy = 525;
+    cam.cx = 319.5;
+    cam.cy = 239.5;
+    DepthParams p;
+    p.pixel_sigma_per_size = 0.04;
+    const double d = 2.0;
+    // On the optical axis the lateral variance is (sigma_px d / f)^2, the depth variance
+    // (k d^2)^2 whatever the keypoint's size.
+    const auto lateral = [&](double size) {
+        return std::sqrt(backProject({319.5f, 239.5f}, d, cam, p, size).cov_camera(0, 0));
+    };
+    const double floor_m = p.pixel_sigma_px * d / cam.fx;
+    // Below 1 / 0.04 = 25 px the floor of 1 px holds; above, 0.04 of the size.
+    EXPECT_NEAR(lateral(0), floor_m, 1e-12);
+    EXPECT_NEAR(lateral(20), floor_m, 1e-12);
+    EXPECT_NEAR(lateral(50), 2.0 * floor_m, 1e-12);
+    EXPECT_NEAR(lateral(100), 4.0 * floor_m, 1e-12);
+    const FeaturePoint big = backProject({319.5f, 239.5f}, d, cam, p, 100);
+    const FeaturePoint small = backProject({319.5f, 239.5f}, d, cam, p, 10);
+    EXPECT_NEAR(big.cov_camera(2, 2), small.cov_camera(2, 2), 1e-15);
+    EXPECT_NEAR(big.cov_camera(1, 1) / small.cov_camera(1, 1), 16.0, 1e-9);
+    // Off (0): the size does not matter.
+    p.pixel_sigma_per_size = 0;
+    EXPECT_NEAR(lateral(100), floor_m, 1e-12);
+}
+
 TEST(FeatureDepth, RobustDepthRejectsHolesDiscontinuitiesAndOutOfRange)
 {
     DepthParams p;

@@ -29,6 +29,7 @@ DepthParams DepthParams::load(const core::Config& cfg, const std::string& sectio
     DEKF_LOAD(cfg, section, p, min_valid_fraction);
     DEKF_LOAD(cfg, section, p, max_depth_spread_ratio);
     DEKF_LOAD(cfg, section, p, pixel_sigma_px);
+    DEKF_LOAD(cfg, section, p, pixel_sigma_per_size);
     DEKF_LOAD(cfg, section, p, depth_sigma_coeff_per_m);
     p.validate(cfg, section);
     return p;
@@ -48,6 +49,7 @@ void DepthParams::validate(const core::Config& cfg, const std::string& s) const
     core::checkRange(cfg, s, "min_valid_fraction", min_valid_fraction, 0.0, 1.0);
     core::checkPositive(cfg, s, "max_depth_spread_ratio", max_depth_spread_ratio);
     core::checkPositive(cfg, s, "pixel_sigma_px", pixel_sigma_px);
+    core::checkRange(cfg, s, "pixel_sigma_per_size", pixel_sigma_per_size, 0.0, 1.0);
     core::checkPositive(cfg, s, "depth_sigma_coeff_per_m", depth_sigma_coeff_per_m);
 }
 
@@ -213,7 +215,7 @@ std::optional<double> robustDepth(const cv::Mat& depth_m, const cv::Point2f& pt,
 }
 
 FeaturePoint backProject(const cv::Point2f& pt, double d, const CameraModel& cam,
-                         const DepthParams& p)
+                         const DepthParams& p, double size_px)
 {
     FeaturePoint f;
     f.depth_m = d;
@@ -230,7 +232,8 @@ FeaturePoint backProject(const cv::Point2f& pt, double d, const CameraModel& cam
     J << d / cam.fx, 0, xn,  //
         0, d / cam.fy, yn,   //
         0, 0, 1;
-    const double sp2 = p.pixel_sigma_px * p.pixel_sigma_px;
+    const double sp = std::max(p.pixel_sigma_px, p.pixel_sigma_per_size * size_px);
+    const double sp2 = sp * sp;
     const double sd = p.depth_sigma_coeff_per_m * d * d;
     const Eigen::Vector3d var(sp2, sp2, sd * sd);
     f.cov_camera = J * var.asDiagonal() * J.transpose();
@@ -348,7 +351,7 @@ std::vector<FeaturePoint> extractFeaturePoints(const mrpt::obs::CObservation3DRa
         const cv::KeyPoint& k = kps[static_cast<size_t>(idx[a])];
         const auto d = robustDepth(depth, k.pt, dp);
         if (!d) continue;
-        FeaturePoint f = backProject(k.pt, *d, cam, dp);
+        FeaturePoint f = backProject(k.pt, *d, cam, dp, k.size);
         f.index = idx[a];
         f.landmark = lm[a];
         f.keypoint = k;

@@ -664,8 +664,8 @@ void RgbdFrontend::makeStep(Pending& p, core::Step& step)
     finite.reserve(with_depth.size());
     for (size_t a = 0; a < with_depth.size(); ++a)
     {
-        FeaturePoint f =
-            backProject(kps[static_cast<size_t>(with_depth[a])].pt, depths[a], cam, depth_);
+        const cv::KeyPoint& k = kps[static_cast<size_t>(with_depth[a])];
+        FeaturePoint f = backProject(k.pt, depths[a], cam, depth_, k.size);
         if (!f.p_camera.allFinite() || !f.cov_camera.allFinite())
         {
             ++non_finite_dropped_;

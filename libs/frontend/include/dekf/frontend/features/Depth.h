@@ -48,8 +48,11 @@ struct DepthParams
     double min_valid_fraction = 0.6;
     /// ... and a spread (max - min) of at most this fraction of the median (discontinuities).
     double max_depth_spread_ratio = 0.05;
-    /// Keypoint position noise (1 sigma) in pixels.
+    /// Keypoint position noise (1 sigma) in pixels ...
     double pixel_sigma_px = 1.0;
+    /// ... or this fraction of the keypoint's size when that is larger: a keypoint found at a
+    /// coarse scale is located on its texture only to a fraction of that scale. 0 = off.
+    double pixel_sigma_per_size = 0.0;
     /// Depth noise sigma_d = depth_sigma_coeff_per_m * d^2 (Kinect class: ~0.0028 /m,
     /// Khoshelham and Elberink 2012).
     double depth_sigma_coeff_per_m = 0.0028;
@@ -128,11 +131,12 @@ std::optional<double> robustDepth(const cv::Mat& depth_m, const cv::Point2f& pt,
                                   const DepthParams& p);
 
 /// Back-projects pixel `pt` at depth d (along the optical axis) with its covariance from the
-/// pixel noise and sigma_d = k d^2: Sigma_cam = J diag(sp^2, sp^2, sd^2) J^T, J = d p / d(u,v,d).
+/// pixel noise and sigma_d = k d^2: Sigma_cam = J diag(sp^2, sp^2, sd^2) J^T, J = d p / d(u,v,d),
+/// sp = max(pixel_sigma_px, pixel_sigma_per_size * size_px) for a keypoint of that size.
 /// With lens distortion the ray comes from the undistorted normalised coordinates of `pt` (the
 /// depth is the one measured at the distorted pixel `pt`); J keeps the pinhole scale 1 / f.
 FeaturePoint backProject(const cv::Point2f& pt, double depth_m, const CameraModel& cam,
-                         const DepthParams& p);
+                         const DepthParams& p, double size_px = 0.0);
 
 /// Indices of the features that pass response and size bounds and whose descriptor is
 /// distinct within the frame; sets `landmark` in `out_landmark` (same length as the result).

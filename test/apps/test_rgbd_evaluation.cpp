@@ -619,11 +619,15 @@ TEST(RgbdEvaluation, LandmarkAndDepthConsistencyAgainstTheirCovariances)
         dyn[0].id = 1;
         dyn[0].cls = core::LandmarkClass::Dynamic;
         dyn[0].last_seen_step = assoc.empty() ? k + 1 : k;
+        dyn[0].accepted = n;  // one more accepted observation per step that saw it
         dyn[0].p_world = P + Eigen::Vector3d(0, 0, 0.1);
         dyn[0].cov = Eigen::Matrix3d::Identity() * 0.05 * 0.05;
         dyn[1] = dyn[0];
         dyn[1].id = 7;
         dyn[1].last_seen_step = k + 1;
+        evaluator.observeDynamic(step, dyn);
+        // The same step again: associated but nothing more accepted (a gated observation):
+        // not recorded twice.
         evaluator.observeDynamic(step, dyn);
         steps.push_back(trueRecord(r, k, step));
     }

@@ -559,6 +559,12 @@ void RgbdEvaluator::observeDynamic(const core::Step& step,
     {
         if (l.cls != core::LandmarkClass::Dynamic || !l.located || l.last_seen_step != step.index)
             continue;
+        // Updated at this step: one more observation accepted by its gate. (An ingoing
+        // landmark keeps the association of an observation its gate rejected, as evidence.)
+        auto& acc = dynamic_accepted_[l.id];
+        const bool updated = l.accepted > acc;
+        acc = l.accepted;
+        if (!updated) continue;
         if (dynamic_samples_.size() >= kMaxDynamicSamples) return;
         // Judged against the true point of the observation it was updated with: where the
         // individual filter should be, whichever surface point it follows (a landmark declared

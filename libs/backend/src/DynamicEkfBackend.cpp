@@ -189,6 +189,7 @@ std::vector<core::LandmarkEstimate> DynamicEkfBackend::landmarks() const
         e.cls = r.cls;
         e.state = r.state;
         e.observations = r.n_obs;
+        e.accepted = r.n_acc;
         Eigen::VectorXd p;
         Eigen::MatrixXd P;
         if (r.key >= 0)

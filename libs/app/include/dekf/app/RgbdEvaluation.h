@@ -259,7 +259,8 @@ class RgbdEvaluator
     /// changed (a landmark pruned or evicted before cannot get an event).
     void noteAlive(const core::Step& step, const std::vector<core::LandmarkEstimate>& alive);
     /// Records the estimates of the dynamic landmarks that `step` updated (class Dynamic,
-    /// located, last seen at this step) from `landmarks` (the backend's, after the step), with
+    /// located, last seen at this step, `accepted` grown since the last call) from `landmarks`
+    /// (the backend's, after the step), with
     /// the true point of their observation in `step` (call after observe() of the same step),
     /// for their NEES at finish(). At most kMaxDynamicSamples are kept.
     void observeDynamic(const core::Step& step,
@@ -320,6 +321,7 @@ class RgbdEvaluator
         Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
     };
     std::vector<DynamicSample> dynamic_samples_;
+    std::map<core::LandmarkId, size_t> dynamic_accepted_;  ///< LandmarkEstimate::accepted seen
     /// The true point and surface of each landmark's observation in the last observe() step.
     std::map<core::LandmarkId, std::pair<Eigen::Vector3d, uint16_t>> step_truth_;
     size_t step_truth_index_ = static_cast<size_t>(-1);

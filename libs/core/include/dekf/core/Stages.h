@@ -90,6 +90,7 @@ struct LandmarkEstimate
     LandmarkState state = LandmarkState::New;
     bool located = true;  ///< false for an outgoing landmark whose new place is unknown
     size_t observations = 0;
+    size_t accepted = 0;  ///< observations accepted by a gate (the updates of its filter)
     /// Dynamic landmarks: the place it had while it was static (its old place).
     bool has_old_place = false;
     Eigen::Vector3d p_old = Eigen::Vector3d::Zero();

@@ -246,10 +246,10 @@ Evaluation evaluate(const std::vector<StepRecord>& steps,
         if (it == gt.landmarks.end()) continue;
         const Eigen::VectorXd e = (l.p_world - it->second.at(t_end)).head(ldim);
         const Eigen::MatrixXd C = l.cov.topLeftCorner(ldim, ldim);
-        const Eigen::LDLT<Eigen::MatrixXd> ldlt(C);
-        if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().array() > 0).all()) continue;
+        const auto nees = pointNees(e, C);
+        if (!nees) continue;
         sum_d += e.norm();
-        ev.dynamic_nees_sum += e.dot(ldlt.solve(e));
+        ev.dynamic_nees_sum += *nees;
         ++ev.dynamic_evaluated;
     }
     if (ev.dynamic_evaluated)

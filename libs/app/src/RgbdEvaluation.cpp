@@ -156,6 +156,14 @@ double ConsistencyBin::sigmaRms() const
     return samples ? std::sqrt(sigma_sq_sum / static_cast<double>(samples)) : kNaN;
 }
 
+ConsistencyBin wholeRange(int dof)
+{
+    ConsistencyBin b;
+    b.to_m = std::numeric_limits<double>::infinity();
+    b.limit_99 = core::chi2Quantile(0.99, dof);
+    return b;
+}
+
 std::vector<ConsistencyBin> distanceBins(int dof)
 {
     const double inf = std::numeric_limits<double>::infinity();
@@ -797,8 +805,7 @@ RgbdEvaluation RgbdEvaluator::finish(const std::vector<StepRecord>& steps,
 {
     RgbdEvaluation ev;
     ev.has_scene = scene_ != nullptr;
-    ev.landmark_nees.to_m = std::numeric_limits<double>::infinity();
-    ev.landmark_nees.limit_99 = core::chi2Quantile(0.99, 3);
+    ev.landmark_nees = wholeRange(3);
     ev.landmark_nees_by_distance = distanceBins(3);
     ev.observation_depth_by_distance = obs_depth_;
     const FrameAnchor anchor = firstPoseAnchor(steps, gt_.robot, p_.max_time_difference_s);
@@ -841,14 +848,13 @@ RgbdEvaluation RgbdEvaluator::finish(const std::vector<StepRecord>& steps,
             // Its covariance in the world: the anchor's rotation (the anchored first pose has
             // no uncertainty, so the estimate's frame is the world's up to that rotation).
             const Eigen::Matrix3d C = anchor.R * l.cov * anchor.R.transpose();
-            const Eigen::LDLT<Eigen::Matrix3d> ldlt(C);
-            if (unmoved && ldlt.info() == Eigen::Success && (ldlt.vectorD().array() > 0).all())
+            const auto nees = unmoved ? pointNees(ev3, C) : std::nullopt;
+            if (nees)
             {
-                const double nees = ev3.dot(ldlt.solve(ev3));
-                ev.landmark_nees.add(nees, e * e, C.trace());
+                ev.landmark_nees.add(*nees, e * e, C.trace());
                 const double dist = tr.sum_distance_m / static_cast<double>(tr.n_on_label);
                 if (auto* b = binOf(ev.landmark_nees_by_distance, dist))
-                    b->add(nees, e * e, C.trace());
+                    b->add(*nees, e * e, C.trace());
             }
             spread.push_back(tr.spread());
             if (spread.back() > 0.05) ++ev.landmarks_spread_over_5cm;
@@ -879,24 +885,20 @@ RgbdEvaluation RgbdEvaluator::finish(const std::vector<StepRecord>& steps,
     }
 
     // Dynamic landmarks after each of their updates, against their observation's true point.
-    ev.dynamic_nees.to_m = ev.dynamic_nees_on_changed.to_m =
-        std::numeric_limits<double>::infinity();
-    ev.dynamic_nees.limit_99 = ev.dynamic_nees_on_changed.limit_99 = core::chi2Quantile(0.99, 3);
+    ev.dynamic_nees = ev.dynamic_nees_on_changed = wholeRange(3);
     {
         std::set<core::LandmarkId> seen;
         std::vector<double> all;
         for (const auto& d : dynamic_samples_)
         {
-            const Eigen::Vector3d& truth = d.truth;
-            const bool changed = d.on_changed_object;
-            const Eigen::Vector3d e = anchor(d.p) - truth;
+            const Eigen::Vector3d e = anchor(d.p) - d.truth;
             const Eigen::Matrix3d C = anchor.R * d.cov * anchor.R.transpose();
-            const Eigen::LDLT<Eigen::Matrix3d> ldlt(C);
-            if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().array() > 0).all()) continue;
-            const double nees = e.dot(ldlt.solve(e));
-            ev.dynamic_nees.add(nees, e.squaredNorm(), C.trace());
-            all.push_back(nees);
-            if (changed) ev.dynamic_nees_on_changed.add(nees, e.squaredNorm(), C.trace());
+            const auto nees = pointNees(e, C);
+            if (!nees) continue;
+            ev.dynamic_nees.add(*nees, e.squaredNorm(), C.trace());
+            all.push_back(*nees);
+            if (d.on_changed_object)
+                ev.dynamic_nees_on_changed.add(*nees, e.squaredNorm(), C.trace());
             seen.insert(d.id);
         }
         ev.dynamic_landmarks = seen.size();

@@ -7,12 +7,25 @@
 #include <dekf/core/GroundTruth.h>
 #include <dekf/core/Stages.h>
 
+#include <Eigen/Cholesky>
+
 #include <limits>
+#include <optional>
 #include <set>
 #include <vector>
 
 namespace dekf::app
 {
+/// NEES e' C^-1 e of a point's error against its covariance, or nullopt when C is not positive
+/// definite (an LDLT pivot <= 0): such a point cannot be judged.
+template <class Vec, class Mat>
+std::optional<double> pointNees(const Vec& e, const Mat& C)
+{
+    const Eigen::LDLT<typename Mat::PlainObject> ldlt(C);
+    if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().array() > 0).all()) return std::nullopt;
+    return e.dot(ldlt.solve(e));
+}
+
 /// What the evaluator keeps of each processed step.
 struct StepRecord
 {

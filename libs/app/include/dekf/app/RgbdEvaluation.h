@@ -87,6 +87,8 @@ struct ConsistencyBin
     double errorRms() const;
     double sigmaRms() const;
 };
+/// One band over every distance, for samples of dimension `dof`.
+ConsistencyBin wholeRange(int dof);
 /// The distance bands of the consistency figures for samples of dimension `dof`: below 1.5 m,
 /// 1.5-2.5, 2.5-3.5, beyond 3.5.
 std::vector<ConsistencyBin> distanceBins(int dof);

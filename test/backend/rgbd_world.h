@@ -49,6 +49,13 @@ struct WorldConfig
     /// white-only world unchanged).
     double correlated_share = 0.0;
     double correlation_length_m = 0.5;
+    /// Where a landmark's keypoint lands on its surface moves with the view: per landmark a
+    /// world-frame offset of this standard deviation (metres), a first-order Gauss-Markov
+    /// process in the camera travel with correlation length view_wander_length_m, added to
+    /// the observed point and not to R (the frontend does not know it). 0: none (and the
+    /// random streams of the world unchanged).
+    double view_wander_m = 0.0;
+    double view_wander_length_m = 1.0;
 };
 
 class RgbdWorld
@@ -65,7 +72,7 @@ class RgbdWorld
     std::vector<std::vector<int>> hidden_log;  ///< in the frustum and range, occluded
 
     RgbdWorld(const WorldConfig& c, uint32_t seed)
-        : cfg(c), rng_(seed), corr_rng_(seed ^ 0x5bd1e995u)
+        : cfg(c), rng_(seed), corr_rng_(seed ^ 0x5bd1e995u), wander_rng_(seed ^ 0x27d4eb2fu)
     {
         mrpt::math::CMatrixDouble33 R;
         // camera Z = robot X, camera X = -robot Y, camera Y = -robot Z
@@ -102,6 +109,11 @@ class RgbdWorld
         if (cfg.correlated_share > 0)
             for (size_t j = 0; j < lms.size(); ++j)
                 corr_.emplace_back(n_(corr_rng_), n_(corr_rng_), n_(corr_rng_));
+        if (cfg.view_wander_m > 0)
+            for (size_t j = 0; j < lms.size(); ++j)
+                wander_.push_back(cfg.view_wander_m * Eigen::Vector3d(n_(wander_rng_),
+                                                                      n_(wander_rng_),
+                                                                      n_(wander_rng_)));
     }
 
     int objectA() const { return a_; }
@@ -153,6 +165,14 @@ class RgbdWorld
                 for (auto& b : corr_)
                     b = rho * b + w * Eigen::Vector3d(n_(corr_rng_), n_(corr_rng_), n_(corr_rng_));
             }
+            if (cfg.view_wander_m > 0)
+            {
+                const double rho = std::exp(-cfg.step_m / cfg.view_wander_length_m);
+                const double w = cfg.view_wander_m * std::sqrt(1 - rho * rho);
+                for (auto& b : wander_)
+                    b = rho * b +
+                        w * Eigen::Vector3d(n_(wander_rng_), n_(wander_rng_), n_(wander_rng_));
+            }
             core::Motion m;
             m.delta = u + Eigen::Vector3d(cfg.odo_sd[0] * n_(rng_), cfg.odo_sd[1] * n_(rng_),
                                           cfg.odo_sd[2] * n_(rng_));
@@ -193,6 +213,8 @@ class RgbdWorld
                 o.z = pc + std::sqrt(1 - c) * (o.z - pc) +
                       std::sqrt(c) * corr_[j].cwiseProduct(Eigen::Vector3d(sxy, sxy, sz));
             }
+            if (cfg.view_wander_m > 0)
+                o.z += backend::pointInSensor(x_true, lms[j].p + wander_[j], T_rc) - pc;
             o.R = Eigen::Vector3d(sxy * sxy, sxy * sxy, sz * sz).asDiagonal();
             size_t dj = j;
             if (cfg.wrong_desc_prob > 0 && u(rng_) < cfg.wrong_desc_prob)
@@ -304,8 +326,10 @@ class RgbdWorld
 
     std::mt19937 rng_;
     std::normal_distribution<double> n_{0, 1};
-    std::mt19937 corr_rng_;              ///< the correlated errors' own stream
-    std::vector<Eigen::Vector3d> corr_;  ///< per landmark, standard normal (correlated_share)
+    std::mt19937 corr_rng_;                ///< the correlated errors' own stream
+    std::mt19937 wander_rng_;              ///< the view wander's own stream
+    std::vector<Eigen::Vector3d> corr_;    ///< per landmark, standard normal (correlated_share)
+    std::vector<Eigen::Vector3d> wander_;  ///< per landmark, metres (view_wander_m)
     int a_ = -1, b_ = -1;
 };
 

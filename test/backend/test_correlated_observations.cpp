@@ -31,8 +31,18 @@ struct Outcome
     double nees = 0, rms_m = 0;
 };
 
+/// The world's unmodelled errors and the filter's keys of one run.
+struct RunSetup
+{
+    double share = 0, decorrelation_m = 0;
+    double world_wander_m = 0;  ///< WorldConfig::view_wander_m
+    double wander_m = 0;        ///< BackendParams::landmark_view_wander_m
+    int steps = 300;
+    double step_m = 0.02;
+};
+
 /// Mean robot NEES over steps 50.. and seeds, and the RMS position error.
-Outcome run(double share, double decorrelation_m, uint32_t first_seed, int seeds)
+Outcome run(const RunSetup& su, uint32_t first_seed, int seeds)
 {
     Outcome o;
     size_t n = 0;
@@ -40,17 +50,19 @@ Outcome run(double share, double decorrelation_m, uint32_t first_seed, int seeds
     for (uint32_t seed = first_seed; seed < first_seed + static_cast<uint32_t>(seeds); ++seed)
     {
         rgbdsim::WorldConfig wc;
-        wc.steps = 300;
-        wc.step_m = 0.02;
+        wc.steps = su.steps;
+        wc.step_m = su.step_m;
         wc.odo_sd = {0.002, 0.002, 0.002};
-        wc.correlated_share = share;
+        wc.correlated_share = su.share;
         wc.correlation_length_m = 0.5;
+        wc.view_wander_m = su.world_wander_m;
         rgbdsim::RgbdWorld w(wc, seed);
         BackendParams p;
         p.load(core::Config::fromFile(kRgbdIni), "backend");
         p.initial_x_m = 2.5;  // the world's start pose
         p.initial_theta_deg = 90;
-        p.observation_decorrelation_m = decorrelation_m;
+        p.observation_decorrelation_m = su.decorrelation_m;
+        p.landmark_view_wander_m = su.wander_m;
         DynamicEkfBackend be;
         be.setParams(p);
         for (int k = 0; k < wc.steps; ++k)
@@ -67,8 +79,10 @@ Outcome run(double share, double decorrelation_m, uint32_t first_seed, int seeds
     }
     o.nees /= static_cast<double>(n);
     o.rms_m = std::sqrt(se / static_cast<double>(n));
-    std::printf("correlated share %.2f, decorrelation %.2f m: robot NEES %.2f, RMS error %.4f m\n",
-                share, decorrelation_m, o.nees, o.rms_m);
+    std::printf(
+        "correlated share %.2f, decorrelation %.2f m, view wander %.3f m (filter %.3f m): robot "
+        "NEES %.2f, RMS error %.4f m\n",
+        su.share, su.decorrelation_m, su.world_wander_m, su.wander_m, o.nees, o.rms_m);
     return o;
 }
 
@@ -91,8 +105,8 @@ TEST(CorrelatedObservations, DecorrelationFactor)
 
 TEST(CorrelatedObservations, DecorrelationKeepsTheRobotConsistent)
 {
-    const Outcome off = run(0.8, 0.0, 1, 4);
-    const Outcome on = run(0.8, 0.5, 1, 4);
+    const Outcome off = run({0.8, 0.0}, 1, 4);
+    const Outcome on = run({0.8, 0.5}, 1, 4);
     EXPECT_GT(off.nees, 6.0);  // overconfident: the test can fail
     EXPECT_LT(on.nees, 4.5);
     EXPECT_LT(on.nees, 0.6 * off.nees);
@@ -101,9 +115,39 @@ TEST(CorrelatedObservations, DecorrelationKeepsTheRobotConsistent)
 
 TEST(CorrelatedObservations, WhiteErrorsStayConservative)
 {
-    const Outcome off = run(0.0, 0.0, 1, 4);
-    const Outcome on = run(0.0, 0.5, 1, 4);
+    const Outcome off = run({0.0, 0.0}, 1, 4);
+    const Outcome on = run({0.0, 0.5}, 1, 4);
     EXPECT_LT(on.nees, off.nees);
     EXPECT_LT(on.nees, 4.0);
     EXPECT_LT(on.rms_m, 1.6 * off.rms_m);  // measured 1.44: the price of the bound
+}
+
+TEST(CorrelatedObservations, ViewWanderVariance)
+{
+    EXPECT_DOUBLE_EQ(viewWanderVariance(0.0, 0.25, 1.0), 0.0);   // off
+    EXPECT_DOUBLE_EQ(viewWanderVariance(0.01, 0.25, 0.0), 0.0);  // the same view
+    EXPECT_NEAR(viewWanderVariance(0.01, 0.25, 0.05), 0.2e-4, 1e-15);
+    EXPECT_DOUBLE_EQ(viewWanderVariance(0.01, 0.25, 0.25), 1e-4);  // a new view: all of it
+    EXPECT_DOUBLE_EQ(viewWanderVariance(0.01, 0.25, 3.0), 1e-4);
+    EXPECT_DOUBLE_EQ(viewWanderVariance(0.01, 0.0, 0.01), 1e-4);  // no decorrelation length
+}
+
+// Each landmark's observed point wanders on its surface with the view (2 cm, correlation
+// length 1 m of camera travel) and R does not say so. After a lap the camera sees
+// the first landmarks again, now elsewhere on their surface, while the filter holds them to
+// millimetres: it turns the robot to fit them. landmark_view_wander_m at the world's wander
+// keeps it consistent; without it the filter is overconfident.
+TEST(CorrelatedObservations, ViewWanderKeepsTheRobotConsistentOnRevisits)
+{
+    RunSetup su;
+    su.decorrelation_m = 0.25;  // as rgbd.ini
+    su.world_wander_m = 0.02;
+    su.steps = 700;
+    su.step_m = 0.025;
+    const Outcome off = run(su, 1, 3);
+    su.wander_m = 0.02;
+    const Outcome on = run(su, 1, 3);
+    EXPECT_GT(off.nees, 5.0);  // overconfident: the test can fail
+    EXPECT_LT(on.nees, 4.0);
+    EXPECT_LT(on.rms_m, 1.2 * off.rms_m);
 }

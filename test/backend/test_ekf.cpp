@@ -47,6 +47,30 @@ TEST(EkfSlam, AddLandmarkGivesFullCrossCovariance)
     EXPECT_GT(minEigen(f.P()), 0.0);
 }
 
+// Issue 14 (landmark_view_wander_m): process noise on one landmark grows its own block's
+// diagonal and nothing else.
+TEST(EkfSlam, AddLandmarkVarianceGrowsThatLandmarkOnly)
+{
+    EkfSlam f(2);
+    f.reset(Vec3(1, 2, 0.3), Eigen::Vector3d(0.04, 0.04, 0.01).asDiagonal());
+    for (EkfSlam::Key k = 0; k < 3; ++k)
+    {
+        const auto o = rb(4.0 + k, 0.3 * static_cast<double>(k));
+        f.addLandmark(k, core::ObservationModel::RangeBearing2D, o.z, o.R, {});
+    }
+    const Eigen::MatrixXd before = f.P();
+    f.addLandmarkVariance(1, 0.25);
+    Eigen::MatrixXd expected = before;
+    const Eigen::Index off = f.landmarkOffset(f.slotOf(1));
+    expected(off, off) += 0.25;
+    expected(off + 1, off + 1) += 0.25;
+    EXPECT_EQ((f.P() - expected).cwiseAbs().maxCoeff(), 0.0);
+    EXPECT_GT(minEigen(f.P()), 0.0);
+    EXPECT_THROW(f.addLandmarkVariance(1, -1e-6), std::invalid_argument);
+    EXPECT_THROW(f.addLandmarkVariance(1, std::nan("")), std::invalid_argument);
+    EXPECT_THROW(f.addLandmarkVariance(9, 1.0), std::exception);  // unknown landmark
+}
+
 TEST(EkfSlam, RemoveLandmarkIsMarginalisation)
 {
     EkfSlam f(2);

@@ -64,6 +64,7 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
     DEKF_LOAD(cfg, section, *this, ingoing_agreement_m);
     DEKF_LOAD(cfg, section, *this, guided_radius_m);
     DEKF_LOAD(cfg, section, *this, observation_decorrelation_m);
+    DEKF_LOAD(cfg, section, *this, landmark_view_wander_m);
     DEKF_LOAD(cfg, section, *this, ingoing_min_group);
     DEKF_LOAD(cfg, section, *this, refound_evidence_steps);
     DEKF_LOAD(cfg, section, *this, refound_min_group);
@@ -124,6 +125,7 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
     core::checkNonNegative(cfg, section, "guided_radius_m", guided_radius_m);
     core::checkNonNegative(cfg, section, "observation_decorrelation_m",
                            observation_decorrelation_m);
+    core::checkNonNegative(cfg, section, "landmark_view_wander_m", landmark_view_wander_m);
     if (!(ingoing_agreement_m > 0))
         cfg.fail(section, "ingoing_agreement_m", "violates ingoing_agreement_m > 0");
     for (const auto& [key, v] :

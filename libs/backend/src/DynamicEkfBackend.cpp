@@ -115,7 +115,8 @@ void DynamicEkfBackend::process(const core::Step& step)
 
     // Main-filter update: the gate, the selection under the cap, the verdicts of the change
     // detection (which failures are moves), the joint update.
-    StaticGate gate = gateStatics(step, obs.statics, map_, gates_);
+    StaticGate gate = gateStatics(step, obs.statics, map_, gates_, params_.landmark_view_wander_m,
+                                  params_.observation_decorrelation_m);
     const size_t n_matched_ok = gate.n_pass + obs.dynamic.size() + obs.refound.size();
     selectForUpdate(step, obs.statics, static_cast<size_t>(params_.max_updates_per_step), gate);
     const auto verdicts = detector_.judge(step, obs.statics, gate, map_);

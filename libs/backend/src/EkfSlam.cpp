@@ -471,6 +471,15 @@ Eigen::MatrixXd EkfSlam::landmarkCov(Key k) const
     return Pbuf_.block(off, off, dim_, dim_).selfadjointView<Eigen::Lower>();
 }
 
+void EkfSlam::addLandmarkVariance(Key k, double variance)
+{
+    if (!(variance >= 0) || !std::isfinite(variance))
+        throw std::invalid_argument("EkfSlam::addLandmarkVariance: variance " +
+                                    std::to_string(variance) + " of landmark " + std::to_string(k));
+    const Eigen::Index off = landmarkOffset(slotOf(k));
+    for (int i = 0; i < dim_; ++i) Pbuf_(off + i, off + i) += variance;
+}
+
 Eigen::MatrixXd EkfSlam::covarianceOf(const std::vector<Eigen::Index>& idx) const
 {
     for (const Eigen::Index i : idx)

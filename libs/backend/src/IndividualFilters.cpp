@@ -26,7 +26,11 @@ bool IndividualFilters::updateOne(LandmarkRecord& r, const core::LandmarkObserva
     EkfSlam& main = map.filter();
     const auto pred = main.predict(r.fkey, map.model(), step.T_robot_sensor, z.R);
     const Eigen::VectorXd nu = innovation(map.model(), z.z, pred.z_hat);
-    const Eigen::LLT<Eigen::MatrixXd> llt(pred.S);
+    // The variance the update adds to the landmark (landmark_view_wander_m), in the gate too.
+    const double q = viewWanderVariance(p_.landmark_view_wander_m, p_.observation_decorrelation_m,
+                                        viewChange(r, map, step, pred.z_hat));
+    const Eigen::LLT<Eigen::MatrixXd> llt(
+        q > 0 ? Eigen::MatrixXd(pred.S + q * pred.H_l * pred.H_l.transpose()) : pred.S);
     if (llt.info() != Eigen::Success)
         throw NumericalError("individual filter of landmark " + std::to_string(r.id) +
                              ": S not SPD");
@@ -54,7 +58,8 @@ bool IndividualFilters::updateOne(LandmarkRecord& r, const core::LandmarkObserva
     // Correlated re-observations, as for the main filter's landmarks (MainUpdate.h).
     const double f =
         takeDecorrelationFactor(r, map, step, pred.z_hat, p_.observation_decorrelation_m);
-    if (f == 1.0)
+    if (q > 0) main.addLandmarkVariance(r.fkey, q);
+    if (f == 1.0 && q == 0)
         main.considerUpdate(r.fkey, pred, nu);
     else
         main.considerUpdate(r.fkey, main.predict(r.fkey, map.model(), step.T_robot_sensor, f * z.R),

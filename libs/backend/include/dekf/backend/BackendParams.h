@@ -107,6 +107,15 @@ struct BackendParams
     /// change is then bounded and does not grow with the frame rate.
     /// 0: off (each observation independent).
     double observation_decorrelation_m = 0.0;
+    /// A keypoint's surface point wanders with the view: seen from elsewhere, the same
+    /// landmark's keypoint sits on a slightly different point of its texture (scale, perspective
+    /// on a slanted surface), so a landmark is a point only to within this standard deviation
+    /// (metres). Before an accepted update, a landmark's covariance grows by
+    /// landmark_view_wander_m^2 x min(1, d / observation_decorrelation_m), d the view change of
+    /// observation_decorrelation_m since its last update (the whole amount when that is 0): an
+    /// old, well-known landmark seen again from a new place does not pull the robot by more
+    /// than its point can be trusted. The gate uses the landmark's covariance before it. 0: off.
+    double landmark_view_wander_m = 0.0;
     /// Descriptor association, guided stage: an observation whose world point lies within this
     /// distance of a located landmark (static or dynamic) whose descriptor is within
     /// descriptor_max_distance is that landmark's (the closest descriptor among those near);

@@ -162,6 +162,9 @@ class EkfSlam
     }
     Eigen::VectorXd landmarkMean(Key k) const;
     Eigen::MatrixXd landmarkCov(Key k) const;
+    /// Landmark k's own covariance block grows by `variance` on its diagonal (process noise on
+    /// the landmark alone: its cross covariances stay).
+    void addLandmarkVariance(Key k, double variance);
     /// P(idx, idx) for state indices `idx` (any order, repeats allowed), read from the lower
     /// triangle. For a few landmarks' blocks in a large map: P() mirrors the whole n x n
     /// triangle after every update (at 2000 landmarks, 16 M entries per step).

@@ -31,15 +31,28 @@ double decorrelationFactor(double decorrelation_m, const Eigen::Vector3d& now, b
 /// decorrelation factor against r's last update point, which then moves to it. The point is
 /// the sensor-to-landmark vector in world axes, at the filter's current pose: the sensor's
 /// displacement relative to the landmark, which a turn on the spot does not change.
+/// `view_change_m`, when given, receives that displacement (0 without an earlier update).
 double takeDecorrelationFactor(LandmarkRecord& r, const LandmarkMap& map, const core::Step& step,
-                               const Eigen::VectorXd& z_hat, double decorrelation_m);
+                               const Eigen::VectorXd& z_hat, double decorrelation_m,
+                               double* view_change_m = nullptr);
+/// Variance added to a landmark before an update whose view changed by `view_change_m` since
+/// its last one (BackendParams::landmark_view_wander_m).
+double viewWanderVariance(double wander_m, double decorrelation_m, double view_change_m);
 /// Observation `z` creates (or re-creates) `r`'s estimate: it is r's first update point.
 void setUpdatePoint(LandmarkRecord& r, const LandmarkMap& map, const core::Step& step,
                     const Eigen::VectorXd& z);
 
-/// Innovations (into `statics`) and the gate: pass, all active, n_pass.
+/// The view change of observation (or prediction) z_hat of `r` since r's last update point
+/// (0 without one); takeDecorrelationFactor's displacement, without moving the point.
+double viewChange(const LandmarkRecord& r, const LandmarkMap& map, const core::Step& step,
+                  const Eigen::VectorXd& z_hat);
+
+/// Innovations (into `statics`) and the gate: pass, all active, n_pass. With
+/// landmark_view_wander_m > 0 the gate's S includes the variance the update will add to each
+/// landmark (viewWanderVariance): what the landmark's point can be from this view.
 StaticGate gateStatics(const core::Step& step, std::vector<StaticObservation>& statics,
-                       const LandmarkMap& map, const InnovationGates& gates);
+                       const LandmarkMap& map, const InnovationGates& gates, double wander_m = 0.0,
+                       double decorrelation_m = 0.0);
 
 /// The accepted observations' measurements (their predictions are moved out of `statics`), in
 /// order, with the bookkeeping of their landmarks; the rejected ones count as gated and are

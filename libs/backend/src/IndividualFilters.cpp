@@ -27,10 +27,9 @@ bool IndividualFilters::updateOne(LandmarkRecord& r, const core::LandmarkObserva
     const auto pred = main.predict(r.fkey, map.model(), step.T_robot_sensor, z.R);
     const Eigen::VectorXd nu = innovation(map.model(), z.z, pred.z_hat);
     // The variance the update adds to the landmark (landmark_view_wander_m), in the gate too.
-    const double q = viewWanderVariance(p_.landmark_view_wander_m, p_.observation_decorrelation_m,
-                                        viewChange(r, map, step, pred.z_hat));
-    const Eigen::LLT<Eigen::MatrixXd> llt(
-        q > 0 ? Eigen::MatrixXd(pred.S + q * pred.H_l * pred.H_l.transpose()) : pred.S);
+    const double q = landmarkWanderVariance(r, map, step, pred.z_hat, p_.landmark_view_wander_m,
+                                            p_.observation_decorrelation_m);
+    const Eigen::LLT<Eigen::MatrixXd> llt(innovationCovarianceWith(pred, q));
     if (llt.info() != Eigen::Success)
         throw NumericalError("individual filter of landmark " + std::to_string(r.id) +
                              ": S not SPD");

@@ -43,10 +43,8 @@ double viewChange(const LandmarkRecord& r, const LandmarkMap& map, const core::S
 }
 
 double takeDecorrelationFactor(LandmarkRecord& r, const LandmarkMap& map, const core::Step& step,
-                               const Eigen::VectorXd& z_hat, double decorrelation_m,
-                               double* view_change_m)
+                               const Eigen::VectorXd& z_hat, double decorrelation_m)
 {
-    if (view_change_m) *view_change_m = viewChange(r, map, step, z_hat);
     const Eigen::Vector3d v = viewVector(map, step, z_hat);
     const double f = decorrelationFactor(decorrelation_m, v, r.has_update_point, r.update_point);
     r.update_point = v;
@@ -59,6 +57,20 @@ double viewWanderVariance(double wander_m, double decorrelation_m, double view_c
     if (!(wander_m > 0) || !(view_change_m > 0)) return 0.0;
     const double share = decorrelation_m > 0 ? std::min(1.0, view_change_m / decorrelation_m) : 1.0;
     return wander_m * wander_m * share;
+}
+
+double landmarkWanderVariance(const LandmarkRecord& r, const LandmarkMap& map,
+                              const core::Step& step, const Eigen::VectorXd& z_hat, double wander_m,
+                              double decorrelation_m)
+{
+    if (!(wander_m > 0)) return 0.0;
+    return viewWanderVariance(wander_m, decorrelation_m, viewChange(r, map, step, z_hat));
+}
+
+Eigen::MatrixXd innovationCovarianceWith(const EkfSlam::Prediction& p, double landmark_variance)
+{
+    if (!(landmark_variance > 0)) return p.S;
+    return p.S + landmark_variance * p.H_l * p.H_l.transpose();
 }
 
 void setUpdatePoint(LandmarkRecord& r, const LandmarkMap& map, const core::Step& step,
@@ -79,14 +91,9 @@ StaticGate gateStatics(const core::Step& step, std::vector<StaticObservation>& s
     {
         auto& so = statics[k];
         so.nu = innovation(map.model(), step.observations[so.obs].z, so.pred.z_hat);
-        // The variance acceptStatics adds to the landmark (landmark_view_wander_m), here too.
-        const double q =
-            wander_m > 0 ? viewWanderVariance(wander_m, decorrelation_m,
-                                              viewChange(map.at(so.id), map, step, so.pred.z_hat))
-                         : 0.0;
-        const Eigen::MatrixXd S =
-            q > 0 ? Eigen::MatrixXd(so.pred.S + q * so.pred.H_l * so.pred.H_l.transpose())
-                  : so.pred.S;
+        so.wander_var = landmarkWanderVariance(map.at(so.id), map, step, so.pred.z_hat, wander_m,
+                                               decorrelation_m);
+        const Eigen::MatrixXd S = innovationCovarianceWith(so.pred, so.wander_var);
         const double d2 = so.nu.dot(S.llt().solve(so.nu));
         g.pass[k] = d2 <= gates[map.dim()];
         g.n_pass += g.pass[k];
@@ -121,15 +128,11 @@ std::vector<EkfSlam::Measurement> acceptStatics(const core::Step& step, const St
         if (a.by_descriptor && !z.descriptor.empty()) learnDescriptor(r, z.descriptor, p);
         // Correlated re-observations (observation_decorrelation_m): the view's change since
         // the landmark's last accepted update decides how much of an observation is new.
-        double view_change = 0;
-        const double f = takeDecorrelationFactor(r, map, step, so.pred.z_hat,
-                                                 p.observation_decorrelation_m, &view_change);
-        // The landmark's point as this new view sees it (landmark_view_wander_m); update()
-        // forms S again from P, so the measurement below sees the grown covariance.
-        if (const double q = viewWanderVariance(p.landmark_view_wander_m,
-                                                p.observation_decorrelation_m, view_change);
-            q > 0)
-            map.filter().addLandmarkVariance(r.key, q);
+        const double f =
+            takeDecorrelationFactor(r, map, step, so.pred.z_hat, p.observation_decorrelation_m);
+        // The landmark's point as this new view sees it (landmark_view_wander_m, the gate's
+        // variance); update() forms S again from P, so the measurement sees the grown covariance.
+        if (so.wander_var > 0) map.filter().addLandmarkVariance(r.key, so.wander_var);
         accepted.push_back(EkfSlam::Measurement{std::move(so.pred), std::move(so.nu),
                                                 f == 1.0 ? z.R : Eigen::MatrixXd(f * z.R)});
         if (r.state != core::LandmarkState::Existing)

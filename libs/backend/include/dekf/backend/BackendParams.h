@@ -114,7 +114,9 @@ struct BackendParams
     /// landmark_view_wander_m^2 x min(1, d / observation_decorrelation_m), d the view change of
     /// observation_decorrelation_m since its last update (the whole amount when that is 0): an
     /// old, well-known landmark seen again from a new place does not pull the robot by more
-    /// than its point can be trusted. The gate uses the landmark's covariance before it. 0: off.
+    /// than its point can be trusted. The gate judges the observation against the grown
+    /// covariance too (an observation the update would accept is not evidence of a move).
+    /// 0: off.
     double landmark_view_wander_m = 0.0;
     /// Descriptor association, guided stage: an observation whose world point lies within this
     /// distance of a located landmark (static or dynamic) whose descriptor is within

@@ -31,10 +31,8 @@ double decorrelationFactor(double decorrelation_m, const Eigen::Vector3d& now, b
 /// decorrelation factor against r's last update point, which then moves to it. The point is
 /// the sensor-to-landmark vector in world axes, at the filter's current pose: the sensor's
 /// displacement relative to the landmark, which a turn on the spot does not change.
-/// `view_change_m`, when given, receives that displacement (0 without an earlier update).
 double takeDecorrelationFactor(LandmarkRecord& r, const LandmarkMap& map, const core::Step& step,
-                               const Eigen::VectorXd& z_hat, double decorrelation_m,
-                               double* view_change_m = nullptr);
+                               const Eigen::VectorXd& z_hat, double decorrelation_m);
 /// Variance added to a landmark before an update whose view changed by `view_change_m` since
 /// its last one (BackendParams::landmark_view_wander_m).
 double viewWanderVariance(double wander_m, double decorrelation_m, double view_change_m);
@@ -46,10 +44,16 @@ void setUpdatePoint(LandmarkRecord& r, const LandmarkMap& map, const core::Step&
 /// (0 without one); takeDecorrelationFactor's displacement, without moving the point.
 double viewChange(const LandmarkRecord& r, const LandmarkMap& map, const core::Step& step,
                   const Eigen::VectorXd& z_hat);
+/// viewWanderVariance of an update of `r` with prediction z_hat (0 when wander_m is 0).
+double landmarkWanderVariance(const LandmarkRecord& r, const LandmarkMap& map,
+                              const core::Step& step, const Eigen::VectorXd& z_hat, double wander_m,
+                              double decorrelation_m);
+/// p.S with `landmark_variance` added to the landmark's diagonal: S + q H_l H_l^T.
+Eigen::MatrixXd innovationCovarianceWith(const EkfSlam::Prediction& p, double landmark_variance);
 
-/// Innovations (into `statics`) and the gate: pass, all active, n_pass. With
-/// landmark_view_wander_m > 0 the gate's S includes the variance the update will add to each
-/// landmark (viewWanderVariance): what the landmark's point can be from this view.
+/// Innovations and wander variances (into `statics`) and the gate: pass, all active, n_pass.
+/// With wander_m (landmark_view_wander_m) > 0 the gate's S includes the variance the update
+/// will add to each landmark: what the landmark's point can be from this view.
 StaticGate gateStatics(const core::Step& step, std::vector<StaticObservation>& statics,
                        const LandmarkMap& map, const InnovationGates& gates, double wander_m = 0.0,
                        double decorrelation_m = 0.0);

@@ -44,6 +44,9 @@ struct StaticObservation
     size_t obs;  ///< index into step.observations
     EkfSlam::Prediction pred;
     Eigen::VectorXd nu;  ///< innovation (set by the gate)
+    /// Variance the update adds to the landmark before it (landmark_view_wander_m; set by the
+    /// gate, which judges nu against it too).
+    double wander_var = 0.0;
 };
 
 /// (landmark, observation index) pairs.

@@ -268,6 +268,8 @@ INSTANTIATE_TEST_SUITE_P(
                       "[backend] gate_probability = 'high': not a number"},
         BadConfigCase{"out_of_range", "[backend]\ngate_probability = 1.5",
                       "[backend] gate_probability = '1.5': violates"},
+        BadConfigCase{"no_update", "[backend]\nupdate_iterations = 0",
+                      "[backend] update_iterations = '0': violates update_iterations >= 1"},
         BadConfigCase{"bad_choice", "[backend]\npolicy = smart",
                       "[backend] policy = 'smart': not one of: dynamic, as_new, ignore, naive"},
         BadConfigCase{"bad_bool", "[backend]\nrelative_consistency = maybe",

@@ -71,6 +71,176 @@ TEST(EkfSlam, AddLandmarkVarianceGrowsThatLandmarkOnly)
     EXPECT_THROW(f.addLandmarkVariance(9, 1.0), std::exception);  // unknown landmark
 }
 
+namespace
+{
+/// Gradient of the one-step MAP cost at the filter's updated state, relative to its terms:
+/// J(x) = |x - x0|^2_{P0^-1} + |z - h(x)|^2_{R^-1}. The iterated update's answer is the
+/// minimum (gradient zero); the plain EKF update's is not, when h bends over the correction.
+/// `zs` holds each landmark's observation; x0, P0 the state before the update, `pose0` the
+/// se3 pose before it (unused when planar).
+double mapGradient(const EkfSlam& f, const Eigen::VectorXd& x0, const Eigen::MatrixXd& P0,
+                   const Pose3& pose0, core::ObservationModel model,
+                   const mrpt::poses::CPose3D& T_rs,
+                   const std::vector<std::pair<EkfSlam::Key, core::LandmarkObservation>>& zs)
+{
+    const Eigen::Index n = f.stateSize();
+    const int pd = f.poseDim();
+    Eigen::VectorXd dx = f.x() - x0;
+    Eigen::MatrixXd J = Eigen::MatrixXd::Identity(pd, pd);
+    if (f.poseKind() == PoseKind::Planar)
+        dx[2] = wrapAngle(dx[2]);
+    else
+    {
+        const Vec6 d = localSe3(pose0, f.robotPose());
+        dx.head<6>() = d;
+        J.bottomRightCorner<3, 3>() = rightJacobianSO3(d.tail<3>());
+    }
+    Eigen::VectorXd g_prior = P0.ldlt().solve(dx), g_obs = Eigen::VectorXd::Zero(n);
+    for (const auto& [k, o] : zs)
+    {
+        const auto p = f.predict(k, model, T_rs, o.R);
+        Eigen::MatrixXd H = Eigen::MatrixXd::Zero(o.z.size(), n);
+        H.leftCols(pd) = p.H_x * J;
+        H.middleCols(f.landmarkOffset(f.slotOf(k)), f.landmarkDim()) = p.H_l;
+        g_obs += H.transpose() * o.R.ldlt().solve(innovation(model, o.z, p.z_hat));
+    }
+    return (g_prior - g_obs).norm() / std::max(g_prior.norm(), g_obs.norm());
+}
+}  // namespace
+
+TEST(EkfSlam, IteratedUpdateReachesTheMapEstimateOfTheStep)
+{
+    // Planar, range-bearing: the heading is known to 15 deg and the place to 0.5 m, and the
+    // observations say the robot is 20 deg and 0.7 m off, so the plain update's linearisation
+    // is far from its answer.
+    const auto rbModel = core::ObservationModel::RangeBearing2D;
+    auto planar = [&](int iterations, double* gradient)
+    {
+        EkfSlam f(2);
+        f.reset(Vec3(0, 0, 0), Eigen::Vector3d(0.01, 0.01, 1e-6).asDiagonal());
+        std::vector<Vec2> truth;
+        for (int k = 0; k < 5; ++k)
+        {
+            const Vec2 l(4.0 + k, -3.0 + 1.5 * k);
+            truth.push_back(l);
+            f.addLandmark(k, rbModel,
+                          (Eigen::Vector2d() << l.norm(), std::atan2(l.y(), l.x())).finished(),
+                          Eigen::Vector2d(1e-4, 1e-6).asDiagonal(), {});
+        }
+        // The robot moved and turned in a way the odometry missed.
+        f.predictIncrement(Vec3(0, 0, 0),
+                           Eigen::Vector3d(0.25, 0.25, std::pow(15 * M_PI / 180, 2)).asDiagonal());
+        const double yaw = 20 * M_PI / 180;
+        const Vec2 t(0.6, -0.4);
+        std::vector<std::pair<EkfSlam::Key, core::LandmarkObservation>> zs;
+        std::vector<EkfSlam::Measurement> ms;
+        for (int k = 0; k < 5; ++k)
+        {
+            core::LandmarkObservation o;
+            const Vec2 c = Eigen::Rotation2Dd(-yaw) * (truth[k] - t);
+            o.z = Eigen::Vector2d(c.norm(), std::atan2(c.y(), c.x()));
+            o.R = Eigen::Vector2d(0.01, 0.0003).asDiagonal();
+            zs.push_back({k, o});
+            const auto p = f.predict(k, rbModel, {}, o.R);
+            ms.push_back({p, innovation(rbModel, o.z, p.z_hat), o.R});
+        }
+        const Eigen::VectorXd x0 = f.x();
+        const Eigen::MatrixXd P0 = f.P();
+        f.updateIterated(ms, rbModel, {}, iterations);
+        *gradient = mapGradient(f, x0, P0, Pose3::Identity(), rbModel, {}, zs);
+        EXPECT_GT(minEigen(f.P()), 0.0);
+        return std::make_pair(Eigen::VectorXd(f.x()), Eigen::MatrixXd(f.P()));
+    };
+    double g1 = 0, g10 = 0;
+    const auto one = planar(1, &g1);
+    const auto ten = planar(10, &g10);
+    std::cout << "planar: MAP gradient (relative) " << g1 << " after one linearisation, " << g10
+              << " after up to 10; heading " << one.first[2] * 180 / M_PI << " / "
+              << ten.first[2] * 180 / M_PI << " deg (truth 20)\n";
+    EXPECT_GT(g1, 1e-2);
+    EXPECT_LT(g10, 1e-6);
+    EXPECT_LT(std::abs(ten.first[2] - 20 * M_PI / 180), std::abs(one.first[2] - 20 * M_PI / 180));
+    // One linearisation is update() exactly.
+    {
+        EkfSlam a(2), b(2);
+        for (EkfSlam* f : {&a, &b})
+        {
+            f->reset(Vec3(1, 2, 0.3), Eigen::Vector3d(0.04, 0.04, 0.01).asDiagonal());
+            for (int k = 0; k < 3; ++k)
+                f->addLandmark(k, rbModel, rb(4.0 + k, 0.3 * k).z, rb(4.0 + k, 0.3 * k).R, {});
+            f->predictIncrement(Vec3(0.5, 0.1, 0.2),
+                                Eigen::Vector3d(0.01, 0.01, 0.01).asDiagonal());
+        }
+        std::vector<EkfSlam::Measurement> ms;
+        for (int k = 0; k < 3; ++k)
+        {
+            const auto o = rb(3.7 + k, 0.1 + 0.3 * k);
+            const auto p = a.predict(k, rbModel, {}, o.R);
+            ms.push_back({p, innovation(rbModel, o.z, p.z_hat), o.R});
+        }
+        a.update(ms);
+        b.updateIterated(ms, rbModel, {}, 1);
+        EXPECT_EQ((a.x() - b.x()).cwiseAbs().maxCoeff(), 0.0);
+        EXPECT_EQ((a.P() - b.P()).cwiseAbs().maxCoeff(), 0.0);
+        EXPECT_THROW(b.updateIterated(ms, rbModel, {}, 0), std::invalid_argument);
+    }
+}
+
+TEST(EkfSlamSe3, IteratedUpdateReachesTheMapEstimateOfTheStep)
+{
+    // A 6-DoF camera whose rotation prior is 10 deg and which is 12 deg off about a tilted axis.
+    const auto model = core::ObservationModel::Point3D;
+    const mrpt::poses::CPose3D T_rs(0, 0, 0, -M_PI / 2, 0, -M_PI / 2);
+    auto run = [&](int iterations, double* gradient, double* rot_err_deg)
+    {
+        EkfSlam f(3, PoseKind::Se3);
+        const Pose3 start = Pose3::Identity();
+        f.resetSe3(start, Mat6::Zero());
+        std::vector<Vec3> lms;
+        for (int k = 0; k < 8; ++k)
+            lms.emplace_back(4.0, -2.0 + 0.6 * k, 0.5 + 0.3 * ((k * 5) % 7) - 1.0);
+        const Eigen::Matrix3d Rl = Eigen::Vector3d(1e-6, 1e-6, 1e-6).asDiagonal();
+        for (size_t k = 0; k < lms.size(); ++k)
+            f.addLandmark(static_cast<EkfSlam::Key>(k), model,
+                          pointInSensorSe3(start, lms[k], T_rs), Rl, T_rs);
+        const double sr = 10 * M_PI / 180;
+        f.predictIncrementSe3(
+            Vec6::Zero(),
+            (Vec6() << 1e-4, 1e-4, 1e-4, sr * sr, sr * sr, sr * sr).finished().asDiagonal());
+        Pose3 truth = start;
+        truth.linear() = expSO3(12 * M_PI / 180 * Vec3(0.3, 0.5, 0.8).normalized());
+        truth.translation() = Vec3(0.05, -0.03, 0.02);
+        std::vector<std::pair<EkfSlam::Key, core::LandmarkObservation>> zs;
+        std::vector<EkfSlam::Measurement> ms;
+        for (size_t k = 0; k < lms.size(); ++k)
+        {
+            core::LandmarkObservation o;
+            o.z = pointInSensorSe3(truth, lms[k], T_rs);
+            o.R = Eigen::Vector3d(1e-4, 1e-4, 4e-4).asDiagonal();
+            const auto key = static_cast<EkfSlam::Key>(k);
+            zs.push_back({key, o});
+            const auto p = f.predict(key, model, T_rs, o.R);
+            ms.push_back({p, o.z - p.z_hat, o.R});
+        }
+        const Eigen::VectorXd x0 = f.x();
+        const Eigen::MatrixXd P0 = f.P();
+        const Pose3 pose0 = f.robotPose();
+        f.updateIterated(ms, model, T_rs, iterations);
+        *gradient = mapGradient(f, x0, P0, pose0, model, T_rs, zs);
+        *rot_err_deg =
+            logSO3(f.robotPose().linear().transpose() * truth.linear()).norm() * 180 / M_PI;
+        EXPECT_GT(minEigen(f.P()), 0.0);
+    };
+    double g1 = 0, g10 = 0, e1 = 0, e10 = 0;
+    run(1, &g1, &e1);
+    run(10, &g10, &e10);
+    std::cout << "se3: MAP gradient (relative) " << g1 << " after one linearisation, " << g10
+              << " after up to 10; rotation error " << e1 << " / " << e10 << " deg\n";
+    EXPECT_GT(g1, 1e-2);
+    EXPECT_LT(g10, 1e-6);
+    EXPECT_LT(e10, e1);
+}
+
 TEST(EkfSlam, RemoveLandmarkIsMarginalisation)
 {
     EkfSlam f(2);
@@ -454,7 +624,7 @@ Pose3 handHeldPose(int step, int steps)
     return T;
 }
 
-HandHeldRun runHandHeld(unsigned seed, int steps)
+HandHeldRun runHandHeld(unsigned seed, int steps, int iterations = 1)
 {
     std::mt19937 rng(seed);
     std::normal_distribution<double> n(0, 1);
@@ -506,7 +676,7 @@ HandHeldRun runHandHeld(unsigned seed, int steps)
             auto p = f.predict(key, core::ObservationModel::Point3D, T_rs, R);
             ms.push_back({p, z - p.z_hat, R});
         }
-        f.update(ms);
+        f.updateIterated(ms, core::ObservationModel::Point3D, T_rs, iterations);
         f.checkHealth("hand-held");
         const Vec6 e = localSe3(f.robotPose(), truth);
         out.nees.push_back(e.dot(f.robotCovariance().ldlt().solve(e)));

@@ -806,16 +806,11 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
         {
             const auto e0 = Clock::now();
             rgbd->observe(step, backend->associations());
-            // The individual filters right after their updates, and every 256 steps the
-            // tracks to keep: one copy of the backend's landmarks for both, only when needed.
-            const bool judge = st.dynamic_landmarks > 0 && rgbd->hasScene();
-            const bool prune = res.steps.size() % 256 == 0;
-            if (judge || prune)
-            {
-                const auto landmarks = backend->landmarks();
-                if (judge) rgbd->observeDynamic(step, landmarks);
-                if (prune) rgbd->retain(landmarks, res.events);
-            }
+            // The individual filters right after their updates (the dynamic landmarks only),
+            // and every 256 steps the tracks to keep (all landmarks).
+            if (st.dynamic_landmarks > 0 && rgbd->hasScene())
+                rgbd->observeDynamic(step, backend->landmarksOfClass(core::LandmarkClass::Dynamic));
+            if (res.steps.size() % 256 == 0) rgbd->retain(backend->landmarks(), res.events);
             res.evaluation_s += since(e0);
         }
 #endif

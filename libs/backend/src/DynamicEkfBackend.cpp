@@ -126,7 +126,8 @@ void DynamicEkfBackend::process(const core::Step& step)
     detector_.countParkedIngoing(step, a, obs, map_, vis);
     if (detector_.analyses() && params_.moved_object_search)
         moved_.search(step, a, assoc_, detector_.consensusConfirms(), obs, map_, vis);
-    updateMainFilter(map_.filter(), accepted, stats_);
+    updateMainFilter(map_.filter(), accepted, step, map_.model(), params_.update_iterations,
+                     stats_);
 
     // Change detection, outgoing: landmarks expected in view (from the updated pose) but not
     // observed, while the pose is confirmed. Under naive there is no change detection; under
@@ -180,11 +181,24 @@ core::RobotEstimate DynamicEkfBackend::robot() const
 
 std::vector<core::LandmarkEstimate> DynamicEkfBackend::landmarks() const
 {
+    return estimates(nullptr);
+}
+
+std::vector<core::LandmarkEstimate> DynamicEkfBackend::landmarksOfClass(
+    core::LandmarkClass cls) const
+{
+    return estimates(&cls);
+}
+
+std::vector<core::LandmarkEstimate> DynamicEkfBackend::estimates(
+    const core::LandmarkClass* only) const
+{
     const EkfSlam& main = map_.filter();
     const int dim = map_.dim();
     std::vector<core::LandmarkEstimate> out;
     for (const auto& [id, r] : map_.records())
     {
+        if (only && r.cls != *only) continue;
         core::LandmarkEstimate e;
         e.id = id;
         e.cls = r.cls;

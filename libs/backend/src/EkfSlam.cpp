@@ -360,17 +360,18 @@ Eigen::VectorXd EkfSlam::observeInverse(core::ObservationModel model, const Eige
     return inverseObservationSe3(model, pose_, z, T_rs, G_x, G_z);
 }
 
-void EkfSlam::update(const std::vector<Measurement>& ms)
+void EkfSlam::stackMeasurements(const std::vector<Measurement>& ms, Eigen::MatrixXd& PHt,
+                                Eigen::VectorXd& nu, Eigen::MatrixXd& S,
+                                std::vector<Eigen::Index>& offs) const
 {
-    if (ms.empty()) return;
     const Eigen::Index n = x_.size();
     Eigen::Index m = 0;
     for (const auto& me : ms) m += me.nu.size();
     // PHt = P H^T using the sparsity of H: only robot and landmark columns are non-zero.
-    Eigen::MatrixXd PHt(n, m);
-    Eigen::VectorXd nu(m);
+    PHt.resize(n, m);
+    nu.resize(m);
     Eigen::MatrixXd R = Eigen::MatrixXd::Zero(m, m);
-    std::vector<Eigen::Index> offs;
+    offs.clear();
     Eigen::Index row = 0;
     const Eigen::MatrixXd P_xr = robotColumns();
     Eigen::MatrixXd PHt_l(n, dim_);
@@ -388,7 +389,7 @@ void EkfSlam::update(const std::vector<Measurement>& ms)
         row += d;
     }
     // S = H P H^T + R, rows of H again sparse.
-    Eigen::MatrixXd S(m, m);
+    S.resize(m, m);
     row = 0;
     for (size_t i = 0; i < ms.size(); ++i)
     {
@@ -399,6 +400,15 @@ void EkfSlam::update(const std::vector<Measurement>& ms)
     }
     S += R;
     S = 0.5 * (S + S.transpose()).eval();
+}
+
+void EkfSlam::update(const std::vector<Measurement>& ms)
+{
+    if (ms.empty()) return;
+    Eigen::MatrixXd PHt, S;
+    Eigen::VectorXd nu;
+    std::vector<Eigen::Index> offs;
+    stackMeasurements(ms, PHt, nu, S, offs);
     const Eigen::LLT<Eigen::MatrixXd> llt(S);
     if (llt.info() != Eigen::Success)
         throw NumericalError("EkfSlam::update: innovation covariance S is not positive definite");
@@ -412,6 +422,66 @@ void EkfSlam::update(const std::vector<Measurement>& ms)
     simd::lowerRankUpdate(Pw(), Wt, -1.0);  // AVX2 + FMA where the CPU has them
     upper_valid_ = false;
     if (pose_kind_ == PoseKind::Se3) foldSe3();
+}
+
+void EkfSlam::updateIterated(std::vector<Measurement> ms, core::ObservationModel model,
+                             const mrpt::poses::CPose3D& T_rs, int iterations)
+{
+    if (iterations < 1)
+        throw std::invalid_argument("EkfSlam::updateIterated: iterations " +
+                                    std::to_string(iterations) + " (at least 1)");
+    if (ms.empty()) return;
+    // Each measurement's z, from its innovation at the prior.
+    std::vector<Eigen::VectorXd> z;
+    z.reserve(ms.size());
+    for (const auto& me : ms) z.push_back(me.pred.z_hat + me.nu);
+    // The iterate is x0 + dx (se3: the pose retracted by the robot rows of dx). Linearised at
+    // it, h(x) ~ h(x_i) + H_i (x - x_i), so the measurement about x0 is
+    // z - h(x_i) + H_i dx with Jacobian H_i: update() applied to that at x0 is the next iterate.
+    Eigen::VectorXd dx = Eigen::VectorXd::Zero(x_.size());
+    Eigen::MatrixXd PHt, S, H_x, H_l;
+    Eigen::VectorXd nu;
+    std::vector<Eigen::Index> offs;
+    for (int it = 1; it < iterations; ++it)
+    {
+        stackMeasurements(ms, PHt, nu, S, offs);
+        const Eigen::LLT<Eigen::MatrixXd> llt(S);
+        if (llt.info() != Eigen::Success)
+            throw NumericalError(
+                "EkfSlam::updateIterated: innovation covariance S is not positive definite");
+        const Eigen::VectorXd dx_next = PHt * llt.solve(nu);
+        const double change = (dx_next - dx).lpNorm<Eigen::Infinity>();
+        dx = dx_next;
+        Pose3 pose_i;
+        Vec3 planar_i;
+        Mat6 J = Mat6::Identity();  // d(perturbation at the iterate) / d(robot rows of dx)
+        if (pose_kind_ == PoseKind::Planar)
+            planar_i = x_.head<kPoseDim>() + dx.head<kPoseDim>();
+        else
+        {
+            pose_i = retractSe3(pose_, dx.head<kPoseDimSe3>());
+            J.bottomRightCorner<3, 3>() = rightJacobianSO3(dx.segment<3>(3));
+        }
+        for (size_t k = 0; k < ms.size(); ++k)
+        {
+            auto& me = ms[k];
+            const Eigen::VectorXd l = x_.segment(offs[k], dim_) + dx.segment(offs[k], dim_);
+            Eigen::VectorXd h;
+            if (pose_kind_ == PoseKind::Planar)
+                h = predictObservation(model, planar_i, l, T_rs, &H_x, &H_l);
+            else
+            {
+                h = predictObservationSe3(model, pose_i, l, T_rs, &H_x, &H_l);
+                H_x = (H_x * J).eval();
+            }
+            me.nu =
+                innovation(model, z[k], h) + H_x * dx.head(pd_) + H_l * dx.segment(offs[k], dim_);
+            me.pred.H_x = H_x;
+            me.pred.H_l = H_l;
+        }
+        if (change < kIterationTolerance) break;
+    }
+    update(ms);
 }
 
 void EkfSlam::setConsider(Key k, bool consider)

@@ -142,10 +142,14 @@ std::vector<EkfSlam::Measurement> acceptStatics(const core::Step& step, const St
 }
 
 void updateMainFilter(EkfSlam& filter, const std::vector<EkfSlam::Measurement>& accepted,
+                      const core::Step& step, core::ObservationModel model, int iterations,
                       core::BackendStats& stats)
 {
     stats.observations_used += accepted.size();
-    filter.update(accepted);
+    if (iterations <= 1)
+        filter.update(accepted);
+    else
+        filter.updateIterated(accepted, model, step.T_robot_sensor, iterations);
     filter.checkHealth("after update");
 }
 

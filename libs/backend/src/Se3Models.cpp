@@ -29,6 +29,15 @@ Mat6 resetJacobianSe3(const Vec6& delta)
     return G;
 }
 
+Mat3 rightJacobianSO3(const Vec3& phi)
+{
+    const double a = phi.norm();
+    const Mat3 K = skew(phi);
+    if (a < 1e-6) return Mat3::Identity() - 0.5 * K + K * K / 6.0;
+    return Mat3::Identity() - (1.0 - std::cos(a)) / (a * a) * K +
+           (a - std::sin(a)) / (a * a * a) * K * K;
+}
+
 Pose3 poseFromPlanar(const Vec3& x)
 {
     Pose3 p = Pose3::Identity();

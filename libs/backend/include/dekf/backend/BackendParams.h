@@ -154,6 +154,13 @@ struct BackendParams
     /// ChangeDetection.h) and below this bound, which keeps a landmark of poorly known height
     /// from counting as floor far above it. 0: no floor test.
     double static_floor_band_m = 0.0;
+    /// Linearisations of the main filter's joint update per step (iterated EKF, Gauss-Newton):
+    /// 1 is the plain EKF update; more relinearise the observations at the updated robot pose
+    /// and landmarks, which matters when one step corrects the pose by much more than its
+    /// prior spread (a loop closure), where the first linearisation is far from the answer.
+    /// The iterations stop early once the state changes by less than
+    /// EkfSlam::kIterationTolerance.
+    int update_iterations = 1;
     /// Cap on the observations used in the main-filter update per step (0: no cap); chosen
     /// spread over the image (grid cells) and by detector response.
     int max_updates_per_step = 0;

@@ -55,6 +55,7 @@ class DynamicEkfBackend : public core::Backend
     void process(const core::Step& step) override;
     core::RobotEstimate robot() const override;
     std::vector<core::LandmarkEstimate> landmarks() const override;
+    std::vector<core::LandmarkEstimate> landmarksOfClass(core::LandmarkClass cls) const override;
     std::vector<core::StateEvent> takeEvents() override;
     core::BackendStats stats() const override;
     std::string policy() const override { return toString(policy_); }
@@ -76,6 +77,8 @@ class DynamicEkfBackend : public core::Backend
 
    private:
     void initialise(const core::Step& step);
+    /// The landmarks' estimates, of class *only when only is set.
+    std::vector<core::LandmarkEstimate> estimates(const core::LandmarkClass* only) const;
 
     BackendParams params_;
     Policy policy_ = Policy::Dynamic;

@@ -125,6 +125,14 @@ class EkfSlam
     /// Joint EKF update with all measurements of a step. Consider landmarks (below) are
     /// updated through their correlations like any other state.
     void update(const std::vector<Measurement>& ms);
+    /// The same joint update, iterated (Gauss-Newton IEKF): the observations are linearised
+    /// again at the updated state, up to `iterations` times in all, until the state changes
+    /// by less than kIterationTolerance (m, rad) between two linearisations; the last
+    /// linearisation gives the gain and the covariance. iterations = 1 is update(ms). All
+    /// measurements are of `model`, seen by the sensor at T_robot_sensor.
+    void updateIterated(std::vector<Measurement> ms, core::ObservationModel model,
+                        const mrpt::poses::CPose3D& T_robot_sensor, int iterations);
+    static constexpr double kIterationTolerance = 1e-7;
 
     /// Consider landmarks (Schmidt): landmarks held in the state, with their full cross
     /// covariance, whose own observations update them alone (considerUpdate). The robot and
@@ -186,6 +194,11 @@ class EkfSlam
         if (pose_kind_ != PoseKind::Planar)
             throw std::logic_error(std::string("EkfSlam::") + what + ": planar pose only");
     }
+    /// P H^T (n x m), the stacked innovations and S = H P H^T + R of the measurements ms
+    /// (H sparse: robot and landmark columns); offs gets each measurement's landmark row.
+    void stackMeasurements(const std::vector<Measurement>& ms, Eigen::MatrixXd& PHt,
+                           Eigen::VectorXd& nu, Eigen::MatrixXd& S,
+                           std::vector<Eigen::Index>& offs) const;
     /// p.S = H P H^T + R from the robot (N rows) and landmark blocks at `off`.
     template <int N>
     void innovationCovariance(Prediction& p, Eigen::Index off, const Eigen::MatrixXd& R) const;

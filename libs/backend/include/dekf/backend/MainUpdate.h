@@ -69,8 +69,10 @@ std::vector<EkfSlam::Measurement> acceptStatics(const core::Step& step, const St
                                                 const BackendParams& p, core::BackendStats& stats,
                                                 std::vector<core::LandmarkId>& assoc);
 
-/// The joint update with the accepted measurements, and the filter's health check.
+/// The joint update with the accepted measurements (update_iterations linearisations), and
+/// the filter's health check.
 void updateMainFilter(EkfSlam& filter, const std::vector<EkfSlam::Measurement>& accepted,
+                      const core::Step& step, core::ObservationModel model, int iterations,
                       core::BackendStats& stats);
 
 }  // namespace dekf::backend

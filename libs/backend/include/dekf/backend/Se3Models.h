@@ -58,6 +58,8 @@ Vec6 localSe3(const Pose3& a, const Pose3& b);
 /// Jacobian of the error after folding `delta` into the pose (the reset of an error-state
 /// filter): identity on delta_t, I - [delta_theta]x / 2 on delta_theta (first order).
 Mat6 resetJacobianSe3(const Vec6& delta);
+/// Right Jacobian of SO(3): Exp(phi + e) = Exp(phi) Exp(J_r(phi) e) to first order in e.
+Mat3 rightJacobianSO3(const Vec3& phi);
 
 /// The planar pose (x, y, theta) as a 6-DoF pose (z = 0, roll = pitch = 0).
 Pose3 poseFromPlanar(const Vec3& x);

@@ -171,6 +171,15 @@ class Backend : public mrpt::system::COutputLogger
     virtual void process(const Step& step) = 0;
     virtual RobotEstimate robot() const = 0;
     virtual std::vector<LandmarkEstimate> landmarks() const = 0;
+    /// The landmarks of one class only (the same estimates as landmarks() gives them). A
+    /// backend with many landmarks overrides it to skip the others before copying them.
+    virtual std::vector<LandmarkEstimate> landmarksOfClass(LandmarkClass cls) const
+    {
+        std::vector<LandmarkEstimate> out;
+        for (auto& l : landmarks())
+            if (l.cls == cls) out.push_back(std::move(l));
+        return out;
+    }
     /// Events since the last call.
     virtual std::vector<StateEvent> takeEvents() = 0;
     virtual BackendStats stats() const = 0;

@@ -624,7 +624,7 @@ Pose3 handHeldPose(int step, int steps)
     return T;
 }
 
-HandHeldRun runHandHeld(unsigned seed, int steps, int iterations = 1)
+HandHeldRun runHandHeld(unsigned seed, int steps)
 {
     std::mt19937 rng(seed);
     std::normal_distribution<double> n(0, 1);
@@ -676,7 +676,7 @@ HandHeldRun runHandHeld(unsigned seed, int steps, int iterations = 1)
             auto p = f.predict(key, core::ObservationModel::Point3D, T_rs, R);
             ms.push_back({p, z - p.z_hat, R});
         }
-        f.updateIterated(ms, core::ObservationModel::Point3D, T_rs, iterations);
+        f.update(ms);
         f.checkHealth("hand-held");
         const Vec6 e = localSe3(f.robotPose(), truth);
         out.nees.push_back(e.dot(f.robotCovariance().ldlt().solve(e)));

@@ -424,13 +424,18 @@ void EkfSlam::update(const std::vector<Measurement>& ms)
     if (pose_kind_ == PoseKind::Se3) foldSe3();
 }
 
-void EkfSlam::updateIterated(std::vector<Measurement> ms, core::ObservationModel model,
+void EkfSlam::updateIterated(const std::vector<Measurement>& ms0, core::ObservationModel model,
                              const mrpt::poses::CPose3D& T_rs, int iterations)
 {
     if (iterations < 1)
         throw std::invalid_argument("EkfSlam::updateIterated: iterations " +
                                     std::to_string(iterations) + " (at least 1)");
-    if (ms.empty()) return;
+    if (iterations == 1 || ms0.empty())
+    {
+        update(ms0);
+        return;
+    }
+    std::vector<Measurement> ms = ms0;  // relinearised below
     // Each measurement's z, from its innovation at the prior.
     std::vector<Eigen::VectorXd> z;
     z.reserve(ms.size());

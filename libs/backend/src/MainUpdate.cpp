@@ -146,10 +146,7 @@ void updateMainFilter(EkfSlam& filter, const std::vector<EkfSlam::Measurement>& 
                       core::BackendStats& stats)
 {
     stats.observations_used += accepted.size();
-    if (iterations <= 1)
-        filter.update(accepted);
-    else
-        filter.updateIterated(accepted, model, step.T_robot_sensor, iterations);
+    filter.updateIterated(accepted, model, step.T_robot_sensor, iterations);
     filter.checkHealth("after update");
 }
 

@@ -128,9 +128,9 @@ class EkfSlam
     /// The same joint update, iterated (Gauss-Newton IEKF): the observations are linearised
     /// again at the updated state, up to `iterations` times in all, until the state changes
     /// by less than kIterationTolerance (m, rad) between two linearisations; the last
-    /// linearisation gives the gain and the covariance. iterations = 1 is update(ms). All
-    /// measurements are of `model`, seen by the sensor at T_robot_sensor.
-    void updateIterated(std::vector<Measurement> ms, core::ObservationModel model,
+    /// linearisation gives the gain and the covariance. iterations = 1 is update(ms) (no copy
+    /// of ms). All measurements are of `model`, seen by the sensor at T_robot_sensor.
+    void updateIterated(const std::vector<Measurement>& ms, core::ObservationModel model,
                         const mrpt::poses::CPose3D& T_robot_sensor, int iterations);
     static constexpr double kIterationTolerance = 1e-7;
 

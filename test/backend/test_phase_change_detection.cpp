@@ -8,6 +8,8 @@
 #include <dekf/backend/VisibilityEvidence.h>
 #include <gtest/gtest.h>
 
+#include <algorithm>
+
 using namespace dekf;
 using namespace dekf::backend;
 using namespace dekf::backend::test;
@@ -353,4 +355,74 @@ TEST(PhaseChangeDetection, PoseConsensusMakesAMovedMinorityEvidenceAndDriftNot)
     for (size_t k = 0; k < 7; ++k) inliers += d.consensus().inlier[k];
     EXPECT_EQ(inliers, 7u);
     EXPECT_FALSE(d.consensus().inlier[8]);
+}
+
+namespace
+{
+/// Three 3-D landmarks mapped from a certain robot (anchors), then the robot's position grown
+/// to 0.1 m per axis (an exploration), and a fourth landmark mapped from there (no anchor).
+/// Observations of the landmarks `seen`; those in `new_view` had their last update from 0.5 m
+/// aside (the step sees them from a new view), the others from where the robot is (a
+/// repeated view).
+struct AnchorWorld
+{
+    LandmarkMap map = makeMap(k3D);
+    core::Step step = makeStep(k3D, 1);
+    std::vector<StaticObservation> statics;
+    std::vector<StaticVerdict> verdicts;
+    StaticGate gate;
+    AnchorWorld(const std::vector<core::LandmarkId>& seen,
+                const std::vector<core::LandmarkId>& new_view)
+    {
+        const std::vector<Eigen::Vector3d> z0 = {
+            {3, 0.5, 0.2}, {4, -1, 0.4}, {5, 1.5, 0.1}, {3, 2, 0}};
+        core::Step first = makeStep(k3D, 0);
+        for (core::LandmarkId id = 1; id <= 4; ++id)
+        {
+            if (id == 4) map.filter().predictIncrement(Vec3::Zero(), Mat3::Identity() * 0.01);
+            auto& r = addLandmark(map, id, makeObs(z0[id - 1], 0.01), first);
+            Eigen::Vector3d last = z0[id - 1];
+            if (std::count(new_view.begin(), new_view.end(), id) > 0) last.y() += 0.5;
+            setUpdatePoint(r, map, first, last);
+        }
+        for (core::LandmarkId id : seen)
+        {
+            observeStatic(map, step, statics, id, z0[id - 1], 0.01);
+            verdicts.push_back({true, false});
+            gate.pass.push_back(true);
+            gate.active.push_back(true);
+            gate.act.push_back(statics.size() - 1);
+        }
+        gate.n_pass = statics.size();
+    }
+    std::vector<bool> held(int quorum) const
+    {
+        BackendParams p;
+        p.observation_decorrelation_m = 0.25;
+        p.anchor_quorum = quorum;
+        return heldAnchors(step, verdicts, gate, statics, map, p);
+    }
+};
+}  // namespace
+
+TEST(PhaseMainUpdate, ALoneAnchorFromANewViewIsHeldOutOfTheUpdate)
+{
+    using V = std::vector<bool>;
+    // Landmark 1 from a new view beside the exploration's landmark 4: one anchor in the step.
+    AnchorWorld lone({1, 4}, {1, 4});
+    EXPECT_EQ(lone.held(0), (V{false, false}));  // off
+    EXPECT_EQ(lone.held(1), (V{false, false}));
+    EXPECT_EQ(lone.held(2), (V{true, false}));  // landmark 4 is no anchor: never held
+    EXPECT_EQ(lone.held(3), (V{true, false}));
+    // Seen again from the view of its last update, an anchor is not held (no new view).
+    AnchorWorld repeated({1, 4}, {});
+    EXPECT_EQ(repeated.held(3), (V{false, false}));
+    // Three anchors agree: landmark 1's new view is used; the repeated views count as anchors.
+    AnchorWorld quorum({1, 2, 3, 4}, {1});
+    EXPECT_EQ(quorum.held(3), (V{false, false, false, false}));
+    EXPECT_EQ(quorum.held(4), (V{true, false, false, false}));
+    // A rejected observation of an anchor does not count.
+    AnchorWorld rejected({1, 2, 3}, {1});
+    rejected.verdicts[2].accept = false;
+    EXPECT_EQ(rejected.held(3), (V{true, false, false}));
 }

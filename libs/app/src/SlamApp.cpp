@@ -278,7 +278,7 @@ void writeRunFiles(const RunResult& r, const std::string& dir)
     {
         std::ostringstream st;
         st << "step,time,x,y,theta_deg,std_xy_m,std_theta_deg,observations,matched,used,gated,"
-              "created,static_landmarks,dynamic_landmarks\n";
+              "created,static_landmarks,dynamic_landmarks,held\n";
         core::BackendStats prev;
         for (size_t k = 0; k < r.steps.size(); ++k)
         {
@@ -288,14 +288,14 @@ void writeRunFiles(const RunResult& r, const std::string& dir)
             const double sxy = P.rows() >= 2 ? std::sqrt(std::max(0.0, P(0, 0) + P(1, 1))) : 0.0;
             const double sth = P.rows() >= 3 ? std::sqrt(std::max(0.0, P(2, 2))) : 0.0;
             std::snprintf(b, sizeof(b),
-                          "%zu,%.6f,%.6f,%.6f,%.4f,%.6f,%.4f,%zu,%zu,%zu,%zu,%zu,%zu,%zu\n",
+                          "%zu,%.6f,%.6f,%.6f,%.4f,%.6f,%.4f,%zu,%zu,%zu,%zu,%zu,%zu,%zu,%zu\n",
                           s.index, s.t, s.robot.x[0], s.robot.x[1], s.robot.x[2] * 180.0 / M_PI,
                           sxy, sth * 180.0 / M_PI, c.observations_seen - prev.observations_seen,
                           c.observations_matched - prev.observations_matched,
                           c.observations_used - prev.observations_used,
                           c.observations_gated - prev.observations_gated,
                           c.landmarks_created - prev.landmarks_created, c.static_landmarks,
-                          c.dynamic_landmarks);
+                          c.dynamic_landmarks, c.observations_held - prev.observations_held);
             st << b;
             prev = c;
         }
@@ -381,6 +381,7 @@ core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>
     j.set("covariance_sizes", cov);
     j.set("observations_used", r.stats.observations_used);
     j.set("observations_gated", r.stats.observations_gated);
+    j.set("observations_held", r.stats.observations_held);
     j.set("pose", r.stats.full_pose ? "se3" : "planar");
     if (r.stats.full_pose)
     {

@@ -76,6 +76,8 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
     DEKF_LOAD(cfg, section, *this, static_floor_band_m);
     DEKF_LOAD(cfg, section, *this, max_updates_per_step);
     DEKF_LOAD(cfg, section, *this, update_iterations);
+    DEKF_LOAD(cfg, section, *this, anchor_quorum);
+    DEKF_LOAD(cfg, section, *this, anchor_sigma_ratio);
     DEKF_LOAD(cfg, section, *this, max_new_per_step);
     DEKF_LOAD(cfg, section, *this, max_landmarks);
     DEKF_LOAD(cfg, section, *this, target_matched_per_step);
@@ -137,10 +139,13 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
           {"prune_min_observations", prune_min_observations},
           {"forget_lost_steps", forget_lost_steps},
           {"depth_window_px", depth_window_px},
-          {"outgoing_weak_steps", outgoing_weak_steps}})
+          {"outgoing_weak_steps", outgoing_weak_steps},
+          {"anchor_quorum", anchor_quorum}})
         if (v < 0) cfg.fail(section, key, std::string("violates ") + key + " >= 0");
     if (update_iterations < 1)
         cfg.fail(section, "update_iterations", "violates update_iterations >= 1");
+    if (!(anchor_sigma_ratio > 0 && anchor_sigma_ratio <= 1))
+        cfg.fail(section, "anchor_sigma_ratio", "violates 0 < anchor_sigma_ratio <= 1");
     if (prune_window_steps < 1)
         cfg.fail(section, "prune_window_steps", "violates prune_window_steps >= 1");
     core::checkNonNegative(cfg, section, "image_margin_px", image_margin_px);

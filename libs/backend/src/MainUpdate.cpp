@@ -102,6 +102,33 @@ StaticGate gateStatics(const core::Step& step, std::vector<StaticObservation>& s
     return g;
 }
 
+std::vector<bool> heldAnchors(const core::Step& step, const std::vector<StaticVerdict>& verdicts,
+                              const StaticGate& gate, const std::vector<StaticObservation>& statics,
+                              const LandmarkMap& map, const BackendParams& p)
+{
+    std::vector<bool> held(statics.size(), false);
+    if (p.anchor_quorum <= 0) return held;
+    const EkfSlam& f = map.filter();
+    const int pos_dim = f.poseKind() == PoseKind::Planar ? 2 : 3;
+    const double robot_var = f.robotCovariance().topLeftCorner(pos_dim, pos_dim).trace();
+    const double bound = p.anchor_sigma_ratio * p.anchor_sigma_ratio * robot_var;
+    int anchors = 0;
+    std::vector<size_t> new_views;
+    for (size_t k : gate.act)
+    {
+        if (!verdicts[k].accept) continue;
+        const LandmarkRecord& r = map.at(statics[k].id);
+        if (!(f.landmarkCov(r.key).topLeftCorner(pos_dim, pos_dim).trace() < bound)) continue;
+        ++anchors;
+        if (!r.has_update_point ||
+            viewChange(r, map, step, statics[k].pred.z_hat) >= p.observation_decorrelation_m)
+            new_views.push_back(k);
+    }
+    if (anchors < p.anchor_quorum)
+        for (size_t k : new_views) held[k] = true;
+    return held;
+}
+
 std::vector<EkfSlam::Measurement> acceptStatics(const core::Step& step, const StepAssociation& a,
                                                 const std::vector<StaticVerdict>& verdicts,
                                                 const StaticGate& gate,
@@ -110,6 +137,7 @@ std::vector<EkfSlam::Measurement> acceptStatics(const core::Step& step, const St
                                                 const BackendParams& p, core::BackendStats& stats,
                                                 std::vector<core::LandmarkId>& assoc)
 {
+    const std::vector<bool> held = heldAnchors(step, verdicts, gate, statics, map, p);
     std::vector<EkfSlam::Measurement> accepted;
     for (size_t k : gate.act)
     {
@@ -124,6 +152,14 @@ std::vector<EkfSlam::Measurement> acceptStatics(const core::Step& step, const St
         const auto& z = step.observations[so.obs];
         r.mismatch = 0;
         vis.confirmed(r);
+        if (held[k])
+        {
+            // Seen and consistent, but no update: its update point stays, so its next view
+            // is still a new one.
+            ++stats.observations_held;
+            assoc[so.obs] = core::kNoId;
+            continue;
+        }
         if (z.size_px > 0 && z.z.size() == 3) r.size_depth = z.size_px * z.z[2];
         if (a.by_descriptor && !z.descriptor.empty()) learnDescriptor(r, z.descriptor, p);
         // Correlated re-observations (observation_decorrelation_m): the view's change since

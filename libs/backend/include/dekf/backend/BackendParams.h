@@ -161,6 +161,18 @@ struct BackendParams
     /// The iterations stop early once the state changes by less than
     /// EkfSlam::kIterationTolerance.
     int update_iterations = 1;
+    /// Lone closures (0: off). An anchor is a static landmark whose position is known better
+    /// than the robot's: the trace of its position covariance below anchor_sigma_ratio^2 times
+    /// the robot's. Seen again from a new view (a view change of at least
+    /// observation_decorrelation_m since its last update), an anchor re-anchors the pose; an
+    /// anchor whose point depends on the view (a keypoint that lands elsewhere on the surface
+    /// from afar) then pulls the pose by its whole bias, and its gate, scaled by the robot's
+    /// spread, lets that pass. Such an observation enters the update only in a step where at
+    /// least this many anchors are accepted; otherwise it is held: the landmark counts as
+    /// seen, not as updated, and its next view is still a new one (summary
+    /// observations_held).
+    int anchor_quorum = 0;
+    double anchor_sigma_ratio = 0.5;
     /// Cap on the observations used in the main-filter update per step (0: no cap); chosen
     /// spread over the image (grid cells) and by detector response.
     int max_updates_per_step = 0;

@@ -58,9 +58,16 @@ StaticGate gateStatics(const core::Step& step, std::vector<StaticObservation>& s
                        const LandmarkMap& map, const InnovationGates& gates, double wander_m = 0.0,
                        double decorrelation_m = 0.0);
 
+/// Per static observation: held out of the update by anchor_quorum (BackendParams), all false
+/// when it is 0. Held are the accepted observations of anchors seen from a new view, in a step
+/// with fewer than anchor_quorum accepted anchors.
+std::vector<bool> heldAnchors(const core::Step& step, const std::vector<StaticVerdict>& verdicts,
+                              const StaticGate& gate, const std::vector<StaticObservation>& statics,
+                              const LandmarkMap& map, const BackendParams& p);
+
 /// The accepted observations' measurements (their predictions are moved out of `statics`), in
 /// order, with the bookkeeping of their landmarks; the rejected ones count as gated and are
-/// cleared from `assoc`.
+/// cleared from `assoc`, as are the held ones (heldAnchors), counted as held.
 std::vector<EkfSlam::Measurement> acceptStatics(const core::Step& step, const StepAssociation& a,
                                                 const std::vector<StaticVerdict>& verdicts,
                                                 const StaticGate& gate,

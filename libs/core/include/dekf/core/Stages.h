@@ -145,6 +145,9 @@ struct BackendStats
     size_t individual_filters = 0;
     size_t observations_used = 0;
     size_t observations_gated = 0;
+    /// Consistent observations of anchors seen from a new view, held out of the update for
+    /// want of other anchors in their step (backend anchor_quorum).
+    size_t observations_held = 0;
     /// Cumulative counts for the per-step diagnostics (steps.csv): observations received,
     /// observations associated with a known landmark, landmarks created.
     size_t observations_seen = 0;

@@ -1110,6 +1110,12 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
             for (const auto& l : over) text += (text.empty() ? "" : "; ") + l;
             std::printf("  over budget ([budget], summary.json stage_budgets): %s\n", text.c_str());
         }
+        std::printf("  observations: %zu used, %zu gated", res.stats.observations_used,
+                    res.stats.observations_gated);
+        if (res.stats.observations_held)
+            std::printf(", %zu held (lone anchors, backend anchor_quorum)",
+                        res.stats.observations_held);
+        std::printf("\n");
         const MotionTally& m = res.motion;
         if (m.reported)
         {

@@ -109,9 +109,8 @@ std::vector<bool> heldAnchors(const core::Step& step, const std::vector<StaticVe
     std::vector<bool> held(statics.size(), false);
     if (p.anchor_quorum <= 0) return held;
     const EkfSlam& f = map.filter();
-    const int pos_dim = f.poseKind() == PoseKind::Planar ? 2 : 3;
-    const double robot_var = f.robotCovariance().topLeftCorner(pos_dim, pos_dim).trace();
-    const double bound = p.anchor_sigma_ratio * p.anchor_sigma_ratio * robot_var;
+    const int pos_dim = f.positionDim();
+    const double bound = p.anchor_sigma_ratio * p.anchor_sigma_ratio * f.robotPositionCov().trace();
     int anchors = 0;
     std::vector<size_t> new_views;
     for (size_t k : gate.act)

@@ -132,9 +132,7 @@ void MovedObjectSearch::search(const core::Step& step, const StepAssociation& a,
     if (!a.by_descriptor || a.alternatives.empty() || !pose_confirmed) return;
     const EkfSlam& main = map.filter();
     // The robot's position uncertainty (planar: x and y; se3: its translation rows).
-    Eigen::Matrix3d P_robot = Eigen::Matrix3d::Zero();
-    const int n_pos = main.poseKind() == PoseKind::Planar ? 2 : 3;
-    P_robot.topLeftCorner(n_pos, n_pos) = main.robotCovariance().topLeftCorner(n_pos, n_pos);
+    const Eigen::Matrix3d P_robot = main.robotPositionCov();
 
     // Landmarks taken where they are at this step (an observation updated them there), and
     // those already moved by this step's analysis: not candidates. Any other observation is:

@@ -168,6 +168,16 @@ class EkfSlam
     {
         return Pbuf_.topLeftCorner(pd_, pd_).selfadjointView<Eigen::Lower>();
     }
+    /// Robot rows that are its position: 2 (planar x, y) or 3 (se3: the translation rows).
+    int positionDim() const { return pose_kind_ == PoseKind::Planar ? 2 : 3; }
+    /// Covariance of the robot's position, 3 x 3 (planar: x and y, the z row and column zero).
+    Eigen::Matrix3d robotPositionCov() const
+    {
+        Eigen::Matrix3d P = Eigen::Matrix3d::Zero();
+        const int n = positionDim();
+        P.topLeftCorner(n, n) = Pbuf_.topLeftCorner(n, n).selfadjointView<Eigen::Lower>();
+        return P;
+    }
     Eigen::VectorXd landmarkMean(Key k) const;
     Eigen::MatrixXd landmarkCov(Key k) const;
     /// Landmark k's own covariance block grows by `variance` on its diagonal (process noise on

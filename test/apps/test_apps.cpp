@@ -274,6 +274,14 @@ INSTANTIATE_TEST_SUITE_P(
                       "[backend] anchor_sigma_ratio = '0': violates 0 < anchor_sigma_ratio <= 1"},
         BadConfigCase{"negative_quorum", "[backend]\nanchor_quorum = -1",
                       "[backend] anchor_quorum = '-1': violates anchor_quorum >= 0"},
+        BadConfigCase{"bad_jacobians", "[backend]\njacobians = first_estimate",
+                      "[backend] jacobians = 'first_estimate': not one of: current, "
+                      "observability_constrained"},
+        BadConfigCase{"oc_se3", "[backend]\npose = se3\njacobians = observability_constrained",
+                      "[backend] jacobians = 'observability_constrained': "
+                      "observability_constrained needs pose = planar"},
+        BadConfigCase{"bad_bearing_test", "[backend]\ncore_bearing_test = maybe",
+                      "[backend] core_bearing_test = 'maybe'"},
         BadConfigCase{"bad_choice", "[backend]\npolicy = smart",
                       "[backend] policy = 'smart': not one of: dynamic, as_new, ignore, naive"},
         BadConfigCase{"bad_bool", "[backend]\nrelative_consistency = maybe",

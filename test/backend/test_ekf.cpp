@@ -241,6 +241,110 @@ TEST(EkfSlamSe3, IteratedUpdateReachesTheMapEstimateOfTheStep)
     EXPECT_LT(e10, e1);
 }
 
+// OC-EKF (jacobians = observability_constrained): without process noise the information along
+// the unobservable directions (world translation in x, y and rotation about z, at the prior
+// robot position and the landmarks' first estimates) is what the prior had, after any number of
+// predictions and updates; the standard EKF, linearising at each newest estimate, gains some.
+TEST(EkfSlam, ObservabilityConstrainedFilterGainsNoInformationAlongTheUnobservableDirections)
+{
+    const auto model = core::ObservationModel::RangeBearing2D;
+    const std::vector<Vec2> truth = {{6, -2}, {5, 3}, {9, 1}};
+    const Eigen::Matrix2d R = Eigen::Vector2d(0.01, 0.0003).asDiagonal();
+    auto observe = [&](const Vec3& pose, const Vec2& l)
+    { return rangeBearing(pose, l, Vec3::Zero()); };
+    auto directions = [&](const Vec2& robot, const std::vector<Vec2>& lms)
+    {
+        Eigen::MatrixXd N = Eigen::MatrixXd::Zero(3 + 2 * static_cast<int>(lms.size()), 3);
+        N.block<2, 2>(0, 0).setIdentity();
+        N.block<2, 1>(0, 2) << -robot.y(), robot.x();
+        N(2, 2) = 1;
+        for (size_t k = 0; k < lms.size(); ++k)
+        {
+            N.block<2, 2>(3 + 2 * k, 0).setIdentity();
+            N.block<2, 1>(3 + 2 * k, 2) << -lms[k].y(), lms[k].x();
+        }
+        return N;
+    };
+    auto run = [&](bool oc)
+    {
+        EkfSlam f(2);
+        f.reset(Vec3::Zero(), Eigen::Vector3d(0.04, 0.04, 0.01).asDiagonal());
+        f.setObservabilityConstrained(oc);
+        EXPECT_EQ(f.observabilityConstrained(), oc);
+        // The robot is not where the filter starts it, so every update moves the estimate.
+        Vec3 pose(0.3, -0.2, 0.05);
+        std::vector<Vec2> first;
+        for (size_t k = 0; k < truth.size(); ++k)
+        {
+            f.addLandmark(static_cast<EkfSlam::Key>(k), model, observe(pose, truth[k]), R, {});
+            first.push_back(f.landmarkMean(static_cast<EkfSlam::Key>(k)));
+        }
+        const Eigen::MatrixXd N0 = directions(Vec2::Zero(), first);
+        const Eigen::Matrix3d I0 = N0.transpose() * Eigen::MatrixXd(f.P()).inverse() * N0;
+        // The odometry misses part of the motion and the sensor has noise, so the estimates
+        // move from step to step (with exact data they would not, and both filters agree).
+        const Vec3 u(0.8, 0.1, 0.15), u_true(0.85, 0.05, 0.18);
+        std::mt19937 rng(3);
+        std::normal_distribution<double> n01(0.0, 1.0);
+        for (int step = 0; step < 6; ++step)
+        {
+            f.predictIncrement(u, Mat3::Zero());
+            pose = composePose(pose, u_true);
+            std::vector<EkfSlam::Measurement> ms;
+            for (size_t k = 0; k < truth.size(); ++k)
+            {
+                const auto p = f.predict(static_cast<EkfSlam::Key>(k), model, {}, R);
+                const Vec2 z =
+                    observe(pose, truth[k]) + Vec2(0.1 * n01(rng), std::sqrt(R(1, 1)) * n01(rng));
+                ms.push_back({p, innovation(model, z, p.z_hat), R});
+            }
+            f.update(ms);
+        }
+        f.predictIncrement(u, Mat3::Zero());
+        EXPECT_EQ(f.observabilityReanchors(), 0u);
+        const Eigen::MatrixXd N = directions(f.x().head<2>(), first);
+        const Eigen::Matrix3d I = N.transpose() * Eigen::MatrixXd(f.P()).inverse() * N;
+        return (I - I0).norm() / I0.norm();
+    };
+    const double oc = run(true), standard = run(false);
+    std::cout << "information change along the unobservable directions: OC-EKF " << oc
+              << ", standard EKF " << standard << "\n";
+    EXPECT_LT(oc, 1e-6);
+    EXPECT_GT(standard, 1e-2);
+}
+
+// OC-EKF: a correction far outside the robot's prior (an observation the model does not
+// explain, taken in) re-takes the unobservable directions at the corrected estimate, so that
+// the next motion Jacobian does not carry it; the filter stays finite and positive definite.
+TEST(EkfSlam, ObservabilityConstrainedFilterReanchorsAfterAnOutlyingCorrection)
+{
+    const auto model = core::ObservationModel::RangeBearing2D;
+    EkfSlam f(2);
+    f.reset(Vec3::Zero(), Eigen::Vector3d(0.01, 0.01, 0.001).asDiagonal());
+    f.setObservabilityConstrained(true);
+    f.addLandmark(1, model, rb(8.0, 0.2).z, rb(8.0, 0.2).R, {});
+    f.addLandmark(2, model, rb(6.0, -0.4).z, rb(6.0, -0.4).R, {});
+    f.predictIncrement(Vec3(0.5, 0, 0), Eigen::Vector3d(0.01, 0.01, 0.001).asDiagonal());
+    // Both landmarks seen as if they had jumped 5 m: the update pulls the robot by metres.
+    std::vector<EkfSlam::Measurement> ms;
+    for (EkfSlam::Key k : {1, 2})
+    {
+        const auto p = f.predict(k, model, {}, rb(1, 0).R);
+        const Eigen::Vector2d z = p.z_hat + Eigen::Vector2d(5.0, 0.0);
+        ms.push_back({p, innovation(model, z, p.z_hat), rb(1, 0).R});
+    }
+    f.update(ms);
+    EXPECT_EQ(f.observabilityReanchors(), 1u);
+    for (int step = 0; step < 20; ++step)
+        f.predictIncrement(Vec3(0.5, 0, 0.05), Eigen::Vector3d(0.01, 0.01, 0.001).asDiagonal());
+    EXPECT_TRUE(f.x().allFinite());
+    EXPECT_GT(minEigen(f.P()), 0.0);
+    EXPECT_LT(f.robotCov().trace(), 10.0);
+    // Only the planar pose has it.
+    EkfSlam se3(3, PoseKind::Se3);
+    EXPECT_THROW(se3.setObservabilityConstrained(true), std::logic_error);
+}
+
 TEST(EkfSlam, RemoveLandmarkIsMarginalisation)
 {
     EkfSlam f(2);

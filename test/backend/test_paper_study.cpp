@@ -3,6 +3,7 @@
 #include <dekf/core/Trajectory.h>
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -71,6 +72,42 @@ TEST(PaperStudy, StaticWorldNeesInsideChiSquareBand)
     }
 }
 
+// Static world at the paper's own noise, 50 seeds: with the shipped linearisation
+// (observability-constrained Jacobians, three linearisations per update, the pair bearing
+// test; chosen on seeds 1..100 of the study, docs/backend.md "Session 23") the mean robot NEES
+// lies inside the 95 % band; the standard EKF (every Jacobian at the newest estimate, one
+// linearisation, no bearing test), the configuration before, is overconfident above it.
+TEST(PaperStudy, StaticWorldNeesInsideChiSquareBandAtThePapersNoise)
+{
+    const size_t N = 50;
+    const double lo = core::chi2Quantile(0.025, 3.0 * N) / N;
+    const double hi = core::chi2Quantile(0.975, 3.0 * N) / N;
+    const std::vector<std::string> study = {"experiment.seeds=50", "experiment.moved_counts=0",
+                                            "moves.moved_count=0", "experiment.policies=dynamic",
+                                            "experiment.plot_moved_count=0"};
+    auto nees = [&](const std::string& name, std::vector<std::string> sets)
+    {
+        sets.insert(sets.end(), study.begin(), study.end());
+        app::ExperimentApp app;
+        const auto rows = app.run(kPaper, outDir(name), sets, true);
+        EXPECT_EQ(rows.size(), N);
+        for (const auto& r : rows)
+            EXPECT_EQ(r.ev.ingoing.wrong + r.ev.outgoing.wrong, 0u) << name << " seed " << r.seed;
+        return meanOf(rows, "dynamic", [](const app::ExperimentRow& r) { return r.ev.nees_mean; });
+    };
+    const double shipped = nees("nees_paper_noise", {});
+    const double standard = nees("nees_paper_noise_standard",
+                                 {"backend.jacobians=current", "backend.update_iterations=1",
+                                  "backend.core_bearing_test=false"});
+    std::printf(
+        "robot NEES, static world, paper's noise: shipped %.2f, standard EKF %.2f "
+        "(band %.2f - %.2f)\n",
+        shipped, standard, lo, hi);
+    EXPECT_GT(shipped, lo);
+    EXPECT_LT(shipped, hi);
+    EXPECT_GT(standard, hi);
+}
+
 // The paper's study as shipped (30 seeds, K = 0, 1, 2, 4, 6, 8, the four policies): dynamic is
 // far better than naive at K = 4, and the ingoing / outgoing labels meet precision and recall
 // of 0.95 over all runs with moved landmarks. (The backend's outgoing settings were chosen on
@@ -105,6 +142,18 @@ TEST(PaperStudy, DynamicBeatsNaiveAndDetectsTheMoves)
     EXPECT_GE(in.recall(), 0.95);
     EXPECT_GE(out.precision(), 0.95);
     EXPECT_GE(out.recall(), 0.95);
+    // No divergent seed (issue 14, item 3): at every K, no dynamic run has a robot error
+    // above three times the median.
+    for (int K : {0, 1, 2, 4, 6, 8})
+    {
+        std::vector<double> e;
+        for (const auto& r : all)
+            if (r.policy == "dynamic" && r.moved == K) e.push_back(r.ev.robot_error_mean_m);
+        ASSERT_EQ(e.size(), 30u);
+        std::sort(e.begin(), e.end());
+        const double median = 0.5 * (e[14] + e[15]);
+        EXPECT_LE(e.back(), 3.0 * median) << "K = " << K;
+    }
     // No false detection in the static worlds.
     for (const auto& r : all)
         if (r.moved == 0 && r.policy != "naive")

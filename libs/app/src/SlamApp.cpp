@@ -382,6 +382,7 @@ core::JsonObject summaryJson(const RunResult& r, const std::optional<Evaluation>
     j.set("observations_used", r.stats.observations_used);
     j.set("observations_gated", r.stats.observations_gated);
     j.set("observations_held", r.stats.observations_held);
+    j.set("linearisation_resets", r.stats.linearisation_resets);
     j.set("pose", r.stats.full_pose ? "se3" : "planar");
     if (r.stats.full_pose)
     {
@@ -1116,6 +1117,11 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
             std::printf(", %zu held (lone anchors, backend anchor_quorum)",
                         res.stats.observations_held);
         std::printf("\n");
+        if (res.stats.linearisation_resets)
+            std::printf(
+                "  linearisation: %zu resets (a robot correction outside its prior's 99.9 %% "
+                "bound, backend jacobians = observability_constrained)\n",
+                res.stats.linearisation_resets);
         const MotionTally& m = res.motion;
         if (m.reported)
         {

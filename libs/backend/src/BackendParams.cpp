@@ -39,6 +39,10 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
         cfg.getChoice(section, "policy", policy, {"dynamic", "as_new", "ignore", "naive", "gated"});
     association = cfg.getChoice(section, "association", association, {"nn", "jcbb", "descriptor"});
     pose = cfg.getChoice(section, "pose", pose, {"planar", "se3"});
+    jacobians =
+        cfg.getChoice(section, "jacobians", jacobians, {"current", "observability_constrained"});
+    if (jacobians == "observability_constrained" && pose != "planar")
+        cfg.fail(section, "jacobians", "observability_constrained needs pose = planar");
     DEKF_LOAD(cfg, section, *this, se3_prior_std_m_per_s);
     DEKF_LOAD(cfg, section, *this, se3_prior_std_deg_per_s);
     DEKF_LOAD(cfg, section, *this, gate_probability);
@@ -46,6 +50,7 @@ void BackendParams::load(const core::Config& cfg, const std::string& section)
     DEKF_LOAD(cfg, section, *this, evidence_steps);
     DEKF_LOAD(cfg, section, *this, outgoing_evidence_steps);
     DEKF_LOAD(cfg, section, *this, relative_consistency);
+    DEKF_LOAD(cfg, section, *this, core_bearing_test);
     DEKF_LOAD(cfg, section, *this, pose_confirmation_steps);
     if (pose_confirmation_steps < 0)
         cfg.fail(section, "pose_confirmation_steps", "violates pose_confirmation_steps >= 0");

@@ -12,7 +12,8 @@ using core::LandmarkId;
 
 std::vector<size_t> consistentCore(const core::Step& step,
                                    const std::vector<StaticObservation>& obs,
-                                   const LandmarkMap& map, double gate_probability)
+                                   const LandmarkMap& map, double gate_probability,
+                                   bool bearing_test)
 {
     // Pairwise test, independent of the robot pose: the distance between two landmarks in the
     // map against the distance between their observed positions in the sensor frame.
@@ -53,6 +54,11 @@ std::vector<size_t> consistentCore(const core::Step& step,
         for (int k = 0; k < dim; ++k) idx.push_back(off[a] + k);
     }
     const Eigen::MatrixXd Pobs = main.covarianceOf(idx);
+    // Bearing test: planar pose and 2-D range-bearing observations only.
+    const bool bearing = bearing_test && main.poseKind() == PoseKind::Planar &&
+                         map.model() == core::ObservationModel::RangeBearing2D;
+    const double heading = bearing ? main.robotMean()[2] + step.T_robot_sensor.yaw() : 0.0;
+    const double P_th = bearing ? main.robotCov()(2, 2) : 0.0;
     for (size_t a = 0; a < m; ++a)
         for (size_t b = a + 1; b < m; ++b)
         {
@@ -69,6 +75,17 @@ std::vector<size_t> consistentCore(const core::Step& step,
             const double var = um.dot(Pm * um) + uz.dot((Sp[a] + Sp[b]) * uz);
             const double e = nm - nz;
             ok[a][b] = ok[b][a] = e * e <= gate1 * var;
+            if (bearing && ok[a][b])
+            {
+                // The pair's direction in the map against its direction seen from the robot's
+                // heading; the heading's own variance keeps a drifted heading consistent.
+                const Eigen::Vector2d nm_perp(-um[1], um[0]), nz_perp(-uz[1], uz[0]);
+                const double var_b = P_th + nm_perp.dot(Pm * nm_perp) / (nm * nm) +
+                                     nz_perp.dot((Sp[a] + Sp[b]) * nz_perp) / (nz * nz);
+                const double eb =
+                    wrapAngle(std::atan2(dm[1], dm[0]) - std::atan2(dz[1], dz[0]) - heading);
+                ok[a][b] = ok[b][a] = eb * eb <= gate1 * var_b;
+            }
         }
     // Largest mutually consistent subset: exhaustive for small m, greedy otherwise.
     std::vector<size_t> best;
@@ -273,7 +290,8 @@ std::vector<StaticVerdict> ChangeDetector::judge(const core::Step& step,
     {
         if (act.size() == statics.size())
         {
-            const auto core = consistentCore(step, statics, map, p_.gate_probability);
+            const auto core =
+                consistentCore(step, statics, map, p_.gate_probability, p_.core_bearing_test);
             for (size_t k : core) in_core[k] = true;
             core_size = core.size();
         }
@@ -281,7 +299,8 @@ std::vector<StaticVerdict> ChangeDetector::judge(const core::Step& step,
         {
             std::vector<StaticObservation> sub;
             for (size_t k : act) sub.push_back(statics[k]);
-            const auto core = consistentCore(step, sub, map, p_.gate_probability);
+            const auto core =
+                consistentCore(step, sub, map, p_.gate_probability, p_.core_bearing_test);
             for (size_t k : core) in_core[act[k]] = true;
             core_size = core.size();
         }

@@ -61,6 +61,7 @@ void DynamicEkfBackend::initialise(const core::Step& step)
         step.model,
         Vec3(params_.initial_x_m, params_.initial_y_m, params_.initial_theta_deg * M_PI / 180.0),
         Eigen::Vector3d(sxy * sxy, sxy * sxy, sth * sth).asDiagonal());
+    map_.filter().setObservabilityConstrained(params_.jacobians == "observability_constrained");
     initialised_ = true;
 }
 
@@ -253,6 +254,7 @@ core::BackendStats DynamicEkfBackend::stats() const
     s.main_covariance_side = pd + s.static_landmarks * static_cast<size_t>(map_.dim());
     s.held_covariance_side = static_cast<size_t>(map_.filter().stateSize());
     s.individual_filters = map_.filter().numConsider();
+    s.linearisation_resets = map_.filter().observabilityReanchors();
     s.full_pose = map_.filter().poseKind() == PoseKind::Se3;
     s.individual_covariance_side = pd + static_cast<size_t>(map_.dim());
     s.traditional_covariance_side =

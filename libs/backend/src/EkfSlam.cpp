@@ -58,6 +58,60 @@ void EkfSlam::reset(const Vec3& x0, const Mat3& P0)
     keys_.clear();
     slot_.clear();
     consider_.clear();
+    oc_robot_ = x0.head<2>();
+    oc_anchor_.clear();
+    oc_reanchors_ = 0;
+}
+
+void EkfSlam::setObservabilityConstrained(bool on)
+{
+    if (on) requirePlanar("setObservabilityConstrained");
+    oc_ = on;
+    oc_anchor_.clear();
+    if (!on) return;
+    oc_robot_ = x_.head<2>();
+    for (size_t s = 0; s < keys_.size(); ++s)
+        oc_anchor_[keys_[s]] = x_.segment<2>(landmarkOffset(s));
+}
+
+void EkfSlam::reanchorAfterOutlyingCorrection(const Vec3& dx_robot)
+{
+    // The next motion Jacobian's heading column carries the correction (p_new - p_prior), and
+    // the covariance grows with its square: a correction far outside the prior (a moved
+    // landmark taken in) would feed itself. Beyond the prior's 99.9 % chi-square(3) bound the
+    // unobservable directions are taken again at the corrected estimate.
+    constexpr double kChi2_3dof_999 = 16.266;
+    const Mat3 P_rr = robotCov();
+    const Eigen::LLT<Mat3> llt(P_rr);
+    if (llt.info() == Eigen::Success && dx_robot.dot(llt.solve(dx_robot)) <= kChi2_3dof_999) return;
+    ++oc_reanchors_;
+    oc_robot_ = x_.head<2>() + dx_robot.head<2>();
+    // The landmarks' anchors are re-taken once update() has moved them.
+    oc_reanchor_pending_ = true;
+}
+
+void EkfSlam::constrainJacobians(Key k, Eigen::MatrixXd& H_x, Eigen::MatrixXd& H_l) const
+{
+    // The unobservable directions over (robot, landmark): x and y translation and the rotation
+    // about z through the world origin, at the prior robot position and the anchor.
+    const auto it = oc_anchor_.find(k);
+    if (it == oc_anchor_.end())
+        throw std::logic_error("EkfSlam: no observability anchor for landmark " +
+                               std::to_string(k));
+    const Vec2& a = it->second;
+    Eigen::MatrixXd U = Eigen::MatrixXd::Zero(kPoseDim + dim_, 3);
+    U.block<2, 2>(0, 0).setIdentity();
+    U.block<2, 1>(0, 2) << -oc_robot_[1], oc_robot_[0];
+    U(2, 2) = 1;
+    U.block<2, 2>(kPoseDim, 0).setIdentity();
+    U.block<2, 1>(kPoseDim, 2) << -a[1], a[0];
+    Eigen::MatrixXd H(H_x.rows(), kPoseDim + dim_);
+    H << H_x, H_l;
+    // Closest H* to H with H* U = 0: H (I - U (U^T U)^-1 U^T).
+    const Eigen::Matrix3d UtU = U.transpose() * U;
+    H -= (H * U) * UtU.ldlt().solve(U.transpose());
+    H_x = H.leftCols(kPoseDim);
+    H_l = H.rightCols(dim_);
 }
 
 void EkfSlam::resetSe3(const Pose3& x0, const Mat6& P0)
@@ -146,8 +200,17 @@ void EkfSlam::propagateRobot(const Eigen::Matrix<double, N, N>& F_x,
     }
 }
 
-void EkfSlam::predictRobot(const Vec3& x_new, const Mat3& F_x, const Mat3& Q)
+void EkfSlam::predictRobot(const Vec3& x_new, Mat3 F_x, const Mat3& Q)
 {
+    if (oc_)
+    {
+        // Both motion models move the position by a rotated increment, so the heading column
+        // is J (p_new - p); OC-EKF takes p at the prior, which makes F map the unobservable
+        // directions at the prior onto those at the new one.
+        F_x(0, 2) = -(x_new[1] - oc_robot_[1]);
+        F_x(1, 2) = x_new[0] - oc_robot_[0];
+        oc_robot_ = x_new.head<2>();
+    }
     propagateRobot<kPoseDim>(F_x, Q);
     x_.head<kPoseDim>() = x_new;
 }
@@ -242,10 +305,14 @@ void EkfSlam::addLandmarks(const std::vector<NewLandmark>& lms, core::Observatio
     upper_valid_ = false;
     x_.conservativeResize(n + k);
     x_.tail(k) = l_all;
-    for (const auto& lm : lms)
+    for (size_t a = 0; a < lms.size(); ++a)
     {
-        slot_[lm.key] = keys_.size();
-        keys_.push_back(lm.key);
+        slot_[lms[a].key] = keys_.size();
+        keys_.push_back(lms[a].key);
+        // OC-EKF: the anchor that G_x maps the robot's unobservable directions onto.
+        if (oc_)
+            oc_anchor_[lms[a].key] =
+                l_all.segment<2>(static_cast<Eigen::Index>(a) * dim_) - x_.head<2>() + oc_robot_;
     }
 }
 
@@ -255,6 +322,7 @@ void EkfSlam::removeLandmark(Key k)
     drop[slotOf(k)] = true;
     compact(drop);
     consider_.erase(k);
+    oc_anchor_.erase(k);
 }
 
 void EkfSlam::removeLandmarks(const std::vector<Key>& keys)
@@ -263,7 +331,11 @@ void EkfSlam::removeLandmarks(const std::vector<Key>& keys)
     std::vector<bool> drop(keys_.size(), false);
     for (Key k : keys) drop[slotOf(k)] = true;
     compact(drop);
-    for (Key k : keys) consider_.erase(k);
+    for (Key k : keys)
+    {
+        consider_.erase(k);
+        oc_anchor_.erase(k);
+    }
 }
 
 void EkfSlam::compact(const std::vector<bool>& drop)
@@ -335,6 +407,7 @@ EkfSlam::Prediction EkfSlam::predict(Key k, core::ObservationModel model,
     p.key = k;
     const Eigen::Index off = landmarkOffset(slotOf(k));
     p.z_hat = observe(model, x_.segment(off, dim_), T_rs, &p.H_x, &p.H_l);
+    if (oc_) constrainJacobians(k, p.H_x, p.H_l);
     if (pose_kind_ == PoseKind::Planar)
         innovationCovariance<kPoseDim>(p, off, R);
     else
@@ -417,8 +490,21 @@ void EkfSlam::update(const std::vector<Measurement>& ms)
     // stays exactly symmetric.
     const Eigen::MatrixXd Wt = llt.matrixL().solve(PHt.transpose());  // m x n
     const Eigen::VectorXd Linv_nu = llt.matrixL().solve(nu);
-    x_.noalias() += Wt.transpose() * Linv_nu;
+    if (oc_)
+    {
+        const Eigen::VectorXd dx = Wt.transpose() * Linv_nu;
+        reanchorAfterOutlyingCorrection(dx.head<kPoseDim>());
+        x_ += dx;
+    }
+    else
+        x_.noalias() += Wt.transpose() * Linv_nu;
     if (pose_kind_ == PoseKind::Planar) x_[2] = wrapAngle(x_[2]);
+    if (oc_reanchor_pending_)
+    {
+        for (size_t s = 0; s < keys_.size(); ++s)
+            oc_anchor_[keys_[s]] = x_.segment<2>(landmarkOffset(s));
+        oc_reanchor_pending_ = false;
+    }
     simd::lowerRankUpdate(Pw(), Wt, -1.0);  // AVX2 + FMA where the CPU has them
     upper_valid_ = false;
     if (pose_kind_ == PoseKind::Se3) foldSe3();
@@ -447,15 +533,27 @@ void EkfSlam::updateIterated(const std::vector<Measurement>& ms0, core::Observat
     Eigen::MatrixXd PHt, S, H_x, H_l;
     Eigen::VectorXd nu;
     std::vector<Eigen::Index> offs;
+    double last_change = 0;
     for (int it = 1; it < iterations; ++it)
     {
         stackMeasurements(ms, PHt, nu, S, offs);
         const Eigen::LLT<Eigen::MatrixXd> llt(S);
-        if (llt.info() != Eigen::Success)
+        if (llt.info() != Eigen::Success && it == 1)
             throw NumericalError(
                 "EkfSlam::updateIterated: innovation covariance S is not positive definite");
-        const Eigen::VectorXd dx_next = PHt * llt.solve(nu);
-        const double change = (dx_next - dx).lpNorm<Eigen::Infinity>();
+        const Eigen::VectorXd dx_next =
+            llt.info() == Eigen::Success ? Eigen::VectorXd(PHt * llt.solve(nu)) : Eigen::VectorXd();
+        const double change =
+            dx_next.size() ? (dx_next - dx).lpNorm<Eigen::Infinity>() : last_change + 1;
+        if (it > 1 && change > last_change)
+        {
+            // Gauss-Newton that does not contract, or an S that is not positive definite at
+            // the iterate (an observation far from the model, such as a moved landmark taken
+            // in): the one-linearisation update, as with iterations = 1.
+            update(ms0);
+            return;
+        }
+        last_change = change;
         dx = dx_next;
         Pose3 pose_i;
         Vec3 planar_i;
@@ -473,7 +571,10 @@ void EkfSlam::updateIterated(const std::vector<Measurement>& ms0, core::Observat
             const Eigen::VectorXd l = x_.segment(offs[k], dim_) + dx.segment(offs[k], dim_);
             Eigen::VectorXd h;
             if (pose_kind_ == PoseKind::Planar)
+            {
                 h = predictObservation(model, planar_i, l, T_rs, &H_x, &H_l);
+                if (oc_) constrainJacobians(me.pred.key, H_x, H_l);
+            }
             else
             {
                 h = predictObservationSe3(model, pose_i, l, T_rs, &H_x, &H_l);

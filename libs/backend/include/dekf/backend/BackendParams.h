@@ -38,6 +38,12 @@ struct BackendParams
     /// planar: the paper's robot (x, y, theta) on the floor; se3: a full 6-DoF pose for a
     /// hand-held or tilting camera (3-D point landmarks only; Se3Models.h).
     std::string pose = "planar";
+    /// Linearisation of the main filter: current (the standard EKF: every Jacobian at the
+    /// newest estimate) | observability_constrained (OC-EKF, planar pose only; see
+    /// EkfSlam::setObservabilityConstrained): no information is gained along the world's
+    /// unobservable translation and rotation, which keeps the heading from becoming
+    /// overconfident (docs/backend.md, "Session 23").
+    std::string jacobians = "current";
     /// se3, steps without a 6-DoF motion (visual odometry failed, or planar odometry only):
     /// constant velocity (the last 6-DoF motion per second), and a change of it with this
     /// standard deviation per second of the gap, on each translation and rotation axis. Planar
@@ -64,6 +70,11 @@ struct BackendParams
     /// Without such a set, a gate failure counts only when another landmark confirms the pose,
     /// and misses (outgoing) count only at steps with an accepted observation.
     bool relative_consistency = true;
+    /// With relative_consistency, planar range-bearing: two observations are consistent only
+    /// if, besides their distance, their direction agrees with the map's given the robot's
+    /// heading and its variance (a drifted but consistent heading passes; a moved landmark
+    /// whose distance agrees by chance seldom does).
+    bool core_bearing_test = false;
     /// With relative_consistency: a miss counts only when an observation updated the main
     /// filter at most this many steps ago (0: at the same step), so that a pose that drifted
     /// without landmark support does not declare landmarks outgoing.

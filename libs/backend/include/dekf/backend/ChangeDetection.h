@@ -20,10 +20,12 @@ namespace dekf::backend
 /// Relative-consistency core: indices (into `obs`) of the largest set of observations whose
 /// pairwise distances agree with the map's (a test independent of the robot pose; exhaustive up
 /// to kExhaustiveCoreSize observations, greedy above). `gate_probability` sets the 1-D
-/// chi-square bound of each pair.
+/// chi-square bound of each pair. With `bearing_test` (planar range-bearing), a pair must also
+/// agree in direction given the robot's heading and its variance (backend core_bearing_test).
 std::vector<size_t> consistentCore(const core::Step& step,
                                    const std::vector<StaticObservation>& obs,
-                                   const LandmarkMap& map, double gate_probability);
+                                   const LandmarkMap& map, double gate_probability,
+                                   bool bearing_test = false);
 /// Observations up to which the core is searched exhaustively (2^12 subsets).
 constexpr size_t kExhaustiveCoreSize = 12;
 

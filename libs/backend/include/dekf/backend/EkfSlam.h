@@ -53,6 +53,21 @@ class EkfSlam
     void resetSe3(const Pose3& x0, const Mat6& P0);
 
     PoseKind poseKind() const { return pose_kind_; }
+
+    /// Observability-constrained Jacobians (OC-EKF; Huang, Mourikis and Roumeliotis 2010),
+    /// planar pose only. A planar SLAM problem cannot observe a translation of the world in x
+    /// and y nor a rotation about z; the standard EKF, taking each Jacobian at the newest
+    /// estimate, gains spurious information along those directions (most of all in heading)
+    /// and becomes overconfident. On: the robot's motion Jacobian takes its heading column at
+    /// the prior position (the one before the last update), each landmark keeps the point it
+    /// defined the unobservable directions with when it was added, and an observation's
+    /// Jacobian is the one closest (Frobenius) to the standard one that has those directions in
+    /// its null space. Set before the first landmark (reset() keeps it).
+    void setObservabilityConstrained(bool on);
+    bool observabilityConstrained() const { return oc_; }
+    /// OC-EKF: updates whose robot correction fell outside the prior's 99.9 % bound, after
+    /// which the unobservable directions were taken again at the corrected estimate.
+    size_t observabilityReanchors() const { return oc_reanchors_; }
     int poseDim() const { return pd_; }
     int landmarkDim() const { return dim_; }
     size_t numLandmarks() const { return keys_.size(); }
@@ -129,7 +144,8 @@ class EkfSlam
     /// again at the updated state, up to `iterations` times in all, until the state changes
     /// by less than kIterationTolerance (m, rad) between two linearisations; the last
     /// linearisation gives the gain and the covariance. iterations = 1 is update(ms) (no copy
-    /// of ms). All measurements are of `model`, seen by the sensor at T_robot_sensor.
+    /// of ms). Iterations that stop contracting (a step larger than the one before) fall
+    /// back to update(ms). All measurements are of `model`, seen by the sensor at T_robot_sensor.
     void updateIterated(const std::vector<Measurement>& ms, core::ObservationModel model,
                         const mrpt::poses::CPose3D& T_robot_sensor, int iterations);
     static constexpr double kIterationTolerance = 1e-7;
@@ -216,7 +232,11 @@ class EkfSlam
     template <int N>
     void propagateRobot(const Eigen::Matrix<double, N, N>& F_x,
                         const Eigen::Matrix<double, N, N>& Q);
-    void predictRobot(const Vec3& x_new, const Mat3& F_x, const Mat3& Q);
+    void predictRobot(const Vec3& x_new, Mat3 F_x, const Mat3& Q);
+    /// OC-EKF: [H_x H_l] projected so that the unobservable directions at the robot's prior
+    /// position and the landmark's anchor are in its null space.
+    void constrainJacobians(Key k, Eigen::MatrixXd& H_x, Eigen::MatrixXd& H_l) const;
+    void reanchorAfterOutlyingCorrection(const Vec3& dx_robot);
     /// Se3: folds the robot rows of x into pose_ and zeroes them (error-state reset).
     void foldSe3();
     Eigen::Block<Eigen::MatrixXd> Pw() { return Pbuf_.topLeftCorner(x_.size(), x_.size()); }
@@ -243,6 +263,13 @@ class EkfSlam
     std::vector<Key> keys_;
     std::unordered_map<Key, size_t> slot_;
     std::unordered_set<Key> consider_;
+    bool oc_ = false;
+    /// OC-EKF: the robot position the unobservable directions are taken at (the prior), and
+    /// each landmark's anchor point.
+    Vec2 oc_robot_ = Vec2::Zero();
+    std::unordered_map<Key, Vec2> oc_anchor_;
+    size_t oc_reanchors_ = 0;
+    bool oc_reanchor_pending_ = false;
 };
 
 }  // namespace dekf::backend

@@ -148,6 +148,11 @@ struct BackendStats
     /// Consistent observations of anchors seen from a new view, held out of the update for
     /// want of other anchors in their step (backend anchor_quorum).
     size_t observations_held = 0;
+    /// Observability-constrained Jacobians (backend jacobians): updates whose robot correction
+    /// fell outside the prior's 99.9 % bound, after which the unobservable directions were
+    /// taken again at the corrected estimate. Such a correction means the filter took in
+    /// observations its model does not explain (a moved landmark).
+    size_t linearisation_resets = 0;
     /// Cumulative counts for the per-step diagnostics (steps.csv): observations received,
     /// observations associated with a known landmark, landmarks created.
     size_t observations_seen = 0;

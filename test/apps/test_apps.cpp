@@ -128,6 +128,57 @@ TEST(DekfSlam, SameInputSameOutput)
         EXPECT_EQ(readFile(a + "/" + f), readFile(b + "/" + f)) << f;
 }
 
+// dekf-slam on a rawlog from dekf-simulate runs what dekf-experiment runs in memory for the
+// same seed and K: same robot error and NEES to the digits results.csv prints. (Before session
+// 23 the rawlog lost the simulator's odometry covariance, and the two disagreed: seed 7,
+// 8.83 m against 6.43 m.)
+TEST(DekfSimulate, SlamOnTheRawlogEqualsTheExperimentsRun)
+{
+    const std::string d = dir("sim_vs_experiment");
+    const std::string cfg = kSrc + "/config/paper.ini";
+    ASSERT_EQ(sh(kBin + "/dekf-simulate --config " + cfg + " --out " + d +
+                 "/scene.rawlog --seed 7 --set moves.moved_count=2 --quiet")
+                  .code,
+              0);
+    ASSERT_EQ(sh(kBin + "/dekf-slam --config " + cfg + " --rawlog " + d + "/scene.rawlog --out " +
+                 d + "/slam --quiet")
+                  .code,
+              0);
+    ASSERT_EQ(sh(kBin + "/dekf-experiment --config " + cfg + " --out " + d +
+                 "/exp --set experiment.seeds=1 --set experiment.first_seed=7 --set "
+                 "experiment.moved_counts=2 --set experiment.policies=dynamic --quiet")
+                  .code,
+              0);
+    const std::string js = readFile(d + "/slam/summary.json");
+    auto field = [&](const std::string& key)
+    {
+        const size_t at = js.find("\"" + key + "\":");
+        EXPECT_NE(at, std::string::npos) << key;
+        return std::stod(js.substr(at + key.size() + 3));
+    };
+    std::istringstream csv(readFile(d + "/exp/results.csv"));
+    std::string header, row;
+    std::getline(csv, header);
+    std::getline(csv, row);
+    std::vector<std::string> names, values;
+    for (std::istringstream h(header); std::getline(h, names.emplace_back(), ',');)
+    {
+    }
+    for (std::istringstream r(row); std::getline(r, values.emplace_back(), ',');)
+    {
+    }
+    auto column = [&](const std::string& name)
+    {
+        for (size_t i = 0; i < names.size() && i < values.size(); ++i)
+            if (names[i] == name) return std::stod(values[i]);
+        ADD_FAILURE() << "no column " << name;
+        return std::nan("");
+    };
+    EXPECT_NEAR(field("robot_error_mean_m"), column("robot_error_mean_m"), 1e-5);
+    EXPECT_NEAR(field("nees_mean"), column("nees_mean"), 1e-5);
+    EXPECT_NEAR(field("landmark_error_mean_m"), column("landmark_error_mean_m"), 1e-5);
+}
+
 TEST(DekfSimulate, SameSeedSameBytesOtherSeedOtherBytes)
 {
     const std::string d = dir("sim_det");

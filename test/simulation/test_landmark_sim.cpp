@@ -7,11 +7,16 @@
 #include <mrpt/obs/CActionCollection.h>
 #include <mrpt/obs/CActionRobotMovement2D.h>
 #include <mrpt/obs/CObservationBearingRange.h>
+#include <mrpt/obs/CRawlog.h>
 #include <mrpt/obs/CSensoryFrame.h>
 #include <mrpt/poses/CPosePDFGaussian.h>
 
+#include <unistd.h>
 #include <Eigen/Cholesky>
 #include <Eigen/LU>
+#include <algorithm>
+#include <filesystem>
+#include <string>
 
 using namespace dekf;
 
@@ -75,6 +80,39 @@ TEST(LandmarkSimulator, OdometryIncrementsMatchDeclaredCovariance)
     }
     const double mean = sum / n;
     EXPECT_NEAR(mean, 3.0, 0.3) << "mean normalised odometry error over " << n << " steps";
+}
+
+// The odometry read back from the written rawlog is the one simulated, covariance included, so
+// dekf-slam on the rawlog sees what dekf-experiment sees in memory. (An emOdometry movement is
+// rebuilt by MRPT from its motion model on reading; the simulator's covariance was lost that
+// way until session 23.)
+TEST(LandmarkSimulator, RawlogKeepsTheOdometryCovariance)
+{
+    auto p = paperParams();
+    p.loops = 1;
+    const auto r = sim::simulateLandmarks(p, 7);
+    const auto dir = std::filesystem::temp_directory_path() /
+                     ("dekf_sim_roundtrip_" + std::to_string(::getpid()));
+    std::filesystem::create_directories(dir);
+    const std::string path = (dir / "scene.rawlog").string();
+    sim::writeRawlog(r, path);
+    mrpt::obs::CRawlog rl;
+    ASSERT_TRUE(rl.loadFromRawLogFile(path));
+    sim::LandmarkSimResult back;
+    for (size_t i = 0; i < rl.size(); ++i)
+        if (rl.getType(i) == mrpt::obs::CRawlog::etActionCollection)
+            back.records.push_back(rl.getAsAction(i));
+    const auto mem = increments(r), disk = increments(back);
+    ASSERT_EQ(disk.size(), mem.size());
+    ASSERT_GT(mem.size(), 100u);
+    double worst = 0;
+    for (size_t k = 1; k < mem.size(); ++k)
+    {
+        worst = std::max(worst, (disk[k].second - mem[k].second).norm() / mem[k].second.norm());
+        EXPECT_LT((disk[k].first - mem[k].first).norm(), 1e-9) << "step " << k;
+    }
+    EXPECT_LT(worst, 1e-9) << "largest relative covariance difference";
+    std::filesystem::remove_all(dir);
 }
 
 // Issue 2: range-bearing readings agree with the ground truth within the declared noise.

@@ -293,7 +293,13 @@ LandmarkSimResult simulateLandmarks(const LandmarkSimParams& p, uint64_t seed)
             mrpt::obs::CActionCollection acts;
             mrpt::obs::CActionRobotMovement2D mv;
             mv.timestamp = stamp;
-            mv.estimationMethod = mrpt::obs::CActionRobotMovement2D::emOdometry;
+            // MRPT serialises an emOdometry movement as the raw increment and its own motion
+            // model, and rebuilds poseChange from that model on reading: the simulator's
+            // covariance would be replaced by MRPT's default Gaussian model (seed 7, second
+            // step: heading variance 1.9e-4 read back against 7.2e-6 simulated). The PDF itself
+            // is kept on disk only for a non-odometry estimation method, so the increment is
+            // marked as one; rawOdometryIncrementReading still holds the odometry reading.
+            mv.estimationMethod = mrpt::obs::CActionRobotMovement2D::emScan2DMatching;
             mrpt::poses::CPosePDFGaussian pdf;
             pdf.mean = mrpt::poses::CPose2D(u_acc[0], u_acc[1], u_acc[2]);
             for (int r = 0; r < 3; ++r)

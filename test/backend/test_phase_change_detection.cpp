@@ -162,6 +162,32 @@ TEST(PhaseChangeDetection, ConsistentCoreLeavesTheMovedLandmarkOut)
               (std::vector<size_t>{0, 1, 3}));
 }
 
+// core_bearing_test: a landmark moved on a circle about another keeps their distance, so the
+// distance test alone takes the pair as consistent; its direction does not agree with the map
+// given the robot's heading, so with the bearing test the pair is no core.
+TEST(PhaseChangeDetection, ConsistentCoreWithTheBearingTestLeavesAChanceDistanceOut)
+{
+    auto world = [](double turn_rad)
+    {
+        CoreWorld w(0.0);
+        const Eigen::Vector2d z1(4, 0.3), z2(6, -0.8);
+        const Eigen::Vector2d p1 = z1[0] * Eigen::Vector2d(std::cos(z1[1]), std::sin(z1[1]));
+        const Eigen::Vector2d p2 = z2[0] * Eigen::Vector2d(std::cos(z2[1]), std::sin(z2[1]));
+        const Eigen::Vector2d q2 = p1 + Eigen::Rotation2Dd(turn_rad) * (p2 - p1);
+        w.statics.clear();
+        observeStatic(w.map, w.step, w.statics, 1, z1, 0.01);
+        observeStatic(w.map, w.step, w.statics, 2,
+                      Eigen::Vector2d(q2.norm(), std::atan2(q2.y(), q2.x())), 0.01);
+        return w;
+    };
+    const CoreWorld still = world(0.0), moved = world(M_PI / 2);
+    EXPECT_EQ(consistentCore(still.step, still.statics, still.map, 0.999, true),
+              (std::vector<size_t>{0, 1}));
+    EXPECT_EQ(consistentCore(moved.step, moved.statics, moved.map, 0.999, false),
+              (std::vector<size_t>{0, 1}));
+    EXPECT_EQ(consistentCore(moved.step, moved.statics, moved.map, 0.999, true).size(), 1u);
+}
+
 TEST(PhaseChangeDetection, VerdictsByPolicy)
 {
     BackendParams p;

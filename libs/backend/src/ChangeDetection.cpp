@@ -16,7 +16,8 @@ std::vector<size_t> consistentCore(const core::Step& step,
                                    bool bearing_test)
 {
     // Pairwise test, independent of the robot pose: the distance between two landmarks in the
-    // map against the distance between their observed positions in the sensor frame.
+    // map against the distance between their observed positions in the sensor frame (with
+    // bearing_test also their direction, which depends on the robot's heading only).
     const EkfSlam& main = map.filter();
     const int dim = map.dim();
     const size_t m = obs.size();

@@ -150,33 +150,13 @@ TEST(DekfSimulate, SlamOnTheRawlogEqualsTheExperimentsRun)
                   .code,
               0);
     const std::string js = readFile(d + "/slam/summary.json");
-    auto field = [&](const std::string& key)
+    const auto rows = dekf::test::csvTable(d + "/exp/results.csv");
+    ASSERT_EQ(rows.size(), 1u);
+    for (const char* key : {"robot_error_mean_m", "nees_mean", "landmark_error_mean_m"})
     {
-        const size_t at = js.find("\"" + key + "\":");
-        EXPECT_NE(at, std::string::npos) << key;
-        return std::stod(js.substr(at + key.size() + 3));
-    };
-    std::istringstream csv(readFile(d + "/exp/results.csv"));
-    std::string header, row;
-    std::getline(csv, header);
-    std::getline(csv, row);
-    std::vector<std::string> names, values;
-    for (std::istringstream h(header); std::getline(h, names.emplace_back(), ',');)
-    {
+        ASSERT_EQ(rows[0].count(key), 1u) << key;
+        EXPECT_NEAR(dekf::test::summaryNumber(js, key), std::stod(rows[0].at(key)), 1e-5) << key;
     }
-    for (std::istringstream r(row); std::getline(r, values.emplace_back(), ',');)
-    {
-    }
-    auto column = [&](const std::string& name)
-    {
-        for (size_t i = 0; i < names.size() && i < values.size(); ++i)
-            if (names[i] == name) return std::stod(values[i]);
-        ADD_FAILURE() << "no column " << name;
-        return std::nan("");
-    };
-    EXPECT_NEAR(field("robot_error_mean_m"), column("robot_error_mean_m"), 1e-5);
-    EXPECT_NEAR(field("nees_mean"), column("nees_mean"), 1e-5);
-    EXPECT_NEAR(field("landmark_error_mean_m"), column("landmark_error_mean_m"), 1e-5);
 }
 
 TEST(DekfSimulate, SameSeedSameBytesOtherSeedOtherBytes)

@@ -23,6 +23,7 @@ const std::string kBin = DEKF_BIN_DIR;
 const std::string kSrc = DEKF_SOURCE_DIR;
 const std::string kStudy = kSrc + "/test/apps/rgbd_study_test.ini";
 
+using dekf::test::csvTable;
 using dekf::test::readFile;
 using dekf::test::sh;
 
@@ -35,39 +36,11 @@ std::string dir(const std::string& name)
     return d;
 }
 
-std::vector<std::string> split(const std::string& line)
-{
-    std::vector<std::string> v;
-    std::string cell;
-    std::istringstream in(line);
-    while (std::getline(in, cell, ',')) v.push_back(cell);
-    if (!line.empty() && line.back() == ',') v.emplace_back();
-    return v;
-}
-
-/// results.csv as rows of named cells.
-std::vector<std::map<std::string, std::string>> table(const std::string& path)
-{
-    std::istringstream in(readFile(path));
-    std::string line;
-    std::getline(in, line);
-    const auto head = split(line);
-    std::vector<std::map<std::string, std::string>> rows;
-    while (std::getline(in, line))
-    {
-        const auto cells = split(line);
-        std::map<std::string, std::string> r;
-        for (size_t i = 0; i < head.size() && i < cells.size(); ++i) r[head[i]] = cells[i];
-        rows.push_back(r);
-    }
-    return rows;
-}
-
 /// results.csv without its timing columns (runtime_s, fps).
 std::string untimed(const std::string& path)
 {
     std::string out;
-    for (const auto& r : table(path))
+    for (const auto& r : csvTable(path))
     {
         for (const auto& [k, v] : r)
             if (k != "runtime_s" && k != "fps") out += k + "=" + v + ";";
@@ -109,7 +82,7 @@ TEST(RgbdStudy, TwoScenesTwoPoliciesGiveOneRowPerRunAReportAndTheSameResultsTwic
 {
     const auto s = study();
     ASSERT_EQ(s.r.code, 0) << s.r.out;
-    const auto rows = table(s.out + "/results.csv");
+    const auto rows = csvTable(s.out + "/results.csv");
     ASSERT_EQ(rows.size(), 4u);
     const std::vector<std::pair<std::string, std::string>> order = {
         {"1", "dynamic"}, {"1", "gated"}, {"2", "dynamic"}, {"2", "gated"}};
@@ -237,7 +210,7 @@ TEST(RgbdStudy, AFailingSceneIsReportedAndTheExitCodeIsNonZero)
            " --set scene_overrides.camera.no_such_key=1 --set experiment.seeds=1 --quiet");
     EXPECT_NE(r.code, 0);
     EXPECT_NE(r.out.find("runs failed"), std::string::npos) << r.out;
-    const auto rows = table(d + "/results.csv");
+    const auto rows = csvTable(d + "/results.csv");
     ASSERT_EQ(rows.size(), 2u);
     for (const auto& row : rows)
     {
@@ -264,7 +237,7 @@ TEST(RgbdStudy, InterruptWritesTheFinishedRunsAndResumeRunsTheRest)
                                "do [ -e " + marker + " ] && break; sleep 0.005; done; " +
                                "sleep 0.5; kill -INT $p; wait $p; exit $?";
     EXPECT_EQ(sh("bash -c '" + script + "'").code, 130);
-    const auto rows = table(d + "/results.csv");
+    const auto rows = csvTable(d + "/results.csv");
     ASSERT_EQ(rows.size(), 6u);
     EXPECT_EQ(rows[0].at("status"), "ok") << rows[0].at("error");
     EXPECT_GT(std::stoi(rows[0].at("frames")), 50);
@@ -288,10 +261,10 @@ TEST(RgbdStudy, InterruptWritesTheFinishedRunsAndResumeRunsTheRest)
 
     // Run again with --resume: the finished run is read back (its row the same, bit for bit,
     // timings included), the others are run; nothing is left not_run.
-    const auto before = table(d + "/results.csv");
+    const auto before = csvTable(d + "/results.csv");
     auto r = sh(cmd + " --resume");
     ASSERT_EQ(r.code, 0) << r.out;
-    const auto after = table(d + "/results.csv");
+    const auto after = csvTable(d + "/results.csv");
     ASSERT_EQ(after.size(), 6u);
     EXPECT_EQ(after[0], before[0]);
     for (const auto& row : after) EXPECT_EQ(row.at("status"), "ok") << row.at("error");
@@ -302,7 +275,7 @@ TEST(RgbdStudy, InterruptWritesTheFinishedRunsAndResumeRunsTheRest)
     // All done: a second resume runs nothing and gives the same table.
     r = sh(cmd + " --resume");
     ASSERT_EQ(r.code, 0) << r.out;
-    EXPECT_EQ(table(d + "/results.csv"), after);
+    EXPECT_EQ(csvTable(d + "/results.csv"), after);
     EXPECT_EQ(jsonNumber(readFile(d + "/report.json"), "{", "resumed_runs"), 6);
     // Other parameters: nothing is resumed.
     r = sh(cmd + " --resume --set experiment.seeds=1 --set backend.dynamic_rejoin_observations=3");

@@ -10,7 +10,10 @@
 #include <cstdlib>
 #include <fstream>
 #include <iterator>
+#include <map>
+#include <sstream>
 #include <string>
+#include <vector>
 
 namespace dekf::test
 {
@@ -52,6 +55,35 @@ inline double summaryNumber(const std::string& json, const std::string& key)
     char* end = nullptr;
     const double v = std::strtod(s, &end);
     return end == s ? std::nan("") : v;
+}
+
+/// One CSV line split at commas (a trailing comma ends with an empty cell).
+inline std::vector<std::string> csvCells(const std::string& line)
+{
+    std::vector<std::string> v;
+    std::string cell;
+    std::istringstream in(line);
+    while (std::getline(in, cell, ',')) v.push_back(cell);
+    if (!line.empty() && line.back() == ',') v.emplace_back();
+    return v;
+}
+
+/// A CSV file with a header line (results.csv) as rows of named cells.
+inline std::vector<std::map<std::string, std::string>> csvTable(const std::string& path)
+{
+    std::istringstream in(readFile(path));
+    std::string line;
+    std::getline(in, line);
+    const auto head = csvCells(line);
+    std::vector<std::map<std::string, std::string>> rows;
+    while (std::getline(in, line))
+    {
+        const auto cells = csvCells(line);
+        std::map<std::string, std::string> r;
+        for (size_t i = 0; i < head.size() && i < cells.size(); ++i) r[head[i]] = cells[i];
+        rows.push_back(r);
+    }
+    return rows;
 }
 
 }  // namespace dekf::test

@@ -68,26 +68,21 @@ void EkfSlam::setObservabilityConstrained(bool on)
     if (on) requirePlanar("setObservabilityConstrained");
     oc_ = on;
     oc_anchor_.clear();
-    if (!on) return;
+    if (on) takeObservabilityPoints();
+}
+
+void EkfSlam::takeObservabilityPoints()
+{
     oc_robot_ = x_.head<2>();
     for (size_t s = 0; s < keys_.size(); ++s)
         oc_anchor_[keys_[s]] = x_.segment<2>(landmarkOffset(s));
 }
 
-void EkfSlam::reanchorAfterOutlyingCorrection(const Vec3& dx_robot)
+bool EkfSlam::outsideRobotPrior(const Vec3& dx_robot) const
 {
-    // The next motion Jacobian's heading column carries the correction (p_new - p_prior), and
-    // the covariance grows with its square: a correction far outside the prior (a moved
-    // landmark taken in) would feed itself. Beyond the prior's 99.9 % chi-square(3) bound the
-    // unobservable directions are taken again at the corrected estimate.
     constexpr double kChi2_3dof_999 = 16.266;
-    const Mat3 P_rr = robotCov();
-    const Eigen::LLT<Mat3> llt(P_rr);
-    if (llt.info() == Eigen::Success && dx_robot.dot(llt.solve(dx_robot)) <= kChi2_3dof_999) return;
-    ++oc_reanchors_;
-    oc_robot_ = x_.head<2>() + dx_robot.head<2>();
-    // The landmarks' anchors are re-taken once update() has moved them.
-    oc_reanchor_pending_ = true;
+    const Eigen::LLT<Mat3> llt(robotCov());
+    return llt.info() != Eigen::Success || dx_robot.dot(llt.solve(dx_robot)) > kChi2_3dof_999;
 }
 
 void EkfSlam::constrainJacobians(Key k, Eigen::MatrixXd& H_x, Eigen::MatrixXd& H_l) const
@@ -492,19 +487,23 @@ void EkfSlam::update(const std::vector<Measurement>& ms)
     const Eigen::VectorXd Linv_nu = llt.matrixL().solve(nu);
     if (oc_)
     {
+        // OC-EKF: the next motion Jacobian's heading column carries this correction
+        // (p_new - p_prior), and the covariance grows with its square, so a correction far
+        // outside the prior (a moved landmark taken in) would feed itself. Beyond the prior's
+        // 99.9 % chi-square(3) bound (P is still the prior here) the unobservable directions
+        // are taken again at the corrected estimate.
         const Eigen::VectorXd dx = Wt.transpose() * Linv_nu;
-        reanchorAfterOutlyingCorrection(dx.head<kPoseDim>());
+        const bool outlying = outsideRobotPrior(dx.head<kPoseDim>());
         x_ += dx;
+        if (outlying)
+        {
+            ++oc_reanchors_;
+            takeObservabilityPoints();
+        }
     }
     else
         x_.noalias() += Wt.transpose() * Linv_nu;
     if (pose_kind_ == PoseKind::Planar) x_[2] = wrapAngle(x_[2]);
-    if (oc_reanchor_pending_)
-    {
-        for (size_t s = 0; s < keys_.size(); ++s)
-            oc_anchor_[keys_[s]] = x_.segment<2>(landmarkOffset(s));
-        oc_reanchor_pending_ = false;
-    }
     simd::lowerRankUpdate(Pw(), Wt, -1.0);  // AVX2 + FMA where the CPU has them
     upper_valid_ = false;
     if (pose_kind_ == PoseKind::Se3) foldSe3();
@@ -537,19 +536,22 @@ void EkfSlam::updateIterated(const std::vector<Measurement>& ms0, core::Observat
     for (int it = 1; it < iterations; ++it)
     {
         stackMeasurements(ms, PHt, nu, S, offs);
+        // An S that is not positive definite at an iterate, or Gauss-Newton that does not
+        // contract (an observation far from the model, such as a moved landmark taken in):
+        // the one-linearisation update, as with iterations = 1.
         const Eigen::LLT<Eigen::MatrixXd> llt(S);
-        if (llt.info() != Eigen::Success && it == 1)
-            throw NumericalError(
-                "EkfSlam::updateIterated: innovation covariance S is not positive definite");
-        const Eigen::VectorXd dx_next =
-            llt.info() == Eigen::Success ? Eigen::VectorXd(PHt * llt.solve(nu)) : Eigen::VectorXd();
-        const double change =
-            dx_next.size() ? (dx_next - dx).lpNorm<Eigen::Infinity>() : last_change + 1;
+        if (llt.info() != Eigen::Success)
+        {
+            if (it == 1)
+                throw NumericalError(
+                    "EkfSlam::updateIterated: innovation covariance S is not positive definite");
+            update(ms0);
+            return;
+        }
+        const Eigen::VectorXd dx_next = PHt * llt.solve(nu);
+        const double change = (dx_next - dx).lpNorm<Eigen::Infinity>();
         if (it > 1 && change > last_change)
         {
-            // Gauss-Newton that does not contract, or an S that is not positive definite at
-            // the iterate (an observation far from the model, such as a moved landmark taken
-            // in): the one-linearisation update, as with iterations = 1.
             update(ms0);
             return;
         }

@@ -236,7 +236,10 @@ class EkfSlam
     /// OC-EKF: [H_x H_l] projected so that the unobservable directions at the robot's prior
     /// position and the landmark's anchor are in its null space.
     void constrainJacobians(Key k, Eigen::MatrixXd& H_x, Eigen::MatrixXd& H_l) const;
-    void reanchorAfterOutlyingCorrection(const Vec3& dx_robot);
+    /// OC-EKF: the unobservable directions taken at the current robot position and landmarks.
+    void takeObservabilityPoints();
+    /// A robot correction outside the 99.9 % bound of the robot's covariance as it is.
+    bool outsideRobotPrior(const Vec3& dx_robot) const;
     /// Se3: folds the robot rows of x into pose_ and zeroes them (error-state reset).
     void foldSe3();
     Eigen::Block<Eigen::MatrixXd> Pw() { return Pbuf_.topLeftCorner(x_.size(), x_.size()); }
@@ -269,7 +272,6 @@ class EkfSlam
     Vec2 oc_robot_ = Vec2::Zero();
     std::unordered_map<Key, Vec2> oc_anchor_;
     size_t oc_reanchors_ = 0;
-    bool oc_reanchor_pending_ = false;
 };
 
 }  // namespace dekf::backend

@@ -1,4 +1,5 @@
 /// dekf-features: evaluates feature detectors on homography sequences (see docs/features.md).
+#include <dekf/core/CommandLine.h>
 #include <dekf/frontend/features/FeaturesApp.h>
 
 #include <exception>
@@ -15,7 +16,7 @@ int main(int argc, char** argv)
     }
     catch (const std::exception& e)
     {
-        std::cerr << "dekf-features: " << e.what() << "\n";
+        std::cerr << "dekf-features: " << dekf::core::errorText(e) << "\n";
         return 1;
     }
 }

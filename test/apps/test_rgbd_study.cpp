@@ -136,6 +136,22 @@ TEST(RgbdStudy, TwoScenesTwoPoliciesGiveOneRowPerRunAReportAndTheSameResultsTwic
         EXPECT_NEAR(jsonNumber(js, p, "mean"), sum / 2, 1e-5) << p;  // ate_rmse_m comes first
     }
     EXPECT_NE(js.find("\"dynamic_minus_gated\""), std::string::npos);
+    // The dynamic landmarks' NEES by run (issue 14): the runs with updates, each run's mean.
+    {
+        double sum = 0;
+        int n = 0;
+        for (const auto& r : rows)
+            if (r.at("policy") == "dynamic" && std::stoi(r.at("dynamic_updates")) > 0)
+                sum += std::stod(r.at("dynamic_update_nees_mean")), ++n;
+        const std::string key = "\"dynamic_landmark_nees_per_update_by_run\"";
+        ASSERT_NE(js.find(key), std::string::npos);
+        EXPECT_LT(js.find("\"dynamic\": {"), js.find(key));  // the first is dynamic's
+        EXPECT_EQ(jsonNumber(js, key, "n"), n);
+        if (n)
+        {
+            EXPECT_NEAR(jsonNumber(js, key, "mean"), sum / n, 1e-5);
+        }
+    }
     // gated has no change detection: no events at all.
     for (const auto& r : rows)
         if (r.at("policy") == "gated")
@@ -277,6 +293,56 @@ TEST(RgbdStudy, InterruptWritesTheFinishedRunsAndResumeRunsTheRest)
     ASSERT_EQ(r.code, 0) << r.out;
     EXPECT_EQ(csvTable(d + "/results.csv"), after);
     EXPECT_EQ(jsonNumber(readFile(d + "/report.json"), "{", "resumed_runs"), 6);
+
+    // The dynamic landmarks' NEES by run (issue 14), from figures set in the finished runs'
+    // study_row files and read back by a resume: seed 1 has 4 updates of NEES sum 8, all on a
+    // changed object; seed 2 has 10 of sum 50, 2 of them (sum 2) on a changed object; seed 3
+    // none. By run: (2 + 5) / 2; on changed objects (2 + 1) / 2; elsewhere 48 / 8 alone.
+    auto setFigures = [&](int seed, int updates, double sum, int on_changed, double sum_changed)
+    {
+        const std::string f = d + "/runs/seed_" + std::to_string(seed) + "/dynamic/study_row";
+        std::istringstream in(readFile(f));
+        std::ostringstream out;
+        for (std::string line; std::getline(in, line);)
+        {
+            const std::string name = line.substr(0, line.find(' '));
+            if (name == "dynamic_updates") line = name + " " + std::to_string(updates);
+            if (name == "dynamic_update_nees_sum") line = name + " " + std::to_string(sum);
+            if (name == "dynamic_updates_on_changed")
+                line = name + " " + std::to_string(on_changed);
+            if (name == "dynamic_update_nees_on_changed_sum")
+                line = name + " " + std::to_string(sum_changed);
+            out << line << "\n";
+        }
+        std::ofstream(f) << out.str();
+    };
+    setFigures(1, 4, 8, 4, 8);
+    setFigures(2, 10, 50, 2, 2);
+    setFigures(3, 0, 0, 0, 0);
+    r = sh(cmd + " --resume");
+    ASSERT_EQ(r.code, 0) << r.out;
+    {
+        const std::string rj = readFile(d + "/report.json");
+        EXPECT_EQ(jsonNumber(rj, "{", "resumed_runs"), 6);
+        const std::string all = "\"dynamic_landmark_nees_per_update_by_run\"",
+                          changed =
+                              "\"dynamic_landmark_nees_per_update_by_run_on_changed_objects\"",
+                          elsewhere = "\"dynamic_landmark_nees_per_update_by_run_elsewhere\"";
+        EXPECT_EQ(jsonNumber(rj, all, "n"), 2);
+        EXPECT_DOUBLE_EQ(jsonNumber(rj, all, "mean"), 3.5);
+        EXPECT_EQ(jsonNumber(rj, changed, "n"), 2);
+        EXPECT_DOUBLE_EQ(jsonNumber(rj, changed, "mean"), 1.5);
+        EXPECT_EQ(jsonNumber(rj, elsewhere, "n"), 1);
+        EXPECT_DOUBLE_EQ(jsonNumber(rj, elsewhere, "mean"), 6.0);
+        // Pooled over the updates: 58 / 14.
+        EXPECT_NEAR(jsonNumber(rj, "\"dynamic\": {", "dynamic_landmark_nees_per_update"),
+                    58.0 / 14.0, 1e-9);
+        const auto t = csvTable(d + "/results.csv");
+        EXPECT_EQ(t[2].at("dynamic_updates_on_changed"), "2");
+        EXPECT_EQ(std::stod(t[2].at("dynamic_update_nees_on_changed_mean")), 1.0);
+        const std::string md = readFile(d + "/report.md");
+        EXPECT_NE(md.find("| dynamic | 2 | 1.50 | "), std::string::npos) << md;
+    }
     // Other parameters: nothing is resumed.
     r = sh(cmd + " --resume --set experiment.seeds=1 --set backend.dynamic_rejoin_observations=3");
     ASSERT_EQ(r.code, 0) << r.out;

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -161,6 +162,61 @@ TEST(PaperStudy, DynamicBeatsNaiveAndDetectsTheMoves)
             EXPECT_EQ(r.ev.ingoing.wrong + r.ev.outgoing.wrong, 0u)
                 << r.policy << " seed " << r.seed;
         }
+}
+
+// Issue 14, item 2: the individual filters are consistent. 30 seeds, K = 4 and 8, every
+// dynamic landmark kept in its filter to the end (rejoin off). The runs are the independent
+// samples (the landmarks of one run share the robot's error), so the test is Bar-Shalom's over
+// runs: the mean over the runs of each run's mean NEES (2 dof) lies inside chi-square(2 R) / R.
+// The configuration before session 23 (standard Jacobians, one linearisation, no pair bearing
+// test) fails it, above the band.
+TEST(PaperStudy, DynamicLandmarksNeesInsideTheBandOverRuns)
+{
+    const std::vector<std::string> study = {
+        "experiment.seeds=30", "experiment.moved_counts=4,8", "experiment.policies=dynamic",
+        "experiment.plot_moved_count=4", "backend.dynamic_rejoin_observations=0"};
+    // Per K: the mean over runs, the band, and the pooled mean (printed only).
+    auto byRun = [&](const std::string& name, std::vector<std::string> sets)
+    {
+        sets.insert(sets.end(), study.begin(), study.end());
+        app::ExperimentApp app;
+        const auto rows = app.run(kPaper, outDir(name), sets, true);
+        EXPECT_EQ(rows.size(), 60u);
+        std::map<int, std::array<double, 4>> out;  // K -> mean by run, lo, hi, pooled
+        for (int K : {4, 8})
+        {
+            double run_sum = 0, pooled = 0;
+            size_t runs = 0, landmarks = 0;
+            for (const auto& r : rows)
+                if (r.moved == K && r.ev.dynamic_evaluated)
+                {
+                    run_sum += r.ev.dynamic_nees_mean;
+                    ++runs;
+                    pooled += r.ev.dynamic_nees_sum;
+                    landmarks += r.ev.dynamic_evaluated;
+                }
+            EXPECT_GE(runs, 25u) << name << " K = " << K;
+            const double R = static_cast<double>(runs);
+            out[K] = {run_sum / R, core::chi2Quantile(0.025, 2 * R) / R,
+                      core::chi2Quantile(0.975, 2 * R) / R,
+                      pooled / static_cast<double>(landmarks)};
+            std::printf(
+                "%s K = %d: dynamic NEES by run %.2f over %zu runs (band %.2f - %.2f), "
+                "pooled %.2f over %zu landmarks\n",
+                name.c_str(), K, out[K][0], runs, out[K][1], out[K][2], out[K][3], landmarks);
+        }
+        return out;
+    };
+    const auto shipped = byRun("dyn_nees_shipped", {});
+    const auto before =
+        byRun("dyn_nees_before", {"backend.jacobians=current", "backend.update_iterations=1",
+                                  "backend.core_bearing_test=false"});
+    for (int K : {4, 8})
+    {
+        EXPECT_GT(shipped.at(K)[0], shipped.at(K)[1]) << "K = " << K;
+        EXPECT_LT(shipped.at(K)[0], shipped.at(K)[2]) << "K = " << K;
+        EXPECT_GT(before.at(K)[0], before.at(K)[2]) << "K = " << K;
+    }
 }
 
 // The whole study runs and writes its report (small: 3 seeds).

@@ -18,3 +18,21 @@ TEST(CommandLine, ArgumentsOfRepeatsTheGivenOptionsInTheAskedOrder)
     EXPECT_EQ(cl.argumentsOf({"config", "set", "strict", "quiet", "out"}), want);
     EXPECT_TRUE(cl.argumentsOf({"strict"}).empty());
 }
+
+// MRPT's exception text (its banner, the message, "Call stack backtrace:" and the frames; a
+// nested exception repeats them) becomes the message lines alone; other text is kept as it is.
+TEST(ErrorText, KeepsTheMessageLinesWithoutMrptsBannerAndCallStack)
+{
+    const std::runtime_error nested(
+        "==== MRPT exception ====\nouter.cpp:10: load(): reading 'a.rawlog'\nCall stack "
+        "backtrace:\n[0 ]     0x7f54 \n[1 ] (unknown file) f()\n==== MRPT exception ====\nerror "
+        "writing rawlog 'a.rawlog': No space left on device\nCall stack backtrace:\n[0 ] g()\n");
+    EXPECT_EQ(dekf::core::errorText(nested),
+              "outer.cpp:10: load(): reading 'a.rawlog'\nerror writing rawlog 'a.rawlog': No "
+              "space left on device");
+    EXPECT_EQ(dekf::core::errorText(std::runtime_error("bad key [a] b = 'c'")),
+              "bad key [a] b = 'c'");
+    // The older form: the stack after a blank line.
+    EXPECT_EQ(dekf::core::errorText(std::runtime_error("message\n\nstack frame 1\nframe 2")),
+              "message");
+}

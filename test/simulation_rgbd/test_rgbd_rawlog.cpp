@@ -13,8 +13,11 @@
 #include <mrpt/poses/CPose3D.h>
 #include <opencv2/imgcodecs.hpp>
 
+#include <algorithm>
+#include <cerrno>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <map>
 
@@ -439,6 +442,30 @@ TEST_F(RgbdRawlog, DekfSimulateWritesTheSameRawlog)
     ASSERT_EQ(std::system(cmd.c_str()), 0) << fileBytes(d + "/log.txt");
     EXPECT_TRUE(fileBytes(d + "/test.rawlog") == fileBytes(stemA() + ".rawlog"));
     EXPECT_EQ(fileBytes(d + "/test.gt.tum"), fileBytes(stemA() + ".gt.tum"));
+    fs::remove_all(d);
+}
+
+// A full disk (the rawlog is a link to /dev/full): a non-zero exit and one message naming the
+// file and the system's reason, without MRPT's exception banner and call stack.
+TEST_F(RgbdRawlog, DekfSimulateOnAFullDiskSaysSo)
+{
+    const std::string app = std::string(DEKF_BIN_DIR) + "/dekf-simulate";
+    if (!fs::exists(app)) GTEST_SKIP() << "dekf-simulate not built at " << app;
+    if (!fs::exists("/dev/full")) GTEST_SKIP() << "no /dev/full";
+    const std::string d = freshDir("rgbd_full");
+    fs::create_symlink("/dev/full", d + "/full.rawlog");
+    const std::string cmd = "'" + app + "' --config '" +
+                            dekf::sim::test::configPath("rgbd_test.ini") + "' --out '" + d +
+                            "/full.rawlog' --quiet > '" + d + "/log.txt' 2>&1";
+    EXPECT_NE(std::system(cmd.c_str()), 0);
+    const std::string log = fileBytes(d + "/log.txt");
+    EXPECT_NE(log.find("dekf-simulate: error: error writing rawlog '" + d +
+                       "/full.rawlog': " + std::strerror(ENOSPC)),
+              std::string::npos)
+        << log;
+    EXPECT_EQ(log.find("MRPT exception"), std::string::npos) << log;
+    EXPECT_EQ(log.find("backtrace"), std::string::npos) << log;
+    EXPECT_EQ(std::count(log.begin(), log.end(), '\n'), 1) << log;
     fs::remove_all(d);
 }
 

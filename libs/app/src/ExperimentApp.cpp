@@ -460,18 +460,23 @@ void ExperimentApp::writeStudy(const std::vector<ExperimentRow>& rows,
     md << "\n## Worst seed and consistency\n\n"
        << "Worst seed: the largest robot error over the seeds against their median. NEES: robot "
           "(pose dimension), mean over steps and seeds, and dynamic landmarks (landmark "
-          "dimension) at the end of each run, pooled; the 95 % band of the pooled dynamic mean "
-          "is chi-square(N d) / N over its N landmarks.\n\n"
+          "dimension) at the end of each run. Pooled: the mean over all N dynamic landmarks, "
+          "against the band chi-square(N d) / N, which holds only if they were independent. "
+          "By run: the mean over the R runs of each run's mean, against chi-square(R d) / R. "
+          "The landmarks of one run share the robot's error, so the runs are the independent "
+          "samples (Bar-Shalom's Monte Carlo runs): the band by run is the valid test, and "
+          "it is conservative when the landmarks of a run are less than fully correlated.\n\n"
        << "| K | policy | median robot error [m] | worst seed | worst / median | robot NEES | "
-          "dynamic landmarks | dynamic NEES | band |\n|---|---|---|---|---|---|---|---|---|\n";
+          "dynamic landmarks | dynamic NEES, pooled | band | runs | dynamic NEES, by run | "
+          "band |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for (double kd : ep.moved_counts)
     {
         const int k = static_cast<int>(kd);
         for (const auto& pol : ep.policies)
         {
             std::vector<std::pair<double, int>> err;
-            double nees_sum = 0, dyn_sum = 0;
-            size_t nees_n = 0, dyn_n = 0;
+            double nees_sum = 0, dyn_sum = 0, run_sum = 0;
+            size_t nees_n = 0, dyn_n = 0, run_n = 0;
             constexpr int ldim = 2;  // the 2-D study: range-bearing landmarks
             for (const auto& r : rows)
             {
@@ -480,6 +485,7 @@ void ExperimentApp::writeStudy(const std::vector<ExperimentRow>& rows,
                 if (std::isfinite(r.ev.nees_mean)) nees_sum += r.ev.nees_mean, ++nees_n;
                 dyn_sum += r.ev.dynamic_nees_sum;
                 dyn_n += r.ev.dynamic_evaluated;
+                if (r.ev.dynamic_evaluated) run_sum += r.ev.dynamic_nees_mean, ++run_n;
             }
             if (err.empty()) continue;
             std::sort(err.begin(), err.end());
@@ -491,15 +497,16 @@ void ExperimentApp::writeStudy(const std::vector<ExperimentRow>& rows,
                << fmt(median > 0 ? err.back().first / median : kNaN, 2) << " | "
                << fmt(nees_n ? nees_sum / static_cast<double>(nees_n) : kNaN, 2) << " | " << dyn_n
                << " | ";
-            if (dyn_n)
+            // The mean of n chi-square(ldim) samples and its 95 % band.
+            auto meanAndBand = [&](double sum, size_t n)
             {
-                const double dof = static_cast<double>(dyn_n * static_cast<size_t>(ldim));
-                const double nn = static_cast<double>(dyn_n);
-                md << fmt(dyn_sum / nn, 2) << " | " << fmt(core::chi2Quantile(0.025, dof) / nn, 2)
-                   << " - " << fmt(core::chi2Quantile(0.975, dof) / nn, 2) << " |\n";
-            }
-            else
-                md << "- | - |\n";
+                if (!n) return std::string("- | -");
+                const double nn = static_cast<double>(n), dof = nn * ldim;
+                return fmt(sum / nn, 2) + " | " + fmt(core::chi2Quantile(0.025, dof) / nn, 2) +
+                       " - " + fmt(core::chi2Quantile(0.975, dof) / nn, 2);
+            };
+            md << meanAndBand(dyn_sum, dyn_n) << " | " << run_n << " | "
+               << meanAndBand(run_sum, run_n) << " |\n";
         }
     }
     // Detection quality.

@@ -77,6 +77,10 @@ struct Pooled
     size_t dyn_n = 0;
     double dyn_upd_sum = 0;  ///< dynamic landmarks after each update (RGB-D with the scene)
     size_t dyn_upd = 0;
+    std::vector<double> dyn_upd_runs;  ///< each run's mean NEES per update (runs with updates)
+    /// The same over the updates on objects that really changed, and over the others (the
+    /// landmarks declared dynamic on surfaces that never changed).
+    std::vector<double> dyn_upd_runs_changed, dyn_upd_runs_unchanged;
     int pose_dim = 3;
     void add(const RgbdStudyRow& r, double ate_limit)
     {
@@ -127,6 +131,16 @@ struct Pooled
         dyn_nees_sum += f.dynamic_nees_sum;
         dyn_upd_sum += f.dynamic_update_nees_sum;
         dyn_upd += f.dynamic_updates;
+        if (f.dynamic_updates)
+            dyn_upd_runs.push_back(f.dynamic_update_nees_sum /
+                                   static_cast<double>(f.dynamic_updates));
+        if (f.dynamic_updates_on_changed)
+            dyn_upd_runs_changed.push_back(f.dynamic_update_nees_on_changed_sum /
+                                           static_cast<double>(f.dynamic_updates_on_changed));
+        if (f.dynamic_updates > f.dynamic_updates_on_changed)
+            dyn_upd_runs_unchanged.push_back(
+                (f.dynamic_update_nees_sum - f.dynamic_update_nees_on_changed_sum) /
+                static_cast<double>(f.dynamic_updates - f.dynamic_updates_on_changed));
         dyn_n += f.dynamic_evaluated;
         pose_dim = f.pose_dim;
     }
@@ -156,6 +170,7 @@ const DoubleField kDoubleFields[] = {
     {"nees_rotation_mean", &RunFigures::nees_rotation_mean},
     {"landmark_nees_mean", &RunFigures::landmark_nees_mean},
     {"dynamic_update_nees_sum", &RunFigures::dynamic_update_nees_sum},
+    {"dynamic_update_nees_on_changed_sum", &RunFigures::dynamic_update_nees_on_changed_sum},
     {"dynamic_nees_sum", &RunFigures::dynamic_nees_sum},
     {"runtime_s", &RunFigures::runtime_s}};
 struct CountField
@@ -163,10 +178,12 @@ struct CountField
     const char* name;
     size_t RunFigures::*member;
 };
-const CountField kCountFields[] = {{"frames", &RunFigures::frames},
-                                   {"dynamic_evaluated", &RunFigures::dynamic_evaluated},
-                                   {"dynamic_updates", &RunFigures::dynamic_updates},
-                                   {"false_dynamic_objects", &RunFigures::false_dynamic_objects}};
+const CountField kCountFields[] = {
+    {"frames", &RunFigures::frames},
+    {"dynamic_evaluated", &RunFigures::dynamic_evaluated},
+    {"dynamic_updates", &RunFigures::dynamic_updates},
+    {"dynamic_updates_on_changed", &RunFigures::dynamic_updates_on_changed},
+    {"false_dynamic_objects", &RunFigures::false_dynamic_objects}};
 /// The four counts of a detection count line, in file order.
 std::array<size_t*, 4> countsOf(DetectionCounts& c)
 {
@@ -580,7 +597,8 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
            "outgoing_objects_declared,outgoing_objects_declared_wrong,outgoing_object_precision,"
            "outgoing_object_recall,false_dynamic_objects,runtime_s,fps,status,error,nees_mean,"
            "dynamic_evaluated,dynamic_nees_mean,nees_position_mean,nees_rotation_mean,"
-           "landmark_nees_mean,dynamic_updates,dynamic_update_nees_mean\n";
+           "landmark_nees_mean,dynamic_updates,dynamic_update_nees_mean,"
+           "dynamic_updates_on_changed,dynamic_update_nees_on_changed_mean\n";
     for (const auto& r : rows)
     {
         const auto& f = r.fig;
@@ -605,11 +623,15 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
                 << num(f.landmark_nees_mean) << "," << f.dynamic_updates << ","
                 << num(f.dynamic_updates ? f.dynamic_update_nees_sum / double(f.dynamic_updates)
                                          : std::numeric_limits<double>::quiet_NaN())
+                << "," << f.dynamic_updates_on_changed << ","
+                << num(f.dynamic_updates_on_changed ? f.dynamic_update_nees_on_changed_sum /
+                                                          double(f.dynamic_updates_on_changed)
+                                                    : std::numeric_limits<double>::quiet_NaN())
                 << "\n";
         }
         else
             csv << std::string(31, ',') << (r.not_run ? "not_run," : "error,") << csvQuote(r.error)
-                << ",,,,,,,,\n";
+                << ",,,,,,,,,,\n";
     }
     core::writeFileAtomic(out_dir + "/results.csv", csv.str());
 
@@ -728,10 +750,15 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
           "covariance, and the static landmarks' NEES (3 dof) at the end, mean over each run's "
           "evaluated landmarks on surfaces that never change, then over the runs; the "
           "dynamic landmarks' NEES (3 dof) right after each update of their individual "
-          "filter, pooled over the runs (ground truth with its scene only).\n\n"
+          "filter, pooled over the runs (ground truth with its scene only), and by run: the "
+          "mean over the runs with updates of each run's mean, against chi-square(3 R) / R "
+          "over its R runs. A run's updates share the robot's error and follow one another, "
+          "so the runs are the independent samples: the pooled band, which takes every "
+          "update as independent, is too narrow, and the band by run is the valid test.\n\n"
        << "| policy | position NEES | band | rotation NEES | band | static landmark NEES | "
-          "runs | dynamic landmark updates | NEES per update |\n"
-          "|---|---|---|---|---|---|---:|---:|---|\n";
+          "runs | dynamic landmark updates | NEES per update | runs with updates | NEES per "
+          "update, by run | band |\n"
+          "|---|---|---|---|---|---|---:|---:|---|---:|---|---|\n";
     for (const auto& pol : sp.policies)
     {
         const auto& q = pooled[pol];
@@ -743,7 +770,28 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
            << q.dyn_upd << " | "
            << (q.dyn_upd ? fmt(q.dyn_upd_sum / static_cast<double>(q.dyn_upd), 2)
                          : std::string("-"))
-           << " |\n";
+           << " | " << q.dyn_upd_runs.size() << " | "
+           << (q.dyn_upd_runs.empty() ? std::string("-")
+                                      : fmt(core::sampleStats(q.dyn_upd_runs).mean, 2))
+           << " | " << band(q.dyn_upd_runs.size(), 3) << " |\n";
+    }
+    // The same by run, apart: the filters of landmarks on objects that really changed, and
+    // those of landmarks declared dynamic on surfaces that never changed (a false detection
+    // starts its filter where the robot's estimate disagreed with the map).
+    md << "\nThe dynamic landmarks' NEES per update by run, apart: updates whose observation "
+          "hit an object that changed, and the others (landmarks declared dynamic on surfaces "
+          "that never changed), each against chi-square(3 R) / R over its R runs.\n\n"
+       << "| policy | runs, on changed objects | NEES by run | band | runs, elsewhere | NEES by "
+          "run | band |\n|---|---:|---|---|---:|---|---|\n";
+    auto runMean = [](const std::vector<double>& v)
+    { return v.empty() ? std::string("-") : fmt(core::sampleStats(v).mean, 2); };
+    for (const auto& pol : sp.policies)
+    {
+        const auto& q = pooled[pol];
+        md << "| " << pol << " | " << q.dyn_upd_runs_changed.size() << " | "
+           << runMean(q.dyn_upd_runs_changed) << " | " << band(q.dyn_upd_runs_changed.size(), 3)
+           << " | " << q.dyn_upd_runs_unchanged.size() << " | " << runMean(q.dyn_upd_runs_unchanged)
+           << " | " << band(q.dyn_upd_runs_unchanged.size(), 3) << " |\n";
     }
     for (const auto& pol : sp.policies)
     {
@@ -768,6 +816,12 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
             .set("robot_nees_rotation", statsJson(core::sampleStats(q.nees_rot)))
             .set("static_landmark_nees", statsJson(core::sampleStats(q.lm_nees)))
             .set("dynamic_landmark_updates", q.dyn_upd)
+            .set("dynamic_landmark_nees_per_update_by_run",
+                 statsJson(core::sampleStats(q.dyn_upd_runs)))
+            .set("dynamic_landmark_nees_per_update_by_run_on_changed_objects",
+                 statsJson(core::sampleStats(q.dyn_upd_runs_changed)))
+            .set("dynamic_landmark_nees_per_update_by_run_elsewhere",
+                 statsJson(core::sampleStats(q.dyn_upd_runs_unchanged)))
             .set("dynamic_landmarks_evaluated", q.dyn_n);
         if (q.dyn_n)
             o.set("dynamic_landmark_nees_mean", q.dyn_nees_sum / static_cast<double>(q.dyn_n));

@@ -218,15 +218,6 @@ void removeStaleTemporaries(const std::string& dir)
     }
 }
 
-std::string errorText(const std::exception& e)
-{
-    std::string m = e.what();
-    // MRPT exceptions append a call stack; keep the message lines only.
-    const auto p = m.find("\n\n");
-    if (p != std::string::npos) m = m.substr(0, p);
-    return m;
-}
-
 void writeRunFiles(const RunResult& r, const std::string& dir)
 {
     core::Trajectory traj;
@@ -976,6 +967,8 @@ RunFigures SlamApp::run(const std::string& config_path, const std::string& rawlo
         fig.landmark_nees_mean = rv.landmark_nees.neesMean();
         fig.dynamic_update_nees_sum = rv.dynamic_nees.nees_sum;
         fig.dynamic_updates = rv.dynamic_nees.samples;
+        fig.dynamic_update_nees_on_changed_sum = rv.dynamic_nees_on_changed.nees_sum;
+        fig.dynamic_updates_on_changed = rv.dynamic_nees_on_changed.samples;
         fig.has_objects = true;
         fig.ingoing_objects = rv.detection.ingoing_objects;
         fig.outgoing_objects = rv.detection.outgoing_objects;

@@ -144,4 +144,26 @@ std::string CommandLine::usage() const
     return o.str();
 }
 
+std::string errorText(const std::exception& e)
+{
+    // MRPT wraps a message as "==== MRPT exception ====", the message lines, then "Call stack
+    // backtrace:" and the frames (a nested exception repeats the three parts); other MRPT
+    // messages append the stack after a blank line. Keep the message lines only.
+    std::istringstream in(e.what());
+    std::string line, out;
+    bool stack = false;
+    while (std::getline(in, line))
+    {
+        if (line.rfind("==== MRPT exception ====", 0) == 0)
+        {
+            stack = false;
+            continue;
+        }
+        if (line.empty() || line.rfind("Call stack backtrace:", 0) == 0) stack = true;
+        if (stack) continue;
+        out += (out.empty() ? "" : "\n") + line;
+    }
+    return out.empty() ? std::string(e.what()) : out;
+}
+
 }  // namespace dekf::core

@@ -15,8 +15,10 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include <algorithm>
+#include <cerrno>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <future>
 #include <limits>
 #include <sstream>
@@ -99,8 +101,15 @@ class GzWriter : public mrpt::io::CStream
     size_t Write(const void* buf, size_t n) override
     {
         if (n == 0) return 0;
-        if (f_ == nullptr || gzwrite(f_, buf, static_cast<unsigned>(n)) != static_cast<int>(n))
-            throw std::runtime_error("error writing rawlog '" + path_ + "'");
+        if (f_ == nullptr) throw std::runtime_error("rawlog '" + path_ + "' is closed");
+        if (gzwrite(f_, buf, static_cast<unsigned>(n)) != static_cast<int>(n))
+        {
+            // zlib's own message, or the system's (a full disk: "No space left on device").
+            int code = Z_OK;
+            const char* what = gzerror(f_, &code);
+            const std::string reason = code == Z_ERRNO ? std::strerror(errno) : what;
+            throw std::runtime_error("error writing rawlog '" + path_ + "': " + reason);
+        }
         pos_ += n;
         return n;
     }

@@ -172,6 +172,10 @@ struct RunFigures
     /// summed, and the number of updates (rgbd_evaluation.dynamic_landmark_nees_per_update).
     double dynamic_update_nees_sum = 0;
     size_t dynamic_updates = 0;
+    /// The same over the updates whose observation hit an object that really changed
+    /// (rgbd_evaluation.dynamic_landmark_nees_per_update.*_on_changed_objects).
+    double dynamic_update_nees_on_changed_sum = 0;
+    size_t dynamic_updates_on_changed = 0;
     double dynamic_nees_sum = 0;
     size_t dynamic_evaluated = 0;
     int pose_dim = 3;
@@ -249,7 +253,7 @@ struct PipelineSpec
 /// Creates the out folder (and parents); throws naming it when it cannot be written.
 void ensureWritableDir(const std::string& dir);
 
-/// Turns an exception into one clear line for the user.
-std::string errorText(const std::exception& e);
+/// Turns an exception into one clear line for the user (core::errorText).
+using core::errorText;
 
 }  // namespace dekf::app

@@ -55,4 +55,8 @@ class CommandLine
     std::map<std::string, std::vector<std::string>> values_;
 };
 
+/// An exception as one clear message for the user: MRPT's banner and call stack are dropped,
+/// the message lines kept.
+std::string errorText(const std::exception& e);
+
 }  // namespace dekf::core

@@ -4,7 +4,6 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
-#include <array>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -175,14 +174,18 @@ TEST(PaperStudy, DynamicLandmarksNeesInsideTheBandOverRuns)
     const std::vector<std::string> study = {
         "experiment.seeds=30", "experiment.moved_counts=4,8", "experiment.policies=dynamic",
         "experiment.plot_moved_count=4", "backend.dynamic_rejoin_observations=0"};
-    // Per K: the mean over runs, the band, and the pooled mean (printed only).
+    // Per K: the mean over runs, its band, and the pooled mean (printed only).
+    struct ByRun
+    {
+        double mean, lo, hi, pooled;
+    };
     auto byRun = [&](const std::string& name, std::vector<std::string> sets)
     {
         sets.insert(sets.end(), study.begin(), study.end());
         app::ExperimentApp app;
         const auto rows = app.run(kPaper, outDir(name), sets, true);
         EXPECT_EQ(rows.size(), 60u);
-        std::map<int, std::array<double, 4>> out;  // K -> mean by run, lo, hi, pooled
+        std::map<int, ByRun> out;
         for (int K : {4, 8})
         {
             double run_sum = 0, pooled = 0;
@@ -197,13 +200,14 @@ TEST(PaperStudy, DynamicLandmarksNeesInsideTheBandOverRuns)
                 }
             EXPECT_GE(runs, 25u) << name << " K = " << K;
             const double R = static_cast<double>(runs);
-            out[K] = {run_sum / R, core::chi2Quantile(0.025, 2 * R) / R,
-                      core::chi2Quantile(0.975, 2 * R) / R,
-                      pooled / static_cast<double>(landmarks)};
+            const ByRun b{run_sum / R, core::chi2Quantile(0.025, 2 * R) / R,
+                          core::chi2Quantile(0.975, 2 * R) / R,
+                          pooled / static_cast<double>(landmarks)};
+            out[K] = b;
             std::printf(
                 "%s K = %d: dynamic NEES by run %.2f over %zu runs (band %.2f - %.2f), "
                 "pooled %.2f over %zu landmarks\n",
-                name.c_str(), K, out[K][0], runs, out[K][1], out[K][2], out[K][3], landmarks);
+                name.c_str(), K, b.mean, runs, b.lo, b.hi, b.pooled, landmarks);
         }
         return out;
     };
@@ -213,9 +217,9 @@ TEST(PaperStudy, DynamicLandmarksNeesInsideTheBandOverRuns)
                                   "backend.core_bearing_test=false"});
     for (int K : {4, 8})
     {
-        EXPECT_GT(shipped.at(K)[0], shipped.at(K)[1]) << "K = " << K;
-        EXPECT_LT(shipped.at(K)[0], shipped.at(K)[2]) << "K = " << K;
-        EXPECT_GT(before.at(K)[0], before.at(K)[2]) << "K = " << K;
+        EXPECT_GT(shipped.at(K).mean, shipped.at(K).lo) << "K = " << K;
+        EXPECT_LT(shipped.at(K).mean, shipped.at(K).hi) << "K = " << K;
+        EXPECT_GT(before.at(K).mean, before.at(K).hi) << "K = " << K;
     }
 }
 

@@ -736,6 +736,9 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
         return fmt(core::chi2Quantile(0.025, dof) / nn, 2) + " - " +
                fmt(core::chi2Quantile(0.975, dof) / nn, 2);
     };
+    // The mean of each run's value (by run), "-" without any.
+    auto runMean = [](const std::vector<double>& v)
+    { return v.empty() ? std::string("-") : fmt(core::sampleStats(v).mean, 2); };
     for (const auto& pol : sp.policies)
     {
         const auto& q = pooled[pol];
@@ -770,10 +773,8 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
            << q.dyn_upd << " | "
            << (q.dyn_upd ? fmt(q.dyn_upd_sum / static_cast<double>(q.dyn_upd), 2)
                          : std::string("-"))
-           << " | " << q.dyn_upd_runs.size() << " | "
-           << (q.dyn_upd_runs.empty() ? std::string("-")
-                                      : fmt(core::sampleStats(q.dyn_upd_runs).mean, 2))
-           << " | " << band(q.dyn_upd_runs.size(), 3) << " |\n";
+           << " | " << q.dyn_upd_runs.size() << " | " << runMean(q.dyn_upd_runs) << " | "
+           << band(q.dyn_upd_runs.size(), 3) << " |\n";
     }
     // The same by run, apart: the filters of landmarks on objects that really changed, and
     // those of landmarks declared dynamic on surfaces that never changed (a false detection
@@ -783,8 +784,6 @@ std::vector<RgbdStudyRow> RgbdStudy::run(const std::string& config_path, const s
           "that never changed), each against chi-square(3 R) / R over its R runs.\n\n"
        << "| policy | runs, on changed objects | NEES by run | band | runs, elsewhere | NEES by "
           "run | band |\n|---|---:|---|---|---:|---|---|\n";
-    auto runMean = [](const std::vector<double>& v)
-    { return v.empty() ? std::string("-") : fmt(core::sampleStats(v).mean, 2); };
     for (const auto& pol : sp.policies)
     {
         const auto& q = pooled[pol];
